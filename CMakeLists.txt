@@ -1,0 +1,38 @@
+cmake_minimum_required(VERSION 3.25)
+project(mocha VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+option(MOCHA_WERROR "Treat warnings as errors (on in CI)" OFF)
+option(MOCHA_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(MOCHA_BUILD_BENCH "Build the benchmark programs under bench/" ON)
+option(MOCHA_ALLOW_REFERENCE_BLAS "Configure even when libblas.so.3 is the slow reference BLAS" OFF)
+
+set(MOCHA_WARNINGS -Wall -Wextra)
+if(MOCHA_WERROR)
+  list(APPEND MOCHA_WARNINGS -Werror)
+endif()
+
+find_package(Threads REQUIRED)
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(CLI11 REQUIRED)
+include(cmake/CheckBlas.cmake)
+
+# Where ../shared/datasets lives for the real-data tests and the benchmarks.
+get_filename_component(MOCHA_DEFAULT_SHARED "${CMAKE_SOURCE_DIR}/../shared" ABSOLUTE)
+set(MOCHA_SHARED_DIR "${MOCHA_DEFAULT_SHARED}" CACHE PATH "Folder holding datasets/ and reference/")
+
+add_subdirectory(src)
+add_subdirectory(tools)
+if(MOCHA_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(MOCHA_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# Installs mocha's dependencies (Debian bookworm packages) and builds it in Release.
+# Idempotent: run it again after pulling; it only installs what is missing and rebuilds what changed.
+#   scripts/setup.sh              install + configure + build into ./build
+#   MOCHA_BUILD_DIR=dir scripts/setup.sh
+#   MOCHA_SKIP_APT=1 scripts/setup.sh   (build only)
+set -euo pipefail
+here=$(cd "$(dirname "$0")/.." && pwd)
+build=${MOCHA_BUILD_DIR:-$here/build}
+
+packages=(
+  build-essential cmake ninja-build pkg-config
+  libtorch-dev            # neural networks (PyTorch 1.13 C++ API)
+  libopenblas0-openmp     # fast BLAS for libtorch: the reference BLAS is ~18x slower
+  libgtest-dev            # unit tests
+  nlohmann-json3-dev      # profiles, characters, dataset metadata
+  libcli11-dev            # command-line parsing
+  xz-utils tar            # unpacking Bandai dataset 2
+)
+
+if [ "${MOCHA_SKIP_APT:-0}" != 1 ]; then
+  missing=()
+  for p in "${packages[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")
+  done
+  if [ ${#missing[@]} -gt 0 ]; then
+    sudo=""; [ "$(id -u)" -ne 0 ] && sudo=sudo
+    echo "setup: installing ${missing[*]}"
+    $sudo apt-get update -q
+    DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -q --no-install-recommends "${missing[@]}"
+  fi
+  # Make sure libblas.so.3 points at OpenBLAS (it does by priority once installed).
+  if command -v update-alternatives >/dev/null; then
+    alt=/usr/lib/x86_64-linux-gnu/openblas-openmp/libblas.so.3
+    if [ -e "$alt" ] && [ "$(readlink -f /usr/lib/x86_64-linux-gnu/libblas.so.3)" != "$alt" ]; then
+      sudo=""; [ "$(id -u)" -ne 0 ] && sudo=sudo
+      $sudo update-alternatives --set libblas.so.3-x86_64-linux-gnu "$alt"
+    fi
+  fi
+fi
+
+werror=OFF; [ "${CI:-}" = true ] && werror=ON
+cmake -S "$here" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release -DMOCHA_WERROR=$werror
+cmake --build "$build" -j "$(nproc)"
+echo "setup: built $build/mocha"

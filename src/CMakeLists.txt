@@ -1,0 +1,19 @@
+# Runtime library: skeleton, maths, BVH, features; later network inference, the online
+# characterizer and streaming. It never depends on the offline library.
+add_library(mocha_runtime STATIC
+  mocha/runtime/error.cpp
+  mocha/runtime/io.cpp
+  mocha/runtime/math.cpp
+  mocha/runtime/skeleton.cpp
+  mocha/runtime/bvh.cpp
+)
+target_include_directories(mocha_runtime PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_options(mocha_runtime PRIVATE ${MOCHA_WARNINGS})
+target_link_libraries(mocha_runtime PUBLIC Threads::Threads PRIVATE nlohmann_json::nlohmann_json)
+
+# Offline library: datasets, training, evaluation. Links the runtime.
+add_library(mocha_offline STATIC
+  mocha/offline/placeholder.cpp
+)
+target_compile_options(mocha_offline PRIVATE ${MOCHA_WARNINGS})
+target_link_libraries(mocha_offline PUBLIC mocha_runtime PRIVATE nlohmann_json::nlohmann_json)

@@ -1,0 +1,13 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# One test file per unit, mirroring src/.
+file(GLOB_RECURSE MOCHA_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cpp)
+add_executable(mocha_tests ${MOCHA_TEST_SOURCES} test_util.cpp)
+target_compile_options(mocha_tests PRIVATE ${MOCHA_WARNINGS})
+target_include_directories(mocha_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(mocha_tests PRIVATE mocha_offline GTest::gtest GTest::gtest_main nlohmann_json::nlohmann_json)
+target_compile_definitions(mocha_tests PRIVATE MOCHA_SHARED_DIR="${MOCHA_SHARED_DIR}"
+  MOCHA_TOOL_PATH="$<TARGET_FILE:mocha>")
+add_dependencies(mocha_tests mocha)
+gtest_discover_tests(mocha_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 1800)

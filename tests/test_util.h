@@ -1,0 +1,27 @@
+// Helpers shared by the tests: synthetic skeletons and motions, temporary folders, dataset paths.
+#pragma once
+
+#include <random>
+#include <string>
+
+#include "mocha/runtime/skeleton.h"
+
+namespace mocha::test {
+
+// A 24-joint humanoid with the MOCHA joint names and parents (reference spec section 2), Y up,
+// T-pose at rest, metres.
+Skeleton mochaSkeleton();
+
+// A smooth, deterministic pseudo-walk on `sk`: the root moves forward and turns, every joint
+// rotates with its own sine waves. `frames` at `fps`.
+Motion syntheticMotion(const Skeleton& sk, int frames, double fps, unsigned seed = 1);
+
+// A fresh empty folder under the system temp dir, removed at process exit.
+std::string tempDir(const std::string& tag);
+
+// ../shared/datasets or "" when it is not there (tests on real data skip then).
+std::string datasetsDir();
+
+Quat randomQuat(std::mt19937& rng);
+
+}  // namespace mocha::test
