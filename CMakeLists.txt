@@ -22,6 +22,7 @@ find_package(Threads REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(CLI11 REQUIRED)
 include(cmake/CheckBlas.cmake)
+include(cmake/EmbedFiles.cmake)
 
 # Where ../shared/datasets lives for the real-data tests and the benchmarks.
 get_filename_component(MOCHA_DEFAULT_SHARED "${CMAKE_SOURCE_DIR}/../shared" ABSOLUTE)

@@ -1,6 +1,12 @@
 # Runtime library: skeleton, maths, BVH, features; later network inference, the online
 # characterizer and streaming. It never depends on the offline library.
+file(GLOB MOCHA_PROFILE_FILES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/data/profiles/*.json)
+mocha_embed_files(OUT ${CMAKE_CURRENT_BINARY_DIR}/builtin_profiles.cpp FUNCTION builtinProfileFiles
+  FILES ${MOCHA_PROFILE_FILES})
+
 add_library(mocha_runtime STATIC
+  ${CMAKE_CURRENT_BINARY_DIR}/builtin_profiles.cpp
+  mocha/runtime/profile.cpp
   mocha/runtime/error.cpp
   mocha/runtime/io.cpp
   mocha/runtime/math.cpp
