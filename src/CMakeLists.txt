@@ -12,6 +12,8 @@ add_library(mocha_runtime STATIC
   mocha/runtime/math.cpp
   mocha/runtime/skeleton.cpp
   mocha/runtime/bvh.cpp
+  mocha/runtime/motion_ops.cpp
+  mocha/runtime/features.cpp
 )
 target_include_directories(mocha_runtime PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_options(mocha_runtime PRIVATE ${MOCHA_WARNINGS})
