@@ -19,9 +19,18 @@ target_include_directories(mocha_runtime PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_options(mocha_runtime PRIVATE ${MOCHA_WARNINGS})
 target_link_libraries(mocha_runtime PUBLIC Threads::Threads PRIVATE nlohmann_json::nlohmann_json)
 
+file(GLOB MOCHA_CHARACTER_FILES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/data/characters/*.json)
+mocha_embed_files(OUT ${CMAKE_CURRENT_BINARY_DIR}/builtin_characters.cpp FUNCTION builtinCharacterFiles
+  FILES ${MOCHA_CHARACTER_FILES})
+
 # Offline library: datasets, training, evaluation. Links the runtime.
 add_library(mocha_offline STATIC
-  mocha/offline/placeholder.cpp
+  ${CMAKE_CURRENT_BINARY_DIR}/builtin_characters.cpp
+  mocha/offline/character.cpp
+  mocha/offline/dataset.cpp
+  mocha/offline/dataset_cache.cpp
+  mocha/offline/progress.cpp
 )
+target_compile_definitions(mocha_offline PRIVATE MOCHA_SHARED_DIR="${MOCHA_SHARED_DIR}")
 target_compile_options(mocha_offline PRIVATE ${MOCHA_WARNINGS})
 target_link_libraries(mocha_offline PUBLIC mocha_runtime PRIVATE nlohmann_json::nlohmann_json)

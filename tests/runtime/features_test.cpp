@@ -131,8 +131,8 @@ TEST(Features, PlantedFootIsInContact) {
 
 TEST(Features, MirroredFeaturesMirrorBack) {
   Fixture fx;
-  const int axis = detectMirrorRestAxis(fx.map);
-  Motion twice = mirrorMotion(mirrorMotion(fx.motion, fx.map, axis), fx.map, axis);
+  const MirrorFrames fr = detectMirrorFrames(fx.map, {&fx.motion});
+  Motion twice = mirrorMotion(mirrorMotion(fx.motion, fx.map, fr), fx.map, fr);
   WindowFeatures a, b;
   computeWindow(buildClipFrames(fx.motion, fx.map, fx.opt), 90, 60, a);
   computeWindow(buildClipFrames(twice, fx.map, fx.opt), 90, 60, b);

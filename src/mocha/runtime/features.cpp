@@ -59,6 +59,11 @@ ClipFrames buildClipFrames(const Motion& m, const SkeletonMap& map, const Featur
 }
 
 void completeClipFrames(ClipFrames& c, const SkeletonMap& map, const FeatureOptions& opt) {
+  computeClipVelocities(c);
+  computeClipContacts(c, map, opt);
+}
+
+void computeClipVelocities(ClipFrames& c) {
   const int n = c.frames, B = c.bones;
   const double dt = 1.0 / c.fps;
   c.vel.assign(size_t(n) * B, {});
@@ -78,6 +83,10 @@ void completeClipFrames(ClipFrames& c, const SkeletonMap& map, const FeatureOpti
     centralAngularVelocities(q.data(), n, 1, dt, v.data());
     for (int f = 0; f < n; ++f) c.ang[c.at(f, b)] = Vec3f(v[f]);
   }
+}
+
+void computeClipContacts(ClipFrames& c, const SkeletonMap& map, const FeatureOptions& opt) {
+  const int n = c.frames, B = c.bones;
   // Contacts from global toe speeds.
   c.contacts.assign(size_t(n) * 2, 0);
   std::vector<uint8_t> raw(size_t(n) * 2, 0);

@@ -50,8 +50,11 @@ struct ClipFrames {
 // From a motion on the network joints (already at options.fps): reference frames, re-rooted
 // hips, velocities and contacts.
 ClipFrames buildClipFrames(const Motion& net_motion, const SkeletonMap& map, const FeatureOptions& options);
-// Fills vel, ang and contacts from pos and rot (after loading a cache that stores only those).
+// Fills vel, ang and contacts from pos and rot.
 void completeClipFrames(ClipFrames& clip, const SkeletonMap& map, const FeatureOptions& options);
+// The two halves of completeClipFrames (a cache stores contacts, so loading needs only the first).
+void computeClipVelocities(ClipFrames& clip);
+void computeClipContacts(ClipFrames& clip, const SkeletonMap& map, const FeatureOptions& options);
 
 struct WindowFeatures {
   int frames = 0, joints = 0;

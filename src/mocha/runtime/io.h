@@ -1,6 +1,8 @@
 // File helpers shared by every reader and writer.
 #pragma once
 
+#include <cstddef>
+#include <cstdint>
 #include <string>
 #include <string_view>
 
@@ -12,5 +14,27 @@ std::string readFile(const std::string& path);
 // Writes `data` to a temporary file beside `path`, flushes it, then renames it over `path`, so a
 // reader never sees half a file and a failed write leaves no partial output. Throws mocha::Error.
 void writeFileAtomic(const std::string& path, std::string_view data);
+
+// Streaming form of writeFileAtomic for large files: write() appends to the temporary file,
+// commit() flushes and renames it into place. Destroyed without commit(), it removes the
+// temporary file and leaves any existing file at `path` untouched.
+class AtomicFile {
+ public:
+  explicit AtomicFile(const std::string& path);
+  ~AtomicFile();
+  AtomicFile(const AtomicFile&) = delete;
+  AtomicFile& operator=(const AtomicFile&) = delete;
+  void write(const void* data, size_t bytes);
+  void commit();
+  const std::string& path() const { return path_; }
+
+ private:
+  std::string path_, tmp_;
+  void* file_ = nullptr;
+  bool ok_ = true;
+};
+
+// 64-bit FNV-1a, for content checksums in our binary files.
+uint64_t fnv1a(const void* data, size_t bytes, uint64_t seed = 14695981039346656037ull);
 
 }  // namespace mocha

@@ -1,0 +1,126 @@
+#include <cstdio>
+
+#include "commands.h"
+#include "mocha/runtime/bvh.h"
+#include "mocha/runtime/error.h"
+#include "mocha/runtime/motion_ops.h"
+
+namespace mocha::cli {
+
+namespace {
+
+BvhReadOptions readOptions(const std::string& units) {
+  BvhUnits u;
+  if (!parseUnits(units, u)) fail("--units: '" + units + "' is not one of auto, m, cm, mm, inch, cmu or a number of metres per unit");
+  BvhReadOptions o;
+  o.metres_per_unit = u.metres_per_unit;
+  return o;
+}
+
+void info(const std::string& file, const std::string& units, const std::string& profile_name) {
+  BvhClip c = readBvh(file, readOptions(units));
+  const Motion& m = c.motion;
+  std::printf("file:       %s\n", file.c_str());
+  std::printf("joints:     %d\n", m.joints());
+  int channels = 0;
+  for (const auto& ch : c.channels) channels += ch.count;
+  std::printf("channels:   %d\n", channels);
+  std::printf("frames:     %d\n", m.frames);
+  std::printf("frame rate: %.3f fps (frame time %.6f s)\n", m.fps(), m.frame_time);
+  std::printf("duration:   %.3f s\n", m.duration());
+  std::printf("units:      %s (%g m per unit%s)\n", c.units.name.c_str(), c.units.metres_per_unit, c.units_detected ? ", detected" : "");
+  std::printf("hierarchy:\n");
+  std::vector<int> depth(size_t(m.joints()), 0);
+  for (int j = 0; j < m.joints(); ++j) {
+    if (j) depth[j] = depth[m.skeleton.parents[j]] + 1;
+    std::printf("  %3d %*s%-*s %s\n", j, 2 * depth[j], "", std::max(1, 24 - 2 * depth[j]), m.skeleton.names[j].c_str(),
+                c.channels[j].describe().c_str());
+  }
+  SkeletonMap map;
+  if (!profile_name.empty()) {
+    ProfileMatch pm = matchProfile(findProfile(profile_name), m.skeleton, &map);
+    if (!pm.ok) fail(file + ": skeleton does not fit profile '" + profile_name + "': " + pm.describe());
+    std::printf("profile:    %s (given)\n", map.profile.name.c_str());
+  } else {
+    std::vector<ProfileMatch> all;
+    int found = detectProfile(m.skeleton, &map, &all);
+    if (found < 0) {
+      std::printf("profile:    none of the built-in profiles fits:\n");
+      for (size_t i = 0; i < all.size(); ++i) std::printf("  %-8s %s\n", builtinProfiles()[i].name.c_str(), all[i].describe().c_str());
+      std::printf("            write a profile (see 'mocha profile show bandai') and pass --profile FILE\n");
+      return;
+    }
+    std::printf("profile:    %s (detected)\n", map.profile.name.c_str());
+  }
+  std::printf("network joints: %d", map.joints());
+  const auto parts = map.partJoints();
+  for (int p = 0; p < kBodyParts; ++p) {
+    std::printf("%s %s:", p ? ";" : " (", bodyPartName(map.profile.parts[p].part));
+    for (int j : parts[p]) std::printf(" %s", map.skeleton.names[j].c_str());
+  }
+  std::printf(")\n");
+  Motion net = extractMotion(m, map);
+  std::printf("mirror frames (image of each local axis): %s\n", detectMirrorFrames(map, {&net}).describe(map.skeleton).c_str());
+}
+
+void convert(const std::string& file, const std::string& out, double fps, double scale, const std::string& units,
+             const std::string& out_units) {
+  BvhClip c = readBvh(file, readOptions(units));
+  Motion m = c.motion;
+  if (fps > 0) m = resampleMotion(m, fps);
+  if (scale != 1.0) {
+    if (!(scale > 0)) fail("--scale must be positive");
+    for (auto& o : m.skeleton.offsets) o *= scale;
+    for (auto& o : m.skeleton.end_sites) o *= scale;
+    for (auto& p : m.positions) p *= scale;
+  }
+  BvhWriteOptions wo;
+  wo.metres_per_unit = c.units.metres_per_unit;
+  if (!out_units.empty()) {
+    BvhUnits u;
+    if (!parseUnits(out_units, u) || u.metres_per_unit <= 0) fail("--out-units: '" + out_units + "' is not one of m, cm, mm, inch, cmu or a number");
+    wo.metres_per_unit = u.metres_per_unit;
+  }
+  writeBvh(out, m, &c.channels, wo);
+  std::printf("wrote %s: %d frames at %.3f fps, %d joints\n", out.c_str(), m.frames, m.fps(), m.joints());
+}
+
+}  // namespace
+
+void addBvhCommands(CLI::App& app) {
+  auto* bvh = app.add_subcommand("bvh", "Inspect and convert BVH files");
+  bvh->require_subcommand(1);
+
+  auto* inf = bvh->add_subcommand("info", "Print joints, channels, frames, frame rate, duration and the detected profile");
+  static std::string file, units = "auto", profile;
+  inf->add_option("file", file, "BVH file")->required();
+  inf->add_option("--units", units, "File units: auto, m, cm, mm, inch, cmu or metres per unit")->capture_default_str();
+  inf->add_option("--profile", profile, "Skeleton profile to check (built-in name or JSON file); default: detect");
+  inf->callback([] { info(file, units, profile); });
+
+  auto* conv = bvh->add_subcommand("convert", "Re-export a BVH file, optionally resampled and rescaled");
+  static std::string cfile, out, cunits = "auto", out_units;
+  static double fps = 0, scale = 1.0;
+  conv->add_option("file", cfile, "BVH file")->required();
+  conv->add_option("-o,--output", out, "Output BVH file")->required();
+  conv->add_option("--fps", fps, "Resample to this frame rate (positions linear, rotations slerp)")->check(CLI::PositiveNumber);
+  conv->add_option("--scale", scale, "Multiply every length (bones and root motion) by this factor")->check(CLI::PositiveNumber);
+  conv->add_option("--units", cunits, "Input units: auto, m, cm, mm, inch, cmu or metres per unit")->capture_default_str();
+  conv->add_option("--out-units", out_units, "Output units (default: the input's)");
+  conv->callback([] { convert(cfile, out, fps, scale, cunits, out_units); });
+}
+
+void addProfileCommands(CLI::App& app) {
+  auto* prof = app.add_subcommand("profile", "Skeleton profiles (joint roles for the networks)");
+  prof->require_subcommand(1);
+  auto* list = prof->add_subcommand("list", "List the built-in profiles");
+  list->callback([] {
+    for (const auto& p : builtinProfiles()) std::printf("%-8s %2zu joints  %s\n", p.name.c_str(), p.namedJoints().size(), p.description.c_str());
+  });
+  auto* show = prof->add_subcommand("show", "Print a profile as JSON (a starting point for your own)");
+  static std::string name;
+  show->add_option("name", name, "Built-in name or JSON file")->required();
+  show->callback([] { std::printf("%s\n", findProfile(name).toJson().c_str()); });
+}
+
+}  // namespace mocha::cli
