@@ -3,7 +3,7 @@ include(GoogleTest)
 
 # One test file per unit, mirroring src/.
 file(GLOB_RECURSE MOCHA_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cpp)
-add_executable(mocha_tests ${MOCHA_TEST_SOURCES} test_util.cpp)
+add_executable(mocha_tests ${MOCHA_TEST_SOURCES} test_util.cpp offline_fixtures.cpp)
 target_compile_options(mocha_tests PRIVATE ${MOCHA_WARNINGS})
 target_include_directories(mocha_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(mocha_tests PRIVATE mocha_offline GTest::gtest GTest::gtest_main nlohmann_json::nlohmann_json)

@@ -210,7 +210,13 @@ fs::path unpackArchive(const fs::path& archive, const DatasetOptions& opt) {
   return dest / stem;
 }
 
-uint64_t hashString(const std::string& s) { return fnv1a(s.data(), s.size()); }
+// FNV-1a followed by the splitmix64 finaliser, so that every bit (and h % 10) is well mixed.
+uint64_t hashString(const std::string& s) {
+  uint64_t z = fnv1a(s.data(), s.size());
+  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+  z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+  return z ^ (z >> 31);
+}
 
 }  // namespace
 

@@ -161,7 +161,7 @@ template <typename T> void appendPod(std::string& s, const T& v) { appendBytes(s
 
 class Reader {
  public:
-  Reader(const std::string& data, const std::string& path) : d_(data), path_(path) {}
+  Reader(std::string_view data, const std::string& path) : d_(data), path_(path) {}
   void read(void* dst, size_t n) {
     if (n > d_.size() - pos_) fail(path_ + ": truncated (the file ends inside its data)");
     std::memcpy(dst, d_.data() + pos_, n);
@@ -171,7 +171,7 @@ class Reader {
   size_t pos() const { return pos_; }
 
  private:
-  const std::string& d_;
+  std::string_view d_;
   const std::string& path_;
   size_t pos_ = 0;
 };
@@ -400,7 +400,7 @@ void writeDatasetCache(const std::string& path, const DatasetCache& c) {
   out.commit();
 }
 
-DatasetCache readDatasetCache(const std::string& path) {
+DatasetCache readDatasetCache(const std::string& path, bool velocities) {
   const std::string data = readFile(path);
   if (data.size() < 24 || std::memcmp(data.data(), kMagic, 8) != 0)
     fail(path + ": not a mocha dataset cache (build one with 'mocha dataset build')");
@@ -471,8 +471,7 @@ DatasetCache readDatasetCache(const std::string& path) {
       f.pos.resize(size_t(frames) * bones);
       f.rot.resize(size_t(frames) * bones);
       f.contacts.resize(size_t(frames) * 2);
-      const std::string blob(payload + off, bytes);
-      Reader cr(blob, path);
+      Reader cr(std::string_view(payload + off, bytes), path);
       for (int b = 0; b < bones; ++b) {
         const bool constant = cr.pod<char>();
         if (constant) {
@@ -485,7 +484,6 @@ DatasetCache readDatasetCache(const std::string& path) {
       cr.read(f.rot.data(), f.rot.size() * sizeof(Quatf));
       cr.read(f.contacts.data(), f.contacts.size());
       if (cr.pos() != bytes) fail(path + ": corrupt (clip '" + e.clip.name + "' has extra bytes)");
-      computeClipVelocities(f);
       c.entries.push_back(std::move(e));
     }
     const size_t stats_offset = h.at("stats").at("offset");
@@ -507,6 +505,7 @@ DatasetCache readDatasetCache(const std::string& path) {
   } catch (const json::exception& e) {
     fail(path + ": corrupt header (" + e.what() + ")");
   }
+  if (velocities) parallelFor(int(c.entries.size()), threadCount(0), [&](int i) { computeClipVelocities(c.entries[i].frames); });
   return c;
 }
 

@@ -74,7 +74,8 @@ DatasetCache buildDatasetCache(const DatasetBuildOptions& options);
 uint64_t datasetFingerprint(const DatasetBuildOptions& options, const std::vector<ClipInfo>& clips);
 
 void writeDatasetCache(const std::string& path, const DatasetCache& cache);
-DatasetCache readDatasetCache(const std::string& path);
+// velocities = false skips computing ClipFrames::vel/ang (enough for listing the contents).
+DatasetCache readDatasetCache(const std::string& path, bool velocities = true);
 // Number of source files that changed or vanished since the cache was built.
 int staleSources(const DatasetCache& cache);
 

@@ -38,7 +38,7 @@ void ProgressBar::draw(bool final) {
   const long long done = done_.load();
   const double frac = std::min(1.0, double(done) / double(total_));
   const int decile = int(frac * 10);
-  if (!tty_ && !final && decile == last_decile_) return;
+  if (!tty_ && !final && (decile == last_decile_ || decile >= 10)) return;
   last_decile_ = decile;
   last_draw_ = std::chrono::steady_clock::now();
   const double secs = std::chrono::duration<double>(last_draw_ - start_).count();

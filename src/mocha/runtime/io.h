@@ -34,7 +34,7 @@ class AtomicFile {
   bool ok_ = true;
 };
 
-// 64-bit FNV-1a, for content checksums in our binary files.
+// 64-bit FNV-1a (over 8-byte words), for content checksums in our binary files.
 uint64_t fnv1a(const void* data, size_t bytes, uint64_t seed = 14695981039346656037ull);
 
 }  // namespace mocha
