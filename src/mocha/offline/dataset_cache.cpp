@@ -418,7 +418,11 @@ DatasetCache readDatasetCache(const std::string& path, bool velocities) {
     fail(path + ": truncated or corrupt (end marker missing)");
   uint64_t stored;
   std::memcpy(&stored, data.data() + data.size() - 16, 8);
-  if (fnv1a(data.data(), data.size() - 16) != stored) fail(path + ": corrupt (checksum mismatch)");
+  // The checksum runs over the header part, then (chained) over the payload, as written.
+  const size_t head_bytes = 24 + size_t(header_bytes);
+  if (head_bytes > data.size() - 16) fail(path + ": truncated (header larger than the file)");
+  const uint64_t sum = fnv1a(data.data() + head_bytes, data.size() - 16 - head_bytes, fnv1a(data.data(), head_bytes));
+  if (sum != stored) fail(path + ": corrupt (checksum mismatch)");
   std::string header(size_t(header_bytes), '\0');
   r.read(header.data(), header.size());
   const size_t payload_start = r.pos();

@@ -36,7 +36,8 @@ ClipFrames buildClipFrames(const Motion& m, const SkeletonMap& map, const Featur
   ClipFrames c;
   c.frames = m.frames;
   c.bones = m.joints() + 1;
-  c.fps = m.fps();
+  // The motion is at options.fps (1 / frame_time may differ from it in the last bit).
+  c.fps = std::abs(m.fps() - opt.fps) < 1e-6 * opt.fps ? opt.fps : m.fps();
   c.parents.resize(c.bones);
   c.parents[0] = -1;
   for (int j = 0; j < m.joints(); ++j) c.parents[j + 1] = m.skeleton.parents[j] + 1;
