@@ -1,0 +1,95 @@
+// Every clip of the real datasets (when ../shared/datasets is there): parses, round-trips through
+// the writer, maps to its skeleton profile and yields finite features.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cmath>
+#include <mutex>
+#include <thread>
+
+#include "mocha/offline/dataset.h"
+#include "mocha/runtime/bvh.h"
+#include "mocha/runtime/error.h"
+#include "mocha/runtime/features.h"
+#include "test_util.h"
+
+namespace mocha {
+namespace {
+
+struct Outcome {
+  std::mutex mu;
+  std::vector<std::string> problems;
+  std::atomic<long long> frames{0};
+  void add(const std::string& p) {
+    std::lock_guard<std::mutex> lock(mu);
+    if (problems.size() < 20) problems.push_back(p);
+  }
+};
+
+void checkClip(const ClipInfo& clip, const std::string& profile_name, Outcome& out) {
+  BvhClip c = readBvh(clip.path);
+  out.frames += c.motion.frames;
+  // Round trip in the file's own units and layout.
+  BvhWriteOptions wo;
+  wo.metres_per_unit = c.units.metres_per_unit;
+  BvhClip back = parseBvh(formatBvh(c.motion, &c.channels, wo), clip.path + " (rewritten)", {c.units.metres_per_unit});
+  double worst_rot = 0, worst_pos = 0;
+  for (size_t i = 0; i < c.motion.rotations.size(); ++i) {
+    worst_rot = std::max(worst_rot, radToDeg(angleBetween(c.motion.rotations[i], back.motion.rotations[i])));
+    Vec3 d = c.motion.positions[i] - back.motion.positions[i];
+    worst_pos = std::max({worst_pos, std::abs(d.x), std::abs(d.y), std::abs(d.z)});
+  }
+  if (worst_rot > 1e-4 || worst_pos > 1e-6)
+    out.add(clip.path + ": round trip off by " + std::to_string(worst_rot) + " deg, " + std::to_string(worst_pos) + " m");
+  SkeletonMap map;
+  if (detectProfile(c.motion.skeleton, &map) < 0 || map.profile.name != profile_name) {
+    out.add(clip.path + ": does not map to profile " + profile_name);
+    return;
+  }
+  FeatureOptions fo;
+  Motion net = resampleMotion(extractMotion(c.motion, map), fo.fps);
+  ClipFrames cf = buildClipFrames(net, map, fo);
+  WindowFeatures w;
+  for (int end = 0; end < cf.frames; end += 45) {
+    computeWindow(cf, end, fo.window, w);
+    for (const auto* v : {&w.X, &w.Y, &w.root})
+      for (float x : *v)
+        if (!std::isfinite(x)) {
+          out.add(clip.path + ": non-finite feature at frame " + std::to_string(end));
+          return;
+        }
+  }
+}
+
+void checkDataset(const std::string& name, const std::string& profile, size_t expect_clips, long long expect_frames) {
+  const std::string root = test::datasetsDir();
+  if (root.empty()) GTEST_SKIP() << "../shared/datasets not found: real-data test skipped";
+  DatasetOptions o;
+  o.cache_dir = MOCHA_TEST_CACHE_DIR;
+  o.quiet = true;
+  DatasetIndex idx = indexDataset(root + "/" + name, o);
+  ASSERT_EQ(idx.clips.size(), expect_clips);
+  Outcome out;
+  std::atomic<size_t> next{0};
+  auto worker = [&] {
+    for (size_t i; (i = next++) < idx.clips.size();) {
+      try {
+        checkClip(idx.clips[i], profile, out);
+      } catch (const Error& e) {
+        out.add(e.what());
+      }
+    }
+  };
+  std::thread t(worker);
+  worker();
+  t.join();
+  EXPECT_EQ(out.frames.load(), expect_frames);
+  for (const auto& p : out.problems) ADD_FAILURE() << p;
+}
+
+TEST(RealData, BandaiDataset1) { checkDataset("bandai-namco-1", "bandai", 174, 31914); }
+TEST(RealData, BandaiDataset2) { checkDataset("bandai-namco-2.tar.xz", "bandai", 2832, 373986); }
+TEST(RealData, XiaSubset) { checkDataset("xia-subset", "cmu31", 32, 5606); }
+
+}  // namespace
+}  // namespace mocha

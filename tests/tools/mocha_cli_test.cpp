@@ -1,0 +1,127 @@
+// The mocha command-line tool as a user runs it: exit codes, messages, files left behind.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+#include "mocha/runtime/bvh.h"
+#include "mocha/runtime/io.h"
+#include "offline_fixtures.h"
+#include "test_util.h"
+
+namespace mocha {
+namespace {
+
+struct ToolRun {
+  int code;
+  std::string output;  // stdout and stderr
+};
+
+ToolRun run(const std::string& args) {
+  const std::string cmd = std::string(MOCHA_TOOL_PATH) + " " + args + " 2>&1";
+  std::FILE* p = popen(cmd.c_str(), "r");
+  EXPECT_NE(p, nullptr);
+  std::string out;
+  char buf[4096];
+  size_t n;
+  while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) out.append(buf, n);
+  int status = pclose(p);
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, out};
+}
+
+bool contains(const std::string& s, const std::string& needle) { return s.find(needle) != std::string::npos; }
+
+TEST(Cli, BvhInfoPrintsTheDetectedProfile) {
+  const std::string dir = test::tempDir("cli");
+  writeBvh(dir + "/walk.bvh", test::syntheticMotion(test::mochaSkeleton(), 61, 60), nullptr, {});
+  ToolRun r = run("bvh info " + dir + "/walk.bvh");
+  EXPECT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, "joints:     24")) << r.output;
+  EXPECT_TRUE(contains(r.output, "frames:     61"));
+  EXPECT_TRUE(contains(r.output, "frame rate: 60.000 fps"));
+  EXPECT_TRUE(contains(r.output, "duration:   1.000 s"));
+  EXPECT_TRUE(contains(r.output, "profile:    mocha24 (detected)"));
+}
+
+TEST(Cli, BvhInfoSaysWhichRolesAreMissing) {
+  const std::string dir = test::tempDir("cli");
+  Skeleton sk = test::mochaSkeleton();
+  sk.names[15] = "Skull";
+  writeBvh(dir + "/odd.bvh", test::syntheticMotion(sk, 5, 30), nullptr, {});
+  ToolRun r = run("bvh info " + dir + "/odd.bvh");
+  EXPECT_EQ(r.code, 0);
+  EXPECT_TRUE(contains(r.output, "none of the built-in profiles fits")) << r.output;
+  EXPECT_TRUE(contains(r.output, "missing joints: Head")) << r.output;
+}
+
+TEST(Cli, BadInputFailsCleanly) {
+  const std::string dir = test::tempDir("cli");
+  std::ofstream(dir + "/bad.bvh") << "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n}\nMOTION\nFrames: 2\nFrame Time: 0.033\n1 2 3 4 5 6\n1 2 3 4 x 6\n";
+  ToolRun r = run("bvh info " + dir + "/bad.bvh");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_TRUE(contains(r.output, dir + "/bad.bvh:11: value 5 of frame 2 is not a number: 'x'")) << r.output;
+  // Convert of a bad file leaves no output.
+  r = run("bvh convert " + dir + "/bad.bvh -o " + dir + "/out.bvh");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_FALSE(std::filesystem::exists(dir + "/out.bvh"));
+  // Unknown flags and missing arguments are usage errors.
+  r = run("bvh info --frobnicate " + dir + "/bad.bvh");
+  EXPECT_NE(r.code, 0);
+  EXPECT_TRUE(contains(r.output, "frobnicate")) << r.output;
+  r = run("bvh convert " + dir + "/bad.bvh");
+  EXPECT_NE(r.code, 0);
+  EXPECT_TRUE(contains(r.output, "--output")) << r.output;
+  r = run("bvh info " + dir + "/missing.bvh");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_TRUE(contains(r.output, "missing.bvh: cannot open")) << r.output;
+}
+
+TEST(Cli, BvhConvertResamplesAndRescales) {
+  const std::string dir = test::tempDir("cli");
+  Motion m = test::syntheticMotion(test::mochaSkeleton(), 31, 30);
+  writeBvh(dir + "/in.bvh", m, nullptr, {});
+  ToolRun r = run("bvh convert " + dir + "/in.bvh -o " + dir + "/out.bvh --fps 60 --scale 2 --out-units m");
+  ASSERT_EQ(r.code, 0) << r.output;
+  BvhClip c = readBvh(dir + "/out.bvh", {1.0});
+  EXPECT_EQ(c.motion.frames, 61);
+  EXPECT_NEAR(c.motion.fps(), 60, 1e-6);
+  EXPECT_NEAR(c.motion.skeleton.offsets[2].y, 2 * m.skeleton.offsets[2].y, 1e-6);
+  // An output path that cannot be written is an error, not a crash.
+  r = run("bvh convert " + dir + "/in.bvh -o /nonexistent-dir/out.bvh");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_TRUE(contains(r.output, "/nonexistent-dir/out.bvh: cannot write")) << r.output;
+  r = run("bvh convert " + dir + "/in.bvh -o " + dir + "/o.bvh --fps -3");
+  EXPECT_NE(r.code, 0);
+}
+
+TEST(Cli, DatasetBuildAndInfo) {
+  const std::string data = test::makeBandaiLikeDataset("toy", {"walk"}, {"normal", "sad"}, 2, 90);
+  const std::string dir = test::tempDir("cli");
+  ToolRun r = run("dataset info " + data);
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, "clips:   4")) << r.output;
+  r = run("dataset build -q --data " + data + " -o " + dir + "/toy.mdc --fps 30 --window 30");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, "wrote " + dir + "/toy.mdc: 8 entries")) << r.output;
+  r = run("dataset build -q --data " + data + " -o " + dir + "/toy.mdc --fps 30 --window 30");
+  EXPECT_TRUE(contains(r.output, "up to date")) << r.output;
+  r = run("dataset info " + dir + "/toy.mdc");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, "profile:  mocha24")) << r.output;
+  EXPECT_TRUE(contains(r.output, "entries:  8")) << r.output;
+  // A corrupt cache is named and rejected.
+  std::string bytes = readFile(dir + "/toy.mdc");
+  writeFileAtomic(dir + "/cut.mdc", bytes.substr(0, bytes.size() - 100));
+  r = run("dataset info " + dir + "/cut.mdc");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_TRUE(contains(r.output, dir + "/cut.mdc: ")) << r.output;
+  r = run("dataset build --data " + data + " -o " + dir + "/x.mdc --reference sideways");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_TRUE(contains(r.output, "--reference")) << r.output;
+  EXPECT_FALSE(std::filesystem::exists(dir + "/x.mdc"));
+}
+
+}  // namespace
+}  // namespace mocha
