@@ -3,13 +3,11 @@
 #include <sys/stat.h>
 
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <cstring>
-#include <mutex>
 #include <nlohmann/json.hpp>
-#include <thread>
 
+#include "mocha/offline/parallel.h"
 #include "mocha/offline/progress.h"
 #include "mocha/runtime/bvh.h"
 #include "mocha/runtime/error.h"
@@ -33,41 +31,6 @@ void fileStamp(const std::string& path, int64_t& size, int64_t& mtime) {
   }
   size = int64_t(st.st_size);
   mtime = int64_t(st.st_mtim.tv_sec) * 1000000000 + st.st_mtim.tv_nsec;
-}
-
-int threadCount(int requested) {
-  if (requested > 0) return requested;
-  unsigned h = std::thread::hardware_concurrency();
-  return h ? int(h) : 1;
-}
-
-// Runs fn(i) for i in [0, n) on `threads` workers; rethrows the first error.
-template <typename Fn>
-void parallelFor(int n, int threads, Fn fn) {
-  std::atomic<int> next{0};
-  std::exception_ptr error;
-  std::mutex mu;
-  auto worker = [&] {
-    for (;;) {
-      int i = next++;
-      if (i >= n) return;
-      {
-        std::lock_guard<std::mutex> lock(mu);
-        if (error) return;
-      }
-      try {
-        fn(i);
-      } catch (...) {
-        std::lock_guard<std::mutex> lock(mu);
-        if (!error) error = std::current_exception();
-      }
-    }
-  };
-  std::vector<std::thread> pool;
-  for (int t = 1; t < std::min(threads, n); ++t) pool.emplace_back(worker);
-  worker();
-  for (auto& t : pool) t.join();
-  if (error) std::rethrow_exception(error);
 }
 
 json featuresToJson(const FeatureOptions& f) {
@@ -118,17 +81,6 @@ Skeleton skeletonFromJson(const json& j) {
   return s;
 }
 
-// A BVH file on the profile's network joints at `fps`.
-Motion loadNetworkMotion(const std::string& path, const SkeletonProfile& profile, double fps, SkeletonMap& map) {
-  BvhReadOptions ro;
-  BvhUnits units;
-  if (!profile.units.empty() && parseUnits(profile.units, units)) ro.metres_per_unit = units.metres_per_unit;
-  BvhClip bvh = readBvh(path, ro);
-  map = mapSkeleton(profile, bvh.motion.skeleton, path);
-  if (bvh.motion.frames < 2) fail(path + ": clip has fewer than 2 frames");
-  return resampleMotion(extractMotion(bvh.motion, map), fps);
-}
-
 // One source clip -> its cache entries (per character, plain and mirrored).
 std::vector<CacheEntry> convertClip(const ClipInfo& info, const SkeletonProfile& profile, const std::vector<const Character*>& chars,
                                     const DatasetBuildOptions& opt, const MirrorFrames& mirror, SkeletonMap* map_out) {
@@ -177,6 +129,16 @@ class Reader {
 };
 
 }  // namespace
+
+Motion loadNetworkMotion(const std::string& path, const SkeletonProfile& profile, double fps, SkeletonMap& map) {
+  BvhReadOptions ro;
+  BvhUnits units;
+  if (!profile.units.empty() && parseUnits(profile.units, units)) ro.metres_per_unit = units.metres_per_unit;
+  BvhClip bvh = readBvh(path, ro);
+  map = mapSkeleton(profile, bvh.motion.skeleton, path);
+  if (bvh.motion.frames < 2) fail(path + ": clip has fewer than 2 frames");
+  return resampleMotion(extractMotion(bvh.motion, map), fps);
+}
 
 long long DatasetCache::totalFrames() const {
   long long n = 0;
