@@ -8,6 +8,6 @@ target_compile_options(mocha_tests PRIVATE ${MOCHA_WARNINGS})
 target_include_directories(mocha_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(mocha_tests PRIVATE mocha_offline GTest::gtest GTest::gtest_main nlohmann_json::nlohmann_json)
 target_compile_definitions(mocha_tests PRIVATE MOCHA_SHARED_DIR="${MOCHA_SHARED_DIR}"
-  MOCHA_TOOL_PATH="$<TARGET_FILE:mocha>" MOCHA_TEST_CACHE_DIR="${CMAKE_BINARY_DIR}/test-cache")
+  MOCHA_TOOL_PATH="$<TARGET_FILE:mocha>" MOCHA_SOURCE_DIR="${CMAKE_SOURCE_DIR}" MOCHA_TEST_CACHE_DIR="${CMAKE_BINARY_DIR}/test-cache")
 add_dependencies(mocha_tests mocha)
 gtest_discover_tests(mocha_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 1800)

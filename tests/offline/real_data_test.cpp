@@ -93,3 +93,52 @@ TEST(RealData, XiaSubset) { checkDataset("xia-subset", "cmu31", 32, 5606); }
 
 }  // namespace
 }  // namespace mocha
+
+namespace mocha {
+namespace {
+
+// Mirrored Bandai data must look like Bandai data: every joint's mean local rotation over the
+// whole of dataset 1 is (nearly) the same before and after mirroring (distances 0.02 to 0.16).
+// A wrong bone twist shows up as a large distance: the reference code's fixed LMM sign pattern
+// gives 1.4 to 2.8 on Bandai's spine, shoulders and legs.
+TEST(RealData, MirroredBandaiKeepsEachJointsRotationStatistics) {
+  const std::string root = test::datasetsDir();
+  if (root.empty()) GTEST_SKIP() << "../shared/datasets not found: real-data test skipped";
+  DatasetIndex idx = indexDataset(root + "/bandai-namco-1");
+  const SkeletonProfile profile = findProfile("bandai");
+  std::vector<Motion> motions;
+  SkeletonMap map;
+  for (const auto& c : idx.clips) {
+    BvhClip clip = readBvh(c.path);
+    map = mapSkeleton(profile, clip.motion.skeleton, c.path);
+    motions.push_back(extractMotion(clip.motion, map));
+  }
+  std::vector<const Motion*> first;
+  for (size_t i = 0; i < 16; ++i) first.push_back(&motions[i]);
+  const MirrorFrames fr = detectMirrorFrames(map, first);
+  const int J = map.joints();
+  std::vector<Mat3> a(J, Mat3::diagonal(0, 0, 0)), b = a;
+  long long n = 0;
+  for (const auto& m : motions) {
+    Motion mm = mirrorMotion(m, map, fr);
+    for (int f = 0; f < m.frames; ++f, ++n)
+      for (int j = 0; j < J; ++j) {
+        Mat3 x = matrixFromQuat(m.rotation(f, j)), y = matrixFromQuat(mm.rotation(f, j));
+        for (int r = 0; r < 3; ++r)
+          for (int c = 0; c < 3; ++c) {
+            a[j].m[r][c] += x.m[r][c];
+            b[j].m[r][c] += y.m[r][c];
+          }
+      }
+  }
+  for (int j = 1; j < J; ++j) {
+    double d = 0;
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) d += std::pow((a[j].m[r][c] - b[j].m[r][c]) / n, 2);
+    EXPECT_LT(std::sqrt(d), 0.3) << map.skeleton.names[j];
+    std::printf("  %-12s mean local rotation distance after mirroring %.3f\n", map.skeleton.names[j].c_str(), std::sqrt(d));
+  }
+}
+
+}  // namespace
+}  // namespace mocha

@@ -1,0 +1,37 @@
+// Files written by the BVH writer open in Blender's BVH importer with default options. Runs when
+// `blender` is installed (apt-get install blender); skipped otherwise.
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <string>
+
+#include "mocha/runtime/bvh.h"
+#include "test_util.h"
+
+namespace mocha {
+namespace {
+
+TEST(BlenderImport, WrittenFilesImportWithDefaultOptions) {
+  if (std::system("command -v blender > /dev/null 2>&1") != 0) GTEST_SKIP() << "blender not installed: Blender import test skipped";
+  const std::string dir = test::tempDir("blender");
+  Motion m = test::syntheticMotion(test::mochaSkeleton(), 45, 30);
+  writeBvh(dir + "/cm.bvh", m, nullptr, {});
+  BvhWriteOptions metres;
+  metres.metres_per_unit = 1.0;
+  writeBvh(dir + "/m.bvh", m, nullptr, metres);
+  const std::string cmd = "blender -b --factory-startup --python " + std::string(MOCHA_SOURCE_DIR) + "/tests/tools/blender_import.py -- " +
+                          dir + "/cm.bvh " + dir + "/m.bvh 2>&1";
+  std::FILE* p = popen(cmd.c_str(), "r");
+  ASSERT_NE(p, nullptr);
+  std::string out;
+  char buf[4096];
+  size_t n;
+  while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) out.append(buf, n);
+  pclose(p);
+  for (const char* f : {"/cm.bvh", "/m.bvh"})
+    EXPECT_NE(out.find("IMPORT " + dir + f + " FINISHED 24 1 45"), std::string::npos) << out.substr(out.size() > 3000 ? out.size() - 3000 : 0);
+}
+
+}  // namespace
+}  // namespace mocha
