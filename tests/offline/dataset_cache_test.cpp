@@ -137,7 +137,13 @@ TEST(DatasetCache, CorruptTruncatedAndStaleFilesAreRejected) {
   // Touch a source: the cache is stale, and the fingerprint changes.
   const std::string src = c.entries[0].clip.path;
   std::ofstream(src, std::ios::app) << "\n";
-  EXPECT_EQ(staleSources(readDatasetCache(b.cache)), 1);
+  EXPECT_EQ(staleSources(readDatasetCache(b.cache, {false, true})), 1);
+  try {
+    readDatasetCache(b.cache);
+    ADD_FAILURE() << "stale cache accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("stale: 1 source file"), std::string::npos) << e.what();
+  }
   DatasetIndex idx = indexDataset(b.data);
   EXPECT_NE(datasetFingerprint(b.opt, idx.clips), c.fingerprint);
 }

@@ -1,4 +1,5 @@
 #include <cstdio>
+#include <memory>
 
 #include "commands.h"
 #include "mocha/runtime/bvh.h"
@@ -91,23 +92,29 @@ void addBvhCommands(CLI::App& app) {
   auto* bvh = app.add_subcommand("bvh", "Inspect and convert BVH files");
   bvh->require_subcommand(1);
 
+  struct InfoArgs {
+    std::string file, units = "auto", profile;
+  };
+  auto ia = std::make_shared<InfoArgs>();
   auto* inf = bvh->add_subcommand("info", "Print joints, channels, frames, frame rate, duration and the detected profile");
-  static std::string file, units = "auto", profile;
-  inf->add_option("file", file, "BVH file")->required();
-  inf->add_option("--units", units, "File units: auto, m, cm, mm, inch, cmu or metres per unit")->capture_default_str();
-  inf->add_option("--profile", profile, "Skeleton profile to check (built-in name or JSON file); default: detect");
-  inf->callback([] { info(file, units, profile); });
+  inf->add_option("file", ia->file, "BVH file")->required();
+  inf->add_option("--units", ia->units, "File units: auto, m, cm, mm, inch, cmu or metres per unit")->capture_default_str();
+  inf->add_option("--profile", ia->profile, "Skeleton profile to check (built-in name or JSON file); default: detect");
+  inf->callback([ia] { info(ia->file, ia->units, ia->profile); });
 
+  struct ConvertArgs {
+    std::string file, out, units = "auto", out_units;
+    double fps = 0, scale = 1.0;
+  };
+  auto ca = std::make_shared<ConvertArgs>();
   auto* conv = bvh->add_subcommand("convert", "Re-export a BVH file, optionally resampled and rescaled");
-  static std::string cfile, out, cunits = "auto", out_units;
-  static double fps = 0, scale = 1.0;
-  conv->add_option("file", cfile, "BVH file")->required();
-  conv->add_option("-o,--output", out, "Output BVH file")->required();
-  conv->add_option("--fps", fps, "Resample to this frame rate (positions linear, rotations slerp)")->check(CLI::PositiveNumber);
-  conv->add_option("--scale", scale, "Multiply every length (bones and root motion) by this factor")->check(CLI::PositiveNumber);
-  conv->add_option("--units", cunits, "Input units: auto, m, cm, mm, inch, cmu or metres per unit")->capture_default_str();
-  conv->add_option("--out-units", out_units, "Output units (default: the input's)");
-  conv->callback([] { convert(cfile, out, fps, scale, cunits, out_units); });
+  conv->add_option("file", ca->file, "BVH file")->required();
+  conv->add_option("-o,--output", ca->out, "Output BVH file")->required();
+  conv->add_option("--fps", ca->fps, "Resample to this frame rate (positions linear, rotations slerp)")->check(CLI::PositiveNumber);
+  conv->add_option("--scale", ca->scale, "Multiply every length (bones and root motion) by this factor")->check(CLI::PositiveNumber);
+  conv->add_option("--units", ca->units, "Input units: auto, m, cm, mm, inch, cmu or metres per unit")->capture_default_str();
+  conv->add_option("--out-units", ca->out_units, "Output units (default: the input's)");
+  conv->callback([ca] { convert(ca->file, ca->out, ca->fps, ca->scale, ca->units, ca->out_units); });
 }
 
 void addProfileCommands(CLI::App& app) {
@@ -117,10 +124,10 @@ void addProfileCommands(CLI::App& app) {
   list->callback([] {
     for (const auto& p : builtinProfiles()) std::printf("%-8s %2zu joints  %s\n", p.name.c_str(), p.namedJoints().size(), p.description.c_str());
   });
+  auto name = std::make_shared<std::string>();
   auto* show = prof->add_subcommand("show", "Print a profile as JSON (a starting point for your own)");
-  static std::string name;
-  show->add_option("name", name, "Built-in name or JSON file")->required();
-  show->callback([] { std::printf("%s\n", findProfile(name).toJson().c_str()); });
+  show->add_option("name", *name, "Built-in name or JSON file")->required();
+  show->callback([name] { std::printf("%s\n", findProfile(*name).toJson().c_str()); });
 }
 
 }  // namespace mocha::cli

@@ -43,7 +43,7 @@ void build(const BuildArgs& a) {
   std::error_code ec;
   if (!a.force && std::filesystem::exists(a.out, ec)) {
     try {
-      DatasetCache old = readDatasetCache(a.out, false);
+      DatasetCache old = readDatasetCache(a.out, {false, true});
       DatasetIndex idx;
       for (const auto& s : o.sources) idx.add(indexDataset(s, o.dataset));
       if (old.fingerprint == datasetFingerprint(o, idx.clips)) {
@@ -106,7 +106,7 @@ void infoIndex(const std::string& path, const std::string& cache_dir) {
 }
 
 void infoCache(const std::string& path) {
-  DatasetCache c = readDatasetCache(path, false);
+  DatasetCache c = readDatasetCache(path, {false, true});
   std::printf("cache:    %s\n", path.c_str());
   std::printf("profile:  %s (%d network joints)\n", c.map.profile.name.c_str(), c.map.joints());
   std::printf("features: %g fps, window %d, reference %s, mirror %s\n", c.features.fps, c.features.window,

@@ -289,7 +289,13 @@ DatasetCache buildDatasetCache(const DatasetBuildOptions& opt) {
     std::vector<const Character*> chars;
     for (const auto& c : cache.characters)
       if (c.selects(index.clips[i])) chars.push_back(&c);
-    per_clip[i] = convertClip(index.clips[i], profile, chars, opt, cache.mirror_frames, &maps[i]);
+    try {
+      per_clip[i] = convertClip(index.clips[i], profile, chars, opt, cache.mirror_frames, &maps[i]);
+    } catch (const Error& e) {
+      if (!opt.profile.empty() || std::string(e.what()).find("does not fit profile") == std::string::npos) throw;
+      fail(std::string(e.what()) + "\n(profile '" + profile.name + "' was detected on " + index.clips.front().path +
+           "; a cache holds one skeleton: build one cache per skeleton, or pass --profile)");
+    }
     bar.add();
   });
   bar.finish();
@@ -362,7 +368,7 @@ void writeDatasetCache(const std::string& path, const DatasetCache& c) {
   out.commit();
 }
 
-DatasetCache readDatasetCache(const std::string& path, bool velocities) {
+DatasetCache readDatasetCache(const std::string& path, const CacheReadOptions& options) {
   const std::string data = readFile(path);
   if (data.size() < 24 || std::memcmp(data.data(), kMagic, 8) != 0)
     fail(path + ": not a mocha dataset cache (build one with 'mocha dataset build')");
@@ -471,7 +477,12 @@ DatasetCache readDatasetCache(const std::string& path, bool velocities) {
   } catch (const json::exception& e) {
     fail(path + ": corrupt header (" + e.what() + ")");
   }
-  if (velocities) parallelFor(int(c.entries.size()), threadCount(0), [&](int i) { computeClipVelocities(c.entries[i].frames); });
+  if (!options.allow_stale) {
+    const int stale = staleSources(c);
+    if (stale > 0)
+      fail(path + ": stale: " + std::to_string(stale) + " source file(s) changed or vanished since it was built; rebuild it with 'mocha dataset build'");
+  }
+  if (options.velocities) parallelFor(int(c.entries.size()), threadCount(0), [&](int i) { computeClipVelocities(c.entries[i].frames); });
   return c;
 }
 

@@ -74,8 +74,11 @@ DatasetCache buildDatasetCache(const DatasetBuildOptions& options);
 uint64_t datasetFingerprint(const DatasetBuildOptions& options, const std::vector<ClipInfo>& clips);
 
 void writeDatasetCache(const std::string& path, const DatasetCache& cache);
-// velocities = false skips computing ClipFrames::vel/ang (enough for listing the contents).
-DatasetCache readDatasetCache(const std::string& path, bool velocities = true);
+struct CacheReadOptions {
+  bool velocities = true;    // false skips ClipFrames::vel/ang (enough for listing the contents)
+  bool allow_stale = false;  // false: a cache whose source files changed since the build is an error
+};
+DatasetCache readDatasetCache(const std::string& path, const CacheReadOptions& options = {});
 // Number of source files that changed or vanished since the cache was built.
 int staleSources(const DatasetCache& cache);
 
