@@ -3,7 +3,10 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <sys/wait.h>
 #include <unistd.h>
+
+#include <cstdio>
 #include <vector>
 
 namespace fs = std::filesystem;
@@ -92,6 +95,17 @@ std::string datasetsDir() {
   fs::path p = fs::path(MOCHA_SHARED_DIR) / "datasets";
   std::error_code ec;
   return fs::is_directory(p, ec) ? p.string() : std::string();
+}
+
+CommandResult runCommand(const std::string& command) {
+  std::FILE* p = popen((command + " 2>&1").c_str(), "r");
+  if (!p) return {-1, "popen failed"};
+  std::string out;
+  char buf[4096];
+  size_t n;
+  while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) out.append(buf, n);
+  const int status = pclose(p);
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, out};
 }
 
 Quat randomQuat(std::mt19937& rng) {

@@ -24,4 +24,12 @@ std::string datasetsDir();
 
 Quat randomQuat(std::mt19937& rng);
 
+// Runs a shell command; returns its exit code (-1 if it did not exit normally) and its output
+// (stdout and stderr together).
+struct CommandResult {
+  int code;
+  std::string output;
+};
+CommandResult runCommand(const std::string& command);
+
 }  // namespace mocha::test

@@ -2,8 +2,6 @@
 // `blender` is installed (apt-get install blender); skipped otherwise.
 #include <gtest/gtest.h>
 
-#include <cstdio>
-#include <cstdlib>
 #include <string>
 
 #include "mocha/runtime/bvh.h"
@@ -13,7 +11,7 @@ namespace mocha {
 namespace {
 
 TEST(BlenderImport, WrittenFilesImportWithDefaultOptions) {
-  if (std::system("command -v blender > /dev/null 2>&1") != 0) GTEST_SKIP() << "blender not installed: Blender import test skipped";
+  if (test::runCommand("command -v blender").code != 0) GTEST_SKIP() << "blender not installed: Blender import test skipped";
   const std::string dir = test::tempDir("blender");
   Motion m = test::syntheticMotion(test::mochaSkeleton(), 45, 30);
   writeBvh(dir + "/cm.bvh", m, nullptr, {});
@@ -21,14 +19,8 @@ TEST(BlenderImport, WrittenFilesImportWithDefaultOptions) {
   metres.metres_per_unit = 1.0;
   writeBvh(dir + "/m.bvh", m, nullptr, metres);
   const std::string cmd = "blender -b --factory-startup --python " + std::string(MOCHA_SOURCE_DIR) + "/tests/tools/blender_import.py -- " +
-                          dir + "/cm.bvh " + dir + "/m.bvh 2>&1";
-  std::FILE* p = popen(cmd.c_str(), "r");
-  ASSERT_NE(p, nullptr);
-  std::string out;
-  char buf[4096];
-  size_t n;
-  while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) out.append(buf, n);
-  pclose(p);
+                          dir + "/cm.bvh " + dir + "/m.bvh";
+  const std::string out = test::runCommand(cmd).output;
   for (const char* f : {"/cm.bvh", "/m.bvh"})
     EXPECT_NE(out.find("IMPORT " + dir + f + " FINISHED 24 1 45"), std::string::npos) << out.substr(out.size() > 3000 ? out.size() - 3000 : 0);
 }

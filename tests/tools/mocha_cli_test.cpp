@@ -1,6 +1,5 @@
 // The mocha command-line tool as a user runs it: exit codes, messages, files left behind.
 #include <gtest/gtest.h>
-#include <sys/wait.h>
 
 #include <cstdio>
 #include <filesystem>
@@ -14,29 +13,14 @@
 namespace mocha {
 namespace {
 
-struct ToolRun {
-  int code;
-  std::string output;  // stdout and stderr
-};
-
-ToolRun run(const std::string& args) {
-  const std::string cmd = std::string(MOCHA_TOOL_PATH) + " " + args + " 2>&1";
-  std::FILE* p = popen(cmd.c_str(), "r");
-  EXPECT_NE(p, nullptr);
-  std::string out;
-  char buf[4096];
-  size_t n;
-  while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) out.append(buf, n);
-  int status = pclose(p);
-  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, out};
-}
+test::CommandResult run(const std::string& args) { return test::runCommand(std::string(MOCHA_TOOL_PATH) + " " + args); }
 
 bool contains(const std::string& s, const std::string& needle) { return s.find(needle) != std::string::npos; }
 
 TEST(Cli, BvhInfoPrintsTheDetectedProfile) {
   const std::string dir = test::tempDir("cli");
   writeBvh(dir + "/walk.bvh", test::syntheticMotion(test::mochaSkeleton(), 61, 60), nullptr, {});
-  ToolRun r = run("bvh info " + dir + "/walk.bvh");
+  test::CommandResult r = run("bvh info " + dir + "/walk.bvh");
   EXPECT_EQ(r.code, 0) << r.output;
   EXPECT_TRUE(contains(r.output, "joints:     24")) << r.output;
   EXPECT_TRUE(contains(r.output, "frames:     61"));
@@ -50,7 +34,7 @@ TEST(Cli, BvhInfoSaysWhichRolesAreMissing) {
   Skeleton sk = test::mochaSkeleton();
   sk.names[15] = "Skull";
   writeBvh(dir + "/odd.bvh", test::syntheticMotion(sk, 5, 30), nullptr, {});
-  ToolRun r = run("bvh info " + dir + "/odd.bvh");
+  test::CommandResult r = run("bvh info " + dir + "/odd.bvh");
   EXPECT_EQ(r.code, 0);
   EXPECT_TRUE(contains(r.output, "none of the built-in profiles fits")) << r.output;
   EXPECT_TRUE(contains(r.output, "missing joints: Head")) << r.output;
@@ -59,7 +43,7 @@ TEST(Cli, BvhInfoSaysWhichRolesAreMissing) {
 TEST(Cli, BadInputFailsCleanly) {
   const std::string dir = test::tempDir("cli");
   std::ofstream(dir + "/bad.bvh") << "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n}\nMOTION\nFrames: 2\nFrame Time: 0.033\n1 2 3 4 5 6\n1 2 3 4 x 6\n";
-  ToolRun r = run("bvh info " + dir + "/bad.bvh");
+  test::CommandResult r = run("bvh info " + dir + "/bad.bvh");
   EXPECT_EQ(r.code, 1);
   EXPECT_TRUE(contains(r.output, dir + "/bad.bvh:11: value 5 of frame 2 is not a number: 'x'")) << r.output;
   // Convert of a bad file leaves no output.
@@ -82,7 +66,7 @@ TEST(Cli, BvhConvertResamplesAndRescales) {
   const std::string dir = test::tempDir("cli");
   Motion m = test::syntheticMotion(test::mochaSkeleton(), 31, 30);
   writeBvh(dir + "/in.bvh", m, nullptr, {});
-  ToolRun r = run("bvh convert " + dir + "/in.bvh -o " + dir + "/out.bvh --fps 60 --scale 2 --out-units m");
+  test::CommandResult r = run("bvh convert " + dir + "/in.bvh -o " + dir + "/out.bvh --fps 60 --scale 2 --out-units m");
   ASSERT_EQ(r.code, 0) << r.output;
   BvhClip c = readBvh(dir + "/out.bvh", {1.0});
   EXPECT_EQ(c.motion.frames, 61);
@@ -99,7 +83,7 @@ TEST(Cli, BvhConvertResamplesAndRescales) {
 TEST(Cli, DatasetBuildAndInfo) {
   const std::string data = test::makeBandaiLikeDataset("toy", {"walk"}, {"normal", "sad"}, 2, 90);
   const std::string dir = test::tempDir("cli");
-  ToolRun r = run("dataset info " + data);
+  test::CommandResult r = run("dataset info " + data);
   ASSERT_EQ(r.code, 0) << r.output;
   EXPECT_TRUE(contains(r.output, "clips:   4")) << r.output;
   r = run("dataset build -q --data " + data + " -o " + dir + "/toy.mdc --fps 30 --window 30");

@@ -88,6 +88,15 @@ std::vector<fs::path> bvhFiles(const fs::path& dir) {
   return v;
 }
 
+ClipInfo clipFromFile(const fs::path& bvh, const std::string& dataset) {
+  ClipInfo c;
+  c.path = bvh.string();
+  c.name = bvh.stem().string();
+  c.dataset = dataset;
+  c.take = takeFromStem(c.name);
+  return c;
+}
+
 DatasetIndex indexBandai(const fs::path& root) {
   const auto contents = readLabels(root / "cfg" / "content_label.txt");
   const auto styles = readLabels(root / "cfg" / "style_label.txt");
@@ -95,11 +104,7 @@ DatasetIndex indexBandai(const fs::path& root) {
   idx.sources.push_back(root.string());
   const std::string dataset = root.filename().string();
   for (const auto& bvh : bvhFiles(root / "data")) {
-    ClipInfo c;
-    c.path = bvh.string();
-    c.name = bvh.stem().string();
-    c.dataset = dataset;
-    c.take = takeFromStem(c.name);
+    ClipInfo c = clipFromFile(bvh, dataset);
     fs::path js = bvh;
     js.replace_extension(".json");
     std::ifstream in(js);
@@ -128,17 +133,13 @@ DatasetIndex indexXia(const fs::path& root) {
   DatasetIndex idx;
   idx.sources.push_back(root.string());
   for (const auto& bvh : bvhFiles(root)) {
-    ClipInfo c;
-    c.path = bvh.string();
-    c.name = bvh.stem().string();
-    c.dataset = "xia";
+    ClipInfo c = clipFromFile(bvh, "xia");
     size_t a = c.name.find('_'), b = c.name.rfind('_');
     if (a == std::string::npos || b == a) fail(c.path + ": Xia file names must be <style>_<content>_<take>.bvh");
     c.style = c.name.substr(0, a);
     std::string code = c.name.substr(a + 1, b - a - 1);
     auto it = contents.find(code);
     c.content = it != contents.end() ? it->second : code;
-    c.take = takeFromStem(c.name);
     idx.clips.push_back(std::move(c));
   }
   if (idx.clips.empty()) fail(root.string() + ": no BVH files");
@@ -149,13 +150,9 @@ DatasetIndex indexPlain(const fs::path& root) {
   DatasetIndex idx;
   idx.sources.push_back(root.string());
   for (const auto& bvh : bvhFiles(root)) {
-    ClipInfo c;
-    c.path = bvh.string();
-    c.name = bvh.stem().string();
-    c.dataset = root.filename().string();
+    ClipInfo c = clipFromFile(bvh, root.filename().string());
     c.content = "unknown";
     c.style = "unknown";
-    c.take = takeFromStem(c.name);
     idx.clips.push_back(std::move(c));
   }
   if (idx.clips.empty()) fail(root.string() + ": no BVH files found");

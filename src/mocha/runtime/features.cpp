@@ -23,6 +23,24 @@ void put15(float* dst, const Vec3& p, const Quat& q, const Vec3& v, const Vec3& 
   dst[14] = float(w.z);
 }
 
+// Global pose and velocities of clip frame f (FK with velocities over the clip's bones).
+struct FrameFk {
+  std::vector<Vec3> lp, lv, la;
+  std::vector<Quat> lr;
+  PoseVel g;
+  void run(const ClipFrames& c, int f) {
+    const int B = c.bones;
+    lp.resize(B); lv.resize(B); la.resize(B); lr.resize(B);
+    for (int b = 0; b < B; ++b) {
+      lp[b] = Vec3(c.pos[c.at(f, b)]);
+      lr[b] = Quat(c.rot[c.at(f, b)]);
+      lv[b] = Vec3(c.vel[c.at(f, b)]);
+      la[b] = Vec3(c.ang[c.at(f, b)]);
+    }
+    forwardKinematicsVel(c.parents, lp.data(), lr.data(), lv.data(), la.data(), g);
+  }
+};
+
 }  // namespace
 
 std::vector<int> networkParents(const ClipFrames& clip) {
@@ -87,23 +105,15 @@ void computeClipVelocities(ClipFrames& c) {
 }
 
 void computeClipContacts(ClipFrames& c, const SkeletonMap& map, const FeatureOptions& opt) {
-  const int n = c.frames, B = c.bones;
+  const int n = c.frames;
   // Contacts from global toe speeds.
   c.contacts.assign(size_t(n) * 2, 0);
   std::vector<uint8_t> raw(size_t(n) * 2, 0);
-  std::vector<Vec3> lp(B), lv(B), la(B);
-  std::vector<Quat> lr(B);
-  PoseVel g;
+  FrameFk fk;
   const int toes[2] = {map.left_toe + 1, map.right_toe + 1};
   for (int f = 0; f < n; ++f) {
-    for (int b = 0; b < B; ++b) {
-      lp[b] = Vec3(c.pos[c.at(f, b)]);
-      lr[b] = Quat(c.rot[c.at(f, b)]);
-      lv[b] = Vec3(c.vel[c.at(f, b)]);
-      la[b] = Vec3(c.ang[c.at(f, b)]);
-    }
-    forwardKinematicsVel(c.parents, lp.data(), lr.data(), lv.data(), la.data(), g);
-    for (int s = 0; s < 2; ++s) raw[size_t(f) * 2 + s] = length(g.vel[toes[s]]) < opt.contact_speed;
+    fk.run(c, f);
+    for (int s = 0; s < 2; ++s) raw[size_t(f) * 2 + s] = length(fk.g.vel[toes[s]]) < opt.contact_speed;
   }
   // Median filter over offsets -k/2 .. k-1-k/2, edges repeat ('nearest'): in contact when at
   // least k - k/2 of the k frames are.
@@ -132,20 +142,15 @@ void computeWindow(const ClipFrames& c, int end, int T, WindowFeatures& out) {
   const Quat rq = Quat(c.rot[c.at(end, 0)]);
   const Quat rinv = rq.conjugate();
 
-  std::vector<Vec3> lp(B), lv(B), la(B), ypos(size_t(T) * J);
-  std::vector<Quat> lr(B), yrot(size_t(T) * J);
+  std::vector<Vec3> ypos(size_t(T) * J);
+  std::vector<Quat> yrot(size_t(T) * J);
   std::vector<Quat> xr(B);
   std::vector<Vec3> xp(B);
-  PoseVel g;
+  FrameFk fk;
+  const PoseVel& g = fk.g;
   for (int t = 0; t < T; ++t) {
     const int f = std::max(0, end - (T - 1) + t);
-    for (int b = 0; b < B; ++b) {
-      lp[b] = Vec3(c.pos[c.at(f, b)]);
-      lr[b] = Quat(c.rot[c.at(f, b)]);
-      lv[b] = Vec3(c.vel[c.at(f, b)]);
-      la[b] = Vec3(c.ang[c.at(f, b)]);
-    }
-    forwardKinematicsVel(c.parents, lp.data(), lr.data(), lv.data(), la.data(), g);
+    fk.run(c, f);
     float* X = out.X.data() + size_t(t) * J * kJointChannels;
     for (int b = 1; b < B; ++b) {
       xp[b] = rinv.rotate(g.pos[b] - rp);
