@@ -21,6 +21,7 @@ endif()
 find_package(Threads REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(CLI11 REQUIRED)
+find_package(Torch REQUIRED)
 include(cmake/CheckBlas.cmake)
 include(cmake/EmbedFiles.cmake)
 

@@ -23,6 +23,17 @@ file(GLOB MOCHA_CHARACTER_FILES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/data/chara
 mocha_embed_files(OUT ${CMAKE_CURRENT_BINARY_DIR}/builtin_characters.cpp FUNCTION builtinCharacterFiles
   FILES ${MOCHA_CHARACTER_FILES})
 
+# Network inference (libtorch): graphs, the generator. Part of the runtime layer; a library of its
+# own so that only these files pay for torch's headers (precompiled).
+add_library(mocha_nn STATIC
+  mocha/runtime/nn/graph.cpp
+  mocha/runtime/nn/generator.cpp
+  mocha/runtime/nn/reference_names.cpp
+)
+target_compile_options(mocha_nn PRIVATE ${MOCHA_WARNINGS})
+target_link_libraries(mocha_nn PUBLIC mocha_runtime ${TORCH_LIBRARIES})
+target_precompile_headers(mocha_nn PRIVATE <torch/torch.h>)
+
 # Offline library: datasets, training, evaluation. Links the runtime.
 add_library(mocha_offline STATIC
   ${CMAKE_CURRENT_BINARY_DIR}/builtin_characters.cpp
@@ -33,4 +44,4 @@ add_library(mocha_offline STATIC
 )
 target_compile_definitions(mocha_offline PRIVATE MOCHA_SHARED_DIR="${MOCHA_SHARED_DIR}")
 target_compile_options(mocha_offline PRIVATE ${MOCHA_WARNINGS})
-target_link_libraries(mocha_offline PUBLIC mocha_runtime PRIVATE nlohmann_json::nlohmann_json)
+target_link_libraries(mocha_offline PUBLIC mocha_runtime mocha_nn PRIVATE nlohmann_json::nlohmann_json)

@@ -1,0 +1,241 @@
+#include "mocha/runtime/nn/generator.h"
+
+#include "mocha/runtime/error.h"
+
+namespace mocha::nn {
+
+namespace F = torch::nn::functional;
+
+const char* contextMappingName(ContextMapping m) { return m == ContextMapping::InstanceNorm ? "instance-norm" : "mlp-instance-norm"; }
+
+GeneratorOptions GeneratorOptions::preset(const std::string& name) {
+  GeneratorOptions o;
+  if (name == "paper") return o;
+  if (name == "cpu") {
+    o.channels = 128;
+    o.encoder_dim_head = 64;
+    o.decoder_dim_head = 128;
+    o.mlp_dim = 256;
+    return o;
+  }
+  fail("unknown model configuration '" + name + "' (expected 'paper' or 'cpu')");
+}
+
+void GeneratorOptions::validate() const {
+  auto need = [](bool ok, const std::string& what) {
+    if (!ok) fail("model configuration: " + what);
+  };
+  need(channels >= 8 && channels % temporal_patch == 0, "channels must be >= 8 and a multiple of temporal_patch");
+  need(temporal_patch >= 1 && window % temporal_patch == 0, "window must be a multiple of temporal_patch");
+  need(window / temporal_patch >= 2, "window must hold at least two temporal patches");
+  need(heads >= 1 && depth >= 1 && encoder_dim_head >= 1 && decoder_dim_head >= 1 && mlp_dim >= 1, "sizes must be positive");
+  need(dropout >= 0 && dropout < 1, "dropout must be in [0, 1)");
+  need(joint_kernel % 2 == 1 && body_kernel % 2 == 1, "temporal kernels must be odd");
+}
+
+torch::Tensor tokenInstanceNorm(const torch::Tensor& x, double eps) {
+  auto mean = x.mean({1}, /*keepdim=*/true);
+  auto std = x.std({1}, /*unbiased=*/true, /*keepdim=*/true);
+  return (x - mean) / (std + eps);
+}
+
+namespace {
+torch::Tensor graphTensor(const GraphSlices& g) {
+  return torch::from_blob(const_cast<float*>(g.A.data()), {g.slices, g.nodes, g.nodes}, torch::kFloat32).clone();
+}
+}  // namespace
+
+SpatialConvImpl::SpatialConvImpl(int in, int out, const GraphSlices& graph) : out_channels(out), slices(graph.slices) {
+  conv = register_module("conv", torch::nn::Conv2d(torch::nn::Conv2dOptions(in, out * graph.slices, 1)));
+  A = register_buffer("A", graphTensor(graph));
+}
+
+torch::Tensor SpatialConvImpl::forward(const torch::Tensor& x) {
+  auto y = conv->forward(x);
+  const auto B = y.size(0), T = y.size(2), V = y.size(3);
+  y = y.view({B, slices, out_channels, T, V});
+  return torch::einsum("nkctv,kvw->nctw", {y, A});
+}
+
+StgcnBlockImpl::StgcnBlockImpl(int in, int out, int kt, const GraphSlices& graph) {
+  gcn = register_module("gcn", SpatialConv(in, out, graph));
+  tcn = register_module("tcn", torch::nn::Conv2d(torch::nn::Conv2dOptions(out, out, {kt, 1})
+                                                     .padding(torch::IntArrayRef{(kt - 1) / 2, 0})
+                                                     .padding_mode(torch::kReflect)));
+}
+
+torch::Tensor StgcnBlockImpl::forward(const torch::Tensor& x) {
+  return tcn->forward(gcn->forward(F::leaky_relu(x, F::LeakyReLUFuncOptions().negative_slope(0.2))));
+}
+
+AttentionImpl::AttentionImpl(int dim, int heads_, int dim_head_, double dropout_)
+    : heads(heads_), dim_head(dim_head_), dropout(dropout_) {
+  const int inner = heads * dim_head;
+  to_q = register_module("to_q", torch::nn::Linear(torch::nn::LinearOptions(dim, inner).bias(false)));
+  to_k = register_module("to_k", torch::nn::Linear(torch::nn::LinearOptions(dim, inner).bias(false)));
+  to_v = register_module("to_v", torch::nn::Linear(torch::nn::LinearOptions(dim, inner).bias(false)));
+  to_out = register_module("to_out", torch::nn::Linear(inner, dim));
+}
+
+torch::Tensor AttentionImpl::forward(const torch::Tensor& q_in, const torch::Tensor& k_in, const torch::Tensor& v_in) {
+  const auto B = q_in.size(0), N = q_in.size(1), M = k_in.size(1);
+  auto q = to_q->forward(q_in).view({B, N, heads, dim_head}).transpose(1, 2);
+  auto k = to_k->forward(k_in).view({B, M, heads, dim_head}).transpose(1, 2);
+  auto v = to_v->forward(v_in).view({B, M, heads, dim_head}).transpose(1, 2);
+  auto attn = torch::softmax(torch::matmul(q, k.transpose(-1, -2)) * (1.0 / std::sqrt(double(dim_head))), -1);
+  attn = F::dropout(attn, F::DropoutFuncOptions().p(dropout).training(is_training()));
+  auto out = torch::matmul(attn, v).transpose(1, 2).reshape({B, N, heads * dim_head});
+  return F::dropout(to_out->forward(out), F::DropoutFuncOptions().p(dropout).training(is_training()));
+}
+
+FeedForwardImpl::FeedForwardImpl(int dim, int hidden, double dropout_) : dropout(dropout_) {
+  fc1 = register_module("fc1", torch::nn::Linear(dim, hidden));
+  fc2 = register_module("fc2", torch::nn::Linear(hidden, dim));
+}
+
+torch::Tensor FeedForwardImpl::forward(const torch::Tensor& x) {
+  auto y = F::dropout(torch::gelu(fc1->forward(x)), F::DropoutFuncOptions().p(dropout).training(is_training()));
+  return F::dropout(fc2->forward(y), F::DropoutFuncOptions().p(dropout).training(is_training()));
+}
+
+ContextMapImpl::ContextMapImpl(int dim, ContextMapping k) : kind(k) {
+  if (kind == ContextMapping::MlpInstanceNorm) {
+    fc1 = register_module("fc1", torch::nn::Linear(dim, dim));
+    fc2 = register_module("fc2", torch::nn::Linear(dim, dim));
+  }
+}
+
+torch::Tensor ContextMapImpl::forward(const torch::Tensor& z) {
+  if (kind == ContextMapping::InstanceNorm) return tokenInstanceNorm(z);
+  auto h = F::leaky_relu(fc1->forward(z), F::LeakyReLUFuncOptions().negative_slope(0.2));
+  return tokenInstanceNorm(fc2->forward(h));
+}
+
+AdaInImpl::AdaInImpl(int dim) {
+  fc1 = register_module("fc1", torch::nn::Linear(dim, 2 * dim));
+  fc2 = register_module("fc2", torch::nn::Linear(2 * dim, 2 * dim));
+}
+
+torch::Tensor AdaInImpl::forward(const torch::Tensor& x, const torch::Tensor& s) {
+  auto g = s.mean({1});  // (B, C)
+  auto gb = fc2->forward(F::leaky_relu(fc1->forward(g), F::LeakyReLUFuncOptions().negative_slope(0.2)));
+  auto parts = gb.chunk(2, -1);
+  return (1 + parts[0].unsqueeze(1)) * tokenInstanceNorm(x) + parts[1].unsqueeze(1);
+}
+
+EncoderLayerImpl::EncoderLayerImpl(const GeneratorOptions& o) {
+  attn = register_module("attn", Attention(o.channels, o.heads, o.encoder_dim_head, o.dropout));
+  ff = register_module("ff", FeedForward(o.channels, o.mlp_dim, o.dropout));
+}
+
+torch::Tensor EncoderLayerImpl::forward(const torch::Tensor& x) {
+  // Plain self-attention: the encoder's query and key inputs are not normalised (only the
+  // decoder's cross-attention applies the context mapping; checked against the parity vectors).
+  auto y = attn->forward(x, x, x) + x;
+  return ff->forward(y) + y;
+}
+
+DecoderLayerImpl::DecoderLayerImpl(const GeneratorOptions& o) {
+  if (o.adain) adain = register_module("adain", AdaIn(o.channels));
+  attn = register_module("attn", Attention(o.channels, o.heads, o.decoder_dim_head, o.dropout));
+  ff = register_module("ff", FeedForward(o.channels, o.mlp_dim, o.dropout));
+}
+
+torch::Tensor DecoderLayerImpl::forward(const torch::Tensor& x, const torch::Tensor& s, const torch::Tensor& f_s, ContextMap& f) {
+  // AdaIN (no residual); without it (ablation) the tokens are only normalised.
+  auto y = adain ? adain->forward(x, s) : tokenInstanceNorm(x);
+  // Cross-attention with the context mapping: Q = W_q f(y), K = W_k f(s), V = W_v s.
+  y = attn->forward(f->forward(y), f_s, s) + y;
+  return ff->forward(y) + y;
+}
+
+PatchEmbeddingImpl::PatchEmbeddingImpl(const GeneratorOptions& o, const SkeletonMap& map) : patch(o.temporal_patch) {
+  const int c0 = o.channels / o.temporal_patch;
+  input = register_module("input", torch::nn::Conv2d(torch::nn::Conv2dOptions(15, c0, 1)));
+  joint_block = register_module("joint_block", StgcnBlock(c0, o.channels, o.joint_kernel, jointGraph(map)));
+  body_block = register_module("body_block", StgcnBlock(o.channels, o.channels, o.body_kernel, bodyGraph(map)));
+  const auto P = poolMatrix(map);
+  pool = register_buffer("pool", torch::from_blob(const_cast<float*>(P.data()), {map.joints(), kBodyParts}, torch::kFloat32).clone());
+}
+
+torch::Tensor PatchEmbeddingImpl::forward(const torch::Tensor& x) {
+  auto y = x.permute({0, 3, 1, 2});  // (B, 15, T, J)
+  y = joint_block->forward(input->forward(y));
+  y = torch::einsum("nctv,vp->nctp", {y, pool});
+  y = F::avg_pool2d(y, F::AvgPool2dFuncOptions({patch, 1}).stride({patch, 1}));
+  y = body_block->forward(y);                   // (B, C, T/patch, 6)
+  const auto B = y.size(0), C = y.size(1);
+  return y.permute({0, 2, 3, 1}).reshape({B, -1, C});  // token = t * 6 + part
+}
+
+OutputHeadImpl::OutputHeadImpl(const GeneratorOptions& o, const SkeletonMap& map) : patch(o.temporal_patch), channels(o.channels) {
+  const int c0 = o.channels / o.temporal_patch;
+  body_block = register_module("body_block", StgcnBlock(o.channels, o.channels, o.body_kernel, bodyGraph(map)));
+  joint_block = register_module("joint_block", StgcnBlock(o.channels, c0, o.joint_kernel, jointGraph(map)));
+  output = register_module("output", torch::nn::Conv2d(torch::nn::Conv2dOptions(c0, 15, 1)));
+  const auto U = unpoolMatrix(map);
+  unpool = register_buffer("unpool", torch::from_blob(const_cast<float*>(U.data()), {kBodyParts, map.joints()}, torch::kFloat32).clone());
+}
+
+torch::Tensor OutputHeadImpl::forward(const torch::Tensor& z) {
+  const auto B = z.size(0);
+  auto y = z.view({B, -1, kBodyParts, channels}).permute({0, 3, 1, 2});  // (B, C, T/patch, 6)
+  y = body_block->forward(y);
+  y = y.repeat_interleave(patch, 2);                                     // nearest, x patch in time
+  y = torch::einsum("nctp,pv->nctv", {y, unpool});
+  y = joint_block->forward(y);
+  y = output->forward(F::leaky_relu(y, F::LeakyReLUFuncOptions().negative_slope(0.2)));
+  return y.permute({0, 2, 3, 1});                                        // (B, T, J, 15)
+}
+
+GeneratorImpl::GeneratorImpl(const GeneratorOptions& o, const SkeletonMap& map) : options(o) {
+  o.validate();
+  embedding = register_module("embedding", PatchEmbedding(o, map));
+  pos_emb = register_parameter("pos_emb", torch::randn({1, o.tokens(), o.channels}));
+  encoder = register_module("encoder", torch::nn::ModuleList());
+  decoder = register_module("decoder", torch::nn::ModuleList());
+  for (int i = 0; i < o.depth; ++i) {
+    encoder->push_back(EncoderLayer(o));
+    decoder->push_back(DecoderLayer(o));
+  }
+  context_map = register_module("context_map", ContextMap(o.channels, o.context));
+  output_head = register_module("output_head", OutputHead(o, map));
+}
+
+torch::Tensor GeneratorImpl::encode(const torch::Tensor& x) {
+  auto z = embedding->forward(x) + pos_emb;
+  for (const auto& layer : *encoder) z = layer->as<EncoderLayer>()->forward(z);
+  return z;
+}
+
+torch::Tensor GeneratorImpl::context(const torch::Tensor& z) { return context_map->forward(z); }
+
+torch::Tensor GeneratorImpl::decode(const torch::Tensor& z_src, const torch::Tensor& z_cha) {
+  auto f_cha = context_map->forward(z_cha);
+  auto x = z_src;
+  for (const auto& layer : *decoder) x = layer->as<DecoderLayer>()->forward(x, z_cha, f_cha, context_map);
+  return x;
+}
+
+torch::Tensor GeneratorImpl::forward(const torch::Tensor& x_src, const torch::Tensor& x_cha) {
+  return head(decode(encode(x_src), encode(x_cha)));
+}
+
+long long countParameters(torch::nn::Module& m) {
+  long long n = 0;
+  for (const auto& p : m.parameters()) n += p.numel();
+  return n;
+}
+
+ParameterCounts countParameters(GeneratorImpl& g) {
+  ParameterCounts c;
+  c.embedding = countParameters(*g.embedding);
+  c.pos_emb = g.pos_emb.numel();
+  c.encoder = countParameters(*g.encoder);
+  c.decoder = countParameters(*g.decoder);
+  c.context = countParameters(*g.context_map);
+  c.head = countParameters(*g.output_head);
+  return c;
+}
+
+}  // namespace mocha::nn

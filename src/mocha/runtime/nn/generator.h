@@ -1,0 +1,192 @@
+// The stage-1 generator (paper 4.1 and 4.3; reference spec 5): body-patch embedding (STGCN) +
+// transformer encoder E_b, context mapping f, characterizer decoder D_c (AdaIN + context
+// cross-attention + feed-forward) and the De-STGCN output head.
+//
+// Shapes (C channels, T frames, J joints, P = 6 parts, N = T / temporal_patch * 6 tokens):
+//   X (B, T, J, 15) normalised -> embed (B, N, C) -> + pos_emb -> encoder z (B, N, C)
+//   decoder(z_src, z_cha) (B, N, C) -> head -> Y~ (B, T, J, 15) normalised.
+// Tokens are time-major: token = t * 6 + part.
+//
+// libtorch C++ frontend idiom: XOptions (settings with documented defaults) + XImpl + TORCH_MODULE.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <string>
+
+#include "mocha/runtime/nn/graph.h"
+
+namespace mocha::nn {
+
+// Where the paper and the reference code differ (reference spec 13.2).
+enum class ContextMapping {
+  InstanceNorm,  // reference code: parameter-free instance normalisation over the tokens
+  MlpInstanceNorm,  // paper: two linear layers (LeakyReLU 0.2 between) followed by that norm
+};
+const char* contextMappingName(ContextMapping m);
+
+struct GeneratorOptions {
+  int channels = 256;              // C
+  int window = 60;                 // T (frames)
+  int temporal_patch = 4;          // frames per token; T must be a multiple
+  int heads = 4;
+  int depth = 2;                   // encoder and decoder layers
+  int encoder_dim_head = 128;      // reference: C / 2 (inner 512)
+  int decoder_dim_head = 256;      // reference: C (inner 1024)
+  int mlp_dim = 512;               // feed-forward width (reference: 2 C)
+  double dropout = 0.1;            // attention weights, attention output, feed-forward
+  ContextMapping context = ContextMapping::InstanceNorm;
+  bool adain = true;               // false: the "without AdaIN" ablation
+  int joint_kernel = 5;            // temporal kernel of the joint-level STGCN blocks
+  int body_kernel = 3;             // temporal kernel of the body-level STGCN blocks
+
+  // Named configurations: "paper" (the sizes above) and "cpu" (small enough to train stage 1
+  // on a 2-core CPU in about two hours). Throws mocha::Error for other names.
+  static GeneratorOptions preset(const std::string& name);
+  int tokens() const { return window / temporal_patch * 6; }
+  void validate() const;  // throws mocha::Error naming the bad setting
+};
+
+// Instance normalisation over the token axis (dim 1 of (B, N, C)): (x - mean) / (std + eps),
+// with the unbiased std, as the reference's mean_variance_norm.
+torch::Tensor tokenInstanceNorm(const torch::Tensor& x, double eps = 1e-5);
+
+// 1x1 conv to K * Cout channels, then sum_k x[k] A[k] over the nodes ("nkctv,kvw->nctw").
+class SpatialConvImpl : public torch::nn::Module {
+ public:
+  SpatialConvImpl(int in, int out, const GraphSlices& graph);
+  torch::Tensor forward(const torch::Tensor& x);  // (B, Cin, T, V) -> (B, Cout, T, V)
+  torch::nn::Conv2d conv{nullptr};
+  torch::Tensor A;
+  int out_channels, slices;
+};
+TORCH_MODULE(SpatialConv);
+
+// Pre-activation STGCN block: LeakyReLU(0.2) -> graph conv -> temporal conv (kt x 1, reflect).
+class StgcnBlockImpl : public torch::nn::Module {
+ public:
+  StgcnBlockImpl(int in, int out, int kt, const GraphSlices& graph);
+  torch::Tensor forward(const torch::Tensor& x);
+  SpatialConv gcn{nullptr};
+  torch::nn::Conv2d tcn{nullptr};
+};
+TORCH_MODULE(StgcnBlock);
+
+// Multi-head attention without LayerNorm: q = W_q q_in, k = W_k k_in, v = W_v v_in,
+// softmax(q k^T / sqrt(d)) with dropout on the weights, output Linear + dropout. The caller
+// passes the context-mapped inputs (the decoder: q_in = f(x), k_in = f(s), v_in = s).
+class AttentionImpl : public torch::nn::Module {
+ public:
+  AttentionImpl(int dim, int heads, int dim_head, double dropout);
+  torch::Tensor forward(const torch::Tensor& q_in, const torch::Tensor& k_in, const torch::Tensor& v_in);
+  torch::nn::Linear to_q{nullptr}, to_k{nullptr}, to_v{nullptr}, to_out{nullptr};
+  int heads, dim_head;
+  double dropout;
+};
+TORCH_MODULE(Attention);
+
+// Linear -> GELU (erf) -> dropout -> Linear -> dropout.
+class FeedForwardImpl : public torch::nn::Module {
+ public:
+  FeedForwardImpl(int dim, int hidden, double dropout);
+  torch::Tensor forward(const torch::Tensor& x);
+  torch::nn::Linear fc1{nullptr}, fc2{nullptr};
+  double dropout;
+};
+TORCH_MODULE(FeedForward);
+
+// The context mapping f: the token instance norm, optionally after a two-layer MLP (paper).
+class ContextMapImpl : public torch::nn::Module {
+ public:
+  ContextMapImpl(int dim, ContextMapping kind);
+  torch::Tensor forward(const torch::Tensor& z);
+  ContextMapping kind;
+  torch::nn::Linear fc1{nullptr}, fc2{nullptr};
+};
+TORCH_MODULE(ContextMap);
+
+// AdaIN driven by the character feature: g = token mean of s; [gamma, beta] = MLP(g);
+// x <- (1 + gamma) IN(x) + beta.
+class AdaInImpl : public torch::nn::Module {
+ public:
+  explicit AdaInImpl(int dim);
+  torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& s);
+  torch::nn::Linear fc1{nullptr}, fc2{nullptr};
+};
+TORCH_MODULE(AdaIn);
+
+class EncoderLayerImpl : public torch::nn::Module {
+ public:
+  EncoderLayerImpl(const GeneratorOptions& o);
+  torch::Tensor forward(const torch::Tensor& x);
+  Attention attn{nullptr};
+  FeedForward ff{nullptr};
+};
+TORCH_MODULE(EncoderLayer);
+
+class DecoderLayerImpl : public torch::nn::Module {
+ public:
+  DecoderLayerImpl(const GeneratorOptions& o);
+  // x: source tokens, s: character tokens, f_s: context mapping of s (computed once per call).
+  torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& s, const torch::Tensor& f_s, ContextMap& f);
+  AdaIn adain{nullptr};
+  Attention attn{nullptr};
+  FeedForward ff{nullptr};
+};
+TORCH_MODULE(DecoderLayer);
+
+// Body-patch embedding: (B, T, J, 15) -> (B, N, C), before the positional embedding.
+class PatchEmbeddingImpl : public torch::nn::Module {
+ public:
+  PatchEmbeddingImpl(const GeneratorOptions& o, const SkeletonMap& map);
+  torch::Tensor forward(const torch::Tensor& x);
+  torch::nn::Conv2d input{nullptr};
+  StgcnBlock joint_block{nullptr}, body_block{nullptr};
+  torch::Tensor pool;
+  int patch;
+};
+TORCH_MODULE(PatchEmbedding);
+
+// De-STGCN: (B, N, C) -> (B, T, J, 15).
+class OutputHeadImpl : public torch::nn::Module {
+ public:
+  OutputHeadImpl(const GeneratorOptions& o, const SkeletonMap& map);
+  torch::Tensor forward(const torch::Tensor& z);
+  StgcnBlock body_block{nullptr}, joint_block{nullptr};
+  torch::nn::Conv2d output{nullptr};
+  torch::Tensor unpool;
+  int patch, channels;
+};
+TORCH_MODULE(OutputHead);
+
+class GeneratorImpl : public torch::nn::Module {
+ public:
+  GeneratorImpl(const GeneratorOptions& options, const SkeletonMap& map);
+  // z = encoder(embedding(X) + pos_emb).
+  torch::Tensor encode(const torch::Tensor& x);
+  // The context feature f(z).
+  torch::Tensor context(const torch::Tensor& z);
+  // Characterizer decoder on encoded source and character features.
+  torch::Tensor decode(const torch::Tensor& z_src, const torch::Tensor& z_cha);
+  torch::Tensor head(const torch::Tensor& z) { return output_head->forward(z); }
+  // G(src, cha) = head(decode(encode(src), encode(cha))).
+  torch::Tensor forward(const torch::Tensor& x_src, const torch::Tensor& x_cha);
+
+  GeneratorOptions options;
+  PatchEmbedding embedding{nullptr};
+  torch::Tensor pos_emb;
+  torch::nn::ModuleList encoder{nullptr}, decoder{nullptr};
+  ContextMap context_map{nullptr};
+  OutputHead output_head{nullptr};
+};
+TORCH_MODULE(Generator);
+
+// Parameter counts per component (embedding, pos_emb, encoder, decoder, context, head, total).
+struct ParameterCounts {
+  long long embedding = 0, pos_emb = 0, encoder = 0, decoder = 0, context = 0, head = 0;
+  long long total() const { return embedding + pos_emb + encoder + decoder + context + head; }
+};
+ParameterCounts countParameters(GeneratorImpl& g);
+long long countParameters(torch::nn::Module& m);
+
+}  // namespace mocha::nn

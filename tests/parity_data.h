@@ -1,0 +1,22 @@
+// The authors' parity vectors (../shared/reference/parity): named tensors from JSON + binary.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <map>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+namespace mocha::test {
+
+struct ParityData {
+  nlohmann::json config;
+  std::map<std::string, torch::Tensor> tensors;
+  const torch::Tensor& at(const std::string& name) const;
+};
+
+// Loads mocha-c64.{json,bin}; returns false (test skipped) when the folder is absent.
+bool loadParity(ParityData& out);
+
+}  // namespace mocha::test

@@ -1,0 +1,134 @@
+#include "mocha/runtime/nn/generator.h"
+
+#include <gtest/gtest.h>
+
+#include "mocha/runtime/error.h"
+#include "mocha/runtime/nn/reference_names.h"
+#include "parity_data.h"
+#include "test_util.h"
+
+namespace mocha::nn {
+namespace {
+
+SkeletonMap mocha24() { return mapSkeleton(findProfile("mocha24"), test::mochaSkeleton(), "test"); }
+
+TEST(Generator, PaperConfigurationHasTheReferenceParameterCount) {
+  Generator g(GeneratorOptions::preset("paper"), mocha24());
+  ParameterCounts c = countParameters(*g);
+  // Reference spec 5.6.
+  EXPECT_EQ(c.embedding, 707328);
+  EXPECT_EQ(c.pos_emb, 23040);
+  EXPECT_EQ(c.encoder, 1574912);
+  EXPECT_EQ(c.decoder, 3411968);
+  EXPECT_EQ(c.head, 399311);
+  EXPECT_EQ(c.context, 0);
+  EXPECT_EQ(c.total(), 6116559);
+  // The paper's context mapping adds two C x C layers; the ablation drops AdaIN.
+  GeneratorOptions o = GeneratorOptions::preset("paper");
+  o.context = ContextMapping::MlpInstanceNorm;
+  EXPECT_EQ(countParameters(*Generator(o, mocha24())).context, 2 * (256 * 256 + 256));
+  o = GeneratorOptions::preset("paper");
+  o.adain = false;
+  EXPECT_EQ(countParameters(*Generator(o, mocha24())).decoder, 3411968 - 2 * (256 * 512 + 512 + 512 * 512 + 512));
+}
+
+TEST(Generator, ShapesThroughTheNetwork) {
+  GeneratorOptions o = GeneratorOptions::preset("cpu");
+  Generator g(o, mocha24());
+  g->eval();
+  torch::NoGradGuard ng;
+  auto x = torch::randn({2, 60, 24, 15});
+  auto z = g->encode(x);
+  EXPECT_EQ(z.sizes(), (std::vector<int64_t>{2, 90, o.channels}));
+  auto y = g->head(g->decode(z, z));
+  EXPECT_EQ(y.sizes(), (std::vector<int64_t>{2, 60, 24, 15}));
+  EXPECT_TRUE(torch::isfinite(y).all().item<bool>());
+}
+
+TEST(Generator, BadConfigurationsAreRejected) {
+  EXPECT_THROW(GeneratorOptions::preset("huge"), Error);
+  GeneratorOptions o;
+  o.window = 62;
+  EXPECT_THROW(o.validate(), Error);
+  o = GeneratorOptions();
+  o.dropout = 1.5;
+  EXPECT_THROW(o.validate(), Error);
+}
+
+TEST(Generator, TokenInstanceNormUsesTheUnbiasedStd) {
+  auto x = torch::tensor({1.f, 2.f, 3.f, 4.f}).view({1, 4, 1});
+  auto y = tokenInstanceNorm(x);
+  // mean 2.5, unbiased std sqrt(5/3).
+  EXPECT_NEAR(y[0][0][0].item<float>(), -1.5 / (std::sqrt(5.0 / 3.0) + 1e-5), 1e-6);
+}
+
+// Loads the reference weights into a generator built at the parity width.
+Generator parityGenerator(const test::ParityData& d) {
+  GeneratorOptions o;
+  o.channels = d.config.at("C");
+  o.encoder_dim_head = d.config.at("encoder_dim_head");
+  o.decoder_dim_head = d.config.at("decoder_dim_head");
+  o.mlp_dim = d.config.at("mlp_dim");
+  o.heads = d.config.at("heads");
+  o.depth = d.config.at("depth");
+  Generator g(o, mocha24());
+  auto params = g->named_parameters(true);
+  auto buffers = g->named_buffers(true);
+  torch::NoGradGuard ng;
+  int loaded = 0;
+  for (const auto& [name, t] : d.tensors) {
+    if (name.rfind("generator.", 0) != 0) continue;
+    const std::string ours = referenceToMochaName(name);
+    EXPECT_FALSE(ours.empty()) << "no counterpart for " << name;
+    if (auto* p = params.find(ours)) {
+      EXPECT_EQ(p->sizes(), t.sizes()) << name;
+      p->copy_(t);
+      ++loaded;
+    } else if (auto* b = buffers.find(ours)) {
+      // Graph and pooling buffers are built from the profile: they must equal the reference's.
+      EXPECT_TRUE(torch::allclose(*b, t, 1e-6, 1e-7)) << name;
+    } else {
+      ADD_FAILURE() << name << " -> " << ours << " not in our generator";
+    }
+  }
+  EXPECT_EQ(loaded, int(params.size()));
+  g->eval();
+  return g;
+}
+
+void expectClose(const torch::Tensor& a, const torch::Tensor& b, const std::string& what, double tol = 1e-4) {
+  ASSERT_EQ(a.sizes(), b.sizes()) << what;
+  const double err = (a - b).abs().max().item<double>();
+  EXPECT_LT(err, tol) << what << ": max abs error " << err;
+}
+
+TEST(Parity, GeneratorReproducesTheReference) {
+  test::ParityData d;
+  if (!test::loadParity(d)) GTEST_SKIP() << "../shared/reference/parity not found: parity test skipped";
+  Generator g = parityGenerator(d);
+  torch::NoGradGuard ng;
+  const auto& xs = d.at("in.X_src");
+  const auto& xc = d.at("in.X_cha");
+  expectClose(g->embedding->forward(xs), d.at("out.embed_src"), "body-patch embedding");
+  auto z_src = g->encode(xs), z_cha = g->encode(xc);
+  expectClose(z_src, d.at("out.z_src"), "encoder (source)");
+  expectClose(z_cha, d.at("out.z_cha"), "encoder (character)");
+  expectClose(g->context(z_src), d.at("out.context_src"), "context mapping (code variant)");
+  // Decoder and head from the reference's own encodings, so each stage is checked on its own.
+  auto z_tra = g->decode(d.at("out.z_src"), d.at("out.z_cha"));
+  expectClose(z_tra, d.at("out.z_translated"), "characterizer decoder");
+  expectClose(g->head(d.at("out.z_translated")), d.at("out.Ytil"), "output head");
+  expectClose(g->forward(xs, xc), d.at("out.G_src_cha"), "whole generator");
+}
+
+TEST(ReferenceNames, MapEveryGeneratorAndProjectorKey) {
+  EXPECT_EQ(referenceToMochaName("generator.mot_embedding.2.blk.tcn.weight"), "embedding.joint_block.tcn.weight");
+  EXPECT_EQ(referenceToMochaName("generator.decoder.layers.1.0.style.4.bias"), "decoder.1.adain.fc2.bias");
+  EXPECT_EQ(referenceToMochaName("generator.encoder.layers.0.1.to_q.1.weight"), "encoder.0.attn.to_q.weight");
+  EXPECT_EQ(referenceToMochaName("generator.to_mot.6.weight"), "output_head.output.weight");
+  EXPECT_EQ(referenceToMochaName("projector.mlp.2.bias"), "fc2.bias");
+  EXPECT_EQ(referenceToMochaName("generator.nonsense"), "");
+}
+
+}  // namespace
+}  // namespace mocha::nn
