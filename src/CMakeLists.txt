@@ -41,7 +41,9 @@ add_library(mocha_offline STATIC
   mocha/offline/dataset.cpp
   mocha/offline/dataset_cache.cpp
   mocha/offline/progress.cpp
+  mocha/offline/train/losses.cpp
 )
+target_precompile_headers(mocha_offline PRIVATE <torch/torch.h>)
 target_compile_definitions(mocha_offline PRIVATE MOCHA_SHARED_DIR="${MOCHA_SHARED_DIR}")
 target_compile_options(mocha_offline PRIVATE ${MOCHA_WARNINGS})
 target_link_libraries(mocha_offline PUBLIC mocha_runtime mocha_nn PRIVATE nlohmann_json::nlohmann_json)
