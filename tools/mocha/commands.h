@@ -9,5 +9,6 @@ namespace mocha::cli {
 void addBvhCommands(CLI::App& app);
 void addProfileCommands(CLI::App& app);
 void addDatasetCommands(CLI::App& app);
+void addModelCommands(CLI::App& app);
 
 }  // namespace mocha::cli

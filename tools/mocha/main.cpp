@@ -2,6 +2,8 @@
 #include <cstdio>
 #include <exception>
 
+#include <c10/util/Exception.h>
+
 #include "commands.h"
 #include "mocha/runtime/error.h"
 
@@ -12,12 +14,16 @@ int main(int argc, char** argv) {
   mocha::cli::addBvhCommands(app);
   mocha::cli::addProfileCommands(app);
   mocha::cli::addDatasetCommands(app);
+  mocha::cli::addModelCommands(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return app.exit(e);
   } catch (const mocha::Error& e) {
     std::fprintf(stderr, "mocha: error: %s\n", e.what());
+    return 1;
+  } catch (const c10::Error& e) {
+    std::fprintf(stderr, "mocha: error (libtorch): %s\n", e.what_without_backtrace());
     return 1;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "mocha: error: %s\n", e.what());

@@ -279,6 +279,21 @@ int detectProfile(const Skeleton& bvh, SkeletonMap* out, std::vector<ProfileMatc
   return found;
 }
 
+Skeleton sketchSkeleton(const SkeletonProfile& profile) {
+  Skeleton sk;
+  const std::string& root = profile.rootJoint();
+  sk.addJoint(root, -1, {0, 1, 0});
+  for (const auto& part : profile.parts) {
+    int parent = 0;
+    for (const auto& name : part.joints) {
+      if (name == root) continue;
+      sk.addJoint(name, parent, {0, 0.1, 0});
+      parent = sk.size() - 1;
+    }
+  }
+  return sk;
+}
+
 Motion extractMotion(const Motion& src, const SkeletonMap& map) {
   Motion m;
   m.skeleton = map.skeleton;

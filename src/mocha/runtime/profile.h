@@ -97,4 +97,8 @@ Motion extractMotion(const Motion& bvh_motion, const SkeletonMap& map);
 
 bool globMatch(const std::string& pattern, const std::string& text);
 
+// A plausible skeleton for a profile alone (each part a chain hanging from the root; unit
+// offsets), for sizing networks when no BVH file is at hand. Not a real hierarchy.
+Skeleton sketchSkeleton(const SkeletonProfile& profile);
+
 }  // namespace mocha

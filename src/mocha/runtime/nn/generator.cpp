@@ -239,3 +239,25 @@ ParameterCounts countParameters(GeneratorImpl& g) {
 }
 
 }  // namespace mocha::nn
+
+namespace mocha::nn {
+
+FrameCost runtimeFrameCost(const GeneratorOptions& o, int J) {
+  const long long T = o.window, C = o.channels, c0 = C / o.temporal_patch, P = kBodyParts;
+  const long long Tp = T / o.temporal_patch, N = o.tokens(), Kj = 3, Kb = 2;
+  auto stgcn = [](long long t, long long v, long long cin, long long cout, long long k, long long kt) {
+    return t * v * cin * cout * k   // 1x1 conv to K * Cout
+           + k * cout * t * v * v    // graph einsum
+           + t * v * cout * cout * kt;  // temporal conv
+  };
+  FrameCost f;
+  f.embedding = T * J * 15 * c0 + stgcn(T, J, c0, C, Kj, o.joint_kernel) + C * T * J * P + stgcn(Tp, P, C, C, Kb, o.body_kernel);
+  const long long ie = o.heads * o.encoder_dim_head, id = o.heads * o.decoder_dim_head;
+  f.encoder = o.depth * (3 * N * C * ie + 2 * N * N * ie + N * ie * C + 2 * N * C * o.mlp_dim);
+  if (o.context == ContextMapping::MlpInstanceNorm) f.context = o.depth * 2 * N * C * C + 2 * N * C * C;
+  f.decoder = o.depth * ((o.adain ? C * 2 * C + 4 * C * C : 0) + 3 * N * C * id + 2 * N * N * id + N * id * C + 2 * N * C * o.mlp_dim);
+  f.head = stgcn(Tp, P, C, C, Kb, o.body_kernel) + C * T * P * J + stgcn(T, J, C, c0, Kj, o.joint_kernel) + T * J * c0 * 15;
+  return f;
+}
+
+}  // namespace mocha::nn

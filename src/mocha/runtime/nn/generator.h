@@ -190,3 +190,16 @@ ParameterCounts countParameters(GeneratorImpl& g);
 long long countParameters(torch::nn::Module& m);
 
 }  // namespace mocha::nn
+
+namespace mocha::nn {
+
+// Multiply-adds of one runtime frame (one source window through the embedding and encoder, the
+// decoder against one character feature, and the output head), per component, from the layer
+// sizes. FLOPs are twice these.
+struct FrameCost {
+  long long embedding = 0, encoder = 0, context = 0, decoder = 0, head = 0;
+  long long total() const { return embedding + encoder + context + decoder + head; }
+};
+FrameCost runtimeFrameCost(const GeneratorOptions& o, int joints);
+
+}  // namespace mocha::nn
