@@ -42,6 +42,8 @@ add_library(mocha_offline STATIC
   mocha/offline/dataset_cache.cpp
   mocha/offline/progress.cpp
   mocha/offline/train/losses.cpp
+  mocha/offline/train/stage1.cpp
+  mocha/offline/train/trainer.cpp
 )
 target_precompile_headers(mocha_offline PRIVATE <torch/torch.h>)
 target_compile_definitions(mocha_offline PRIVATE MOCHA_SHARED_DIR="${MOCHA_SHARED_DIR}")

@@ -10,5 +10,6 @@ void addBvhCommands(CLI::App& app);
 void addProfileCommands(CLI::App& app);
 void addDatasetCommands(CLI::App& app);
 void addModelCommands(CLI::App& app);
+void addTrainCommands(CLI::App& app);
 
 }  // namespace mocha::cli

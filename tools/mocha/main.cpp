@@ -15,6 +15,7 @@ int main(int argc, char** argv) {
   mocha::cli::addProfileCommands(app);
   mocha::cli::addDatasetCommands(app);
   mocha::cli::addModelCommands(app);
+  mocha::cli::addTrainCommands(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -1,0 +1,350 @@
+#include "mocha/offline/train/trainer.h"
+
+#include <ATen/CPUGeneratorImpl.h>
+
+#include <chrono>
+#include <cmath>
+#include <csignal>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "mocha/offline/progress.h"
+#include "mocha/runtime/error.h"
+#include "mocha/runtime/io.h"
+
+namespace mocha::train {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+namespace {
+
+volatile std::sig_atomic_t g_interrupted = 0;
+void onSigint(int) { g_interrupted = 1; }
+
+struct SigintScope {
+  struct sigaction old {};
+  SigintScope() {
+    g_interrupted = 0;
+    struct sigaction sa {};
+    sa.sa_handler = onSigint;
+    sigemptyset(&sa.sa_mask);
+    sigaction(SIGINT, &sa, &old);
+  }
+  ~SigintScope() { sigaction(SIGINT, &old, nullptr); }
+};
+
+const char kCkpMagic[8] = {'M', 'O', 'C', 'H', 'A', 'C', 'K', 'P'};
+const char kEnd[8] = {'M', 'O', 'C', 'H', 'A', 'E', 'N', 'D'};
+
+std::string rngState(const std::mt19937_64& rng) {
+  std::ostringstream s;
+  s << rng;
+  return s.str();
+}
+
+void saveCheckpoint(const std::string& path, TrainingTask& task, torch::optim::Optimizer& optim, int64_t step,
+                    const std::mt19937_64& rng, const TrainerOptions& opt) {
+  torch::serialize::OutputArchive ar;
+  torch::serialize::OutputArchive model_ar, ema_ar, optim_ar;
+  task.model().save(model_ar);
+  task.emaModel().save(ema_ar);
+  optim.save(optim_ar);
+  ar.write("model", model_ar);
+  ar.write("ema", ema_ar);
+  ar.write("optimizer", optim_ar);
+  for (auto& [name, m] : task.extraModules()) {
+    torch::serialize::OutputArchive extra;
+    m->save(extra);
+    ar.write("extra." + name, extra);
+  }
+  {
+    auto gen = at::detail::getDefaultCPUGenerator();
+    std::lock_guard<std::mutex> lock(gen.mutex());
+    ar.write("torch_rng", gen.get_state());
+  }
+  std::ostringstream blob;
+  ar.save_to(blob);
+  const std::string body = blob.str();
+  json h = {{"format", "mocha-checkpoint"}, {"task", task.name()}, {"step", step}, {"rng", rngState(rng)},
+            {"steps", opt.steps}, {"seed", opt.seed}};
+  const std::string header = h.dump();
+  std::string head(kCkpMagic, 8);
+  const uint32_t version = kCheckpointVersion;
+  head.append(reinterpret_cast<const char*>(&version), 4);
+  const uint64_t hl = header.size(), bl = body.size();
+  head.append(reinterpret_cast<const char*>(&hl), 8);
+  head += header;
+  head.append(reinterpret_cast<const char*>(&bl), 8);
+  const uint64_t sum = fnv1a(body.data(), body.size(), fnv1a(head.data(), head.size()));
+  AtomicFile f(path);
+  f.write(head.data(), head.size());
+  f.write(body.data(), body.size());
+  f.write(&sum, 8);
+  f.write(kEnd, 8);
+  f.commit();
+}
+
+// Returns the step stored; restores everything else in place.
+int64_t loadCheckpoint(const std::string& path, TrainingTask& task, torch::optim::Optimizer& optim, std::mt19937_64& rng,
+                       const torch::Device& device) {
+  const std::string data = readFile(path);
+  if (data.size() < 36 || std::memcmp(data.data(), kCkpMagic, 8) != 0) fail(path + ": not a mocha checkpoint");
+  uint32_t version;
+  std::memcpy(&version, data.data() + 8, 4);
+  if (version != kCheckpointVersion)
+    fail(path + ": checkpoint format version " + std::to_string(version) + ", this mocha reads " + std::to_string(kCheckpointVersion));
+  uint64_t hl, bl;
+  std::memcpy(&hl, data.data() + 12, 8);
+  if (20 + hl + 8 > data.size()) fail(path + ": truncated checkpoint");
+  std::memcpy(&bl, data.data() + 20 + hl, 8);
+  const size_t body_at = 28 + hl;
+  if (body_at + bl + 16 != data.size() || std::memcmp(data.data() + data.size() - 8, kEnd, 8) != 0)
+    fail(path + ": truncated or corrupt checkpoint");
+  uint64_t stored;
+  std::memcpy(&stored, data.data() + body_at + bl, 8);
+  if (fnv1a(data.data() + body_at, bl, fnv1a(data.data(), body_at)) != stored) fail(path + ": corrupt checkpoint (checksum mismatch)");
+  json h;
+  try {
+    h = json::parse(data.substr(20, hl));
+  } catch (const std::exception& e) {
+    fail(path + ": corrupt checkpoint header (" + e.what() + ")");
+  }
+  if (h.value("task", "") != task.name())
+    fail(path + ": checkpoint of task '" + h.value("task", "?") + "', not '" + task.name() + "'");
+  try {
+    std::istringstream blob(data.substr(body_at, bl));
+    torch::serialize::InputArchive ar;
+    ar.load_from(blob, device);
+    torch::serialize::InputArchive model_ar, ema_ar, optim_ar;
+    ar.read("model", model_ar);
+    ar.read("ema", ema_ar);
+    ar.read("optimizer", optim_ar);
+    task.model().load(model_ar);
+    task.emaModel().load(ema_ar);
+    optim.load(optim_ar);
+    for (auto& [name, m] : task.extraModules()) {
+      torch::serialize::InputArchive extra;
+      ar.read("extra." + name, extra);
+      m->load(extra);
+    }
+    torch::Tensor state;
+    ar.read("torch_rng", state);
+    auto gen = at::detail::getDefaultCPUGenerator();
+    std::lock_guard<std::mutex> lock(gen.mutex());
+    gen.set_state(state.to(torch::kCPU));
+  } catch (const c10::Error& e) {
+    fail(path + ": checkpoint does not fit this model (" + std::string(e.what_without_backtrace()).substr(0, 300) + ")");
+  }
+  std::istringstream rs(h.at("rng").get<std::string>());
+  rs >> rng;
+  return h.at("step").get<int64_t>();
+}
+
+// Keeps the header and the rows with step <= `step` (after a resume).
+void truncateCsv(const std::string& path, int64_t step) {
+  std::ifstream in(path);
+  if (!in) return;
+  std::string line, out;
+  bool first = true;
+  while (std::getline(in, line)) {
+    if (first || std::atoll(line.c_str()) <= step) out += line + "\n";
+    first = false;
+  }
+  writeFileAtomic(path, out);
+}
+
+}  // namespace
+
+torch::Device Trainer::pickDevice(const std::string& name) {
+  if (name == "cpu") return torch::kCPU;
+  if (name == "cuda") {
+    if (!torch::cuda::is_available()) fail("--device cuda: no CUDA device (or this libtorch was built without CUDA)");
+    return torch::kCUDA;
+  }
+  if (name == "auto") return torch::cuda::is_available() ? torch::Device(torch::kCUDA) : torch::Device(torch::kCPU);
+  fail("--device must be auto, cpu or cuda, not '" + name + "'");
+}
+
+Trainer::Trainer(TrainerOptions options) : opt_(std::move(options)) {}
+
+TrainResult Trainer::run(TrainingTask& task) {
+  if (opt_.out_dir.empty()) fail("training: no output folder given");
+  std::error_code ec;
+  fs::create_directories(opt_.out_dir, ec);
+  if (ec) fail(opt_.out_dir + ": cannot create output folder (" + ec.message() + ")");
+  const std::string ckpt = opt_.out_dir + "/checkpoint.mck", csv = opt_.out_dir + "/losses.csv",
+                    vcsv = opt_.out_dir + "/validation.csv";
+  const torch::Device device = pickDevice(opt_.device);
+  task.to(device);
+  torch::manual_seed(opt_.seed);
+  std::mt19937_64 rng(opt_.seed);
+
+  auto params = task.parameters();
+  torch::optim::AdamW optim(params, torch::optim::AdamWOptions(opt_.lr).betas({0.9, 0.999}).weight_decay(opt_.weight_decay));
+  {
+    // The EMA starts as a copy of the model.
+    torch::NoGradGuard ng;
+    auto src = task.model().named_parameters(), dst = task.emaModel().named_parameters();
+    for (auto& kv : src) dst[kv.key()].copy_(kv.value());
+  }
+  int64_t start = 0;
+  if (opt_.resume) {
+    if (!fs::exists(ckpt)) fail(ckpt + ": no checkpoint to resume from");
+    start = loadCheckpoint(ckpt, task, optim, rng, device);
+    truncateCsv(csv, start);
+    truncateCsv(vcsv, start);
+  } else {
+    fs::remove(csv, ec);
+    fs::remove(vcsv, ec);
+  }
+  const int64_t drop_step = int64_t(std::llround(opt_.lr_drop_at * opt_.steps));
+  const int64_t end = opt_.stop_after > 0 ? std::min(opt_.steps, start + opt_.stop_after) : opt_.steps;
+
+  TrainResult result;
+  SigintScope sigint;
+  ProgressBar bar(task.name(), opt_.steps - start, opt_.progress);
+  std::vector<std::string> columns;
+  std::map<std::string, double> sums;
+  int in_window = 0;
+  const auto t0 = std::chrono::steady_clock::now();
+  auto ema_params = task.emaModel().named_parameters();
+  auto model_params = task.model().named_parameters();
+  auto clipped = task.clippedParameters();
+
+  auto validate = [&](int64_t step) {
+    task.emaModel().eval();
+    auto v = task.validate();
+    result.last_validation = v;
+    const bool fresh = !fs::exists(vcsv);
+    std::ofstream out(vcsv, std::ios::app);
+    if (fresh) {
+      out << "step";
+      for (const auto& [k, x] : v) out << "," << k;
+      out << "\n";
+    }
+    out << step;
+    for (const auto& [k, x] : v) out << "," << x;
+    out << "\n";
+  };
+
+  int64_t step = start;
+  for (; step < end; ++step) {
+    const double lr = opt_.lr * (step >= drop_step ? opt_.lr_gamma : 1.0);
+    for (auto& g : optim.param_groups()) static_cast<torch::optim::AdamWOptions&>(g.options()).lr(lr);
+    task.model().train();
+    auto losses = task.step(rng);
+    optim.zero_grad();
+    losses.at("total").backward();
+    if (opt_.grad_clip > 0) torch::nn::utils::clip_grad_norm_(clipped, opt_.grad_clip);
+    optim.step();
+    if (opt_.ema_decay > 0) {
+      torch::NoGradGuard ng;
+      for (auto& kv : model_params) ema_params[kv.key()].mul_(opt_.ema_decay).add_(kv.value(), 1.0 - opt_.ema_decay);
+    }
+    for (const auto& [k, v] : losses) sums[k] += v.item<double>();
+    sums["lr"] += lr;
+    ++in_window;
+    bar.add();
+    if (in_window == opt_.log_every || step + 1 == end) {
+      const bool fresh = !fs::exists(csv);
+      if (columns.empty())
+        for (const auto& [k, v] : sums) columns.push_back(k);
+      std::ofstream out(csv, std::ios::app);
+      if (fresh) {
+        out << "step";
+        for (const auto& c : columns) out << "," << c;
+        out << "\n";
+      }
+      out << step + 1;
+      std::string status;
+      for (const auto& c : columns) {
+        const double avg = sums[c] / in_window;
+        out << "," << avg;
+        result.last_losses[c] = avg;
+        if (c == "total" || (c != "lr" && status.size() < 60)) {
+          char b[64];
+          std::snprintf(b, sizeof b, " %s %.4g", c.c_str(), avg);
+          status += b;
+        }
+      }
+      out << "\n";
+      bar.setStatus(status);
+      sums.clear();
+      in_window = 0;
+    }
+    const bool last = step + 1 == end;
+    if (g_interrupted || last || (opt_.checkpoint_every > 0 && (step + 1) % opt_.checkpoint_every == 0))
+      saveCheckpoint(ckpt, task, optim, step + 1, rng, opt_);
+    if (!last && opt_.validate_every > 0 && (step + 1) % opt_.validate_every == 0) validate(step + 1);
+    if (g_interrupted) {
+      ++step;
+      result.interrupted = true;
+      break;
+    }
+  }
+  bar.finish();
+  if (!result.interrupted && step == opt_.steps) validate(step);
+  writeLossPlot(csv, opt_.out_dir + "/losses.svg", task.name() + " losses");
+  result.steps_done = step;
+  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return result;
+}
+
+bool writeLossPlot(const std::string& csv_path, const std::string& svg_path, const std::string& title) {
+  std::ifstream in(csv_path);
+  std::string line;
+  if (!std::getline(in, line)) return false;
+  std::vector<std::string> names;
+  {
+    std::stringstream ss(line);
+    std::string c;
+    while (std::getline(ss, c, ',')) names.push_back(c);
+  }
+  std::vector<std::vector<double>> cols(names.size());
+  while (std::getline(in, line)) {
+    std::stringstream ss(line);
+    std::string c;
+    for (size_t i = 0; i < names.size() && std::getline(ss, c, ','); ++i) cols[i].push_back(std::atof(c.c_str()));
+  }
+  if (cols.empty() || cols[0].empty()) return false;
+  const double W = 900, H = 500, L = 70, R = 170, T = 40, B = 50;
+  const double x0 = cols[0].front(), x1 = std::max(cols[0].back(), x0 + 1);
+  double lo = 1e300, hi = -1e300;
+  for (size_t i = 1; i < names.size(); ++i)
+    for (double v : cols[i])
+      if (v > 0 && names[i] != "lr") { lo = std::min(lo, std::log10(v)); hi = std::max(hi, std::log10(v)); }
+  if (lo > hi) return false;
+  lo = std::floor(lo);
+  hi = std::max(std::ceil(hi), lo + 1);
+  static const char* colours[] = {"#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"};
+  std::ostringstream s;
+  s << "<svg xmlns='http://www.w3.org/2000/svg' width='" << W << "' height='" << H << "' font-family='sans-serif' font-size='12'>\n"
+    << "<rect width='100%' height='100%' fill='white'/>\n<text x='" << L << "' y='24' font-size='15'>" << title << "</text>\n";
+  auto px = [&](double x) { return L + (x - x0) / (x1 - x0) * (W - L - R); };
+  auto py = [&](double v) { return T + (hi - std::log10(v)) / (hi - lo) * (H - T - B); };
+  for (double e = lo; e <= hi; e += 1) {
+    s << "<line x1='" << L << "' x2='" << W - R << "' y1='" << py(std::pow(10, e)) << "' y2='" << py(std::pow(10, e))
+      << "' stroke='#ddd'/><text x='" << L - 8 << "' y='" << py(std::pow(10, e)) + 4 << "' text-anchor='end'>1e" << int(e) << "</text>\n";
+  }
+  s << "<text x='" << (L + W - R) / 2 << "' y='" << H - 12 << "' text-anchor='middle'>step (" << int64_t(x0) << " to " << int64_t(x1)
+    << ")</text>\n";
+  int c = 0;
+  for (size_t i = 1; i < names.size(); ++i) {
+    if (names[i] == "lr") continue;
+    const char* col = colours[c % 10];
+    s << "<polyline fill='none' stroke='" << col << "' stroke-width='1.5' points='";
+    for (size_t k = 0; k < cols[i].size(); ++k)
+      if (cols[i][k] > 0) s << px(cols[0][k]) << "," << py(cols[i][k]) << " ";
+    s << "'/>\n<text x='" << W - R + 10 << "' y='" << T + 16 * c << "' fill='" << col << "'>" << names[i] << "</text>\n";
+    ++c;
+  }
+  s << "</svg>\n";
+  writeFileAtomic(svg_path, s.str());
+  return true;
+}
+
+}  // namespace mocha::train

@@ -1,0 +1,80 @@
+// The one training loop shared by every stage: AdamW, step learning-rate decay, gradient
+// clipping, an exponential moving average of the weights, checkpoints (atomic, exact resume),
+// Ctrl-C handling, a progress bar, a CSV of every logged loss and an SVG loss plot.
+//
+// A stage supplies a TrainingTask: its modules, one optimisation step's losses, and validation.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <cstdint>
+#include <map>
+#include <random>
+#include <string>
+#include <vector>
+
+namespace mocha::train {
+
+struct TrainerOptions {
+  std::string out_dir;          // checkpoint.mck, losses.csv, losses.svg, trainer.json go here
+  int64_t steps = 10000;        // optimisation steps in all
+  double lr = 1e-4;             // AdamW, betas (0.9, 0.999), as the reference
+  double weight_decay = 1e-4;
+  double grad_clip = 1.0;       // max L2 norm of the clipped parameters' gradients (0 = off)
+  double ema_decay = 0.999;     // 0 = no EMA
+  double lr_drop_at = 0.8;      // fraction of `steps` after which lr *= lr_gamma (reference: epoch 100 of 125)
+  double lr_gamma = 0.1;
+  int log_every = 10;           // steps per CSV row (losses averaged over them)
+  int checkpoint_every = 500;   // steps
+  int validate_every = 500;     // steps (0 = only at the end)
+  uint64_t seed = 1777;         // the reference's seed
+  std::string device = "auto";  // auto (CUDA when available), cpu, cuda
+  bool resume = false;          // continue from out_dir/checkpoint.mck
+  bool progress = true;
+  int64_t stop_after = 0;       // stop (with a checkpoint) after this many steps in this run; 0 = run to the end
+};
+
+class TrainingTask {
+ public:
+  virtual ~TrainingTask() = default;
+  virtual std::string name() const = 0;
+  // Parameters the optimiser updates, and those whose gradient norm is clipped.
+  virtual std::vector<torch::Tensor> parameters() = 0;
+  virtual std::vector<torch::Tensor> clippedParameters() = 0;
+  // The module whose weights the EMA follows, and its EMA copy (same structure).
+  virtual torch::nn::Module& model() = 0;
+  virtual torch::nn::Module& emaModel() = 0;
+  // Other modules saved in checkpoints (e.g. a projection head).
+  virtual std::vector<std::pair<std::string, torch::nn::Module*>> extraModules() { return {}; }
+  virtual void to(const torch::Device& device) = 0;
+  // One step's losses; "total" is minimised. `rng` draws the batch.
+  virtual std::map<std::string, torch::Tensor> step(std::mt19937_64& rng) = 0;
+  // Validation figures with the EMA model (names become CSV columns).
+  virtual std::map<std::string, double> validate() = 0;
+};
+
+struct TrainResult {
+  int64_t steps_done = 0;
+  bool interrupted = false;
+  std::map<std::string, double> last_losses, last_validation;
+  double seconds = 0;
+};
+
+class Trainer {
+ public:
+  explicit Trainer(TrainerOptions options);
+  TrainResult run(TrainingTask& task);
+  static torch::Device pickDevice(const std::string& name);  // throws mocha::Error
+
+ private:
+  TrainerOptions opt_;
+};
+
+// Checkpoint file: "MOCHACKP", u32 version, u64 JSON length, JSON (task, step, options), the
+// torch archive (modules, EMA, optimiser, RNG states), u64 checksum, "MOCHAEND".
+constexpr uint32_t kCheckpointVersion = 1;
+
+// Writes an SVG plot of the CSV columns (log-scale y) next to it. Returns false if no data.
+bool writeLossPlot(const std::string& csv_path, const std::string& svg_path, const std::string& title);
+
+}  // namespace mocha::train
