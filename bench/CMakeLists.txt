@@ -2,3 +2,8 @@
 add_executable(dataset_features_bench dataset_features_bench.cpp)
 target_compile_options(dataset_features_bench PRIVATE ${MOCHA_WARNINGS})
 target_link_libraries(dataset_features_bench PRIVATE mocha_offline)
+
+add_executable(stage1_train_bench stage1_train_bench.cpp)
+target_compile_options(stage1_train_bench PRIVATE ${MOCHA_WARNINGS})
+target_link_libraries(stage1_train_bench PRIVATE mocha_offline)
+target_precompile_headers(stage1_train_bench PRIVATE <torch/torch.h>)

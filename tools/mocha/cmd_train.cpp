@@ -2,6 +2,7 @@
 
 #include <cstdio>
 #include <memory>
+#include <thread>
 
 #include "commands.h"
 #include "mocha/offline/train/stage1.h"
@@ -21,7 +22,8 @@ struct Stage1Args {
 };
 
 void stage1(const Stage1Args& a) {
-  if (a.threads > 0) torch::set_num_threads(a.threads);
+  // libtorch's default can be a single thread; use every core unless told otherwise.
+  torch::set_num_threads(a.threads > 0 ? a.threads : int(std::max(1u, std::thread::hardware_concurrency())));
   train::Stage1Options o;
   o.generator = nn::GeneratorOptions::preset(a.config);
   if (a.context == "paper") o.generator.context = nn::ContextMapping::MlpInstanceNorm;
@@ -77,7 +79,7 @@ void addTrainCommands(CLI::App& app) {
   s->add_option("--lr", a->lr, "AdamW learning rate (x0.1 after 80% of the steps)")->capture_default_str()->check(CLI::PositiveNumber);
   s->add_option("--seed", a->seed, "Random seed")->capture_default_str();
   s->add_option("--device", a->device, "auto, cpu or cuda")->capture_default_str();
-  s->add_option("--threads", a->threads, "CPU threads for libtorch (0 = its default)")->capture_default_str()->check(CLI::Range(0, 256));
+  s->add_option("--threads", a->threads, "CPU threads for libtorch (0 = all cores)")->capture_default_str()->check(CLI::Range(0, 256));
   s->add_option("--context", a->context, "Context mapping: code (instance norm, reference) or paper (MLP + instance norm)")->capture_default_str();
   s->add_option("--negatives", a->negatives, "Contrastive negatives: minibatch (reference) or same-motion (paper)")->capture_default_str();
   s->add_option("--pairs", a->pairs, "Source/character windows: different (characters, paper) or independent (reference)")->capture_default_str();

@@ -1,0 +1,152 @@
+#include "mocha/offline/train/stage1.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "mocha/runtime/error.h"
+#include "offline_fixtures.h"
+#include "test_util.h"
+
+namespace mocha::train {
+namespace {
+
+struct Toy {
+  DatasetCache cache;
+  Stage1Options opt;
+};
+
+Toy makeToy() {
+  Toy t;
+  DatasetBuildOptions b;
+  b.sources = {test::makeBandaiLikeDataset("toy", {"walk", "run"}, {"normal", "proud"}, 10, 60)};
+  const std::string chars = test::tempDir("chars");
+  for (const char* s : {"normal", "proud"})
+    std::ofstream(chars + "/" + s + ".json") << R"({"format": "mocha-character", "version": 1, "name": ")" << s
+                                             << R"(", "clips": {"dataset": "toy", "style": ")" << s << R"("}})";
+  b.characters = chars;
+  b.features.fps = 30;
+  b.features.window = 16;
+  b.stats_stride = 8;
+  b.progress = false;
+  t.cache = buildDatasetCache(b);
+  t.opt.generator.channels = 16;
+  t.opt.generator.window = 16;
+  t.opt.generator.encoder_dim_head = 8;
+  t.opt.generator.decoder_dim_head = 16;
+  t.opt.generator.mlp_dim = 32;
+  t.opt.generator.heads = 2;
+  t.opt.generator.depth = 1;
+  t.opt.batch = 4;
+  t.opt.projector_hidden = 32;
+  t.opt.projector_dim = 16;
+  t.opt.window_stride = 8;
+  t.opt.validation_windows = 8;
+  return t;
+}
+
+TrainerOptions trainerOptions(const std::string& dir, int64_t steps) {
+  TrainerOptions o;
+  o.out_dir = dir;
+  o.steps = steps;
+  o.log_every = 1;
+  o.checkpoint_every = 1000;
+  o.validate_every = 0;
+  o.progress = false;
+  o.device = "cpu";
+  return o;
+}
+
+std::vector<std::string> csvRows(const std::string& path) {
+  std::ifstream in(path);
+  std::vector<std::string> rows;
+  std::string line;
+  while (std::getline(in, line)) rows.push_back(line);
+  return rows;
+}
+
+TEST(Stage1, SamplingPairsDifferentCharacters) {
+  Toy t = makeToy();
+  Stage1Data data(t.cache, t.opt);
+  EXPECT_GT(data.train().size(), 20u);
+  EXPECT_FALSE(data.validation().empty());
+  std::mt19937_64 rng(3);
+  std::vector<WindowRef> src, cha;
+  for (int i = 0; i < 20; ++i) {
+    data.samplePairs(rng, 4, src, cha);
+    for (int b = 0; b < 4; ++b)
+      EXPECT_NE(t.cache.entries[src[b].entry].character, t.cache.entries[cha[b].entry].character);
+  }
+  torch::Tensor x, y;
+  data.batch(src, x, y);
+  EXPECT_EQ(x.sizes(), (std::vector<int64_t>{4, 16, 24, 15}));
+  EXPECT_EQ(y.sizes(), (std::vector<int64_t>{4, 16, 25, 15}));
+  EXPECT_EQ(y[0][0][0][3].item<float>(), 1.f);  // root bone: identity rotation
+}
+
+TEST(Stage1, ResumeContinuesExactlyWhereItStopped) {
+  torch::set_num_threads(1);
+  Toy t = makeToy();
+  Stage1Data data(t.cache, t.opt);
+  const std::string a = test::tempDir("s1a"), b = test::tempDir("s1b");
+  {
+    torch::manual_seed(5);
+    Stage1Task task(data, t.opt);
+    TrainerOptions o = trainerOptions(a, 6);
+    o.lr = 3e-3;
+    TrainResult r = Trainer(o).run(task);
+    EXPECT_EQ(r.steps_done, 6);
+    EXPECT_TRUE(r.last_validation.count("identity_mpjpe_cm"));
+  }
+  {
+    torch::manual_seed(5);
+    Stage1Task task(data, t.opt);
+    TrainerOptions o = trainerOptions(b, 6);
+    o.lr = 3e-3;
+    o.stop_after = 3;
+    EXPECT_EQ(Trainer(o).run(task).steps_done, 3);
+  }
+  {
+    torch::manual_seed(99);  // the checkpoint must restore everything, whatever the fresh state
+    Stage1Task task(data, t.opt);
+    TrainerOptions o = trainerOptions(b, 6);
+    o.lr = 3e-3;
+    o.resume = true;
+    EXPECT_EQ(Trainer(o).run(task).steps_done, 6);
+  }
+  const auto ra = csvRows(a + "/losses.csv"), rb = csvRows(b + "/losses.csv");
+  ASSERT_EQ(ra.size(), 7u);
+  ASSERT_EQ(rb.size(), 7u);
+  for (size_t i = 0; i < ra.size(); ++i) EXPECT_EQ(ra[i], rb[i]) << "row " << i;
+  EXPECT_TRUE(std::filesystem::exists(a + "/losses.svg"));
+  EXPECT_TRUE(std::filesystem::exists(a + "/validation.csv"));
+}
+
+TEST(Stage1, CorruptCheckpointIsRejected) {
+  Toy t = makeToy();
+  Stage1Data data(t.cache, t.opt);
+  const std::string dir = test::tempDir("s1c");
+  {
+    Stage1Task task(data, t.opt);
+    Trainer(trainerOptions(dir, 1)).run(task);
+  }
+  std::string bytes;
+  {
+    std::ifstream in(dir + "/checkpoint.mck", std::ios::binary);
+    bytes.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  std::ofstream(dir + "/checkpoint.mck", std::ios::binary) << bytes.substr(0, bytes.size() / 2);
+  Stage1Task task(data, t.opt);
+  TrainerOptions o = trainerOptions(dir, 2);
+  o.resume = true;
+  try {
+    Trainer(o).run(task);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("checkpoint.mck"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace mocha::train
