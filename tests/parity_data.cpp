@@ -4,6 +4,8 @@
 #include <fstream>
 #include <stdexcept>
 
+#include <gtest/gtest.h>
+
 #include "mocha/runtime/io.h"
 
 namespace mocha::test {
@@ -30,6 +32,12 @@ bool loadParity(ParityData& out) {
     out.tensors[t.at("name")] = tensor;
   }
   return true;
+}
+
+void expectTensorsClose(const torch::Tensor& a, const torch::Tensor& b, const std::string& what, double tol) {
+  ASSERT_EQ(a.sizes(), b.sizes()) << what;
+  const double err = (a - b).abs().max().item<double>();
+  EXPECT_LT(err, tol) << what << ": max abs error " << err;
 }
 
 }  // namespace mocha::test

@@ -19,4 +19,7 @@ struct ParityData {
 // Loads mocha-c64.{json,bin}; returns false (test skipped) when the folder is absent.
 bool loadParity(ParityData& out);
 
+// Same shape and max |a - b| < tol (a gtest expectation naming `what` and the error).
+void expectTensorsClose(const torch::Tensor& a, const torch::Tensor& b, const std::string& what, double tol = 1e-4);
+
 }  // namespace mocha::test

@@ -16,11 +16,6 @@ std::vector<int> parents25() {
   return p;
 }
 
-void expectClose(const torch::Tensor& a, const torch::Tensor& b, const std::string& what, double tol = 1e-4) {
-  ASSERT_EQ(a.sizes(), b.sizes()) << what;
-  const double err = (a - b).abs().max().item<double>();
-  EXPECT_LT(err, tol) << what << ": max abs error " << err;
-}
 
 TEST(Losses, RotationConversionsAgree) {
   auto q = torch::randn({50, 4});
@@ -30,9 +25,9 @@ TEST(Losses, RotationConversionsAgree) {
   // Same rotation (up to sign).
   auto d = (back * q).sum(-1).abs();
   EXPECT_GT(d.min().item<float>(), 1 - 1e-5);
-  expectClose(matrixFrom6D(sixDFromMatrix(m), true), m, "6D round trip", 1e-5);
+  test::expectTensorsClose(matrixFrom6D(sixDFromMatrix(m), true), m, "6D round trip", 1e-5);
   auto v = torch::randn({50, 3});
-  expectClose(quatRotate(q, v), torch::matmul(m, v.unsqueeze(-1)).squeeze(-1), "rotate", 1e-5);
+  test::expectTensorsClose(quatRotate(q, v), torch::matmul(m, v.unsqueeze(-1)).squeeze(-1), "rotate", 1e-5);
 }
 
 TEST(Losses, ReconstructionOfTheTruthIsZero) {
@@ -63,7 +58,7 @@ TEST(Parity, LossesReproduceTheReference) {
   const auto& ygt = d.at("in.recon_Ygt");
   const auto& ytil = d.at("in.recon_Ytil");
   auto y25 = torch::cat({ygt.index({Slice(), Slice(), Slice(0, 1)}), ytil}, 2);
-  expectClose(xFromY(y25, parents25()), d.at("out.convert_YtilToX"), "Y -> X conversion");
+  test::expectTensorsClose(xFromY(y25, parents25()), d.at("out.convert_YtilToX"), "Y -> X conversion");
   auto loss = reconstructionLoss(ytil, ygt, parents25(), 60);
   const double ref = d.at("out.recon_loss").item<double>();
   EXPECT_NEAR(loss.item<double>(), ref, 1e-4 * std::max(1.0, std::abs(ref))) << "reconstruction loss";
@@ -83,8 +78,8 @@ TEST(Parity, LossesReproduceTheReference) {
   const auto& ctx = d.at("out.context_src");
   const auto& ids = d.at("in.nce_patch_ids");
   auto fq = prj->forward(ctx, ids), fk = prj->forward(ctx.flip({0}), ids);
-  expectClose(fq, d.at("out.nce_feat_q"), "projector (query)");
-  expectClose(fk, d.at("out.nce_feat_k"), "projector (key)");
+  test::expectTensorsClose(fq, d.at("out.nce_feat_q"), "projector (query)");
+  test::expectTensorsClose(fk, d.at("out.nce_feat_k"), "projector (key)");
   auto nce = patchNceLoss(fq, fk, 0.07, NceNegatives::Minibatch, 90);
   EXPECT_NEAR(nce.item<double>(), d.at("out.nce_loss").item<double>(), 1e-4) << "patch NCE loss";
 }

@@ -96,11 +96,6 @@ Generator parityGenerator(const test::ParityData& d) {
   return g;
 }
 
-void expectClose(const torch::Tensor& a, const torch::Tensor& b, const std::string& what, double tol = 1e-4) {
-  ASSERT_EQ(a.sizes(), b.sizes()) << what;
-  const double err = (a - b).abs().max().item<double>();
-  EXPECT_LT(err, tol) << what << ": max abs error " << err;
-}
 
 TEST(Parity, GeneratorReproducesTheReference) {
   test::ParityData d;
@@ -109,16 +104,16 @@ TEST(Parity, GeneratorReproducesTheReference) {
   torch::NoGradGuard ng;
   const auto& xs = d.at("in.X_src");
   const auto& xc = d.at("in.X_cha");
-  expectClose(g->embedding->forward(xs), d.at("out.embed_src"), "body-patch embedding");
+  test::expectTensorsClose(g->embedding->forward(xs), d.at("out.embed_src"), "body-patch embedding");
   auto z_src = g->encode(xs), z_cha = g->encode(xc);
-  expectClose(z_src, d.at("out.z_src"), "encoder (source)");
-  expectClose(z_cha, d.at("out.z_cha"), "encoder (character)");
-  expectClose(g->context(z_src), d.at("out.context_src"), "context mapping (code variant)");
+  test::expectTensorsClose(z_src, d.at("out.z_src"), "encoder (source)");
+  test::expectTensorsClose(z_cha, d.at("out.z_cha"), "encoder (character)");
+  test::expectTensorsClose(g->context(z_src), d.at("out.context_src"), "context mapping (code variant)");
   // Decoder and head from the reference's own encodings, so each stage is checked on its own.
   auto z_tra = g->decode(d.at("out.z_src"), d.at("out.z_cha"));
-  expectClose(z_tra, d.at("out.z_translated"), "characterizer decoder");
-  expectClose(g->head(d.at("out.z_translated")), d.at("out.Ytil"), "output head");
-  expectClose(g->forward(xs, xc), d.at("out.G_src_cha"), "whole generator");
+  test::expectTensorsClose(z_tra, d.at("out.z_translated"), "characterizer decoder");
+  test::expectTensorsClose(g->head(d.at("out.z_translated")), d.at("out.Ytil"), "output head");
+  test::expectTensorsClose(g->forward(xs, xc), d.at("out.G_src_cha"), "whole generator");
 }
 
 TEST(ReferenceNames, MapEveryGeneratorAndProjectorKey) {

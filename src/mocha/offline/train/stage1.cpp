@@ -78,7 +78,7 @@ void Stage1Data::samplePairs(std::mt19937_64& rng, int batch, std::vector<Window
   }
 }
 
-void Stage1Data::batch(const std::vector<WindowRef>& refs, torch::Tensor& x_norm, torch::Tensor& y25) const {
+void Stage1Data::batch(const std::vector<WindowRef>& refs, torch::Tensor& x_norm, torch::Tensor& y25, const torch::Device& device) const {
   const int B = int(refs.size()), T = opt_.generator.window, J = cache_->map.joints();
   auto x = torch::empty({B, T, J, kJointChannels});
   y25 = torch::zeros({B, T, J + 1, kJointChannels});
@@ -93,7 +93,8 @@ void Stage1Data::batch(const std::vector<WindowRef>& refs, torch::Tensor& x_norm
     auto yb = torch::from_blob(w.Y.data(), {T, J, kJointChannels}, torch::kFloat32);
     y25[b].index_put_({Slice(), Slice(1, J + 1)}, yb);
   }
-  x_norm = (x - x_mean) / x_std;
+  x_norm = ((x - x_mean) / x_std).to(device);
+  y25 = y25.to(device);
 }
 
 Stage1Task::Stage1Task(const Stage1Data& data, const Stage1Options& opt) : data_(data), opt_(opt) {
@@ -136,12 +137,8 @@ std::map<std::string, torch::Tensor> Stage1Task::step(std::mt19937_64& rng) {
   std::vector<WindowRef> src, cha;
   data_.samplePairs(rng, opt_.batch, src, cha);
   torch::Tensor xs, ys, xc, yc;
-  data_.batch(src, xs, ys);
-  data_.batch(cha, xc, yc);
-  xs = xs.to(device_);
-  ys = ys.to(device_);
-  xc = xc.to(device_);
-  yc = yc.to(device_);
+  data_.batch(src, xs, ys, device_);
+  data_.batch(cha, xc, yc, device_);
   auto& G = generator_;
   const double fps = data_.cache().features.fps;
   auto rec = [&](const torch::Tensor& y_norm, const torch::Tensor& y25) { return reconstructionLoss(denormY(y_norm), y25, data_.parents25, fps); };
@@ -186,9 +183,7 @@ std::map<std::string, double> Stage1Task::validate() {
   for (size_t i = 0; i < refs.size(); i += size_t(opt_.batch)) {
     std::vector<WindowRef> part(refs.begin() + i, refs.begin() + std::min(refs.size(), i + size_t(opt_.batch)));
     torch::Tensor xs, ys;
-    data_.batch(part, xs, ys);
-    xs = xs.to(device_);
-    ys = ys.to(device_);
+    data_.batch(part, xs, ys, device_);
     auto z_s = ema_->encode(xs);
     auto x_id = toX(denormY(ema_->head(ema_->decode(z_s, z_s))), ys);
     id_err += mpjpeCm(x_id, xs) * double(part.size());
@@ -208,11 +203,8 @@ std::map<std::string, double> Stage1Task::validate() {
     }
     if (src.empty()) continue;
     torch::Tensor xs2, ys2, xc, yc;
-    data_.batch(src, xs2, ys2);
-    data_.batch(cha, xc, yc);
-    xs2 = xs2.to(device_);
-    ys2 = ys2.to(device_);
-    xc = xc.to(device_);
+    data_.batch(src, xs2, ys2, device_);
+    data_.batch(cha, xc, yc, device_);
     auto zs = ema_->encode(xs2), zc = ema_->encode(xc);
     auto x_tra = toX(denormY(ema_->head(ema_->decode(zs, zc))), ys2);
     auto x_back = toX(denormY(ema_->head(ema_->decode(ema_->encode(x_tra), zs))), ys2);

@@ -52,8 +52,9 @@ class Stage1Data {
   const std::vector<WindowRef>& validation() const { return validation_; }
   // A batch pair (source, character) drawn with `rng`.
   void samplePairs(std::mt19937_64& rng, int batch, std::vector<WindowRef>& src, std::vector<WindowRef>& cha) const;
-  // Normalised X (B, T, J, 15) and raw Y with the root prepended (B, T, J + 1, 15).
-  void batch(const std::vector<WindowRef>& refs, torch::Tensor& x_norm, torch::Tensor& y25) const;
+  // Normalised X (B, T, J, 15) and raw Y with the root prepended (B, T, J + 1, 15), on `device`.
+  void batch(const std::vector<WindowRef>& refs, torch::Tensor& x_norm, torch::Tensor& y25,
+             const torch::Device& device = torch::kCPU) const;
   torch::Tensor x_mean, x_std, y_mean, y_std;  // (J, 15)
   std::vector<int> parents25;
 
