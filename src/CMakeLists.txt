@@ -14,6 +14,7 @@ add_library(mocha_runtime STATIC
   mocha/runtime/bvh.cpp
   mocha/runtime/motion_ops.cpp
   mocha/runtime/features.cpp
+  mocha/runtime/model_bundle.cpp
 )
 target_include_directories(mocha_runtime PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_options(mocha_runtime PRIVATE ${MOCHA_WARNINGS})
@@ -31,7 +32,7 @@ add_library(mocha_nn STATIC
   mocha/runtime/nn/reference_names.cpp
 )
 target_compile_options(mocha_nn PRIVATE ${MOCHA_WARNINGS})
-target_link_libraries(mocha_nn PUBLIC mocha_runtime ${TORCH_LIBRARIES})
+target_link_libraries(mocha_nn PUBLIC mocha_runtime ${TORCH_LIBRARIES} PRIVATE nlohmann_json::nlohmann_json)
 target_precompile_headers(mocha_nn PRIVATE <torch/torch.h>)
 
 # Offline library: datasets, training, evaluation. Links the runtime.

@@ -4,6 +4,8 @@
 #include <memory>
 #include <thread>
 
+#include <nlohmann/json.hpp>
+
 #include "commands.h"
 #include "mocha/offline/train/stage1.h"
 #include "mocha/runtime/error.h"
@@ -62,6 +64,14 @@ void stage1(const Stage1Args& a) {
   for (const auto& [k, v] : r.last_validation) std::printf("%s %.3f  ", k.c_str(), v);
   std::printf("\ncheckpoint, losses.csv, validation.csv and losses.svg in %s%s\n", a.out.c_str(),
               r.interrupted ? " (continue with --resume)" : "");
+  if (!r.interrupted && r.steps_done == a.steps) {
+    nlohmann::json meta = {{"stage1", {{"data", a.data}, {"config", a.config}, {"steps", a.steps}, {"batch", a.batch}, {"lr", a.lr},
+                                       {"seed", a.seed}, {"context", a.context}, {"pairs", a.pairs}, {"negatives", a.negatives},
+                                       {"adain", !a.no_adain}, {"contrastive", !a.no_contrastive}, {"validation", r.last_validation}}}};
+    const std::string model = a.out + "/stage1.mocha";
+    train::exportStage1Bundle(model, task, cache, o, meta.dump());
+    std::printf("model: %s\n", model.c_str());
+  }
 }
 
 }  // namespace

@@ -123,6 +123,27 @@ TEST(Stage1, ResumeContinuesExactlyWhereItStopped) {
   EXPECT_TRUE(std::filesystem::exists(a + "/validation.csv"));
 }
 
+TEST(Stage1, CheckpointOfAnotherConfigurationIsRejected) {
+  Toy t = makeToy();
+  Stage1Data data(t.cache, t.opt);
+  const std::string dir = test::tempDir("s1d");
+  {
+    Stage1Task task(data, t.opt);
+    Trainer(trainerOptions(dir, 1)).run(task);
+  }
+  Stage1Options wider = t.opt;
+  wider.generator.channels = 32;
+  Stage1Task task(data, wider);
+  TrainerOptions o = trainerOptions(dir, 2);
+  o.resume = true;
+  try {
+    Trainer(o).run(task);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("another shape"), std::string::npos) << e.what();
+  }
+}
+
 TEST(Stage1, CorruptCheckpointIsRejected) {
   Toy t = makeToy();
   Stage1Data data(t.cache, t.opt);

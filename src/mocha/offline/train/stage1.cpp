@@ -216,4 +216,18 @@ std::map<std::string, double> Stage1Task::validate() {
   return out;
 }
 
+void exportStage1Bundle(const std::string& path, Stage1Task& task, const DatasetCache& cache, const Stage1Options& options,
+                        const std::string& metadata_json) {
+  ModelBundle b;
+  b.generator_json = nn::generatorOptionsToJson(options.generator);
+  b.features = cache.features;
+  b.profile = cache.map.profile;
+  b.skeleton = cache.map.skeleton;
+  b.stats = {cache.stats.x_mean, cache.stats.x_std, cache.stats.y_mean, cache.stats.y_std, cache.stats.root_mean, cache.stats.root_std};
+  b.metadata_json = metadata_json;
+  task.ema()->to(torch::kCPU);
+  b.sections["generator"] = nn::moduleToBytes(*task.ema());
+  writeModelBundle(path, b);
+}
+
 }  // namespace mocha::train

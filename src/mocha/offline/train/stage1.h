@@ -17,6 +17,7 @@
 #include "mocha/offline/dataset_cache.h"
 #include "mocha/offline/train/losses.h"
 #include "mocha/offline/train/trainer.h"
+#include "mocha/runtime/model_bundle.h"
 #include "mocha/runtime/nn/generator.h"
 
 namespace mocha::train {
@@ -94,5 +95,10 @@ class Stage1Task : public TrainingTask {
   torch::Device device_ = torch::kCPU;
   torch::Tensor x_mean_, x_std_, y_mean_, y_std_;
 };
+
+// Writes the EMA generator with everything needed to run it (configuration, profile, skeleton,
+// normalisation statistics, `metadata_json`) as a model bundle.
+void exportStage1Bundle(const std::string& path, Stage1Task& task, const DatasetCache& cache, const Stage1Options& options,
+                        const std::string& metadata_json);
 
 }  // namespace mocha::train

@@ -14,6 +14,7 @@
 #include "mocha/offline/progress.h"
 #include "mocha/runtime/error.h"
 #include "mocha/runtime/io.h"
+#include "mocha/runtime/nn/generator.h"
 
 namespace mocha::train {
 
@@ -123,13 +124,13 @@ int64_t loadCheckpoint(const std::string& path, TrainingTask& task, torch::optim
     ar.read("model", model_ar);
     ar.read("ema", ema_ar);
     ar.read("optimizer", optim_ar);
-    task.model().load(model_ar);
-    task.emaModel().load(ema_ar);
+    nn::loadModuleChecked(task.model(), model_ar, path + " (model)");
+    nn::loadModuleChecked(task.emaModel(), ema_ar, path + " (EMA model)");
     optim.load(optim_ar);
     for (auto& [name, m] : task.extraModules()) {
       torch::serialize::InputArchive extra;
       ar.read("extra." + name, extra);
-      m->load(extra);
+      nn::loadModuleChecked(*m, extra, path + " (" + name + ")");
     }
     torch::Tensor state;
     ar.read("torch_rng", state);

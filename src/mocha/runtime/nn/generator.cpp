@@ -261,3 +261,92 @@ FrameCost runtimeFrameCost(const GeneratorOptions& o, int J) {
 }
 
 }  // namespace mocha::nn
+
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+namespace mocha::nn {
+
+std::string generatorOptionsToJson(const GeneratorOptions& o) {
+  nlohmann::json j = {{"channels", o.channels},
+                      {"window", o.window},
+                      {"temporal_patch", o.temporal_patch},
+                      {"heads", o.heads},
+                      {"depth", o.depth},
+                      {"encoder_dim_head", o.encoder_dim_head},
+                      {"decoder_dim_head", o.decoder_dim_head},
+                      {"mlp_dim", o.mlp_dim},
+                      {"dropout", o.dropout},
+                      {"context", contextMappingName(o.context)},
+                      {"adain", o.adain},
+                      {"joint_kernel", o.joint_kernel},
+                      {"body_kernel", o.body_kernel}};
+  return j.dump();
+}
+
+GeneratorOptions generatorOptionsFromJson(const std::string& text, const std::string& source) {
+  GeneratorOptions o;
+  try {
+    const auto j = nlohmann::json::parse(text);
+    o.channels = j.at("channels");
+    o.window = j.at("window");
+    o.temporal_patch = j.at("temporal_patch");
+    o.heads = j.at("heads");
+    o.depth = j.at("depth");
+    o.encoder_dim_head = j.at("encoder_dim_head");
+    o.decoder_dim_head = j.at("decoder_dim_head");
+    o.mlp_dim = j.at("mlp_dim");
+    o.dropout = j.at("dropout");
+    const std::string c = j.at("context");
+    if (c == "instance-norm") o.context = ContextMapping::InstanceNorm;
+    else if (c == "mlp-instance-norm") o.context = ContextMapping::MlpInstanceNorm;
+    else fail(source + ": unknown context mapping '" + c + "'");
+    o.adain = j.at("adain");
+    o.joint_kernel = j.at("joint_kernel");
+    o.body_kernel = j.at("body_kernel");
+  } catch (const nlohmann::json::exception& e) {
+    fail(source + ": bad generator configuration (" + e.what() + ")");
+  }
+  o.validate();
+  return o;
+}
+
+std::string moduleToBytes(torch::nn::Module& m) {
+  torch::serialize::OutputArchive ar;
+  m.save(ar);
+  std::ostringstream out;
+  ar.save_to(out);
+  return out.str();
+}
+
+void loadModuleChecked(torch::nn::Module& m, torch::serialize::InputArchive& archive, const std::string& what) {
+  std::vector<std::pair<std::string, std::vector<int64_t>>> shapes;
+  for (const auto& p : m.named_parameters(true)) shapes.emplace_back(p.key(), p.value().sizes().vec());
+  for (const auto& b : m.named_buffers(true)) shapes.emplace_back(b.key(), b.value().sizes().vec());
+  try {
+    m.load(archive);
+  } catch (const c10::Error& e) {
+    fail(what + ": weights do not fit the network (" + std::string(e.what_without_backtrace()).substr(0, 300) + ")");
+  }
+  auto params = m.named_parameters(true);
+  auto buffers = m.named_buffers(true);
+  for (const auto& [name, shape] : shapes) {
+    const torch::Tensor* t = params.find(name);
+    if (!t) t = buffers.find(name);
+    if (!t || t->sizes().vec() != shape)
+      fail(what + ": weights do not fit the network (tensor '" + name + "' has another shape: different configuration or skeleton?)");
+  }
+}
+
+void moduleFromBytes(torch::nn::Module& m, const std::string& bytes, const std::string& what) {
+  torch::serialize::InputArchive ar;
+  try {
+    std::istringstream in(bytes);
+    ar.load_from(in);
+  } catch (const c10::Error& e) {
+    fail(what + ": unreadable weights (" + std::string(e.what_without_backtrace()).substr(0, 300) + ")");
+  }
+  loadModuleChecked(m, ar, what);
+}
+
+}  // namespace mocha::nn

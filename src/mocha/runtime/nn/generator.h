@@ -203,3 +203,19 @@ struct FrameCost {
 FrameCost runtimeFrameCost(const GeneratorOptions& o, int joints);
 
 }  // namespace mocha::nn
+
+namespace mocha::nn {
+
+// Options as JSON (stored in model bundles) and back; errors name `source` and the field.
+std::string generatorOptionsToJson(const GeneratorOptions& o);
+GeneratorOptions generatorOptionsFromJson(const std::string& json_text, const std::string& source);
+
+// Module::load with the check libtorch leaves out: every parameter and buffer keeps its shape
+// (libtorch would silently take the archive's). Throws mocha::Error naming `what` and the tensor.
+void loadModuleChecked(torch::nn::Module& m, torch::serialize::InputArchive& archive, const std::string& what);
+
+// A module's parameters and buffers as a libtorch archive in memory, and back.
+std::string moduleToBytes(torch::nn::Module& m);
+void moduleFromBytes(torch::nn::Module& m, const std::string& bytes, const std::string& what);
+
+}  // namespace mocha::nn

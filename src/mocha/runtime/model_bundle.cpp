@@ -1,0 +1,143 @@
+#include "mocha/runtime/model_bundle.h"
+
+#include <cstring>
+#include <nlohmann/json.hpp>
+
+#include "mocha/runtime/error.h"
+#include "mocha/runtime/io.h"
+
+namespace mocha {
+
+using json = nlohmann::json;
+
+namespace {
+const char kMagic[8] = {'M', 'O', 'C', 'H', 'A', 'M', 'D', 'L'};
+const char kEnd[8] = {'M', 'O', 'C', 'H', 'A', 'E', 'N', 'D'};
+
+json floats(const std::vector<float>& v) { return json(v); }
+
+json skeletonJson(const Skeleton& s) {
+  json j = json::array();
+  for (int i = 0; i < s.size(); ++i)
+    j.push_back({{"name", s.names[i]}, {"parent", s.parents[i]}, {"offset", {s.offsets[i].x, s.offsets[i].y, s.offsets[i].z}},
+                 {"end_site", s.has_end_site[i] ? json{s.end_sites[i].x, s.end_sites[i].y, s.end_sites[i].z} : json()}});
+  return j;
+}
+
+Skeleton skeletonFrom(const json& j) {
+  Skeleton s;
+  for (const auto& b : j) {
+    s.addJoint(b.at("name"), b.at("parent"), {b.at("offset")[0], b.at("offset")[1], b.at("offset")[2]});
+    if (!b.at("end_site").is_null()) {
+      s.has_end_site.back() = 1;
+      s.end_sites.back() = {b["end_site"][0], b["end_site"][1], b["end_site"][2]};
+    }
+  }
+  return s;
+}
+}  // namespace
+
+SkeletonMap ModelBundle::skeletonMap() const {
+  SkeletonMap m = mapSkeleton(profile, skeleton, "model skeleton");
+  m.skeleton = skeleton;
+  return m;
+}
+
+void writeModelBundle(const std::string& path, const ModelBundle& b) {
+  json h;
+  h["format"] = "mocha-model";
+  h["generator"] = json::parse(b.generator_json);
+  h["features"] = {{"fps", b.features.fps},
+                   {"window", b.features.window},
+                   {"reference", b.features.reference.mode == ReferenceMode::Pelvis ? "pelvis" : "smoothed"},
+                   {"position_window_s", b.features.reference.position_window_s},
+                   {"facing_window_s", b.features.reference.facing_window_s},
+                   {"order", b.features.reference.order},
+                   {"contact_speed", b.features.contact_speed},
+                   {"contact_filter", b.features.contact_filter}};
+  h["profile"] = json::parse(b.profile.toJson());
+  h["skeleton"] = skeletonJson(b.skeleton);
+  h["stats"] = {{"x_mean", floats(b.stats.x_mean)}, {"x_std", floats(b.stats.x_std)},       {"y_mean", floats(b.stats.y_mean)},
+                {"y_std", floats(b.stats.y_std)},   {"root_mean", floats(b.stats.root_mean)}, {"root_std", floats(b.stats.root_std)}};
+  h["metadata"] = json::parse(b.metadata_json);
+  h["sections"] = json::array();
+  size_t offset = 0;
+  for (const auto& [name, bytes] : b.sections) {
+    h["sections"].push_back({{"name", name}, {"offset", offset}, {"bytes", bytes.size()}});
+    offset += bytes.size();
+  }
+  const std::string header = h.dump();
+  std::string head(kMagic, 8);
+  const uint32_t version = kModelBundleVersion;
+  const uint64_t hl = header.size();
+  head.append(reinterpret_cast<const char*>(&version), 4);
+  head.append(reinterpret_cast<const char*>(&hl), 8);
+  head += header;
+  uint64_t sum = fnv1a(head.data(), head.size());
+  for (const auto& [name, bytes] : b.sections) sum = fnv1a(bytes.data(), bytes.size(), sum);
+  AtomicFile f(path);
+  f.write(head.data(), head.size());
+  for (const auto& [name, bytes] : b.sections) f.write(bytes.data(), bytes.size());
+  f.write(&sum, 8);
+  f.write(kEnd, 8);
+  f.commit();
+}
+
+ModelBundle readModelBundle(const std::string& path) {
+  const std::string d = readFile(path);
+  if (d.size() < 36 || std::memcmp(d.data(), kMagic, 8) != 0) fail(path + ": not a mocha model file");
+  uint32_t version;
+  uint64_t hl;
+  std::memcpy(&version, d.data() + 8, 4);
+  if (version != kModelBundleVersion)
+    fail(path + ": model format version " + std::to_string(version) + ", but this mocha reads version " + std::to_string(kModelBundleVersion));
+  std::memcpy(&hl, d.data() + 12, 8);
+  if (20 + hl + 16 > d.size()) fail(path + ": truncated model file");
+  if (std::memcmp(d.data() + d.size() - 8, kEnd, 8) != 0) fail(path + ": truncated or corrupt model file (end marker missing)");
+  uint64_t stored;
+  std::memcpy(&stored, d.data() + d.size() - 16, 8);
+  const size_t head_bytes = 20 + hl;
+  if (fnv1a(d.data() + head_bytes, d.size() - 16 - head_bytes, fnv1a(d.data(), head_bytes)) != stored)
+    fail(path + ": corrupt model file (checksum mismatch)");
+  ModelBundle b;
+  try {
+    const json h = json::parse(d.substr(20, hl));
+    if (h.at("format") != "mocha-model") fail(path + ": not a mocha model file");
+    b.generator_json = h.at("generator").dump();
+    const json& f = h.at("features");
+    b.features.fps = f.at("fps");
+    b.features.window = f.at("window");
+    b.features.reference.mode = f.at("reference") == "pelvis" ? ReferenceMode::Pelvis : ReferenceMode::Smoothed;
+    b.features.reference.position_window_s = f.at("position_window_s");
+    b.features.reference.facing_window_s = f.at("facing_window_s");
+    b.features.reference.order = f.at("order");
+    b.features.contact_speed = f.at("contact_speed");
+    b.features.contact_filter = f.at("contact_filter");
+    b.profile = SkeletonProfile::fromJson(h.at("profile").dump(), path + " (profile)");
+    b.skeleton = skeletonFrom(h.at("skeleton"));
+    b.skeleton.validate(path);
+    const json& s = h.at("stats");
+    b.stats.x_mean = s.at("x_mean").get<std::vector<float>>();
+    b.stats.x_std = s.at("x_std").get<std::vector<float>>();
+    b.stats.y_mean = s.at("y_mean").get<std::vector<float>>();
+    b.stats.y_std = s.at("y_std").get<std::vector<float>>();
+    b.stats.root_mean = s.at("root_mean").get<std::vector<float>>();
+    b.stats.root_std = s.at("root_std").get<std::vector<float>>();
+    const size_t per = size_t(b.skeleton.size()) * kJointChannels;
+    if (b.stats.x_mean.size() != per || b.stats.x_std.size() != per || b.stats.y_mean.size() != per || b.stats.y_std.size() != per)
+      fail(path + ": normalisation statistics do not match the skeleton (" + std::to_string(b.skeleton.size()) + " joints)");
+    b.metadata_json = h.at("metadata").dump();
+    const size_t data_bytes = d.size() - 16 - head_bytes;
+    for (const auto& sec : h.at("sections")) {
+      const size_t off = sec.at("offset"), n = sec.at("bytes");
+      if (off + n > data_bytes) fail(path + ": corrupt model file (section '" + sec.at("name").get<std::string>() + "' out of range)");
+      b.sections[sec.at("name")] = d.substr(head_bytes + off, n);
+    }
+  } catch (const json::exception& e) {
+    fail(path + ": corrupt model header (" + e.what() + ")");
+  }
+  b.skeletonMap();  // throws if the profile does not fit the stored skeleton
+  return b;
+}
+
+}  // namespace mocha
