@@ -22,6 +22,7 @@ TEST(Dataset, IndexesABandaiStyleFolder) {
   EXPECT_EQ(idx.countBy("style")["proud"], 6);
   const ClipInfo& c = idx.clips.front();
   EXPECT_EQ(c.dataset, "bn");
+  EXPECT_TRUE(std::filesystem::path(c.path).is_absolute()) << c.path;
   EXPECT_EQ(c.take, 1);
 }
 

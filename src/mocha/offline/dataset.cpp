@@ -231,9 +231,11 @@ void assignSplit(std::vector<ClipInfo>& clips) {
 
 DatasetIndex indexDataset(const std::string& path_in, const DatasetOptions& opt) {
   const std::string resolved = resolveDatasetPath(path_in);
-  fs::path path = resolved;
   std::error_code ec;
-  if (!fs::exists(path, ec)) fail(path_in + ": no such file or folder");
+  if (!fs::exists(resolved, ec)) fail(path_in + ": no such file or folder");
+  // Absolute paths, so that caches built here stay valid when used from another folder.
+  fs::path path = fs::weakly_canonical(fs::absolute(resolved), ec);
+  if (ec) path = fs::absolute(resolved);
   if (fs::is_regular_file(path, ec)) {
     const std::string n = path.filename().string();
     if (n.size() < 7 || (n.compare(n.size() - 7, 7, ".tar.xz") != 0 && n.compare(n.size() - 4, 4, ".txz") != 0))
