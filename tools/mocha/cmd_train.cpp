@@ -20,6 +20,7 @@ struct Stage1Args {
   int batch = 16, threads = 0, checkpoint_every = 250, validate_every = 1000, log_every = 10;
   double lr = 1e-4;
   uint64_t seed = 1777;
+  bool normalize_6d = false;
   bool resume = false, no_adain = false, no_contrastive = false, sum_pairs = false, quiet = false;
 };
 
@@ -31,6 +32,7 @@ void stage1(const Stage1Args& a) {
   if (a.context == "paper") o.generator.context = nn::ContextMapping::MlpInstanceNorm;
   else if (a.context != "code") fail("--context must be 'code' or 'paper'");
   o.generator.adain = !a.no_adain;
+  o.normalize_6d = a.normalize_6d;
   if (a.no_contrastive) o.lambda_ctr = 0;
   if (a.negatives == "same-motion") o.negatives = train::NceNegatives::SameMotion;
   else if (a.negatives != "minibatch") fail("--negatives must be 'minibatch' (reference) or 'same-motion' (paper)");
@@ -67,7 +69,7 @@ void stage1(const Stage1Args& a) {
   if (!r.interrupted && r.steps_done == a.steps) {
     nlohmann::json meta = {{"stage1", {{"data", a.data}, {"config", a.config}, {"steps", a.steps}, {"batch", a.batch}, {"lr", a.lr},
                                        {"seed", a.seed}, {"context", a.context}, {"pairs", a.pairs}, {"negatives", a.negatives},
-                                       {"adain", !a.no_adain}, {"contrastive", !a.no_contrastive}, {"validation", r.last_validation}}}};
+                                       {"adain", !a.no_adain}, {"normalize_6d", a.normalize_6d}, {"contrastive", !a.no_contrastive}, {"validation", r.last_validation}}}};
     const std::string model = a.out + "/stage1.mocha";
     train::exportStage1Bundle(model, task, cache, o, meta.dump());
     std::printf("model: %s\n", model.c_str());
@@ -93,6 +95,7 @@ void addTrainCommands(CLI::App& app) {
   s->add_option("--context", a->context, "Context mapping: code (instance norm, reference) or paper (MLP + instance norm)")->capture_default_str();
   s->add_option("--negatives", a->negatives, "Contrastive negatives: minibatch (reference) or same-motion (paper)")->capture_default_str();
   s->add_option("--pairs", a->pairs, "Source/character windows: different (characters, paper) or independent (reference)")->capture_default_str();
+  s->add_flag("--normalize-6d", a->normalize_6d, "Normalise the predicted 6D's first column in the losses' FK (the reference does not)");
   s->add_flag("--no-adain", a->no_adain, "Ablation: without AdaIN");
   s->add_flag("--no-contrastive", a->no_contrastive, "Ablation: without the contrastive loss");
   s->add_flag("--sum-pairs", a->sum_pairs, "Sum the two identity (and cycle) terms as the paper, instead of averaging as the reference");

@@ -30,6 +30,17 @@ TEST(Losses, RotationConversionsAgree) {
   test::expectTensorsClose(quatRotate(q, v), torch::matmul(m, v.unsqueeze(-1)).squeeze(-1), "rotate", 1e-5);
 }
 
+TEST(Losses, Normalize6dIgnoresTheFirstColumnsLength) {
+  using torch::indexing::Slice;
+  auto y = torch::randn({1, 4, 25, 15}) * 0.3;
+  auto scaled = y.clone();
+  for (int c : {3, 5, 7}) scaled.index_put_({"...", c}, y.index({"...", c}) * 2.5);
+  auto a = xFromY(y, parents25(), true), b = xFromY(scaled, parents25(), true);
+  test::expectTensorsClose(a, b, "normalised 6D", 1e-4);
+  // The reference (not normalised) lets the length scale the skeleton.
+  EXPECT_GT((xFromY(y, parents25()) - xFromY(scaled, parents25())).abs().max().item<float>(), 1e-2);
+}
+
 TEST(Losses, ReconstructionOfTheTruthIsZero) {
   auto y = torch::randn({2, 10, 25, 15});
   y.index_put_({torch::indexing::Slice(), torch::indexing::Slice(), 0}, 0);

@@ -68,11 +68,11 @@ torch::Tensor quatRotate(const torch::Tensor& q, const torch::Tensor& v) {
   return v + w * t + torch::cross(u, t, -1);
 }
 
-torch::Tensor xFromY(const torch::Tensor& y, const std::vector<int>& parents) {
+torch::Tensor xFromY(const torch::Tensor& y, const std::vector<int>& parents, bool normalize_6d) {
   const int B = int(parents.size());
   if (y.size(-2) != B) fail("xFromY: " + std::to_string(y.size(-2)) + " bones but " + std::to_string(B) + " parents");
   auto pos = ch(y, 0, 3), vel = ch(y, 9, 12), ang = ch(y, 12, 15);
-  auto q = quatFromMatrix(matrixFrom6D(ch(y, 3, 9), /*normalize_first=*/false));
+  auto q = quatFromMatrix(matrixFrom6D(ch(y, 3, 9), normalize_6d));
   std::vector<torch::Tensor> gp(B), gq(B), gv(B), ga(B);
   for (int j = 0; j < B; ++j) {
     auto lp = pos.select(-2, j), lq = q.select(-2, j), lv = vel.select(-2, j), la = ang.select(-2, j);
@@ -96,14 +96,14 @@ torch::Tensor xFromY(const torch::Tensor& y, const std::vector<int>& parents) {
 }
 
 torch::Tensor reconstructionLoss(const torch::Tensor& y_pred, const torch::Tensor& y_true, const std::vector<int>& parents, double fps,
-                                 const ReconstructionWeights& w) {
+                                 const ReconstructionWeights& w, bool normalize_6d) {
   auto yp = torch::cat({y_true.index({Slice(), Slice(), Slice(0, 1)}), y_pred}, 2);
   const int B = int(parents.size());
   if (yp.size(2) != B || y_true.size(2) != B) fail("reconstructionLoss: bone counts disagree with the parents");
   // Matrix forward kinematics with velocities, relative to bone 0.
   auto fk = [&](const torch::Tensor& y, torch::Tensor& Qp, torch::Tensor& Qr, torch::Tensor& Qv, torch::Tensor& Qa) {
     auto pos = ch(y, 0, 3).unsqueeze(-1), vel = ch(y, 9, 12).unsqueeze(-1), ang = ch(y, 12, 15);
-    auto R = matrixFrom6D(ch(y, 3, 9), /*normalize_first=*/false);
+    auto R = matrixFrom6D(ch(y, 3, 9), normalize_6d);
     std::vector<torch::Tensor> gp(B), gr(B), gv(B), ga(B);
     for (int j = 0; j < B; ++j) {
       auto lp = pos.select(2, j), lr = R.select(2, j), lv = vel.select(2, j), la = ang.select(2, j);

@@ -26,7 +26,9 @@ torch::Tensor quatRotate(const torch::Tensor& q, const torch::Tensor& v);
 // The reference's convert_YtilToX: Y (B, T, 25, 15, bone 0 the root) -> X (B, T, 25, 15):
 // quaternions from the 6D, forward kinematics with the Y velocities, everything re-expressed
 // relative to bone 0. Not normalised.
-torch::Tensor xFromY(const torch::Tensor& y25, const std::vector<int>& parents25);
+// normalize_6d: normalise the first 6D column first (the reference does not, so predicted 6D with
+// a non-unit first column scales every bone below it).
+torch::Tensor xFromY(const torch::Tensor& y25, const std::vector<int>& parents25, bool normalize_6d = false);
 
 struct ReconstructionWeights {
   // LMM decompressor weights, as the reference (spec 6): Y pos, Y 6D, Y vel, Y ang,
@@ -40,7 +42,7 @@ struct ReconstructionWeights {
 // the root as bone 0 (prepended to Y~). Sum of weighted mean absolute errors; `fps` scales the
 // finite differences.
 torch::Tensor reconstructionLoss(const torch::Tensor& y_pred, const torch::Tensor& y_true25, const std::vector<int>& parents25,
-                                 double fps, const ReconstructionWeights& w = {});
+                                 double fps, const ReconstructionWeights& w = {}, bool normalize_6d = false);
 
 // Projection head of the patch contrastive loss: Linear(C, hidden) -> ReLU -> Linear(hidden, out),
 // applied per token (not normalised: patchNceLoss normalises).

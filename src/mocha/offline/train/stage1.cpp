@@ -129,7 +129,7 @@ torch::Tensor Stage1Task::normaliseX(const torch::Tensor& x) const { return (x -
 
 torch::Tensor Stage1Task::toX(const torch::Tensor& y_denorm, const torch::Tensor& y25_like) const {
   auto y25 = torch::cat({y25_like.index({Slice(), Slice(), Slice(0, 1)}), y_denorm}, 2);
-  auto x25 = xFromY(y25, data_.parents25);
+  auto x25 = xFromY(y25, data_.parents25, opt_.normalize_6d);
   return normaliseX(x25.index({Slice(), Slice(), Slice(1, torch::indexing::None)}));
 }
 
@@ -141,7 +141,7 @@ std::map<std::string, torch::Tensor> Stage1Task::step(std::mt19937_64& rng) {
   data_.batch(cha, xc, yc, device_);
   auto& G = generator_;
   const double fps = data_.cache().features.fps;
-  auto rec = [&](const torch::Tensor& y_norm, const torch::Tensor& y25) { return reconstructionLoss(denormY(y_norm), y25, data_.parents25, fps); };
+  auto rec = [&](const torch::Tensor& y_norm, const torch::Tensor& y25) { return reconstructionLoss(denormY(y_norm), y25, data_.parents25, fps, {}, opt_.normalize_6d); };
   const double pair = opt_.average_pairs ? 0.5 : 1.0;
 
   auto z_s = G->encode(xs), z_c = G->encode(xc);

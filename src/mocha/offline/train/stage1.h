@@ -38,6 +38,7 @@ struct Stage1Options {
   PairSampling sampling = PairSampling::DifferentCharacters;
   int window_stride = 20;          // training window starts (reference: 20)
   int validation_windows = 256;    // test-split windows for the validation figures
+  bool normalize_6d = false;       // normalise predicted 6D's first column in the FK (reference: no)
 };
 
 struct WindowRef {
