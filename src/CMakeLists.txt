@@ -15,10 +15,11 @@ add_library(mocha_runtime STATIC
   mocha/runtime/motion_ops.cpp
   mocha/runtime/features.cpp
   mocha/runtime/model_bundle.cpp
+  mocha/runtime/json_io.cpp
 )
 target_include_directories(mocha_runtime PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_options(mocha_runtime PRIVATE ${MOCHA_WARNINGS})
-target_link_libraries(mocha_runtime PUBLIC Threads::Threads PRIVATE nlohmann_json::nlohmann_json)
+target_link_libraries(mocha_runtime PUBLIC Threads::Threads nlohmann_json::nlohmann_json)
 
 file(GLOB MOCHA_CHARACTER_FILES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/data/characters/*.json)
 mocha_embed_files(OUT ${CMAKE_CURRENT_BINARY_DIR}/builtin_characters.cpp FUNCTION builtinCharacterFiles

@@ -12,6 +12,7 @@
 #include "mocha/runtime/bvh.h"
 #include "mocha/runtime/error.h"
 #include "mocha/runtime/io.h"
+#include "mocha/runtime/json_io.h"
 
 namespace mocha {
 
@@ -31,54 +32,6 @@ void fileStamp(const std::string& path, int64_t& size, int64_t& mtime) {
   }
   size = int64_t(st.st_size);
   mtime = int64_t(st.st_mtim.tv_sec) * 1000000000 + st.st_mtim.tv_nsec;
-}
-
-json featuresToJson(const FeatureOptions& f) {
-  return {{"fps", f.fps},
-          {"window", f.window},
-          {"reference", f.reference.mode == ReferenceMode::Pelvis ? "pelvis" : "smoothed"},
-          {"position_window_s", f.reference.position_window_s},
-          {"facing_window_s", f.reference.facing_window_s},
-          {"order", f.reference.order},
-          {"causal", f.reference.causal},
-          {"contact_speed", f.contact_speed},
-          {"contact_filter", f.contact_filter}};
-}
-
-FeatureOptions featuresFromJson(const json& j) {
-  FeatureOptions f;
-  f.fps = j.at("fps");
-  f.window = j.at("window");
-  f.reference.mode = j.at("reference") == "pelvis" ? ReferenceMode::Pelvis : ReferenceMode::Smoothed;
-  f.reference.position_window_s = j.at("position_window_s");
-  f.reference.facing_window_s = j.at("facing_window_s");
-  f.reference.order = j.at("order");
-  f.reference.causal = j.at("causal");
-  f.contact_speed = j.at("contact_speed");
-  f.contact_filter = j.at("contact_filter");
-  return f;
-}
-
-json skeletonToJson(const Skeleton& s) {
-  json j = json::array();
-  for (int i = 0; i < s.size(); ++i)
-    j.push_back({{"name", s.names[i]},
-                 {"parent", s.parents[i]},
-                 {"offset", {s.offsets[i].x, s.offsets[i].y, s.offsets[i].z}},
-                 {"end_site", s.has_end_site[i] ? json{s.end_sites[i].x, s.end_sites[i].y, s.end_sites[i].z} : json()}});
-  return j;
-}
-
-Skeleton skeletonFromJson(const json& j) {
-  Skeleton s;
-  for (const auto& b : j) {
-    s.addJoint(b.at("name"), b.at("parent"), {b.at("offset")[0], b.at("offset")[1], b.at("offset")[2]});
-    if (!b.at("end_site").is_null()) {
-      s.has_end_site.back() = 1;
-      s.end_sites.back() = {b["end_site"][0], b["end_site"][1], b["end_site"][2]};
-    }
-  }
-  return s;
 }
 
 // One source clip -> its cache entries (per character, plain and mirrored).
@@ -158,7 +111,7 @@ uint64_t datasetFingerprint(const DatasetBuildOptions& opt, const std::vector<Cl
   j["profile"] = opt.profile;
   j["characters"] = json::array();
   for (const auto& c : loadCharacters(opt.characters)) j["characters"].push_back(c.toJson());
-  j["features"] = featuresToJson(opt.features);
+  j["features"] = featureOptionsToJson(opt.features);
   j["mirror"] = opt.mirror;
   j["stats_stride"] = opt.stats_stride;
   std::string s = j.dump();
@@ -339,7 +292,7 @@ void writeDatasetCache(const std::string& path, const DatasetCache& c) {
   h["fingerprint"] = std::to_string(c.fingerprint);
   h["profile"] = json::parse(c.map.profile.toJson());
   h["skeleton"] = skeletonToJson(c.map.skeleton);
-  h["features"] = featuresToJson(c.features);
+  h["features"] = featureOptionsToJson(c.features);
   h["mirror"] = c.mirror;
   h["mirror_frames"] = json::array();
   for (const auto& A : c.mirror_frames.A) h["mirror_frames"].push_back({A.m[0][0], A.m[0][1], A.m[0][2], A.m[1][0], A.m[1][1], A.m[1][2], A.m[2][0], A.m[2][1], A.m[2][2]});
@@ -406,7 +359,7 @@ DatasetCache readDatasetCache(const std::string& path, const CacheReadOptions& o
     sk.validate(path);
     c.map = mapSkeleton(profile, sk, path);
     c.map.skeleton = sk;
-    c.features = featuresFromJson(h.at("features"));
+    c.features = featureOptionsFromJson(h.at("features"));
     c.mirror = h.at("mirror");
     for (const auto& a : h.at("mirror_frames")) {
       Mat3 A;

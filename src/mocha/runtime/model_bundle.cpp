@@ -5,6 +5,7 @@
 
 #include "mocha/runtime/error.h"
 #include "mocha/runtime/io.h"
+#include "mocha/runtime/json_io.h"
 
 namespace mocha {
 
@@ -15,26 +16,6 @@ const char kMagic[8] = {'M', 'O', 'C', 'H', 'A', 'M', 'D', 'L'};
 const char kEnd[8] = {'M', 'O', 'C', 'H', 'A', 'E', 'N', 'D'};
 
 json floats(const std::vector<float>& v) { return json(v); }
-
-json skeletonJson(const Skeleton& s) {
-  json j = json::array();
-  for (int i = 0; i < s.size(); ++i)
-    j.push_back({{"name", s.names[i]}, {"parent", s.parents[i]}, {"offset", {s.offsets[i].x, s.offsets[i].y, s.offsets[i].z}},
-                 {"end_site", s.has_end_site[i] ? json{s.end_sites[i].x, s.end_sites[i].y, s.end_sites[i].z} : json()}});
-  return j;
-}
-
-Skeleton skeletonFrom(const json& j) {
-  Skeleton s;
-  for (const auto& b : j) {
-    s.addJoint(b.at("name"), b.at("parent"), {b.at("offset")[0], b.at("offset")[1], b.at("offset")[2]});
-    if (!b.at("end_site").is_null()) {
-      s.has_end_site.back() = 1;
-      s.end_sites.back() = {b["end_site"][0], b["end_site"][1], b["end_site"][2]};
-    }
-  }
-  return s;
-}
 }  // namespace
 
 SkeletonMap ModelBundle::skeletonMap() const {
@@ -47,16 +28,9 @@ void writeModelBundle(const std::string& path, const ModelBundle& b) {
   json h;
   h["format"] = "mocha-model";
   h["generator"] = json::parse(b.generator_json);
-  h["features"] = {{"fps", b.features.fps},
-                   {"window", b.features.window},
-                   {"reference", b.features.reference.mode == ReferenceMode::Pelvis ? "pelvis" : "smoothed"},
-                   {"position_window_s", b.features.reference.position_window_s},
-                   {"facing_window_s", b.features.reference.facing_window_s},
-                   {"order", b.features.reference.order},
-                   {"contact_speed", b.features.contact_speed},
-                   {"contact_filter", b.features.contact_filter}};
+  h["features"] = featureOptionsToJson(b.features);
   h["profile"] = json::parse(b.profile.toJson());
-  h["skeleton"] = skeletonJson(b.skeleton);
+  h["skeleton"] = skeletonToJson(b.skeleton);
   h["stats"] = {{"x_mean", floats(b.stats.x_mean)}, {"x_std", floats(b.stats.x_std)},       {"y_mean", floats(b.stats.y_mean)},
                 {"y_std", floats(b.stats.y_std)},   {"root_mean", floats(b.stats.root_mean)}, {"root_std", floats(b.stats.root_std)}};
   h["metadata"] = json::parse(b.metadata_json);
@@ -104,17 +78,9 @@ ModelBundle readModelBundle(const std::string& path) {
     const json h = json::parse(d.substr(20, hl));
     if (h.at("format") != "mocha-model") fail(path + ": not a mocha model file");
     b.generator_json = h.at("generator").dump();
-    const json& f = h.at("features");
-    b.features.fps = f.at("fps");
-    b.features.window = f.at("window");
-    b.features.reference.mode = f.at("reference") == "pelvis" ? ReferenceMode::Pelvis : ReferenceMode::Smoothed;
-    b.features.reference.position_window_s = f.at("position_window_s");
-    b.features.reference.facing_window_s = f.at("facing_window_s");
-    b.features.reference.order = f.at("order");
-    b.features.contact_speed = f.at("contact_speed");
-    b.features.contact_filter = f.at("contact_filter");
+    b.features = featureOptionsFromJson(h.at("features"));
     b.profile = SkeletonProfile::fromJson(h.at("profile").dump(), path + " (profile)");
-    b.skeleton = skeletonFrom(h.at("skeleton"));
+    b.skeleton = skeletonFromJson(h.at("skeleton"));
     b.skeleton.validate(path);
     const json& s = h.at("stats");
     b.stats.x_mean = s.at("x_mean").get<std::vector<float>>();

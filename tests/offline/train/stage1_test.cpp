@@ -123,28 +123,20 @@ TEST(Stage1, ResumeContinuesExactlyWhereItStopped) {
   EXPECT_TRUE(std::filesystem::exists(a + "/validation.csv"));
 }
 
-TEST(Stage1, CheckpointOfAnotherConfigurationIsRejected) {
-  Toy t = makeToy();
-  Stage1Data data(t.cache, t.opt);
-  const std::string dir = test::tempDir("s1d");
-  {
-    Stage1Task task(data, t.opt);
-    Trainer(trainerOptions(dir, 1)).run(task);
-  }
-  Stage1Options wider = t.opt;
-  wider.generator.channels = 32;
-  Stage1Task task(data, wider);
+// Resuming from `dir` with `options` must fail with a message containing `needle`.
+void expectResumeFails(const Stage1Data& data, const Stage1Options& options, const std::string& dir, const std::string& needle) {
+  Stage1Task task(data, options);
   TrainerOptions o = trainerOptions(dir, 2);
   o.resume = true;
   try {
     Trainer(o).run(task);
-    FAIL();
+    ADD_FAILURE() << "resume accepted";
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("another shape"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
   }
 }
 
-TEST(Stage1, CorruptCheckpointIsRejected) {
+TEST(Stage1, BadCheckpointsAreRejected) {
   Toy t = makeToy();
   Stage1Data data(t.cache, t.opt);
   const std::string dir = test::tempDir("s1c");
@@ -152,21 +144,18 @@ TEST(Stage1, CorruptCheckpointIsRejected) {
     Stage1Task task(data, t.opt);
     Trainer(trainerOptions(dir, 1)).run(task);
   }
+  // Another configuration: tensors of other shapes.
+  Stage1Options wider = t.opt;
+  wider.generator.channels = 32;
+  expectResumeFails(data, wider, dir, "another shape");
+  // A truncated file.
   std::string bytes;
   {
     std::ifstream in(dir + "/checkpoint.mck", std::ios::binary);
     bytes.assign(std::istreambuf_iterator<char>(in), {});
   }
   std::ofstream(dir + "/checkpoint.mck", std::ios::binary) << bytes.substr(0, bytes.size() / 2);
-  Stage1Task task(data, t.opt);
-  TrainerOptions o = trainerOptions(dir, 2);
-  o.resume = true;
-  try {
-    Trainer(o).run(task);
-    FAIL();
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("checkpoint.mck"), std::string::npos) << e.what();
-  }
+  expectResumeFails(data, t.opt, dir, "checkpoint.mck: truncated");
 }
 
 }  // namespace
