@@ -96,7 +96,7 @@ torch::Tensor xFromY(const torch::Tensor& y, const std::vector<int>& parents, bo
 }
 
 torch::Tensor reconstructionLoss(const torch::Tensor& y_pred, const torch::Tensor& y_true, const std::vector<int>& parents, double fps,
-                                 const ReconstructionWeights& w, bool normalize_6d) {
+                                 const ReconstructionWeights& w, bool normalize_6d, std::map<std::string, torch::Tensor>* terms) {
   auto yp = torch::cat({y_true.index({Slice(), Slice(), Slice(0, 1)}), y_pred}, 2);
   const int B = int(parents.size());
   if (yp.size(2) != B || y_true.size(2) != B) fail("reconstructionLoss: bone counts disagree with the parents");
@@ -133,11 +133,23 @@ torch::Tensor reconstructionLoss(const torch::Tensor& y_pred, const torch::Tenso
     const int64_t T = x.size(1);
     return (x.index({Slice(), Slice(1, T)}) - x.index({Slice(), Slice(0, T - 1)})) * fps;
   };
-  auto loss = w.y_pos * mae(ch(yp, 0, 3), ch(y_true, 0, 3)) + w.y_rot * mae(ch(yp, 3, 9), ch(y_true, 3, 9)) +
-              w.y_vel * mae(ch(yp, 9, 12), ch(y_true, 9, 12)) + w.y_ang * mae(ch(yp, 12, 15), ch(y_true, 12, 15)) +
-              w.x_pos * mae(pQp, tQp) + w.x_rot * mae(pQr, tQr) + w.x_vel * mae(pQv, tQv) + w.x_ang * mae(pQa, tQa) +
-              w.dy_pos * mae(diff(ch(yp, 0, 3)), diff(ch(y_true, 0, 3))) + w.dy_rot * mae(diff(ch(yp, 3, 9)), diff(ch(y_true, 3, 9))) +
-              w.dx_pos * mae(diff(pQp), diff(tQp)) + w.dx_rot * mae(diff(pQr), diff(tQr));
+  const std::pair<const char*, torch::Tensor> parts[] = {
+      {"y_pos", w.y_pos * mae(ch(yp, 0, 3), ch(y_true, 0, 3))},
+      {"y_rot", w.y_rot * mae(ch(yp, 3, 9), ch(y_true, 3, 9))},
+      {"y_vel", w.y_vel * mae(ch(yp, 9, 12), ch(y_true, 9, 12))},
+      {"y_ang", w.y_ang * mae(ch(yp, 12, 15), ch(y_true, 12, 15))},
+      {"x_pos", w.x_pos * mae(pQp, tQp)},
+      {"x_rot", w.x_rot * mae(pQr, tQr)},
+      {"x_vel", w.x_vel * mae(pQv, tQv)},
+      {"x_ang", w.x_ang * mae(pQa, tQa)},
+      {"dy_pos", w.dy_pos * mae(diff(ch(yp, 0, 3)), diff(ch(y_true, 0, 3)))},
+      {"dy_rot", w.dy_rot * mae(diff(ch(yp, 3, 9)), diff(ch(y_true, 3, 9)))},
+      {"dx_pos", w.dx_pos * mae(diff(pQp), diff(tQp))},
+      {"dx_rot", w.dx_rot * mae(diff(pQr), diff(tQr))}};
+  torch::Tensor loss = parts[0].second;
+  for (size_t i = 1; i < std::size(parts); ++i) loss = loss + parts[i].second;
+  if (terms)
+    for (const auto& [name, t] : parts) (*terms)[name] = t.detach();
   return loss;
 }
 

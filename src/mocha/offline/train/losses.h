@@ -7,6 +7,8 @@
 
 #include <torch/torch.h>
 
+#include <map>
+#include <string>
 #include <vector>
 
 namespace mocha::train {
@@ -40,9 +42,10 @@ struct ReconstructionWeights {
 
 // rec(Y~, Y): Y~ (B, T, J, 15) predicted (denormalised), Y (B, T, J + 1, 15) ground truth with
 // the root as bone 0 (prepended to Y~). Sum of weighted mean absolute errors; `fps` scales the
-// finite differences.
+// finite differences. `terms`, when given, receives the twelve weighted terms by name.
 torch::Tensor reconstructionLoss(const torch::Tensor& y_pred, const torch::Tensor& y_true25, const std::vector<int>& parents25,
-                                 double fps, const ReconstructionWeights& w = {}, bool normalize_6d = false);
+                                 double fps, const ReconstructionWeights& w = {}, bool normalize_6d = false,
+                                 std::map<std::string, torch::Tensor>* terms = nullptr);
 
 // Projection head of the patch contrastive loss: Linear(C, hidden) -> ReLU -> Linear(hidden, out),
 // applied per token (not normalised: patchNceLoss normalises).
