@@ -278,8 +278,10 @@ TrainResult Trainer::run(TrainingTask& task) {
       in_window = 0;
     }
     const bool last = step + 1 == end;
-    if (g_interrupted || last || (opt_.checkpoint_every > 0 && (step + 1) % opt_.checkpoint_every == 0))
+    if (g_interrupted || last || (opt_.checkpoint_every > 0 && (step + 1) % opt_.checkpoint_every == 0)) {
       saveCheckpoint(ckpt, task, optim, step + 1, rng, opt_);
+      writeLossPlot(csv, opt_.out_dir + "/losses.svg", task.name() + " losses");  // curves while it runs
+    }
     if (!last && opt_.validate_every > 0 && (step + 1) % opt_.validate_every == 0) validate(step + 1);
     if (g_interrupted) {
       ++step;
