@@ -30,6 +30,7 @@ mocha_embed_files(OUT ${CMAKE_CURRENT_BINARY_DIR}/builtin_characters.cpp FUNCTIO
 add_library(mocha_nn STATIC
   mocha/runtime/nn/graph.cpp
   mocha/runtime/nn/generator.cpp
+  mocha/runtime/nn/ncm.cpp
   mocha/runtime/nn/reference_names.cpp
 )
 target_compile_options(mocha_nn PRIVATE ${MOCHA_WARNINGS})

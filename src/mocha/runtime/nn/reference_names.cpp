@@ -46,6 +46,24 @@ std::string referenceToMochaName(const std::string& name) {
     if (consume(s, "mlp.2.")) return "fc2." + s;
     return "";
   }
+  if (consume(s, "cvae.")) {
+    // The context matcher: prior_net.{tokens, encoder.layers.L}, encoder (posterior).{tokens,
+    // encoder.layers.L}, decoder.decoder.layers.L; layer parameter names are PyTorch's, as ours.
+    for (const auto& [from, to] : std::vector<std::pair<std::string, std::string>>{{"prior_net.", "prior_net."}, {"encoder.", "posterior_net."}}) {
+      if (!consume(s, from)) continue;
+      if (s == "mu_token" || s == "logvar_token") return to + s;
+      if (!consume(s, "encoder.")) return "";
+      std::string layer;
+      if (!layerIndex(s, layer)) return "";
+      return to + "layers." + layer + "." + s;
+    }
+    if (consume(s, "decoder.decoder.")) {
+      std::string layer;
+      if (!layerIndex(s, layer)) return "";
+      return "decoder." + layer + "." + s;
+    }
+    return "";
+  }
   if (!consume(s, "generator.")) return "";
   if (s == "pos_emb") return s;
   std::string layer;
