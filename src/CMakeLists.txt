@@ -31,6 +31,8 @@ add_library(mocha_nn STATIC
   mocha/runtime/nn/graph.cpp
   mocha/runtime/nn/generator.cpp
   mocha/runtime/nn/ncm.cpp
+  mocha/runtime/nn/character_model.cpp
+  mocha/runtime/nn/characterizer.cpp
   mocha/runtime/nn/reference_names.cpp
 )
 target_compile_options(mocha_nn PRIVATE ${MOCHA_WARNINGS})
@@ -46,6 +48,7 @@ add_library(mocha_offline STATIC
   mocha/offline/progress.cpp
   mocha/offline/train/losses.cpp
   mocha/offline/train/stage1.cpp
+  mocha/offline/train/stage2.cpp
   mocha/offline/train/trainer.cpp
 )
 target_precompile_headers(mocha_offline PRIVATE <torch/torch.h>)

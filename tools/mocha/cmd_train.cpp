@@ -8,6 +8,7 @@
 
 #include "commands.h"
 #include "mocha/offline/train/stage1.h"
+#include "mocha/offline/train/stage2.h"
 #include "mocha/runtime/error.h"
 
 namespace mocha::cli {
@@ -76,6 +77,93 @@ void stage1(const Stage1Args& a) {
   }
 }
 
+struct Stage2Args {
+  std::string data, model, out, character, add_to, source_style = "normal", device = "auto";
+  int64_t steps = 9000, stop_after = 0;
+  int batch = 32, rollout = 10, sequence_stride = 30, database_windows = 128, threads = 0;
+  int checkpoint_every = 450, validate_every = 900, log_every = 9;
+  double lr = 1e-4, lr_decay = 0.99, temporal_weight = 3.0, noise = 1.0, condition_dropout = 0.8, lambda_kl = 0.01,
+         kl_warmup = 0.125, lambda_dist = 0.1, teacher = 0.25, ramp = 0.25;
+  int64_t lr_decay_every = 1800;
+  uint64_t seed = 1777;
+  bool no_prior = false, no_autoregression = false, decode_prior = false, paper = false, resume = false, quiet = false;
+};
+
+void stage2(Stage2Args a) {
+  torch::set_num_threads(a.threads > 0 ? a.threads : int(std::max(1u, std::thread::hardware_concurrency())));
+  if (a.paper) {
+    // Algorithm 1 as the paper states it: s = 8 predicted steps, the prior's sample decoded, no
+    // noise, dropout, scheduled sampling or distance loss, lambda_kl = 1, unweighted distances.
+    a.rollout = 9, a.decode_prior = true, a.noise = 0, a.condition_dropout = 0, a.teacher = 0, a.ramp = 0;
+    a.lambda_kl = 1, a.kl_warmup = 0, a.lambda_dist = 0, a.temporal_weight = 1;
+  }
+  train::Stage2Options o;
+  o.character = a.character;
+  o.source_style = a.source_style;
+  o.prior = !a.no_prior;
+  o.autoregressive = !a.no_autoregression;
+  o.batch = a.batch;
+  o.rollout = a.rollout;
+  o.sequence_stride = a.sequence_stride;
+  o.temporal_weight_max = a.temporal_weight;
+  o.context_noise = a.noise;
+  o.condition_dropout = a.condition_dropout;
+  o.decode_posterior = !a.decode_prior;
+  o.lambda_kl = a.lambda_kl;
+  o.kl_warmup = a.kl_warmup;
+  o.lambda_dist = a.lambda_dist;
+  o.teacher_fraction = a.teacher;
+  o.ramp_fraction = a.ramp;
+  o.database_windows = a.database_windows;
+  o.progress = !a.quiet;
+  const ModelBundle stage1 = readModelBundle(a.model);
+  const DatasetCache cache = readDatasetCache(a.data);
+  nn::Generator generator(nn::generatorOptionsFromJson(stage1.generator_json, a.model), stage1.skeletonMap());
+  nn::moduleFromBytes(*generator, stage1.sections.at("generator"), a.model + " (generator)");
+  generator->eval();
+  for (auto& p : generator->parameters()) p.set_requires_grad(false);
+  const torch::Device device = train::Trainer::pickDevice(a.device);
+  generator->to(device);
+  train::Stage2Data data(cache, stage1, generator, o);
+  train::Stage2Task task(data, generator, o, a.steps);
+  std::printf("stage 2, character %s: %zu source sequences (%s), %zu character sequences, %zu validation sequences, "
+              "%zu actions usable; rollout %d, batch %d, %lld steps (%lld iterations)\n",
+              a.character.c_str(), data.source.sequences(), a.source_style.c_str(), data.character.sequences(),
+              data.validation.sequences(), data.actions.size(), a.rollout, a.batch, (long long)a.steps, (long long)task.iterations());
+  train::TrainerOptions t;
+  t.out_dir = a.out;
+  t.steps = a.steps;
+  t.lr = a.lr;
+  t.lr_decay_every = a.lr_decay_every;
+  t.lr_decay_gamma = a.lr_decay;
+  t.ema_decay = 0;  // the reference keeps no average of the matcher
+  t.seed = a.seed;
+  t.device = a.device;
+  t.resume = a.resume;
+  t.checkpoint_every = a.checkpoint_every;
+  t.validate_every = a.validate_every;
+  t.log_every = a.log_every;
+  t.progress = !a.quiet;
+  t.stop_after = a.stop_after;
+  train::TrainResult r = train::Trainer(t).run(task);
+  std::printf("%s after %lld steps (%.0f s): ", r.interrupted ? "interrupted" : "done", (long long)r.steps_done, r.seconds);
+  for (const auto& [k, v] : r.last_losses) std::printf("%s %.4g  ", k.c_str(), v);
+  for (const auto& [k, v] : r.last_validation) std::printf("%s %.4f  ", k.c_str(), v);
+  std::printf("\ncheckpoint, losses.csv, validation.csv and losses.svg in %s%s\n", a.out.c_str(),
+              r.interrupted ? " (continue with --resume)" : "");
+  if (r.interrupted || r.steps_done != a.steps) return;
+  nlohmann::json meta = {{"data", a.data},   {"steps", a.steps}, {"batch", a.batch}, {"lr", a.lr}, {"seed", a.seed},
+                         {"rollout", a.rollout}, {"sequence_stride", a.sequence_stride}, {"paper", a.paper},
+                         {"prior", !a.no_prior}, {"autoregressive", !a.no_autoregression}, {"decode", a.decode_prior ? "prior" : "posterior"},
+                         {"noise", a.noise}, {"condition_dropout", a.condition_dropout}, {"lambda_kl", a.lambda_kl},
+                         {"lambda_dist", a.lambda_dist}, {"teacher", a.teacher}, {"ramp", a.ramp},
+                         {"temporal_weight", a.temporal_weight}, {"seconds", r.seconds}, {"validation", r.last_validation}};
+  nn::CharacterModel character = train::makeCharacterModel(task, data, o, meta.dump());
+  const std::string target = a.add_to.empty() ? a.out + "/model.mocha" : a.add_to;
+  train::addCharacterToBundle(target, stage1, character);
+  std::printf("character '%s' added to %s\n", a.character.c_str(), target.c_str());
+}
+
 }  // namespace
 
 void addTrainCommands(CLI::App& app) {
@@ -106,6 +194,45 @@ void addTrainCommands(CLI::App& app) {
   s->add_flag("--resume", a->resume, "Continue from the checkpoint in the output folder");
   s->add_flag("-q,--quiet", a->quiet, "No progress bar");
   s->callback([a] { stage1(*a); });
+
+  auto b = std::make_shared<Stage2Args>();
+  auto* s2 = tr->add_subcommand("stage2", "Stage 2: one character's Neural Context Matcher (on a trained stage-1 model)");
+  s2->add_option("--data", b->data, "Dataset cache (the one stage 1 used, or any with the same profile and features)")->required();
+  s2->add_option("--model", b->model, "Stage-1 model (stage1.mocha)")->required();
+  s2->add_option("--character", b->character, "Character to train (see 'mocha dataset info')")->required();
+  s2->add_option("-o,--out", b->out, "Output folder (checkpoint, loss logs, plot)")->required();
+  s2->add_option("--add-to", b->add_to, "Model bundle that receives the character (created from --model if absent; default OUT/model.mocha)");
+  s2->add_option("--source-style", b->source_style, "Style of the neutral source motions")->capture_default_str();
+  s2->add_option("--steps", b->steps, "Optimisation steps (rollout - 1 per iteration)")->capture_default_str()->check(CLI::PositiveNumber);
+  s2->add_option("--batch", b->batch, "Sequences per batch")->capture_default_str()->check(CLI::Range(1, 4096));
+  s2->add_option("--rollout", b->rollout, "Features per training sequence (reference 10, paper 9 = s + 1)")->capture_default_str()->check(CLI::Range(2, 1000));
+  s2->add_option("--sequence-stride", b->sequence_stride, "Frames between training sequences")->capture_default_str()->check(CLI::Range(1, 100000));
+  s2->add_option("--lr", b->lr, "AdamW learning rate")->capture_default_str()->check(CLI::PositiveNumber);
+  s2->add_option("--lr-decay", b->lr_decay, "Learning-rate factor every --lr-decay-every steps")->capture_default_str();
+  s2->add_option("--lr-decay-every", b->lr_decay_every, "Steps between learning-rate decays")->capture_default_str()->check(CLI::PositiveNumber);
+  s2->add_option("--temporal-weight", b->temporal_weight, "Weight of the newest tokens in distances (reference 3, paper 1)")->capture_default_str();
+  s2->add_option("--noise", b->noise, "Context noise augmentation scale (reference 1, 0 = off)")->capture_default_str();
+  s2->add_option("--condition-dropout", b->condition_dropout, "Dropout on the previous feature in the condition (reference 0.8)")->capture_default_str()->check(CLI::Range(0.0, 0.99));
+  s2->add_option("--lambda-kl", b->lambda_kl, "KL weight (reference 0.01, paper 1)")->capture_default_str();
+  s2->add_option("--kl-warmup", b->kl_warmup, "Fraction of iterations over which the KL weight ramps up")->capture_default_str()->check(CLI::Range(0.0, 1.0));
+  s2->add_option("--lambda-dist", b->lambda_dist, "Distance-preservation loss weight (reference 0.1, paper 0)")->capture_default_str();
+  s2->add_option("--teacher", b->teacher, "Fraction of iterations with teacher forcing")->capture_default_str()->check(CLI::Range(0.0, 1.0));
+  s2->add_option("--ramp", b->ramp, "Fraction of iterations ramping from teacher to student")->capture_default_str()->check(CLI::Range(0.0, 1.0));
+  s2->add_flag("--decode-prior", b->decode_prior, "Decode the prior's sample in training (paper) instead of the posterior's (reference)");
+  s2->add_flag("--paper", b->paper, "Algorithm 1 as the paper states it (overrides the reference's extras)");
+  s2->add_flag("--no-prior", b->no_prior, "Ablation: without the prior net (s ~ N(0, I))");
+  s2->add_flag("--no-autoregression", b->no_autoregression, "Ablation: without the previous character feature");
+  s2->add_option("--database-windows", b->database_windows, "Character features kept in the bundle (nearest-neighbour baseline)")->capture_default_str()->check(CLI::Range(1, 1000000));
+  s2->add_option("--seed", b->seed, "Random seed")->capture_default_str();
+  s2->add_option("--device", b->device, "auto, cpu or cuda")->capture_default_str();
+  s2->add_option("--threads", b->threads, "CPU threads for libtorch (0 = all cores)")->capture_default_str()->check(CLI::Range(0, 256));
+  s2->add_option("--checkpoint-every", b->checkpoint_every, "Steps between checkpoints")->capture_default_str()->check(CLI::PositiveNumber);
+  s2->add_option("--validate-every", b->validate_every, "Steps between validations")->capture_default_str()->check(CLI::NonNegativeNumber);
+  s2->add_option("--log-every", b->log_every, "Steps per loss-log row")->capture_default_str()->check(CLI::PositiveNumber);
+  s2->add_option("--stop-after", b->stop_after, "Stop (with a checkpoint) after this many steps of this run")->check(CLI::NonNegativeNumber);
+  s2->add_flag("--resume", b->resume, "Continue from the checkpoint in the output folder");
+  s2->add_flag("-q,--quiet", b->quiet, "No progress bar");
+  s2->callback([b] { stage2(*b); });
 }
 
 }  // namespace mocha::cli

@@ -11,5 +11,6 @@ void addProfileCommands(CLI::App& app);
 void addDatasetCommands(CLI::App& app);
 void addModelCommands(CLI::App& app);
 void addTrainCommands(CLI::App& app);
+void addCharacterizeCommands(CLI::App& app);
 
 }  // namespace mocha::cli

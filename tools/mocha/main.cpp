@@ -16,6 +16,7 @@ int main(int argc, char** argv) {
   mocha::cli::addDatasetCommands(app);
   mocha::cli::addModelCommands(app);
   mocha::cli::addTrainCommands(app);
+  mocha::cli::addCharacterizeCommands(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -83,15 +83,6 @@ class Reader {
 
 }  // namespace
 
-Motion loadNetworkMotion(const std::string& path, const SkeletonProfile& profile, double fps, SkeletonMap& map) {
-  BvhReadOptions ro;
-  BvhUnits units;
-  if (!profile.units.empty() && parseUnits(profile.units, units)) ro.metres_per_unit = units.metres_per_unit;
-  BvhClip bvh = readBvh(path, ro);
-  map = mapSkeleton(profile, bvh.motion.skeleton, path);
-  if (bvh.motion.frames < 2) fail(path + ": clip has fewer than 2 frames");
-  return resampleMotion(extractMotion(bvh.motion, map), fps);
-}
 
 long long DatasetCache::totalFrames() const {
   long long n = 0;

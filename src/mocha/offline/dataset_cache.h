@@ -86,8 +86,6 @@ int staleSources(const DatasetCache& cache);
 // while start < frames - 15 and start + window <= frames).
 std::vector<int> windowStarts(int frames, int window, int stride);
 
-// A BVH file on the profile's network joints, resampled to `fps`; `map` receives the mapping.
-Motion loadNetworkMotion(const std::string& path, const SkeletonProfile& profile, double fps, SkeletonMap& map);
 
 // Computes the normalisation statistics over the training entries.
 FeatureStats computeStats(const std::vector<CacheEntry>& entries, int window, int stride, int threads, bool progress);

@@ -34,6 +34,11 @@ void writeModelBundle(const std::string& path, const ModelBundle& b) {
   h["stats"] = {{"x_mean", floats(b.stats.x_mean)}, {"x_std", floats(b.stats.x_std)},       {"y_mean", floats(b.stats.y_mean)},
                 {"y_std", floats(b.stats.y_std)},   {"root_mean", floats(b.stats.root_mean)}, {"root_std", floats(b.stats.root_std)}};
   h["metadata"] = json::parse(b.metadata_json);
+  h["characters"] = json::object();
+  for (const auto& [name, meta] : b.characters) {
+    if (!b.sections.count("character/" + name)) fail(path + ": character '" + name + "' has no section (internal error)");
+    h["characters"][name] = json::parse(meta);
+  }
   h["sections"] = json::array();
   size_t offset = 0;
   for (const auto& [name, bytes] : b.sections) {
@@ -47,11 +52,15 @@ void writeModelBundle(const std::string& path, const ModelBundle& b) {
   head.append(reinterpret_cast<const char*>(&version), 4);
   head.append(reinterpret_cast<const char*>(&hl), 8);
   head += header;
-  uint64_t sum = fnv1a(head.data(), head.size());
-  for (const auto& [name, bytes] : b.sections) sum = fnv1a(bytes.data(), bytes.size(), sum);
+  // One checksum call over all sections together (fnv1a works on whole words, so chaining it
+  // section by section would differ from the reader's single pass).
+  std::string body;
+  body.reserve(offset);
+  for (const auto& [name, bytes] : b.sections) body += bytes;
+  const uint64_t sum = fnv1a(body.data(), body.size(), fnv1a(head.data(), head.size()));
   AtomicFile f(path);
   f.write(head.data(), head.size());
-  for (const auto& [name, bytes] : b.sections) f.write(bytes.data(), bytes.size());
+  f.write(body.data(), body.size());
   f.write(&sum, 8);
   f.write(kEnd, 8);
   f.commit();
@@ -99,6 +108,11 @@ ModelBundle readModelBundle(const std::string& path) {
       if (off + n > data_bytes) fail(path + ": corrupt model file (section '" + sec.at("name").get<std::string>() + "' out of range)");
       b.sections[sec.at("name")] = d.substr(head_bytes + off, n);
     }
+    if (h.contains("characters"))
+      for (const auto& [name, meta] : h.at("characters").items()) {
+        if (!b.sections.count("character/" + name)) fail(path + ": character '" + name + "' has no weights (section missing)");
+        b.characters[name] = meta.dump();
+      }
   } catch (const json::exception& e) {
     fail(path + ": corrupt model header (" + e.what() + ")");
   }

@@ -5,7 +5,11 @@
 // The header holds the configuration (network options, feature options), the skeleton profile,
 // the network skeleton of the training data, the normalisation statistics, free-form training
 // metadata, and the list of sections {name, offset, bytes}. Sections hold weights (libtorch
-// archives): "generator" (the EMA generator); later ones per character.
+// archives): "generator" (the EMA generator) and, per character, "character/<name>" (its context
+// matcher, feature statistics and nearest-neighbour database; see nn/character_model.h). The
+// header's "characters" object holds each character's metadata (JSON: configuration, output
+// skeleton, source clips, proportions, training record); a character is added to a bundle by
+// adding both, without retraining stage 1.
 // Written atomically; validated on load (magic, version, sizes, checksum), with messages that
 // name the file and what is wrong.
 #pragma once
@@ -34,6 +38,7 @@ struct ModelBundle {
   NormStats stats;
   std::string metadata_json = "{}";  // training command, data, wall time, figures
   std::map<std::string, std::string> sections;  // name -> bytes
+  std::map<std::string, std::string> characters;  // name -> metadata JSON (section "character/<name>")
 
   SkeletonMap skeletonMap() const;  // profile applied to `skeleton`
 };

@@ -4,6 +4,7 @@
 #include <cassert>
 #include <cmath>
 
+#include "mocha/runtime/bvh.h"
 #include "mocha/runtime/error.h"
 
 namespace mocha {
@@ -381,12 +382,12 @@ Motion mirrorMotion(const Motion& m, const SkeletonMap& map, const MirrorFrames&
 
 // ---- resampling and scaling -------------------------------------------------------------------
 
-Motion resampleMotion(const Motion& m, double fps) {
+Motion resampleMotion(const Motion& m, double fps, int frames) {
   if (!(fps > 0) || !std::isfinite(fps)) fail("resample: frame rate must be positive, got " + std::to_string(fps));
   if (m.frames == 0) fail("resample: the motion has no frames");
   const double dt = 1.0 / fps;
-  if (std::abs(dt - m.frame_time) < 1e-9) return m;
-  const int n = int(std::floor(m.duration() * fps + 1e-6)) + 1;
+  if (std::abs(dt - m.frame_time) < 1e-9 && (frames <= 0 || frames == m.frames)) return m;
+  const int n = frames > 0 ? frames : int(std::floor(m.duration() * fps + 1e-6)) + 1;
   if (n > 100000000) fail("resample: " + std::to_string(n) + " frames is too many");
   Motion out;
   out.skeleton = m.skeleton;
@@ -397,7 +398,7 @@ Motion resampleMotion(const Motion& m, double fps) {
     double s = f * dt / m.frame_time;
     int a = std::min(int(std::floor(s)), m.frames - 1);
     int b = std::min(a + 1, m.frames - 1);
-    double t = s - a;
+    double t = a == b ? 0.0 : s - a;  // past the end: hold the last frame
     for (int j = 0; j < J; ++j) {
       out.position(f, j) = lerp(m.position(a, j), m.position(b, j), t);
       out.rotation(f, j) = slerp(m.rotation(a, j), m.rotation(b, j), t);
@@ -430,6 +431,16 @@ Motion scaleBones(const Motion& m, const SkeletonMap& map, const BoneScale& scal
     for (int j = 1; j < J; ++j) out.position(f, j) = m.position(f, j) * factor(m.skeleton.parents[j]);
   }
   return out;
+}
+
+Motion loadNetworkMotion(const std::string& path, const SkeletonProfile& profile, double fps, SkeletonMap& map) {
+  BvhReadOptions ro;
+  BvhUnits units;
+  if (!profile.units.empty() && parseUnits(profile.units, units)) ro.metres_per_unit = units.metres_per_unit;
+  BvhClip bvh = readBvh(path, ro);
+  map = mapSkeleton(profile, bvh.motion.skeleton, path);
+  if (bvh.motion.frames < 2) fail(path + ": clip has fewer than 2 frames");
+  return resampleMotion(extractMotion(bvh.motion, map), fps);
 }
 
 }  // namespace mocha

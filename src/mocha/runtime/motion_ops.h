@@ -107,8 +107,8 @@ Motion mirrorMotion(const Motion& m, const SkeletonMap& map, const MirrorFrames&
 
 // ---- resampling and scaling -------------------------------------------------------------------
 // Resamples to `fps` (positions linear, rotations slerp); the duration is kept, the frame count
-// is floor(duration * fps) + 1.
-Motion resampleMotion(const Motion& m, double fps);
+// is floor(duration * fps) + 1, or `frames` when given (times past the end hold the last frame).
+Motion resampleMotion(const Motion& m, double fps, int frames = 0);
 
 // Bone-length scaling. per_joint[j] scales the bones that start at joint j (the offsets of j's
 // children and of its End Site), so {"LowerArm_L": 2} doubles the left forearm; `global` scales
@@ -119,6 +119,11 @@ struct BoneScale {
   std::vector<double> per_joint;   // empty or one per joint; multiplies `global`
 };
 Motion scaleBones(const Motion& m, const SkeletonMap& map, const BoneScale& scale);
+
+// A BVH file on the profile's network joints (the profile's units if it names them, else
+// detected), resampled to `fps`; `map` receives the mapping. Throws mocha::Error naming the file
+// (unreadable BVH, a skeleton the profile does not fit, fewer than 2 frames).
+Motion loadNetworkMotion(const std::string& path, const SkeletonProfile& profile, double fps, SkeletonMap& map);
 
 // Rest-pose height of the hips above the lowest toe/foot joint (metres), from the offsets.
 double legLength(const Skeleton& sk, const SkeletonMap& map);

@@ -133,7 +133,7 @@ torch::Tensor Stage1Task::toX(const torch::Tensor& y_denorm, const torch::Tensor
   return normaliseX(x25.index({Slice(), Slice(), Slice(1, torch::indexing::None)}));
 }
 
-std::map<std::string, torch::Tensor> Stage1Task::step(std::mt19937_64& rng) {
+std::map<std::string, torch::Tensor> Stage1Task::step(std::mt19937_64& rng, int64_t) {
   std::vector<WindowRef> src, cha;
   data_.samplePairs(rng, opt_.batch, src, cha);
   torch::Tensor xs, ys, xc, yc;

@@ -77,7 +77,7 @@ class Stage1Task : public TrainingTask {
   torch::nn::Module& emaModel() override { return *ema_; }
   std::vector<std::pair<std::string, torch::nn::Module*>> extraModules() override { return {{"projector", projector_.get()}}; }
   void to(const torch::Device& device) override;
-  std::map<std::string, torch::Tensor> step(std::mt19937_64& rng) override;
+  std::map<std::string, torch::Tensor> step(std::mt19937_64& rng, int64_t step) override;
   // Mean joint position error (cm) of identity reconstruction and of a translate-and-back cycle on
   // test-split windows, with the EMA generator.
   std::map<std::string, double> validate() override;

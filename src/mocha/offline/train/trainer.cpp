@@ -63,6 +63,11 @@ void saveCheckpoint(const std::string& path, TrainingTask& task, torch::optim::O
     ar.write("extra." + name, extra);
   }
   {
+    torch::serialize::OutputArchive state;
+    task.saveState(state);
+    ar.write("task_state", state);
+  }
+  {
     auto gen = at::detail::getDefaultCPUGenerator();
     std::lock_guard<std::mutex> lock(gen.mutex());
     ar.write("torch_rng", gen.get_state());
@@ -131,6 +136,10 @@ int64_t loadCheckpoint(const std::string& path, TrainingTask& task, torch::optim
       torch::serialize::InputArchive extra;
       ar.read("extra." + name, extra);
       nn::loadModuleChecked(*m, extra, path + " (" + name + ")");
+    }
+    {
+      torch::serialize::InputArchive state;  // absent in checkpoints of tasks without state
+      if (ar.try_read("task_state", state)) task.loadState(state);
     }
     torch::Tensor state;
     ar.read("torch_rng", state);
@@ -234,15 +243,16 @@ TrainResult Trainer::run(TrainingTask& task) {
 
   int64_t step = start;
   for (; step < end; ++step) {
-    const double lr = opt_.lr * (step >= drop_step ? opt_.lr_gamma : 1.0);
+    const double lr = opt_.lr_decay_every > 0 ? opt_.lr * std::pow(opt_.lr_decay_gamma, double(step / opt_.lr_decay_every))
+                                              : opt_.lr * (step >= drop_step ? opt_.lr_gamma : 1.0);
     for (auto& g : optim.param_groups()) static_cast<torch::optim::AdamWOptions&>(g.options()).lr(lr);
     task.model().train();
-    auto losses = task.step(rng);
+    auto losses = task.step(rng, step);
     optim.zero_grad();
     losses.at("total").backward();
     if (opt_.grad_clip > 0) torch::nn::utils::clip_grad_norm_(clipped, opt_.grad_clip);
     optim.step();
-    if (opt_.ema_decay > 0) {
+    {
       torch::NoGradGuard ng;
       for (auto& kv : model_params) ema_params[kv.key()].mul_(opt_.ema_decay).add_(kv.value(), 1.0 - opt_.ema_decay);
     }

@@ -21,9 +21,13 @@ struct TrainerOptions {
   double lr = 1e-4;             // AdamW, betas (0.9, 0.999), as the reference
   double weight_decay = 1e-4;
   double grad_clip = 1.0;       // max L2 norm of the clipped parameters' gradients (0 = off)
-  double ema_decay = 0.999;     // 0 = no EMA
+  double ema_decay = 0.999;     // 0 = no averaging: the "EMA" model is a copy of the model
   double lr_drop_at = 0.8;      // fraction of `steps` after which lr *= lr_gamma (reference: epoch 100 of 125)
   double lr_gamma = 0.1;
+  // Exponential decay instead (stage 2's reference): lr *= lr_decay_gamma every lr_decay_every
+  // steps; 0 = the step drop above.
+  int64_t lr_decay_every = 0;
+  double lr_decay_gamma = 0.99;
   int log_every = 10;           // steps per CSV row (losses averaged over them)
   int checkpoint_every = 500;   // steps
   int validate_every = 500;     // steps (0 = only at the end)
@@ -47,8 +51,11 @@ class TrainingTask {
   // Other modules saved in checkpoints (e.g. a projection head).
   virtual std::vector<std::pair<std::string, torch::nn::Module*>> extraModules() { return {}; }
   virtual void to(const torch::Device& device) = 0;
-  // One step's losses; "total" is minimised. `rng` draws the batch.
-  virtual std::map<std::string, torch::Tensor> step(std::mt19937_64& rng) = 0;
+  // One step's losses; "total" is minimised. `rng` draws the batch; `step` counts from 0.
+  virtual std::map<std::string, torch::Tensor> step(std::mt19937_64& rng, int64_t step) = 0;
+  // State a task carries between steps (e.g. a rollout in progress), saved in checkpoints.
+  virtual void saveState(torch::serialize::OutputArchive&) {}
+  virtual void loadState(torch::serialize::InputArchive&) {}
   // Validation figures with the EMA model (names become CSV columns).
   virtual std::map<std::string, double> validate() = 0;
 };

@@ -1,0 +1,97 @@
+// The online characterizer (paper 4.3 and Algorithm 1's runtime; reference spec 10): one source
+// pose in, one characterized pose out.
+//
+// Per push, for the newest source frame i:
+//   1. forward kinematics -> the reference frame root^i (computed causally, CausalReferenceFrame)
+//   2. the last T frames (padded with the first frame until T have arrived) -> X -> normalised
+//      -> bodypart encoder -> z_src, context f(z_src)
+//   3. character feature z_cha: the Neural Context Matcher's decoder, sampling its learned prior,
+//      conditioned on f(z_src) and its own previous output (the first frame starts from the
+//      nearest database feature, as the reference); or, with Method::NearestNeighbour, the
+//      database feature nearest in context (the paper's baseline)
+//   4. characterizer D_c(z_src, z_cha) -> output head -> Y~ (T frames); frame T-1 is the pose
+//   5. root motion: the source root's rotation is kept and its per-frame displacement is scaled by
+//      the ratio of the mean hip speeds of Y~ and the source's Y over the window
+// Velocities of the newest frame are extrapolated (central differences need frame i+1); every
+// earlier frame of the window has the same features as in training.
+//
+// Poses are on the model's network joints (its profile's joint order, see inputSkeleton()):
+// local rotations (w x y z) and local translations in metres; joint 0 (the hips) carries its
+// world position and rotation. Output poses use the character's skeleton (its bone lengths);
+// their joint-0 translation is the world hips position, the others are the skeleton's offsets.
+//
+// A whole clip goes through the same push() (run()), so offline and streaming output are equal.
+// The implementation uses libtorch (library mocha_nn); this header does not.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "mocha/runtime/model_bundle.h"
+
+namespace mocha {
+
+enum class MatchMethod {
+  Ncm,               // the Neural Context Matcher (MOCHA)
+  NearestNeighbour,  // the paper's nearest-neighbour baseline (search in the character's database)
+};
+
+enum class RootScaling {
+  Ratio,         // the paper: displacement x (output hip speed / source hip speed); 1 when the source stands still
+  ClampedRatio,  // the reference: as Ratio, but a ratio outside [0.33, 3] becomes 1
+  None,          // the source's root motion unchanged
+};
+
+struct CharacterizerOptions {
+  std::string character;            // must be in the bundle
+  MatchMethod method = MatchMethod::Ncm;
+  uint64_t seed = 1777;             // the prior's samples (reproducible for a given seed)
+  bool deterministic = false;       // decode the prior's mean instead of a sample
+  RootScaling root = RootScaling::Ratio;
+  bool foot_ik = false;             // lock feet the source has in contact (two-bone leg IK)
+  double min_hip_speed = 0.05;      // m/s: below this mean source hip speed the ratio is 1
+};
+
+struct Pose {
+  std::vector<Quat> rotations;  // per joint, local
+  std::vector<Vec3> positions;  // per joint, local translation (joint 0: world)
+};
+
+// The character names of a bundle with their descriptions.
+struct CharacterInfo {
+  std::string name, description, metadata_json;
+  Skeleton skeleton;
+};
+std::vector<CharacterInfo> listCharacters(const ModelBundle& bundle);
+
+class Characterizer {
+ public:
+  // Throws mocha::Error for an unknown character (the message lists the bundle's characters) or
+  // weights that do not fit.
+  Characterizer(const ModelBundle& bundle, const CharacterizerOptions& options);
+  ~Characterizer();
+  Characterizer(Characterizer&&) noexcept;
+  Characterizer& operator=(Characterizer&&) noexcept;
+
+  const Skeleton& inputSkeleton() const;   // the model's network joints (names, parents)
+  const Skeleton& outputSkeleton() const;  // the character's proportions
+  double fps() const;                      // poses are expected at this rate
+  int window() const;                      // T
+
+  void reset();                            // forget the stream (next push is a first frame)
+  // Throws mocha::Error when the pose has the wrong number of joints or non-finite values.
+  Pose push(const Pose& source);
+  // Every frame of `source` (network joints at fps(), e.g. from loadNetworkMotion) through push();
+  // the result is on outputSkeleton() with as many frames. Calls reset() first; `on_frame` (if
+  // given) is called after each frame (progress).
+  Motion run(const Motion& source, const std::function<void()>& on_frame = {});
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace mocha

@@ -1,0 +1,286 @@
+#include "mocha/runtime/characterizer.h"
+
+#include <torch/torch.h>
+
+#include <ATen/CPUGeneratorImpl.h>
+
+#include <cmath>
+#include <deque>
+#include <nlohmann/json.hpp>
+
+#include "mocha/runtime/error.h"
+#include "mocha/runtime/features.h"
+#include "mocha/runtime/json_io.h"
+#include "mocha/runtime/nn/character_model.h"
+#include "mocha/runtime/nn/generator.h"
+
+namespace mocha {
+
+using torch::indexing::Slice;
+
+std::vector<CharacterInfo> listCharacters(const ModelBundle& bundle) {
+  std::vector<CharacterInfo> out;
+  for (const auto& [name, meta] : bundle.characters) {
+    CharacterInfo c;
+    c.name = name;
+    try {
+      auto j = nlohmann::json::parse(meta);
+      c.description = j.value("description", "");
+      c.skeleton = skeletonFromJson(j.at("skeleton"));
+      c.metadata_json = meta;
+    } catch (const nlohmann::json::exception& e) {
+      fail("character '" + name + "': bad metadata (" + e.what() + ")");
+    }
+    c.skeleton.validate("character '" + name + "'");
+    out.push_back(std::move(c));
+  }
+  return out;
+}
+
+struct Characterizer::Impl {
+  CharacterizerOptions opt;
+  FeatureOptions features;
+  SkeletonMap map;
+  nn::Generator generator{nullptr};
+  nn::CharacterModel character;
+  torch::Tensor x_mean, x_std, y_mean, y_std;  // (J, 15)
+  torch::Tensor search_keys;                   // (K, N * C)
+  at::Generator gen;
+  int T = 60, J = 0;
+  std::unique_ptr<CausalReferenceFrame> reference;
+
+  // Stream state.
+  struct Frame {
+    std::vector<Vec3f> pos;  // bones = J + 1 (bone 0 the reference frame, bone 1 the hips relative to it)
+    std::vector<Quatf> rot;
+  };
+  std::deque<Frame> history;  // at most T + 3 frames, newest last
+  ClipFrames clip;
+  WindowFeatures window;
+  torch::Tensor z_prev;       // (1, N, C) previous character feature
+  bool started = false;
+  Vec3 out_root_pos, last_src_root_pos;
+  Quat out_root_rot;
+  std::vector<Vec3> gpos;
+  std::vector<Quat> grot;
+  Motion fk_scratch;
+
+  Impl(const ModelBundle& b, const CharacterizerOptions& o) : opt(o) {
+    auto it = b.characters.find(o.character);
+    if (it == b.characters.end()) {
+      std::string names;
+      for (const auto& [n, m] : b.characters) names += (names.empty() ? "" : ", ") + n;
+      fail("unknown character '" + o.character + "'; this model has " + (names.empty() ? "no characters (train one with 'mocha train stage2')" : names));
+    }
+    features = b.features;
+    map = b.skeletonMap();
+    T = features.window;
+    J = map.joints();
+    const auto gopt = nn::generatorOptionsFromJson(b.generator_json, "model");
+    generator = nn::Generator(gopt, map);
+    auto g = b.sections.find("generator");
+    if (g == b.sections.end()) fail("model: no generator weights");
+    nn::moduleFromBytes(*generator, g->second, "model (generator)");
+    generator->eval();
+    character = nn::CharacterModel::fromBundle(o.character, it->second, b.sections.at("character/" + o.character), "model");
+    if (character.ncm_options.channels != gopt.channels || character.ncm_options.tokens != gopt.tokens())
+      fail("model: character '" + o.character + "' was trained for another network size");
+    if (character.skeleton.size() != J) fail("model: character '" + o.character + "' has a skeleton of another size");
+    auto stat = [&](const std::vector<float>& v) {
+      return torch::from_blob(const_cast<float*>(v.data()), {J, kJointChannels}, torch::kFloat32).clone();
+    };
+    x_mean = stat(b.stats.x_mean);
+    x_std = stat(b.stats.x_std);
+    y_mean = stat(b.stats.y_mean);
+    y_std = stat(b.stats.y_std);
+    {
+      torch::NoGradGuard ng;
+      search_keys = character.normSearch(generator->context(character.database_z)).reshape({character.database_z.size(0), -1});
+    }
+    reference = std::make_unique<CausalReferenceFrame>(map, features.reference, features.fps);
+    fk_scratch.skeleton = map.skeleton;
+    fk_scratch.resize(1);
+    clip.bones = J + 1;
+    clip.fps = features.fps;
+    clip.parents.resize(J + 1);
+    clip.parents[0] = -1;
+    for (int j = 0; j < J; ++j) clip.parents[j + 1] = map.skeleton.parents[j] + 1;
+    reset();
+  }
+
+  void reset() {
+    history.clear();
+    reference->reset();
+    started = false;
+    z_prev = torch::Tensor();
+    gen = at::make_generator<at::CPUGeneratorImpl>(opt.seed);
+  }
+
+  Pose push(const Pose& src) {
+    if (int(src.rotations.size()) != J || int(src.positions.size()) != J)
+      fail("characterize: a pose needs " + std::to_string(J) + " joints, got " + std::to_string(src.rotations.size()) + " rotations and " +
+           std::to_string(src.positions.size()) + " positions");
+    for (int j = 0; j < J; ++j) {
+      const Quat& q = src.rotations[j];
+      const Vec3& p = src.positions[j];
+      if (!std::isfinite(q.w + q.x + q.y + q.z + p.x + p.y + p.z) || dot(q, q) < 1e-12)
+        fail("characterize: joint " + map.skeleton.names[j] + " has a non-finite or zero value");
+    }
+    // 1. Global pose and the reference frame.
+    for (int j = 0; j < J; ++j) {
+      fk_scratch.rotation(0, j) = normalize(src.rotations[j]);
+      fk_scratch.position(0, j) = src.positions[j];
+    }
+    forwardKinematics(fk_scratch, 0, gpos, grot);
+    Vec3 rp;
+    Quat rq;
+    reference->push(gpos, rp, rq);
+    Frame fr;
+    fr.pos.resize(J + 1);
+    fr.rot.resize(J + 1);
+    const Quat inv = rq.conjugate();
+    fr.pos[0] = Vec3f(rp);
+    fr.rot[0] = Quatf(rq);
+    fr.pos[1] = Vec3f(inv.rotate(fk_scratch.position(0, 0) - rp));
+    fr.rot[1] = Quatf(normalize(inv * fk_scratch.rotation(0, 0)));
+    for (int j = 1; j < J; ++j) {
+      fr.pos[j + 1] = Vec3f(fk_scratch.position(0, j));
+      fr.rot[j + 1] = Quatf(fk_scratch.rotation(0, j));
+    }
+    history.push_back(std::move(fr));
+    while (int(history.size()) > T + 3) history.pop_front();
+
+    // 2. Window features of the history (as a short clip ending at the newest frame).
+    clip.frames = int(history.size());
+    clip.pos.resize(size_t(clip.frames) * clip.bones);
+    clip.rot.resize(size_t(clip.frames) * clip.bones);
+    for (int f = 0; f < clip.frames; ++f)
+      for (int b = 0; b < clip.bones; ++b) {
+        clip.pos[clip.at(f, b)] = history[f].pos[b];
+        clip.rot[clip.at(f, b)] = history[f].rot[b];
+      }
+    if (clip.frames >= 2) {
+      computeClipVelocities(clip);
+    } else {
+      clip.vel.assign(size_t(clip.bones), {});
+      clip.ang.assign(size_t(clip.bones), {});
+    }
+    clip.contacts.assign(size_t(clip.frames) * 2, 0);
+    computeWindow(clip, clip.frames - 1, T, window);
+
+    torch::NoGradGuard ng;
+    auto x = torch::from_blob(window.X.data(), {1, T, J, kJointChannels}, torch::kFloat32);
+    auto z_src = generator->encode((x - x_mean) / x_std);
+    auto cnt = generator->context(z_src);
+
+    // 3. The character feature.
+    torch::Tensor z_cha;
+    const bool ar = character.ncm_options.autoregressive;
+    if (opt.method == MatchMethod::NearestNeighbour || (!started && ar)) {
+      const int64_t k = character.nearest(cnt[0], search_keys);
+      z_cha = character.database_z.index({Slice(k, k + 1)});
+    } else {
+      auto c = character.normSource(cnt);
+      if (ar) c = torch::cat({c, character.normZ(z_prev)}, 1);
+      z_cha = character.denormZ(character.ncm->sample(c, opt.deterministic, &gen));
+    }
+    z_prev = z_cha;
+
+    // 4. Characterize.
+    auto y = (generator->head(generator->decode(z_src, z_cha))[0] * y_std + y_mean).contiguous();  // (T, J, 15)
+    const float* last = y.data_ptr<float>() + size_t(T - 1) * J * kJointChannels;
+    Pose out;
+    out.rotations.resize(J);
+    out.positions = character.skeleton.offsets;
+    for (int j = 0; j < J; ++j) {
+      const float* v = last + size_t(j) * kJointChannels;
+      double six[6];
+      for (int i = 0; i < 6; ++i) six[i] = v[3 + i];
+      out.rotations[j] = quatFromMatrix(matrixFrom6D(six));
+    }
+    const float* hv = last;
+    const Vec3 hips_local{hv[0], hv[1], hv[2]};
+
+    // 5. Root motion: scaled source displacement, the source's rotation.
+    double ratio = 1.0;
+    if (opt.root != RootScaling::None) {
+      double out_speed = 0, src_speed = 0;
+      const float* yp = y.data_ptr<float>();
+      for (int t = 0; t < T; ++t) {
+        const float* a = yp + size_t(t) * J * kJointChannels + 9;
+        const float* s = window.Y.data() + size_t(t) * J * kJointChannels + 9;
+        out_speed += std::sqrt(double(a[0]) * a[0] + double(a[1]) * a[1] + double(a[2]) * a[2]);
+        src_speed += std::sqrt(double(s[0]) * s[0] + double(s[1]) * s[1] + double(s[2]) * s[2]);
+      }
+      out_speed /= T;
+      src_speed /= T;
+      if (src_speed >= opt.min_hip_speed) ratio = out_speed / src_speed;
+      if (opt.root == RootScaling::ClampedRatio && (ratio > 3.0 || ratio < 0.33)) ratio = 1.0;
+    }
+    if (!started) {
+      out_root_pos = rp;
+    } else {
+      Vec3 d = rp - last_src_root_pos;
+      out_root_pos = out_root_pos + d * ratio;
+    }
+    out_root_rot = rq;
+    last_src_root_pos = rp;
+    out.positions[0] = out_root_pos + out_root_rot.rotate(hips_local);
+    out.rotations[0] = normalize(out_root_rot * out.rotations[0]);
+    started = true;
+    return out;
+  }
+};
+
+Characterizer::Characterizer(const ModelBundle& bundle, const CharacterizerOptions& options) {
+  try {
+    impl_ = std::make_unique<Impl>(bundle, options);
+  } catch (const c10::Error& e) {
+    fail("model: " + std::string(e.what_without_backtrace()).substr(0, 300));
+  }
+}
+Characterizer::~Characterizer() = default;
+Characterizer::Characterizer(Characterizer&&) noexcept = default;
+Characterizer& Characterizer::operator=(Characterizer&&) noexcept = default;
+
+const Skeleton& Characterizer::inputSkeleton() const { return impl_->map.skeleton; }
+const Skeleton& Characterizer::outputSkeleton() const { return impl_->character.skeleton; }
+double Characterizer::fps() const { return impl_->features.fps; }
+int Characterizer::window() const { return impl_->T; }
+void Characterizer::reset() { impl_->reset(); }
+
+Pose Characterizer::push(const Pose& source) {
+  try {
+    return impl_->push(source);
+  } catch (const c10::Error& e) {
+    fail("characterize: " + std::string(e.what_without_backtrace()).substr(0, 300));
+  }
+}
+
+Motion Characterizer::run(const Motion& source, const std::function<void()>& on_frame) {
+  if (source.joints() != impl_->J)
+    fail("characterize: the motion has " + std::to_string(source.joints()) + " joints, the model expects " + std::to_string(impl_->J));
+  reset();
+  Motion out;
+  out.skeleton = outputSkeleton();
+  out.frame_time = 1.0 / fps();
+  out.resize(source.frames);
+  Pose p;
+  p.rotations.resize(source.joints());
+  p.positions.resize(source.joints());
+  for (int f = 0; f < source.frames; ++f) {
+    for (int j = 0; j < source.joints(); ++j) {
+      p.rotations[j] = source.rotation(f, j);
+      p.positions[j] = source.position(f, j);
+    }
+    Pose o = push(p);
+    for (int j = 0; j < out.joints(); ++j) {
+      out.rotation(f, j) = o.rotations[j];
+      out.position(f, j) = o.positions[j];
+    }
+    if (on_frame) on_frame();
+  }
+  return out;
+}
+
+}  // namespace mocha

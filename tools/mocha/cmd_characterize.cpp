@@ -1,0 +1,226 @@
+// mocha characterize / characters / demo: the runtime's main job from the command line.
+#include <torch/torch.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+#include <nlohmann/json.hpp>
+
+#include "commands.h"
+#include "mocha/offline/dataset.h"
+#include "mocha/offline/progress.h"
+#include "mocha/runtime/bvh.h"
+#include "mocha/runtime/characterizer.h"
+#include "mocha/runtime/error.h"
+#include "mocha/runtime/motion_ops.h"
+
+#ifndef MOCHA_MODELS_DIR
+#define MOCHA_MODELS_DIR "models"
+#endif
+
+namespace mocha::cli {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+const char* kShippedModel = "mocha-cpu.mocha";
+
+struct CharacterizeArgs {
+  std::string input, model, character, output, method = "ncm", root = "ratio", units = "auto";
+  uint64_t seed = 1777;
+  bool foot_ik = false, deterministic = false, quiet = false;
+  int threads = 1;
+};
+
+std::string defaultModel() {
+  for (const std::string& dir : {std::string(MOCHA_MODELS_DIR), std::string("models")}) {
+    const std::string p = dir + "/" + kShippedModel;
+    if (fs::exists(p)) return p;
+  }
+  fail(std::string("no model given and the shipped model (models/") + kShippedModel + ") was not found; pass --model FILE");
+}
+
+CharacterizerOptions characterizerOptions(const CharacterizeArgs& a) {
+  CharacterizerOptions o;
+  o.character = a.character;
+  if (a.method == "nn") o.method = MatchMethod::NearestNeighbour;
+  else if (a.method != "ncm") fail("--method must be 'ncm' (Neural Context Matcher) or 'nn' (nearest-neighbour baseline), not '" + a.method + "'");
+  if (a.root == "clamped") o.root = RootScaling::ClampedRatio;
+  else if (a.root == "none") o.root = RootScaling::None;
+  else if (a.root != "ratio") fail("--root must be 'ratio' (paper), 'clamped' (reference) or 'none', not '" + a.root + "'");
+  o.seed = a.seed;
+  o.deterministic = a.deterministic;
+  o.foot_ik = a.foot_ik;
+  return o;
+}
+
+// Reads the input on the model's network joints at the model's rate; returns the input's own
+// rate and frame count for writing the result back at them.
+Motion loadInput(const std::string& path, const ModelBundle& model, const std::string& units, double& fps, int& frames) {
+  BvhUnits u;
+  if (!parseUnits(units, u)) fail("--units: '" + units + "' is not one of auto, m, cm, mm, inch, cmu or a number of metres per unit");
+  BvhReadOptions ro;
+  ro.metres_per_unit = u.metres_per_unit;
+  if (u.metres_per_unit == 0 && !model.profile.units.empty() && parseUnits(model.profile.units, u)) ro.metres_per_unit = u.metres_per_unit;
+  BvhClip bvh = readBvh(path, ro);
+  if (bvh.motion.frames < 2) fail(path + ": the clip has " + std::to_string(bvh.motion.frames) + " frame(s); at least 2 are needed");
+  if (!(bvh.motion.fps() >= 1.0 && bvh.motion.fps() <= 1000.0))
+    fail(path + ": frame rate " + std::to_string(bvh.motion.fps()) + " fps cannot be resampled (1 to 1000 fps supported)");
+  SkeletonMap map = mapSkeleton(model.profile, bvh.motion.skeleton, path);
+  fps = bvh.motion.fps();
+  frames = bvh.motion.frames;
+  return resampleMotion(extractMotion(bvh.motion, map), model.features.fps);
+}
+
+// Characterizes `input` into `out_path`; returns the output frame count.
+int characterizeFile(const std::string& input, const ModelBundle& model, const CharacterizeArgs& a, const std::string& out_path,
+                     double* seconds) {
+  double in_fps;
+  int in_frames;
+  Motion src = loadInput(input, model, a.units, in_fps, in_frames);
+  Characterizer ch(model, characterizerOptions(a));
+  const auto t0 = std::chrono::steady_clock::now();
+  ProgressBar bar(a.character, src.frames, !a.quiet);
+  Motion out = ch.run(src, [&bar] { bar.add(); });  // the streaming push(), one frame at a time
+  bar.finish();
+  if (seconds) *seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  Motion back = resampleMotion(out, in_fps, in_frames);
+  writeBvh(out_path, back, nullptr);
+  return back.frames;
+}
+
+void characterize(const CharacterizeArgs& a) {
+  torch::set_num_threads(std::max(1, a.threads));
+  const std::string model_path = a.model.empty() ? defaultModel() : a.model;
+  const ModelBundle model = readModelBundle(model_path);
+  {
+    // Fail on a bad output path before the work, without leaving a file behind.
+    const fs::path dir = fs::path(a.output).parent_path();
+    if (!dir.empty() && !fs::is_directory(dir)) fail(a.output + ": the output folder does not exist");
+  }
+  double seconds = 0;
+  const int frames = characterizeFile(a.input, model, a, a.output, &seconds);
+  std::printf("%s -> %s: %d frames as '%s' (%s), %.1f ms per frame\n", a.input.c_str(), a.output.c_str(), frames, a.character.c_str(),
+              a.method.c_str(), 1000.0 * seconds / std::max(1, frames));
+}
+
+void characters(const std::string& model_arg) {
+  const std::string path = model_arg.empty() ? defaultModel() : model_arg;
+  const ModelBundle model = readModelBundle(path);
+  const auto list = listCharacters(model);
+  std::printf("%s: %zu character(s), profile %s, %g fps, window %d\n", path.c_str(), list.size(), model.profile.name.c_str(),
+              model.features.fps, model.features.window);
+  if (list.empty()) std::printf("  (none: add one with 'mocha train stage2 --add-to %s')\n", path.c_str());
+  for (const auto& c : list) {
+    auto j = nlohmann::json::parse(c.metadata_json);
+    std::string clips, props;
+    if (j.contains("clips")) {
+      const auto& cl = j["clips"];
+      clips = cl.value("dataset", "") + " / " + cl.value("style", "");
+      if (cl.contains("contents") && !cl["contents"].empty()) clips += " (" + std::to_string(cl["contents"].size()) + " contents)";
+    }
+    if (j.contains("proportions")) {
+      const auto& p = j["proportions"];
+      const double g = p.value("global", 1.0);
+      if (g != 1.0) props += "global x" + std::to_string(g).substr(0, 4);
+      for (const auto& [joint, f] : p["joints"].items()) props += (props.empty() ? "" : ", ") + joint + " x" + std::to_string(f.get<double>()).substr(0, 4);
+    }
+    // Height: hips height plus the highest head chain, from the skeleton.
+    std::vector<Vec3> g(size_t(c.skeleton.size()));
+    double top = 0, bottom = 0;
+    for (int k = 0; k < c.skeleton.size(); ++k) {
+      g[k] = c.skeleton.parents[k] < 0 ? c.skeleton.offsets[k] : g[c.skeleton.parents[k]] + c.skeleton.offsets[k];
+      top = std::max(top, g[k].y);
+      bottom = std::min(bottom, g[k].y);
+    }
+    std::printf("  %-12s %-34s %s%s  (standing height about %.2f m)\n", c.name.c_str(), clips.c_str(), props.empty() ? "original proportions" : "proportions: ",
+                props.c_str(), top - bottom);
+    if (!c.description.empty()) std::printf("  %-12s %s\n", "", c.description.c_str());
+  }
+}
+
+struct DemoArgs {
+  std::string model, clip, out = "mocha-demo", method = "ncm";
+  bool quiet = false;
+};
+
+std::string findDemoClip() {
+  const std::string root = resolveDatasetPath("bandai-namco-1");
+  const std::string p = root + "/data/dataset-1_walk_normal_001.bvh";
+  if (fs::exists(p)) return p;
+  fail("no demo clip: " + p + " is missing.\n"
+       "  Give one with --clip FILE (any BVH whose skeleton fits the model's profile), or get the public\n"
+       "  Bandai-Namco Research Motion dataset (CC BY-NC 4.0) from\n"
+       "  https://github.com/BandaiNamcoResearchInc/Bandai-Namco-Research-Motiondataset and put its\n"
+       "  'dataset/Bandai-Namco-Research-Motiondataset-1' folder at ../shared/datasets/bandai-namco-1\n"
+       "  (or set MOCHA_DATASETS to the folder that holds it).");
+}
+
+void demo(const DemoArgs& a) {
+  torch::set_num_threads(1);
+  const std::string model_path = a.model.empty() ? defaultModel() : a.model;
+  const ModelBundle model = readModelBundle(model_path);
+  const std::string clip = a.clip.empty() ? findDemoClip() : a.clip;
+  const auto list = listCharacters(model);
+  if (list.empty()) fail(model_path + ": the model has no characters");
+  std::error_code ec;
+  fs::create_directories(a.out, ec);
+  if (ec) fail(a.out + ": cannot create the output folder (" + ec.message() + ")");
+  std::printf("demo: %s into %zu character(s) of %s, BVH files in %s/\n", clip.c_str(), list.size(), model_path.c_str(), a.out.c_str());
+  {
+    // The source itself on the model's skeleton, for side-by-side viewing.
+    double fps;
+    int frames;
+    Motion src = loadInput(clip, model, "auto", fps, frames);
+    writeBvh(a.out + "/source.bvh", resampleMotion(src, fps, frames), nullptr);
+  }
+  for (const auto& c : list) {
+    CharacterizeArgs ca;
+    ca.character = c.name;
+    ca.method = a.method;
+    ca.quiet = a.quiet;
+    const std::string out = a.out + "/" + c.name + ".bvh";
+    double seconds = 0;
+    const int frames = characterizeFile(clip, model, ca, out, &seconds);
+    std::printf("  %-12s %s (%d frames, %.1f ms per frame)\n", c.name.c_str(), out.c_str(), frames, 1000.0 * seconds / std::max(1, frames));
+  }
+  std::printf("open the files in Blender (File > Import > Motion Capture (.bvh)) or any BVH viewer\n");
+}
+
+}  // namespace
+
+void addCharacterizeCommands(CLI::App& app) {
+  auto a = std::make_shared<CharacterizeArgs>();
+  auto* c = app.add_subcommand("characterize", "Turn a neutral BVH motion into a character's style and proportions");
+  c->add_option("input", a->input, "Input BVH (its skeleton must fit the model's profile; any frame rate)")->required();
+  c->add_option("--model", a->model, "Model bundle (default: the shipped models/mocha-cpu.mocha)");
+  c->add_option("--character", a->character, "Target character (see 'mocha characters')")->required();
+  c->add_option("-o,--out", a->output, "Output BVH")->required();
+  c->add_option("--method", a->method, "ncm (Neural Context Matcher) or nn (nearest-neighbour baseline)")->capture_default_str();
+  c->add_option("--seed", a->seed, "Seed of the matcher's sampling")->capture_default_str();
+  c->add_flag("--deterministic", a->deterministic, "Decode the prior's mean instead of sampling");
+  c->add_option("--root", a->root, "Root motion: ratio (paper), clamped (reference) or none")->capture_default_str();
+  c->add_flag("--foot-ik", a->foot_ik, "Lock the feet where the source's are in contact (two-bone leg IK)");
+  c->add_option("--units", a->units, "Input units: auto, m, cm, mm, inch, cmu or metres per unit")->capture_default_str();
+  c->add_option("--threads", a->threads, "CPU threads")->capture_default_str()->check(CLI::Range(1, 256));
+  c->add_flag("-q,--quiet", a->quiet, "No progress bar");
+  c->callback([a] { characterize(*a); });
+
+  auto model = std::make_shared<std::string>();
+  auto* l = app.add_subcommand("characters", "List a model's characters with their source clips and proportions");
+  l->add_option("--model", *model, "Model bundle (default: the shipped model)");
+  l->callback([model] { characters(*model); });
+
+  auto d = std::make_shared<DemoArgs>();
+  auto* dm = app.add_subcommand("demo", "Characterize a neutral clip into every character of the shipped model");
+  dm->add_option("--model", d->model, "Model bundle (default: the shipped model)");
+  dm->add_option("--clip", d->clip, "Input BVH (default: a neutral walk of ../shared/datasets/bandai-namco-1)");
+  dm->add_option("-o,--out", d->out, "Output folder")->capture_default_str();
+  dm->add_option("--method", d->method, "ncm or nn")->capture_default_str();
+  dm->add_flag("-q,--quiet", d->quiet, "No progress bars");
+  dm->callback([d] { demo(*d); });
+}
+
+}  // namespace mocha::cli
