@@ -146,11 +146,12 @@ struct DemoArgs {
   bool quiet = false;
 };
 
-std::string findDemoClip() {
-  const std::string root = resolveDatasetPath("bandai-namco-1");
-  const std::string p = root + "/data/dataset-1_walk_normal_001.bvh";
+// The user's clip, else a neutral walk of ../shared/datasets/bandai-namco-1; when neither exists,
+// says how to get the public dataset.
+std::string findDemoClip(const std::string& given) {
+  const std::string p = given.empty() ? resolveDatasetPath("bandai-namco-1") + "/data/dataset-1_walk_normal_001.bvh" : given;
   if (fs::exists(p)) return p;
-  fail("no demo clip: " + p + " is missing.\n"
+  fail("no demo clip: " + p + " does not exist.\n"
        "  Give one with --clip FILE (any BVH whose skeleton fits the model's profile), or get the public\n"
        "  Bandai-Namco Research Motion dataset (CC BY-NC 4.0) from\n"
        "  https://github.com/BandaiNamcoResearchInc/Bandai-Namco-Research-Motiondataset and put its\n"
@@ -162,7 +163,7 @@ void demo(const DemoArgs& a) {
   torch::set_num_threads(1);
   const std::string model_path = a.model.empty() ? defaultModel() : a.model;
   const ModelBundle model = readModelBundle(model_path);
-  const std::string clip = a.clip.empty() ? findDemoClip() : a.clip;
+  const std::string clip = findDemoClip(a.clip);
   const auto list = listCharacters(model);
   if (list.empty()) fail(model_path + ": the model has no characters");
   std::error_code ec;

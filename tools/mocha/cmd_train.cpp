@@ -45,6 +45,7 @@ void stage1(const Stage1Args& a) {
   const DatasetCache cache = readDatasetCache(a.data);
   o.generator.window = cache.features.window;
   train::Stage1Data data(cache, o);
+  torch::manual_seed(a.seed);  // the initial weights follow --seed
   train::Stage1Task task(data, o);
   train::TrainerOptions t;
   t.out_dir = a.out;
@@ -125,6 +126,7 @@ void stage2(Stage2Args a) {
   const torch::Device device = train::Trainer::pickDevice(a.device);
   generator->to(device);
   train::Stage2Data data(cache, stage1, generator, o);
+  torch::manual_seed(a.seed);  // the initial weights follow --seed
   train::Stage2Task task(data, generator, o, a.steps);
   std::printf("stage 2, character %s: %zu source sequences (%s), %zu character sequences, %zu validation sequences, "
               "%zu actions usable; rollout %d, batch %d, %lld steps (%lld iterations)\n",

@@ -18,45 +18,11 @@ struct Toy {
 };
 
 Toy makeToy() {
-  Toy t;
-  DatasetBuildOptions b;
-  b.sources = {test::makeBandaiLikeDataset("toy", {"walk", "run"}, {"normal", "proud"}, 10, 60)};
-  const std::string chars = test::tempDir("chars");
-  for (const char* s : {"normal", "proud"})
-    std::ofstream(chars + "/" + s + ".json") << R"({"format": "mocha-character", "version": 1, "name": ")" << s
-                                             << R"(", "clips": {"dataset": "toy", "style": ")" << s << R"("}})";
-  b.characters = chars;
-  b.features.fps = 30;
-  b.features.window = 16;
-  b.stats_stride = 8;
-  b.progress = false;
-  t.cache = buildDatasetCache(b);
-  t.opt.generator.channels = 16;
-  t.opt.generator.window = 16;
-  t.opt.generator.encoder_dim_head = 8;
-  t.opt.generator.decoder_dim_head = 16;
-  t.opt.generator.mlp_dim = 32;
-  t.opt.generator.heads = 2;
-  t.opt.generator.depth = 1;
-  t.opt.batch = 4;
-  t.opt.projector_hidden = 32;
-  t.opt.projector_dim = 16;
-  t.opt.window_stride = 8;
-  t.opt.validation_windows = 8;
-  return t;
+  test::ToySetup s = test::makeToySetup();
+  return {std::move(s.cache), s.stage1};
 }
 
-TrainerOptions trainerOptions(const std::string& dir, int64_t steps) {
-  TrainerOptions o;
-  o.out_dir = dir;
-  o.steps = steps;
-  o.log_every = 1;
-  o.checkpoint_every = 1000;
-  o.validate_every = 0;
-  o.progress = false;
-  o.device = "cpu";
-  return o;
-}
+TrainerOptions trainerOptions(const std::string& dir, int64_t steps) { return test::toyTrainerOptions(dir, steps); }
 
 std::vector<std::string> csvRows(const std::string& path) {
   std::ifstream in(path);

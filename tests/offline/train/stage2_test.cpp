@@ -1,0 +1,138 @@
+#include "mocha/offline/train/stage2.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "mocha/runtime/error.h"
+#include "offline_fixtures.h"
+#include "test_util.h"
+
+namespace mocha::train {
+namespace {
+
+struct Fixture {
+  test::ToySetup toy = test::makeToySetup();
+  ModelBundle stage1 = readModelBundle(test::toyStage1Bundle());
+  nn::Generator generator{nullptr};
+  Fixture() {
+    generator = nn::Generator(nn::generatorOptionsFromJson(stage1.generator_json, "toy"), stage1.skeletonMap());
+    nn::moduleFromBytes(*generator, stage1.sections.at("generator"), "toy");
+  }
+};
+
+std::vector<std::string> csvRows(const std::string& path) {
+  std::ifstream in(path);
+  std::vector<std::string> rows;
+  std::string line;
+  while (std::getline(in, line)) rows.push_back(line);
+  return rows;
+}
+
+TEST(Stage2, FeatureSetsHoldSequencesOfConsecutiveWindows) {
+  Fixture f;
+  Stage2Options o = test::toyStage2Options("giant");
+  Stage2Data d(f.toy.cache, f.stage1, f.generator, o);
+  EXPECT_EQ(d.actions, (std::vector<std::string>{"run", "walk"}));
+  ASSERT_GT(d.source.sequences(), 4u);
+  ASSERT_GT(d.character.sequences(), 4u);
+  EXPECT_GT(d.validation.sequences(), 0u);
+  EXPECT_EQ(d.source.z.size(0), int64_t(d.source.sequences()) * o.rollout);
+  EXPECT_EQ(d.source.z.sizes().slice(1).vec(), (std::vector<int64_t>{f.generator->options.tokens(), 16}));
+  EXPECT_TRUE(torch::isfinite(d.z_std).all().item<bool>());
+  EXPECT_GT(d.search_std.min().item<float>(), 0.f);
+  // The giant's bones are 1.3 times the training skeleton's.
+  const Skeleton& base = f.stage1.skeleton;
+  for (int j = 1; j < base.size(); ++j)
+    EXPECT_NEAR(length(d.character_skeleton.offsets[j]), 1.3 * length(base.offsets[j]), 1e-4) << base.names[j];
+  // Temporal weight: 1 for the oldest tokens, 3 for the newest.
+  EXPECT_FLOAT_EQ(d.weight[0][0].item<float>(), 1.f);
+  EXPECT_FLOAT_EQ(d.weight[-1][0].item<float>(), 3.f);
+}
+
+TEST(Stage2, UnknownCharacterAndMissingSourceStyleAreReported) {
+  Fixture f;
+  try {
+    Stage2Data d(f.toy.cache, f.stage1, f.generator, test::toyStage2Options("zombie"));
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("no character 'zombie' (it has: giant, normal, proud)"), std::string::npos) << e.what();
+  }
+  Stage2Options o = test::toyStage2Options("proud");
+  o.source_style = "neutral";
+  EXPECT_THROW(Stage2Data(f.toy.cache, f.stage1, f.generator, o), Error);
+}
+
+TEST(Stage2, SchedulesFollowTheReference) {
+  Fixture f;
+  Stage2Options o = test::toyStage2Options("proud");
+  Stage2Data d(f.toy.cache, f.stage1, f.generator, o);
+  Stage2Task task(d, f.generator, o, 3 * 400);  // 400 iterations
+  EXPECT_EQ(task.iterations(), 400);
+  EXPECT_EQ(task.studentProbability(0), 0.0);     // teacher forcing for the first quarter
+  EXPECT_EQ(task.studentProbability(99), 0.0);
+  EXPECT_NEAR(task.studentProbability(150), 0.5, 1e-12);  // then a ramp over the next quarter
+  EXPECT_EQ(task.studentProbability(200), 1.0);
+  EXPECT_NEAR(task.klWeight(25), 0.5, 1e-12);     // KL warm-up over the first eighth
+  EXPECT_EQ(task.klWeight(300), 1.0);
+}
+
+TEST(Stage2, ResumeInTheMiddleOfARolloutContinuesExactly) {
+  torch::set_num_threads(1);
+  Fixture f;
+  Stage2Options o = test::toyStage2Options("proud");
+  Stage2Data d(f.toy.cache, f.stage1, f.generator, o);
+  const std::string a = test::tempDir("s2a"), b = test::tempDir("s2b");
+  {
+    torch::manual_seed(5);
+    Stage2Task task(d, f.generator, o, 8);
+    TrainerOptions t = test::toyTrainerOptions(a, 8);
+    t.ema_decay = 0;
+    TrainResult r = Trainer(t).run(task);
+    EXPECT_TRUE(r.last_validation.count("rollout_l1"));
+    EXPECT_TRUE(r.last_validation.count("nn_context_distance"));
+  }
+  {
+    torch::manual_seed(5);
+    Stage2Task task(d, f.generator, o, 8);
+    TrainerOptions t = test::toyTrainerOptions(b, 8);
+    t.ema_decay = 0;
+    t.stop_after = 4;  // rollout 4 = 3 steps per iteration: stops inside the second iteration
+    EXPECT_EQ(Trainer(t).run(task).steps_done, 4);
+  }
+  {
+    torch::manual_seed(123);
+    Stage2Task task(d, f.generator, o, 8);
+    TrainerOptions t = test::toyTrainerOptions(b, 8);
+    t.ema_decay = 0;
+    t.resume = true;
+    EXPECT_EQ(Trainer(t).run(task).steps_done, 8);
+  }
+  const auto ra = csvRows(a + "/losses.csv"), rb = csvRows(b + "/losses.csv");
+  ASSERT_EQ(ra.size(), 9u);
+  ASSERT_EQ(rb.size(), 9u);
+  for (size_t i = 0; i < ra.size(); ++i) EXPECT_EQ(ra[i], rb[i]) << "row " << i;
+}
+
+TEST(Stage2, CharactersAreAddedToABundleWithoutRetrainingStage1) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  ASSERT_EQ(b.characters.size(), 2u);
+  EXPECT_TRUE(b.characters.count("proud"));
+  EXPECT_TRUE(b.characters.count("giant"));
+  const ModelBundle s1 = readModelBundle(test::toyStage1Bundle());
+  EXPECT_EQ(b.sections.at("generator"), s1.sections.at("generator"));
+  auto c = nn::CharacterModel::fromBundle("giant", b.characters.at("giant"), b.sections.at("character/giant"), "toy");
+  EXPECT_EQ(c.database_z.size(0), 16);
+  EXPECT_EQ(c.database_action.size(0), 16);
+  EXPECT_EQ(c.temporal_weight_max, 3.0);
+  // A bundle of another stage-1 model refuses the character.
+  ModelBundle other = s1;
+  other.sections["generator"] += "x";
+  const std::string path = test::tempDir("other") + "/other.mocha";
+  writeModelBundle(path, other);
+  EXPECT_THROW(addCharacterToBundle(path, s1, c), Error);
+}
+
+}  // namespace
+}  // namespace mocha::train

@@ -1,0 +1,112 @@
+#include "mocha/runtime/characterizer.h"
+
+#include <gtest/gtest.h>
+
+#include "mocha/runtime/error.h"
+#include "offline_fixtures.h"
+#include "test_util.h"
+
+namespace mocha {
+namespace {
+
+Motion toySource(const ModelBundle& b, int frames, unsigned seed = 4) {
+  Motion m = test::syntheticMotion(test::mochaSkeleton(), frames, b.features.fps, seed);
+  return m;
+}
+
+double maxDifference(const Motion& a, const Motion& b) {
+  double d = 0;
+  for (size_t i = 0; i < a.rotations.size(); ++i) {
+    const Quat& p = a.rotations[i];
+    const Quat& q = b.rotations[i];
+    d = std::max({d, std::abs(p.w - q.w), std::abs(p.x - q.x), std::abs(p.y - q.y), std::abs(p.z - q.z)});
+    d = std::max(d, length(a.positions[i] - b.positions[i]));
+  }
+  return d;
+}
+
+TEST(Characterizer, StreamingAndWholeClipOutputAreIdenticalFromTheFirstFrame) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "proud";
+  Characterizer c(b, o);
+  EXPECT_EQ(c.window(), 16);
+  const Motion src = toySource(b, 40);
+  const Motion whole = c.run(src);
+  ASSERT_EQ(whole.frames, src.frames);
+  c.reset();
+  Pose p;
+  for (int f = 0; f < src.frames; ++f) {
+    p.rotations.assign(src.rotations.begin() + f * src.joints(), src.rotations.begin() + (f + 1) * src.joints());
+    p.positions.assign(src.positions.begin() + f * src.joints(), src.positions.begin() + (f + 1) * src.joints());
+    Pose o2 = c.push(p);
+    for (int j = 0; j < src.joints(); ++j) {
+      EXPECT_EQ(o2.rotations[j].w, whole.rotation(f, j).w);
+      EXPECT_EQ(o2.positions[j].x, whole.position(f, j).x);
+    }
+  }
+  // The first output frame starts near the source's placement (same root, predicted hips).
+  EXPECT_LT(length(whole.position(0, 0) - src.position(0, 0)), 2.0);
+}
+
+TEST(Characterizer, SeededSamplingIsReproducibleAndTheSeedMatters) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  const Motion src = toySource(b, 30);
+  CharacterizerOptions o;
+  o.character = "proud";
+  o.seed = 7;
+  const Motion a = Characterizer(b, o).run(src), a2 = Characterizer(b, o).run(src);
+  EXPECT_EQ(maxDifference(a, a2), 0.0);
+  o.seed = 8;
+  EXPECT_GT(maxDifference(a, Characterizer(b, o).run(src)), 0.0);
+  o.deterministic = true;
+  const Motion d1 = Characterizer(b, o).run(src);
+  o.seed = 9;
+  EXPECT_EQ(maxDifference(d1, Characterizer(b, o).run(src)), 0.0);
+}
+
+TEST(Characterizer, OutputsTheCharactersProportions) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "giant";
+  o.method = MatchMethod::NearestNeighbour;
+  Characterizer c(b, o);
+  const Skeleton& in = c.inputSkeleton();
+  const Skeleton& out = c.outputSkeleton();
+  ASSERT_EQ(in.size(), out.size());
+  for (int j = 1; j < in.size(); ++j) EXPECT_NEAR(length(out.offsets[j]), 1.3 * length(b.skeleton.offsets[j]), 1e-4);
+  const Motion m = c.run(toySource(b, 20));
+  for (int f = 0; f < m.frames; ++f)
+    for (int j = 1; j < m.joints(); ++j) EXPECT_EQ(m.position(f, j).x, out.offsets[j].x);
+}
+
+TEST(Characterizer, BadRequestsAreClearErrors) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "zombie";
+  try {
+    Characterizer c(b, o);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("unknown character 'zombie'; this model has giant, proud"), std::string::npos) << e.what();
+  }
+  o.character = "proud";
+  Characterizer c(b, o);
+  Pose p;
+  p.rotations.resize(3);
+  p.positions.resize(3);
+  EXPECT_THROW(c.push(p), Error);
+  p.rotations.assign(size_t(c.inputSkeleton().size()), Quat{});
+  p.positions = c.inputSkeleton().offsets;
+  p.positions[0].y = std::nan("");
+  EXPECT_THROW(c.push(p), Error);
+  const ModelBundle s1 = readModelBundle(test::toyStage1Bundle());
+  EXPECT_THROW(Characterizer(s1, o), Error);  // a stage-1 bundle has no characters
+  auto list = listCharacters(b);
+  ASSERT_EQ(list.size(), 2u);
+  EXPECT_EQ(list[0].name, "giant");
+  EXPECT_EQ(list[0].description, "big");
+}
+
+}  // namespace
+}  // namespace mocha

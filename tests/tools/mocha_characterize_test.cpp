@@ -1,0 +1,96 @@
+// mocha characterize / characters / demo as a user runs them.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "mocha/runtime/bvh.h"
+#include "mocha/runtime/io.h"
+#include "mocha/runtime/motion_ops.h"
+#include "offline_fixtures.h"
+#include "test_util.h"
+
+namespace mocha {
+namespace {
+
+test::CommandResult run(const std::string& args) { return test::runCommand(std::string(MOCHA_TOOL_PATH) + " " + args); }
+bool contains(const std::string& s, const std::string& needle) { return s.find(needle) != std::string::npos; }
+
+std::string toyInput(const std::string& dir, double fps, int frames) {
+  const std::string path = dir + "/in_" + std::to_string(int(fps)) + ".bvh";
+  writeBvh(path, test::syntheticMotion(test::mochaSkeleton(), frames, fps, 11), nullptr);
+  return path;
+}
+
+TEST(CliCharacterize, WritesAsManyFramesAsTheInputAtAnyFrameRate) {
+  const std::string dir = test::tempDir("chz");
+  const std::string& model = test::toyCharacterBundle();
+  for (double fps : {30.0, 24.0, 60.0}) {
+    const std::string in = toyInput(dir, fps, 50);
+    test::CommandResult r = run("characterize " + in + " --model " + model + " --character giant -q -o " + dir + "/out.bvh");
+    ASSERT_EQ(r.code, 0) << r.output;
+    BvhClip out = readBvh(dir + "/out.bvh");
+    EXPECT_EQ(out.motion.frames, 50) << fps;
+    EXPECT_NEAR(out.motion.fps(), fps, 1e-3);
+    EXPECT_EQ(out.motion.joints(), 24);
+  }
+  test::CommandResult r = run("characterize " + toyInput(dir, 30, 40) + " --model " + model + " --character proud --method nn -q -o " + dir + "/nn.bvh");
+  EXPECT_EQ(r.code, 0) << r.output;
+}
+
+TEST(CliCharacterize, CharactersListsNamesClipsAndProportions) {
+  test::CommandResult r = run("characters --model " + test::toyCharacterBundle());
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, "2 character(s)")) << r.output;
+  EXPECT_TRUE(contains(r.output, "giant")) << r.output;
+  EXPECT_TRUE(contains(r.output, "toy / proud")) << r.output;
+  EXPECT_TRUE(contains(r.output, "global x1.30")) << r.output;
+}
+
+TEST(CliCharacterize, BadInputFailsCleanlyWithoutOutput) {
+  const std::string dir = test::tempDir("chzbad");
+  const std::string& model = test::toyCharacterBundle();
+  const std::string in = toyInput(dir, 30, 30), out = dir + "/out.bvh";
+  auto expectFailure = [&](const std::string& args, const std::string& needle) {
+    test::CommandResult r = run(args);
+    EXPECT_EQ(r.code, 1) << args << "\n" << r.output;
+    EXPECT_TRUE(contains(r.output, needle)) << args << "\n" << r.output;
+    EXPECT_FALSE(std::filesystem::exists(out)) << args;
+  };
+  expectFailure("characterize " + in + " --model " + model + " --character zombie -o " + out, "unknown character 'zombie'; this model has giant, proud");
+  // A skeleton that maps to no profile: the message lists the missing joints.
+  std::ofstream(dir + "/tiny.bvh") << "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n"
+                                      " JOINT Spine\n {\n  OFFSET 0 10 0\n  CHANNELS 3 Zrotation Xrotation Yrotation\n  End Site\n  {\n   OFFSET 0 10 0\n  }\n }\n}\n"
+                                      "MOTION\nFrames: 2\nFrame Time: 0.033333\n0 90 0 0 0 0 0 0 0\n0 90 0 0 0 0 0 0 0\n";
+  expectFailure("characterize " + dir + "/tiny.bvh --model " + model + " --character proud -o " + out, "missing");
+  // A corrupt bundle.
+  const std::string bytes = readFile(model);
+  writeFileAtomic(dir + "/cut.mocha", bytes.substr(0, bytes.size() / 2));
+  expectFailure("characterize " + in + " --model " + dir + "/cut.mocha --character proud -o " + out, dir + "/cut.mocha: ");
+  // An output folder that does not exist; a bad flag value.
+  test::CommandResult r = run("characterize " + in + " --model " + model + " --character proud -o " + dir + "/nowhere/out.bvh");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_TRUE(contains(r.output, "output folder does not exist")) << r.output;
+  expectFailure("characterize " + in + " --model " + model + " --character proud --method magic -o " + out, "--method");
+  // A one-frame clip cannot be characterized (no velocities).
+  std::string one = readFile(in);
+  one = one.substr(0, one.find("Frames:")) + "Frames: 1\nFrame Time: 0.033333\n" +
+        one.substr(one.find('\n', one.find("Frame Time:")) + 1).substr(0, one.substr(one.find('\n', one.find("Frame Time:")) + 1).find('\n') + 1);
+  writeFileAtomic(dir + "/one.bvh", one);
+  expectFailure("characterize " + dir + "/one.bvh --model " + model + " --character proud -o " + out, "at least 2");
+}
+
+TEST(CliCharacterize, DemoWritesEveryCharacterOrSaysWhereToGetAClip) {
+  const std::string dir = test::tempDir("demo");
+  const std::string& model = test::toyCharacterBundle();
+  test::CommandResult r = run("demo -q --model " + model + " --clip " + toyInput(dir, 30, 30) + " -o " + dir + "/out");
+  ASSERT_EQ(r.code, 0) << r.output;
+  for (const char* f : {"source.bvh", "giant.bvh", "proud.bvh"}) EXPECT_TRUE(std::filesystem::exists(dir + "/out/" + f)) << f;
+  r = run("demo --model " + model + " --clip " + dir + "/missing.bvh -o " + dir + "/o2");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_TRUE(contains(r.output, "Bandai-Namco-Research-Motiondataset")) << r.output;
+  EXPECT_TRUE(contains(r.output, "--clip")) << r.output;
+}
+
+}  // namespace
+}  // namespace mocha
