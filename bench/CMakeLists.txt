@@ -7,3 +7,8 @@ add_executable(stage1_train_bench stage1_train_bench.cpp)
 target_compile_options(stage1_train_bench PRIVATE ${MOCHA_WARNINGS})
 target_link_libraries(stage1_train_bench PRIVATE mocha_offline)
 target_precompile_headers(stage1_train_bench PRIVATE <torch/torch.h>)
+
+add_executable(characterizer_latency_bench characterizer_latency_bench.cpp)
+target_compile_options(characterizer_latency_bench PRIVATE ${MOCHA_WARNINGS})
+target_link_libraries(characterizer_latency_bench PRIVATE mocha_nn)
+target_precompile_headers(characterizer_latency_bench PRIVATE <torch/torch.h>)

@@ -92,5 +92,34 @@ TEST(CliCharacterize, DemoWritesEveryCharacterOrSaysWhereToGetAClip) {
   EXPECT_TRUE(contains(r.output, "--clip")) << r.output;
 }
 
+TEST(CliCharacterize, TrainStage2ForSeveralCharactersThenCharacterize) {
+  const std::string data = test::makeBandaiLikeDataset("toy", {"walk", "run"}, {"normal", "proud"}, 4, 60);
+  const std::string dir = test::tempDir("cli-s2");
+  std::filesystem::create_directories(dir + "/chars");
+  for (const char* s : {"normal", "proud"})
+    std::ofstream(dir + "/chars/" + std::string(s) + ".json") << R"({"format": "mocha-character", "version": 1, "name": ")" << s
+                                                              << R"(", "clips": {"dataset": "toy", "style": ")" << s << R"("}})";
+  test::CommandResult r = run("dataset build -q --data " + data + " --characters " + dir + "/chars -o " + dir + "/toy.mdc --fps 30 --window 16");
+  ASSERT_EQ(r.code, 0) << r.output;
+  r = run("train stage1 -q --data " + dir + "/toy.mdc -o " + dir + "/s1 --steps 2 --batch 2 --threads 1 --validate-every 0");
+  ASSERT_EQ(r.code, 0) << r.output;
+  const std::string s2 = "train stage2 -q --data " + dir + "/toy.mdc --model " + dir + "/s1/stage1.mocha --character all -o " + dir +
+                         "/s2 --steps 3 --rollout 4 --batch 2 --sequence-stride 10 --threads 1 --validate-every 0 --database-windows 8";
+  r = run(s2);
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, "character 'proud' added to " + dir + "/s2/model.mocha")) << r.output;
+  r = run(s2 + " --resume");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, "character normal: already trained")) << r.output;
+  r = run("characters --model " + dir + "/s2/model.mocha");
+  EXPECT_TRUE(contains(r.output, "2 character(s)")) << r.output;
+  r = run("characterize " + toyInput(dir, 30, 20) + " -q --model " + dir + "/s2/model.mocha --character proud -o " + dir + "/o.bvh");
+  EXPECT_EQ(r.code, 0) << r.output;
+  // Stage 2 on a model whose profile the cache does not use is refused.
+  r = run("train stage2 -q --data " + dir + "/toy.mdc --model " + dir + "/missing.mocha --character proud -o " + dir + "/s3");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_TRUE(contains(r.output, "missing.mocha")) << r.output;
+}
+
 }  // namespace
 }  // namespace mocha

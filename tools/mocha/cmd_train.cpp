@@ -1,7 +1,9 @@
 #include <torch/torch.h>
 
 #include <cstdio>
+#include <filesystem>
 #include <memory>
+#include <sstream>
 #include <thread>
 
 #include <nlohmann/json.hpp>
@@ -10,6 +12,7 @@
 #include "mocha/offline/train/stage1.h"
 #include "mocha/offline/train/stage2.h"
 #include "mocha/runtime/error.h"
+#include "mocha/runtime/io.h"
 
 namespace mocha::cli {
 
@@ -90,6 +93,51 @@ struct Stage2Args {
   bool no_prior = false, no_autoregression = false, decode_prior = false, paper = false, resume = false, quiet = false;
 };
 
+// One character's stage 2 in `dir`; returns false when interrupted or stopped early.
+bool stage2One(const Stage2Args& a, const train::Stage2Options& o, const DatasetCache& cache, const ModelBundle& stage1,
+               nn::Generator& generator, const std::string& dir, const std::string& target, const train::Stage2Data* shared,
+               std::unique_ptr<train::Stage2Data>& data_out) {
+  data_out = std::make_unique<train::Stage2Data>(cache, stage1, generator, o, shared);
+  const train::Stage2Data& data = *data_out;
+  torch::manual_seed(a.seed);  // the initial weights follow --seed
+  train::Stage2Task task(data, generator, o, a.steps);
+  std::printf("stage 2, character %s: %zu source sequences (%s), %zu character sequences, %zu validation sequences, "
+              "%zu actions; rollout %d, batch %d, %lld steps (%lld iterations)\n",
+              o.character.c_str(), data.source.sequences(), a.source_style.c_str(), data.character.sequences(),
+              data.validation.sequences(), data.actions.size(), a.rollout, a.batch, (long long)a.steps, (long long)task.iterations());
+  train::TrainerOptions t;
+  t.out_dir = dir;
+  t.steps = a.steps;
+  t.lr = a.lr;
+  t.lr_decay_every = a.lr_decay_every;
+  t.lr_decay_gamma = a.lr_decay;
+  t.ema_decay = 0;  // the reference keeps no average of the matcher
+  t.seed = a.seed;
+  t.device = a.device;
+  t.resume = a.resume && std::filesystem::exists(dir + "/checkpoint.mck");
+  t.checkpoint_every = a.checkpoint_every;
+  t.validate_every = a.validate_every;
+  t.log_every = a.log_every;
+  t.progress = !a.quiet;
+  t.stop_after = a.stop_after;
+  train::TrainResult r = train::Trainer(t).run(task);
+  std::printf("%s after %lld steps (%.0f s): ", r.interrupted ? "interrupted" : "done", (long long)r.steps_done, r.seconds);
+  for (const auto& [k, v] : r.last_losses) std::printf("%s %.4g  ", k.c_str(), v);
+  for (const auto& [k, v] : r.last_validation) std::printf("%s %.4f  ", k.c_str(), v);
+  std::printf("\ncheckpoint, losses.csv, validation.csv and losses.svg in %s%s\n", dir.c_str(), r.interrupted ? " (continue with --resume)" : "");
+  if (r.interrupted || r.steps_done != a.steps) return false;
+  nlohmann::json meta = {{"data", a.data},   {"steps", a.steps}, {"batch", a.batch}, {"lr", a.lr}, {"seed", a.seed},
+                         {"rollout", a.rollout}, {"sequence_stride", a.sequence_stride}, {"paper", a.paper},
+                         {"prior", !a.no_prior}, {"autoregressive", !a.no_autoregression}, {"decode", a.decode_prior ? "prior" : "posterior"},
+                         {"noise", a.noise}, {"condition_dropout", a.condition_dropout}, {"lambda_kl", a.lambda_kl},
+                         {"lambda_dist", a.lambda_dist}, {"teacher", a.teacher}, {"ramp", a.ramp},
+                         {"temporal_weight", a.temporal_weight}, {"seconds", r.seconds}, {"validation", r.last_validation}};
+  nn::CharacterModel character = train::makeCharacterModel(task, data, o, meta.dump());
+  train::addCharacterToBundle(target, stage1, character);
+  std::printf("character '%s' added to %s\n", o.character.c_str(), target.c_str());
+  return true;
+}
+
 void stage2(Stage2Args a) {
   torch::set_num_threads(a.threads > 0 ? a.threads : int(std::max(1u, std::thread::hardware_concurrency())));
   if (a.paper) {
@@ -99,7 +147,6 @@ void stage2(Stage2Args a) {
     a.lambda_kl = 1, a.kl_warmup = 0, a.lambda_dist = 0, a.temporal_weight = 1;
   }
   train::Stage2Options o;
-  o.character = a.character;
   o.source_style = a.source_style;
   o.prior = !a.no_prior;
   o.autoregressive = !a.no_autoregression;
@@ -119,51 +166,35 @@ void stage2(Stage2Args a) {
   o.progress = !a.quiet;
   const ModelBundle stage1 = readModelBundle(a.model);
   const DatasetCache cache = readDatasetCache(a.data);
+  // Characters: a name, a comma-separated list, or "all" (every character of the cache).
+  std::vector<std::string> names;
+  if (a.character == "all") {
+    for (const Character& c : cache.characters) names.push_back(c.name);
+  } else {
+    std::stringstream ss(a.character);
+    for (std::string n; std::getline(ss, n, ',');)
+      if (!n.empty()) names.push_back(n);
+  }
+  if (names.empty()) fail("--character: no character named");
   nn::Generator generator(nn::generatorOptionsFromJson(stage1.generator_json, a.model), stage1.skeletonMap());
   nn::moduleFromBytes(*generator, stage1.sections.at("generator"), a.model + " (generator)");
   generator->eval();
   for (auto& p : generator->parameters()) p.set_requires_grad(false);
-  const torch::Device device = train::Trainer::pickDevice(a.device);
-  generator->to(device);
-  train::Stage2Data data(cache, stage1, generator, o);
-  torch::manual_seed(a.seed);  // the initial weights follow --seed
-  train::Stage2Task task(data, generator, o, a.steps);
-  std::printf("stage 2, character %s: %zu source sequences (%s), %zu character sequences, %zu validation sequences, "
-              "%zu actions usable; rollout %d, batch %d, %lld steps (%lld iterations)\n",
-              a.character.c_str(), data.source.sequences(), a.source_style.c_str(), data.character.sequences(),
-              data.validation.sequences(), data.actions.size(), a.rollout, a.batch, (long long)a.steps, (long long)task.iterations());
-  train::TrainerOptions t;
-  t.out_dir = a.out;
-  t.steps = a.steps;
-  t.lr = a.lr;
-  t.lr_decay_every = a.lr_decay_every;
-  t.lr_decay_gamma = a.lr_decay;
-  t.ema_decay = 0;  // the reference keeps no average of the matcher
-  t.seed = a.seed;
-  t.device = a.device;
-  t.resume = a.resume;
-  t.checkpoint_every = a.checkpoint_every;
-  t.validate_every = a.validate_every;
-  t.log_every = a.log_every;
-  t.progress = !a.quiet;
-  t.stop_after = a.stop_after;
-  train::TrainResult r = train::Trainer(t).run(task);
-  std::printf("%s after %lld steps (%.0f s): ", r.interrupted ? "interrupted" : "done", (long long)r.steps_done, r.seconds);
-  for (const auto& [k, v] : r.last_losses) std::printf("%s %.4g  ", k.c_str(), v);
-  for (const auto& [k, v] : r.last_validation) std::printf("%s %.4f  ", k.c_str(), v);
-  std::printf("\ncheckpoint, losses.csv, validation.csv and losses.svg in %s%s\n", a.out.c_str(),
-              r.interrupted ? " (continue with --resume)" : "");
-  if (r.interrupted || r.steps_done != a.steps) return;
-  nlohmann::json meta = {{"data", a.data},   {"steps", a.steps}, {"batch", a.batch}, {"lr", a.lr}, {"seed", a.seed},
-                         {"rollout", a.rollout}, {"sequence_stride", a.sequence_stride}, {"paper", a.paper},
-                         {"prior", !a.no_prior}, {"autoregressive", !a.no_autoregression}, {"decode", a.decode_prior ? "prior" : "posterior"},
-                         {"noise", a.noise}, {"condition_dropout", a.condition_dropout}, {"lambda_kl", a.lambda_kl},
-                         {"lambda_dist", a.lambda_dist}, {"teacher", a.teacher}, {"ramp", a.ramp},
-                         {"temporal_weight", a.temporal_weight}, {"seconds", r.seconds}, {"validation", r.last_validation}};
-  nn::CharacterModel character = train::makeCharacterModel(task, data, o, meta.dump());
+  generator->to(train::Trainer::pickDevice(a.device));
   const std::string target = a.add_to.empty() ? a.out + "/model.mocha" : a.add_to;
-  train::addCharacterToBundle(target, stage1, character);
-  std::printf("character '%s' added to %s\n", a.character.c_str(), target.c_str());
+  std::unique_ptr<train::Stage2Data> shared, data;
+  for (const std::string& name : names) {
+    o.character = name;
+    const std::string dir = names.size() == 1 ? a.out : a.out + "/" + name;
+    if (a.resume && std::filesystem::exists(dir + "/stage2.done") && std::filesystem::exists(target) &&
+        readModelBundle(target).characters.count(name)) {
+      std::printf("stage 2, character %s: already trained and in %s\n", name.c_str(), target.c_str());
+      continue;
+    }
+    if (!stage2One(a, o, cache, stage1, generator, dir, target, shared.get(), data)) return;
+    writeFileAtomic(dir + "/stage2.done", "done\n");
+    if (!shared) shared = std::move(data);  // later characters reuse its encoded source set
+  }
 }
 
 }  // namespace
@@ -201,7 +232,7 @@ void addTrainCommands(CLI::App& app) {
   auto* s2 = tr->add_subcommand("stage2", "Stage 2: one character's Neural Context Matcher (on a trained stage-1 model)");
   s2->add_option("--data", b->data, "Dataset cache (the one stage 1 used, or any with the same profile and features)")->required();
   s2->add_option("--model", b->model, "Stage-1 model (stage1.mocha)")->required();
-  s2->add_option("--character", b->character, "Character to train (see 'mocha dataset info')")->required();
+  s2->add_option("--character", b->character, "Character(s) to train: a name, a comma-separated list or 'all' (see 'mocha dataset info'); several go to OUT/<name>/")->required();
   s2->add_option("-o,--out", b->out, "Output folder (checkpoint, loss logs, plot)")->required();
   s2->add_option("--add-to", b->add_to, "Model bundle that receives the character (created from --model if absent; default OUT/model.mocha)");
   s2->add_option("--source-style", b->source_style, "Style of the neutral source motions")->capture_default_str();

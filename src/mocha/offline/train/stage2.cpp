@@ -43,7 +43,10 @@ void setStats(const torch::Tensor& z, nn::Generator& g, bool context, torch::Ten
 
 }  // namespace
 
-Stage2Data::Stage2Data(const DatasetCache& cache, const ModelBundle& b, nn::Generator& g, const Stage2Options& opt) {
+Stage2Data::Stage2Data(const DatasetCache& cache, const ModelBundle& b, nn::Generator& g, const Stage2Options& opt,
+                       const Stage2Data* shared) {
+  if (shared && (shared->source_style != opt.source_style || shared->source.rollout != opt.rollout)) shared = nullptr;
+  source_style = opt.source_style;
   for (const Character& c : cache.characters)
     if (c.name == opt.character) character_def = &c;
   if (!character_def) {
@@ -75,7 +78,7 @@ Stage2Data::Stage2Data(const DatasetCache& cache, const ModelBundle& b, nn::Gene
     const CacheEntry& en = cache.entries[e];
     if (en.mirrored) continue;
     if (en.character == opt.character && en.clip.split == Split::Train) picks.push_back({e, &character});
-    if (en.clip.style == opt.source_style && !proportioned.count(en.character) && source_clips.insert(en.clip.path).second)
+    if (!shared && en.clip.style == opt.source_style && !proportioned.count(en.character) && source_clips.insert(en.clip.path).second)
       picks.push_back({e, en.clip.split == Split::Train ? &source : &validation});
     if (!action_index.count(en.clip.content)) action_index.emplace(en.clip.content, 0);
   }
@@ -117,6 +120,11 @@ Stage2Data::Stage2Data(const DatasetCache& cache, const ModelBundle& b, nn::Gene
     validation.seq_start = starts;
     validation.action = act;
   }
+  if (shared) {
+    source = shared->source;
+    validation = shared->validation;
+    source_frames = shared->source_frames;
+  }
   if (character.sequences() == 0) fail("stage 2: character '" + opt.character + "' has no training clips of " + std::to_string(T + R - 1) + " frames or more");
   if (source.sequences() == 0) fail("stage 2: no training clips of style '" + opt.source_style + "' (the source motions); see --source-style");
 
@@ -129,6 +137,7 @@ Stage2Data::Stage2Data(const DatasetCache& cache, const ModelBundle& b, nn::Gene
   WindowFeatures w;
   const size_t n = size_t(T) * J * kJointChannels;
   for (FeatureSet* set : {&source, &character, &validation}) {
+    if (shared && set != &character) continue;
     set->rollout = R;
     const auto& r = refs[set];
     set->z = torch::empty({int64_t(r.size()), g->options.tokens(), g->options.channels});
@@ -147,8 +156,15 @@ Stage2Data::Stage2Data(const DatasetCache& cache, const ModelBundle& b, nn::Gene
 
   // Statistics.
   weight = nn::temporalWeight(g->options.tokens(), 6, opt.temporal_weight_max);
-  torch::Tensor s1, q1, s2, q2, unused_mean, unused_std;
-  setStats(source.z, g, true, src_cnt_mean, src_cnt_std, &s1, &q1);
+  torch::Tensor s2, q2, unused_mean, unused_std;
+  if (shared) {
+    src_cnt_mean = shared->src_cnt_mean, src_cnt_std = shared->src_cnt_std;
+    src_cnt_sum_ = shared->src_cnt_sum_, src_cnt_sq_ = shared->src_cnt_sq_;
+  } else {
+    setStats(source.z, g, true, src_cnt_mean, src_cnt_std, &src_cnt_sum_, &src_cnt_sq_);
+  }
+  const torch::Tensor& s1 = src_cnt_sum_;
+  const torch::Tensor& q1 = src_cnt_sq_;
   setStats(character.z, g, false, z_mean, z_std);
   setStats(character.z, g, true, unused_mean, unused_std, &s2, &q2);
   const double n_all = double(source.z.size(0) + character.z.size(0));

@@ -63,7 +63,10 @@ struct FeatureSet {
 // Which cache entries feed each set, encoding, statistics.
 class Stage2Data {
  public:
-  Stage2Data(const DatasetCache& cache, const ModelBundle& stage1, nn::Generator& generator, const Stage2Options& options);
+  // `shared_source`: another character's data with the same source style, whose source and
+  // validation sets are reused instead of encoded again (several characters in one run).
+  Stage2Data(const DatasetCache& cache, const ModelBundle& stage1, nn::Generator& generator, const Stage2Options& options,
+             const Stage2Data* shared_source = nullptr);
   FeatureSet source, character, validation;  // validation: test-split source sequences
   std::vector<std::string> actions;          // content labels
   torch::Tensor weight;                      // (N, 1)
@@ -71,6 +74,10 @@ class Stage2Data {
   Skeleton character_skeleton;               // network joints, the character's bone lengths
   const Character* character_def = nullptr;
   long long source_frames = 0, character_frames = 0;
+  std::string source_style;
+
+ private:
+  torch::Tensor src_cnt_sum_, src_cnt_sq_;  // float64 sums over the source set (for the search statistics)
 };
 
 class Stage2Task : public TrainingTask {

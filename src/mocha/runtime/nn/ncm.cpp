@@ -64,6 +64,18 @@ torch::Tensor sinusoidalEncoding(int positions, int channels) {
   return pe.to(torch::kFloat32);
 }
 
+long long ncmFrameCost(const NcmOptions& o) {
+  const long long C = o.channels, F = o.feedforward, N = o.tokens, M = 1 + o.conditionTokens();
+  long long macs = 0;
+  if (o.prior) {
+    const long long L = 2 + o.conditionTokens();
+    macs += o.depth * (4 * C * C * L + 2 * L * L * C + 2 * C * F * L);
+  }
+  // Decoder: self-attention over N queries, cross-attention to M memory tokens, feed-forward.
+  macs += o.depth * (4 * C * C * N + 2 * N * N * C + 2 * C * C * N + 2 * C * C * M + 2 * N * M * C + 2 * C * F * N);
+  return macs;
+}
+
 torch::Tensor gaussianKl(const torch::Tensor& mu_q, const torch::Tensor& logvar_q, const torch::Tensor& mu_p,
                          const torch::Tensor& logvar_p) {
   auto kl = 0.5 * (logvar_p - logvar_q + (logvar_q.exp() + (mu_q - mu_p).pow(2)) / logvar_p.exp() - 1.0);

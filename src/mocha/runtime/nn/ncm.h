@@ -105,6 +105,9 @@ class NeuralContextMatcherImpl : public torch::nn::Module {
 };
 TORCH_MODULE(NeuralContextMatcher);
 
+// Multiply-adds of one runtime step (prior net + decoder; the posterior is for training only).
+long long ncmFrameCost(const NcmOptions& o);
+
 // Sinusoidal positional encoding (rows = positions).
 torch::Tensor sinusoidalEncoding(int positions, int channels);
 

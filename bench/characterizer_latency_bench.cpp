@@ -1,0 +1,146 @@
+// Per-frame latency of the streaming characterizer (Characterizer::push: features, bodypart
+// encoder, context matcher, characterizer, output head) on one thread, for the `cpu` and `paper`
+// configurations, with random weights (the cost does not depend on them), next to the frame's
+// FLOP count divided by the single-thread matrix-product peak measured in the same run.
+//
+//   build/bench/characterizer_latency_bench [--frames N] [--warmup N] [--config cpu|paper|both]
+//                                           [--method ncm|nn] [--profile mocha24|bandai]
+//
+// The authors' Python code took 49 ms median per frame at paper size on the 2-core machine.
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <string>
+
+#include "mocha/runtime/characterizer.h"
+#include "mocha/runtime/nn/character_model.h"
+#include "mocha/runtime/nn/generator.h"
+
+using namespace mocha;
+
+namespace {
+
+double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
+
+// Best single-thread SGEMM rate (GFLOP/s) over square products of a few sizes.
+double matmulPeak() {
+  double best = 0;
+  for (int n : {256, 384, 512}) {
+    auto a = torch::randn({n, n}), b = torch::randn({n, n});
+    auto c = torch::matmul(a, b);
+    for (int rep = 0; rep < 3; ++rep) {
+      const int iters = 20;
+      const double t0 = now();
+      for (int i = 0; i < iters; ++i) c = torch::matmul(a, b);
+      const double dt = (now() - t0) / iters;
+      best = std::max(best, 2.0 * n * n * n / dt / 1e9);
+    }
+  }
+  return best;
+}
+
+ModelBundle randomBundle(const std::string& config, const std::string& profile_name, int database) {
+  const SkeletonProfile prof = findProfile(profile_name);
+  SkeletonMap map = mapSkeleton(prof, sketchSkeleton(prof), "bench");
+  nn::GeneratorOptions g = nn::GeneratorOptions::preset(config);
+  nn::Generator gen(g, map);
+  ModelBundle b;
+  b.generator_json = nn::generatorOptionsToJson(g);
+  b.profile = prof;
+  b.skeleton = map.skeleton;
+  const size_t n = size_t(map.joints()) * kJointChannels;
+  b.stats = {std::vector<float>(n, 0.f), std::vector<float>(n, 1.f), std::vector<float>(n, 0.f), std::vector<float>(n, 0.1f),
+             std::vector<float>(6, 0.f), std::vector<float>(6, 1.f)};
+  b.sections["generator"] = nn::moduleToBytes(*gen);
+  nn::CharacterModel c;
+  c.name = "bench";
+  c.ncm_options = nn::NcmOptions::forGenerator(g);
+  c.ncm = nn::NeuralContextMatcher(c.ncm_options);
+  const int64_t N = g.tokens(), C = g.channels;
+  c.src_cnt_mean = c.z_mean = c.search_mean = torch::zeros({N, C});
+  c.src_cnt_std = c.z_std = c.search_std = torch::ones({N, C});
+  c.database_z = torch::randn({database, N, C});
+  c.database_action = torch::zeros({database}, torch::kLong);
+  c.skeleton = map.skeleton;
+  b.sections["character/bench"] = c.sectionBytes();
+  b.characters["bench"] = c.headerJson();
+  return b;
+}
+
+// A smooth synthetic walk on the model's joints.
+Pose syntheticPose(const Skeleton& sk, int f, double fps) {
+  Pose p;
+  p.positions = sk.offsets;
+  p.rotations.resize(sk.size());
+  const double t = f / fps;
+  p.positions[0] = Vec3{0.2 * std::sin(t), 0.9 + 0.02 * std::sin(6 * t), 1.2 * t};
+  for (int j = 0; j < sk.size(); ++j)
+    p.rotations[j] = quatFromAxisAngle(normalize(Vec3{std::sin(j + 1.0), 1.0, std::cos(j * 0.7)}), 0.3 * std::sin(2 * t + j));
+  return p;
+}
+
+void run(const std::string& config, const std::string& profile, const std::string& method, int frames, int warmup, double peak) {
+  ModelBundle b = randomBundle(config, profile, 128);
+  CharacterizerOptions o;
+  o.character = "bench";
+  o.method = method == "nn" ? MatchMethod::NearestNeighbour : MatchMethod::Ncm;
+  Characterizer ch(b, o);
+  std::vector<double> ms;
+  for (int f = 0; f < warmup + frames; ++f) {
+    Pose p = syntheticPose(ch.inputSkeleton(), f, ch.fps());
+    const double t0 = now();
+    Pose out = ch.push(p);
+    const double dt = now() - t0;
+    if (f >= warmup) ms.push_back(dt * 1000.0);
+  }
+  std::sort(ms.begin(), ms.end());
+  const double median = ms[ms.size() / 2], p99 = ms[std::min(ms.size() - 1, size_t(std::ceil(0.99 * ms.size())) - 1)];
+  const nn::GeneratorOptions g = nn::generatorOptionsFromJson(b.generator_json, "bench");
+  const long long gen = nn::runtimeFrameCost(g, b.skeleton.size()).total();
+  const long long ncm = method == "nn" ? 0 : nn::ncmFrameCost(nn::NcmOptions::forGenerator(g));
+  const double gflop = 2.0 * double(gen + ncm) / 1e9;
+  const double bound_ms = gflop / peak * 1000.0;
+  std::printf("%-6s %-8s %-4s %6d frames  median %7.2f ms  p99 %7.2f ms  (%5.0f Hz)   %.3f GFLOP/frame, bound %6.2f ms  median/bound %.2fx\n",
+              config.c_str(), profile.c_str(), method.c_str(), frames, median, p99, 1000.0 / median, gflop, bound_ms, median / bound_ms);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  int frames = 1000, warmup = 100;
+  std::string config = "both", method = "ncm", profile = "bandai";
+  for (int i = 1; i < argc; ++i) {
+    auto next = [&](const char* flag) -> const char* {
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "%s needs a value\n", flag);
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    if (!std::strcmp(argv[i], "--frames")) frames = std::max(10, std::atoi(next("--frames")));
+    else if (!std::strcmp(argv[i], "--warmup")) warmup = std::max(0, std::atoi(next("--warmup")));
+    else if (!std::strcmp(argv[i], "--config")) config = next("--config");
+    else if (!std::strcmp(argv[i], "--method")) method = next("--method");
+    else if (!std::strcmp(argv[i], "--profile")) profile = next("--profile");
+    else {
+      std::fprintf(stderr, "usage: %s [--frames N] [--warmup N] [--config cpu|paper|both] [--method ncm|nn] [--profile bandai|mocha24]\n", argv[0]);
+      return 2;
+    }
+  }
+  torch::set_num_threads(1);
+  torch::manual_seed(1);
+  try {
+    const double peak = matmulPeak();
+    std::printf("single-thread matrix-product peak: %.1f GFLOP/s\n", peak);
+    for (const char* c : {"cpu", "paper"})
+      if (config == "both" || config == c) run(c, profile, method, frames, warmup, peak);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "error: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}
