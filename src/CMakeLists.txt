@@ -16,6 +16,7 @@ add_library(mocha_runtime STATIC
   mocha/runtime/features.cpp
   mocha/runtime/model_bundle.cpp
   mocha/runtime/json_io.cpp
+  mocha/runtime/foot_ik.cpp
 )
 target_include_directories(mocha_runtime PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_options(mocha_runtime PRIVATE ${MOCHA_WARNINGS})

@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 #include "mocha/runtime/error.h"
 #include "offline_fixtures.h"
 #include "test_util.h"
@@ -78,6 +80,29 @@ TEST(Characterizer, OutputsTheCharactersProportions) {
   const Motion m = c.run(toySource(b, 20));
   for (int f = 0; f < m.frames; ++f)
     for (int j = 1; j < m.joints(); ++j) EXPECT_EQ(m.position(f, j).x, out.offsets[j].x);
+}
+
+TEST(Characterizer, FootIkChangesOnlyTheLegs) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "proud";
+  o.deterministic = true;
+  const Motion src = toySource(b, 40);
+  const Motion plain = Characterizer(b, o).run(src);
+  o.foot_ik = true;
+  const Motion ik = Characterizer(b, o).run(src);
+  const SkeletonMap map = b.skeletonMap();
+  std::vector<int> legs;
+  for (int toe : {map.left_toe, map.right_toe}) {
+    const int heel = map.skeleton.parents[toe], knee = map.skeleton.parents[heel];
+    legs.push_back(knee);
+    legs.push_back(map.skeleton.parents[knee]);
+  }
+  for (int f = 0; f < src.frames; ++f)
+    for (int j = 0; j < src.joints(); ++j) {
+      if (std::find(legs.begin(), legs.end(), j) != legs.end()) continue;
+      EXPECT_EQ(plain.rotation(f, j).w, ik.rotation(f, j).w) << map.skeleton.names[j];
+    }
 }
 
 TEST(Characterizer, BadRequestsAreClearErrors) {

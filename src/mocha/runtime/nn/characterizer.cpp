@@ -10,6 +10,7 @@
 
 #include "mocha/runtime/error.h"
 #include "mocha/runtime/features.h"
+#include "mocha/runtime/foot_ik.h"
 #include "mocha/runtime/json_io.h"
 #include "mocha/runtime/nn/character_model.h"
 #include "mocha/runtime/nn/generator.h"
@@ -48,6 +49,7 @@ struct Characterizer::Impl {
   at::Generator gen;
   int T = 60, J = 0;
   std::unique_ptr<CausalReferenceFrame> reference;
+  std::unique_ptr<FootIk> foot_ik;
 
   // Stream state.
   struct Frame {
@@ -98,6 +100,7 @@ struct Characterizer::Impl {
       search_keys = character.normSearch(generator->context(character.database_z)).reshape({character.database_z.size(0), -1});
     }
     reference = std::make_unique<CausalReferenceFrame>(map, features.reference, features.fps);
+    if (opt.foot_ik) foot_ik = std::make_unique<FootIk>(map, FootIkOptions{}, features.fps);
     fk_scratch.skeleton = map.skeleton;
     fk_scratch.resize(1);
     clip.bones = J + 1;
@@ -111,6 +114,7 @@ struct Characterizer::Impl {
   void reset() {
     history.clear();
     reference->reset();
+    if (foot_ik) foot_ik->reset();
     started = false;
     z_prev = torch::Tensor();
     gen = at::make_generator<at::CPUGeneratorImpl>(opt.seed);
@@ -227,6 +231,16 @@ struct Characterizer::Impl {
     last_src_root_pos = rp;
     out.positions[0] = out_root_pos + out_root_rot.rotate(hips_local);
     out.rotations[0] = normalize(out_root_rot * out.rotations[0]);
+    if (foot_ik) {
+      // Contacts from the source: its toes' speed at the newest frame (no look-ahead filter).
+      bool contacts[2];
+      const int toes[2] = {map.left_toe, map.right_toe};
+      for (int s = 0; s < 2; ++s) {
+        const float* v = window.X.data() + (size_t(T - 1) * J + toes[s]) * kJointChannels + 9;
+        contacts[s] = std::sqrt(double(v[0]) * v[0] + double(v[1]) * v[1] + double(v[2]) * v[2]) < features.contact_speed;
+      }
+      foot_ik->apply(out.rotations, out.positions, contacts);
+    }
     started = true;
     return out;
   }
