@@ -172,7 +172,7 @@ struct Characterizer::Impl {
     clip.contacts.assign(size_t(clip.frames) * 2, 0);
     computeWindow(clip, clip.frames - 1, T, window);
 
-    torch::NoGradGuard ng;
+    c10::InferenceMode inference;  // no autograd bookkeeping at all
     auto x = torch::from_blob(window.X.data(), {1, T, J, kJointChannels}, torch::kFloat32);
     auto z_src = generator->encode((x - x_mean) / x_std);
     auto cnt = generator->context(z_src);

@@ -54,7 +54,11 @@ torch::Tensor SpatialConvImpl::forward(const torch::Tensor& x) {
   auto y = conv->forward(x);
   const auto B = y.size(0), T = y.size(2), V = y.size(3);
   y = y.view({B, slices, out_channels, T, V});
-  return torch::einsum("nkctv,kvw->nctw", {y, A});
+  // sum_k y[:, k] A[k] ("nkctv,kvw->nctw"), as one small matrix product per slice: each y[:, k]
+  // is contiguous, so these are (B C T) x V x V products without copies (einsum permutes).
+  auto out = torch::matmul(y.select(1, 0), A[0]);
+  for (int k = 1; k < slices; ++k) out.add_(torch::matmul(y.select(1, k), A[k]));
+  return out;
 }
 
 StgcnBlockImpl::StgcnBlockImpl(int in, int out, int kt, const GraphSlices& graph) {
