@@ -127,16 +127,15 @@ void characters(const std::string& model_arg) {
       if (g != 1.0) props += "global x" + std::to_string(g).substr(0, 4);
       for (const auto& [joint, f] : p["joints"].items()) props += (props.empty() ? "" : ", ") + joint + " x" + std::to_string(f.get<double>()).substr(0, 4);
     }
-    // Height: hips height plus the highest head chain, from the skeleton.
-    std::vector<Vec3> g(size_t(c.skeleton.size()));
-    double top = 0, bottom = 0;
-    for (int k = 0; k < c.skeleton.size(); ++k) {
-      g[k] = c.skeleton.parents[k] < 0 ? c.skeleton.offsets[k] : g[c.skeleton.parents[k]] + c.skeleton.offsets[k];
-      top = std::max(top, g[k].y);
-      bottom = std::min(bottom, g[k].y);
-    }
-    std::printf("  %-12s %-34s %s%s  (standing height about %.2f m)\n", c.name.c_str(), clips.c_str(), props.empty() ? "original proportions" : "proportions: ",
-                props.c_str(), top - bottom);
+    // Size: total bone length against the model's training skeleton.
+    auto bones = [](const Skeleton& sk) {
+      double sum = 0;
+      for (int k = 1; k < sk.size(); ++k) sum += length(sk.offsets[k]);
+      return sum;
+    };
+    const double size = bones(c.skeleton) / std::max(1e-9, bones(model.skeleton));
+    std::printf("  %-12s %-34s %s%s  (bones %.2fx the training skeleton's)\n", c.name.c_str(), clips.c_str(),
+                props.empty() ? "original proportions" : "proportions: ", props.c_str(), size);
     if (!c.description.empty()) std::printf("  %-12s %s\n", "", c.description.c_str());
   }
 }
