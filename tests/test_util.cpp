@@ -3,6 +3,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -111,6 +112,14 @@ CommandResult runCommand(const std::string& command) {
 Quat randomQuat(std::mt19937& rng) {
   std::normal_distribution<double> N(0, 1);
   return normalize(Quat{N(rng), N(rng), N(rng), N(rng)});
+}
+
+std::vector<std::string> csvRows(const std::string& path) {
+  std::ifstream in(path);
+  std::vector<std::string> rows;
+  std::string line;
+  while (std::getline(in, line)) rows.push_back(line);
+  return rows;
 }
 
 }  // namespace mocha::test

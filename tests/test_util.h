@@ -24,6 +24,9 @@ std::string datasetsDir();
 
 Quat randomQuat(std::mt19937& rng);
 
+// The lines of a text file (e.g. a loss CSV); empty when it does not exist.
+std::vector<std::string> csvRows(const std::string& path);
+
 // Runs a shell command; returns its exit code (-1 if it did not exit normally) and its output
 // (stdout and stderr together).
 struct CommandResult {

@@ -18,19 +18,71 @@ namespace mocha::cli {
 
 namespace {
 
-struct Stage1Args {
-  std::string data, out, config = "cpu", context = "code", negatives = "minibatch", pairs = "different", device = "auto";
-  int64_t steps = 6000, stop_after = 0;
+// What every training command shares: data, output, the trainer loop's settings.
+struct TrainArgs {
+  std::string data, out, device = "auto";
+  int64_t steps = 0, stop_after = 0;
   int batch = 16, threads = 0, checkpoint_every = 250, validate_every = 1000, log_every = 10;
   double lr = 1e-4;
   uint64_t seed = 1777;
-  bool normalize_6d = false;
-  bool resume = false, no_adain = false, no_contrastive = false, sum_pairs = false, quiet = false;
+  bool resume = false, quiet = false;
+};
+
+void addTrainerOptions(CLI::App* s, TrainArgs& a) {
+  s->add_option("-o,--out", a.out, "Output folder (checkpoint, loss logs, plot)")->required();
+  s->add_option("--steps", a.steps, "Optimisation steps")->capture_default_str()->check(CLI::PositiveNumber);
+  s->add_option("--batch", a.batch, "Batch size")->capture_default_str()->check(CLI::Range(1, 4096));
+  s->add_option("--lr", a.lr, "AdamW learning rate")->capture_default_str()->check(CLI::PositiveNumber);
+  s->add_option("--seed", a.seed, "Random seed (initial weights, batches, dropout)")->capture_default_str();
+  s->add_option("--device", a.device, "auto, cpu or cuda")->capture_default_str();
+  s->add_option("--threads", a.threads, "CPU threads for libtorch (0 = all cores)")->capture_default_str()->check(CLI::Range(0, 256));
+  s->add_option("--checkpoint-every", a.checkpoint_every, "Steps between checkpoints")->capture_default_str()->check(CLI::PositiveNumber);
+  s->add_option("--validate-every", a.validate_every, "Steps between validations")->capture_default_str()->check(CLI::NonNegativeNumber);
+  s->add_option("--log-every", a.log_every, "Steps per loss-log row")->capture_default_str()->check(CLI::PositiveNumber);
+  s->add_option("--stop-after", a.stop_after, "Stop (with a checkpoint) after this many steps of this run")->check(CLI::NonNegativeNumber);
+  s->add_flag("--resume", a.resume, "Continue from the checkpoint in the output folder");
+  s->add_flag("-q,--quiet", a.quiet, "No progress bar");
+}
+
+void setThreads(const TrainArgs& a) {
+  // libtorch's default can be a single thread; use every core unless told otherwise.
+  torch::set_num_threads(a.threads > 0 ? a.threads : int(std::max(1u, std::thread::hardware_concurrency())));
+}
+
+train::TrainerOptions trainerOptions(const TrainArgs& a, const std::string& dir) {
+  train::TrainerOptions t;
+  t.out_dir = dir;
+  t.steps = a.steps;
+  t.lr = a.lr;
+  t.seed = a.seed;
+  t.device = a.device;
+  t.resume = a.resume;
+  t.checkpoint_every = a.checkpoint_every;
+  t.validate_every = a.validate_every;
+  t.log_every = a.log_every;
+  t.progress = !a.quiet;
+  t.stop_after = a.stop_after;
+  return t;
+}
+
+// Prints the run's outcome; true when it ran to the last step.
+bool report(const train::TrainResult& r, const TrainArgs& a, const std::string& dir) {
+  std::printf("%s after %lld steps (%.0f s): ", r.interrupted ? "interrupted" : "done", (long long)r.steps_done, r.seconds);
+  for (const auto& [k, v] : r.last_losses) std::printf("%s %.4g  ", k.c_str(), v);
+  for (const auto& [k, v] : r.last_validation) std::printf("%s %.4g  ", k.c_str(), v);
+  std::printf("\ncheckpoint, losses.csv, validation.csv and losses.svg in %s%s\n", dir.c_str(), r.interrupted ? " (continue with --resume)" : "");
+  return !r.interrupted && r.steps_done == a.steps;
+}
+
+struct Stage1Args : TrainArgs {
+  std::string config = "cpu", context = "code", negatives = "minibatch", pairs = "different";
+  bool normalize_6d = false, no_adain = false, no_contrastive = false, sum_pairs = false;
+  Stage1Args() { steps = 6000; }
 };
 
 void stage1(const Stage1Args& a) {
-  // libtorch's default can be a single thread; use every core unless told otherwise.
-  torch::set_num_threads(a.threads > 0 ? a.threads : int(std::max(1u, std::thread::hardware_concurrency())));
+  if (a.batch < 2) fail("--batch: stage 1 needs at least 2 windows per batch (contrastive negatives)");
+  setThreads(a);
   train::Stage1Options o;
   o.generator = nn::GeneratorOptions::preset(a.config);
   if (a.context == "paper") o.generator.context = nn::ContextMapping::MlpInstanceNorm;
@@ -50,28 +102,12 @@ void stage1(const Stage1Args& a) {
   train::Stage1Data data(cache, o);
   torch::manual_seed(a.seed);  // the initial weights follow --seed
   train::Stage1Task task(data, o);
-  train::TrainerOptions t;
-  t.out_dir = a.out;
-  t.steps = a.steps;
-  t.lr = a.lr;
-  t.seed = a.seed;
-  t.device = a.device;
-  t.resume = a.resume;
-  t.checkpoint_every = a.checkpoint_every;
-  t.validate_every = a.validate_every;
-  t.log_every = a.log_every;
-  t.progress = !a.quiet;
-  t.stop_after = a.stop_after;
+  const train::TrainerOptions t = trainerOptions(a, a.out);
   std::printf("stage 1: %zu training windows, %zu validation windows, %lld generator parameters, config %s, batch %d, %lld steps\n",
               data.train().size(), data.validation().size(), nn::countParameters(*task.generator()).total(), a.config.c_str(),
               a.batch, (long long)a.steps);
   train::TrainResult r = train::Trainer(t).run(task);
-  std::printf("%s after %lld steps (%.0f s): ", r.interrupted ? "interrupted" : "done", (long long)r.steps_done, r.seconds);
-  for (const auto& [k, v] : r.last_losses) std::printf("%s %.4g  ", k.c_str(), v);
-  for (const auto& [k, v] : r.last_validation) std::printf("%s %.3f  ", k.c_str(), v);
-  std::printf("\ncheckpoint, losses.csv, validation.csv and losses.svg in %s%s\n", a.out.c_str(),
-              r.interrupted ? " (continue with --resume)" : "");
-  if (!r.interrupted && r.steps_done == a.steps) {
+  if (report(r, a, a.out)) {
     nlohmann::json meta = {{"stage1", {{"data", a.data}, {"config", a.config}, {"steps", a.steps}, {"batch", a.batch}, {"lr", a.lr},
                                        {"seed", a.seed}, {"context", a.context}, {"pairs", a.pairs}, {"negatives", a.negatives},
                                        {"adain", !a.no_adain}, {"normalize_6d", a.normalize_6d}, {"contrastive", !a.no_contrastive}, {"validation", r.last_validation}}}};
@@ -81,16 +117,16 @@ void stage1(const Stage1Args& a) {
   }
 }
 
-struct Stage2Args {
-  std::string data, model, out, character, add_to, source_style = "normal", device = "auto";
-  int64_t steps = 9000, stop_after = 0;
-  int batch = 32, rollout = 10, sequence_stride = 30, database_windows = 128, threads = 0;
-  int checkpoint_every = 450, validate_every = 900, log_every = 9;
-  double lr = 1e-4, lr_decay = 0.99, temporal_weight = 3.0, noise = 1.0, condition_dropout = 0.8, lambda_kl = 0.01,
-         kl_warmup = 0.125, lambda_dist = 0.1, teacher = 0.25, ramp = 0.25;
+struct Stage2Args : TrainArgs {
+  std::string model, character, add_to, source_style = "normal";
+  int rollout = 10, sequence_stride = 30, database_windows = 128;
+  double lr_decay = 0.99, temporal_weight = 3.0, noise = 1.0, condition_dropout = 0.8, lambda_kl = 0.01, kl_warmup = 0.125,
+         lambda_dist = 0.1, teacher = 0.25, ramp = 0.25;
   int64_t lr_decay_every = 1800;
-  uint64_t seed = 1777;
-  bool no_prior = false, no_autoregression = false, decode_prior = false, paper = false, resume = false, quiet = false;
+  bool no_prior = false, no_autoregression = false, decode_prior = false, paper = false;
+  Stage2Args() {
+    steps = 9000, batch = 32, checkpoint_every = 450, validate_every = 900, log_every = 9;
+  }
 };
 
 // One character's stage 2 in `dir`; returns false when interrupted or stopped early.
@@ -105,27 +141,13 @@ bool stage2One(const Stage2Args& a, const train::Stage2Options& o, const Dataset
               "%zu actions; rollout %d, batch %d, %lld steps (%lld iterations)\n",
               o.character.c_str(), data.source.sequences(), a.source_style.c_str(), data.character.sequences(),
               data.validation.sequences(), data.actions.size(), a.rollout, a.batch, (long long)a.steps, (long long)task.iterations());
-  train::TrainerOptions t;
-  t.out_dir = dir;
-  t.steps = a.steps;
-  t.lr = a.lr;
+  train::TrainerOptions t = trainerOptions(a, dir);
   t.lr_decay_every = a.lr_decay_every;
   t.lr_decay_gamma = a.lr_decay;
   t.ema_decay = 0;  // the reference keeps no average of the matcher
-  t.seed = a.seed;
-  t.device = a.device;
   t.resume = a.resume && std::filesystem::exists(dir + "/checkpoint.mck");
-  t.checkpoint_every = a.checkpoint_every;
-  t.validate_every = a.validate_every;
-  t.log_every = a.log_every;
-  t.progress = !a.quiet;
-  t.stop_after = a.stop_after;
   train::TrainResult r = train::Trainer(t).run(task);
-  std::printf("%s after %lld steps (%.0f s): ", r.interrupted ? "interrupted" : "done", (long long)r.steps_done, r.seconds);
-  for (const auto& [k, v] : r.last_losses) std::printf("%s %.4g  ", k.c_str(), v);
-  for (const auto& [k, v] : r.last_validation) std::printf("%s %.4f  ", k.c_str(), v);
-  std::printf("\ncheckpoint, losses.csv, validation.csv and losses.svg in %s%s\n", dir.c_str(), r.interrupted ? " (continue with --resume)" : "");
-  if (r.interrupted || r.steps_done != a.steps) return false;
+  if (!report(r, a, dir)) return false;
   nlohmann::json meta = {{"data", a.data},   {"steps", a.steps}, {"batch", a.batch}, {"lr", a.lr}, {"seed", a.seed},
                          {"rollout", a.rollout}, {"sequence_stride", a.sequence_stride}, {"paper", a.paper},
                          {"prior", !a.no_prior}, {"autoregressive", !a.no_autoregression}, {"decode", a.decode_prior ? "prior" : "posterior"},
@@ -139,7 +161,7 @@ bool stage2One(const Stage2Args& a, const train::Stage2Options& o, const Dataset
 }
 
 void stage2(Stage2Args a) {
-  torch::set_num_threads(a.threads > 0 ? a.threads : int(std::max(1u, std::thread::hardware_concurrency())));
+  setThreads(a);
   if (a.paper) {
     // Algorithm 1 as the paper states it: s = 8 predicted steps, the prior's sample decoded, no
     // noise, dropout, scheduled sampling or distance loss, lambda_kl = 1, unweighted distances.
@@ -205,14 +227,8 @@ void addTrainCommands(CLI::App& app) {
   auto a = std::make_shared<Stage1Args>();
   auto* s = tr->add_subcommand("stage1", "Stage 1: encoder, context mapping and characterizer (identity, cycle, contrastive losses)");
   s->add_option("--data", a->data, "Dataset cache from 'mocha dataset build'")->required();
-  s->add_option("-o,--out", a->out, "Output folder (checkpoint, loss logs, plot)")->required();
+  addTrainerOptions(s, *a);
   s->add_option("--config", a->config, "Network configuration: cpu or paper")->capture_default_str();
-  s->add_option("--steps", a->steps, "Optimisation steps")->capture_default_str()->check(CLI::PositiveNumber);
-  s->add_option("--batch", a->batch, "Windows per batch")->capture_default_str()->check(CLI::Range(2, 4096));
-  s->add_option("--lr", a->lr, "AdamW learning rate (x0.1 after 80% of the steps)")->capture_default_str()->check(CLI::PositiveNumber);
-  s->add_option("--seed", a->seed, "Random seed")->capture_default_str();
-  s->add_option("--device", a->device, "auto, cpu or cuda")->capture_default_str();
-  s->add_option("--threads", a->threads, "CPU threads for libtorch (0 = all cores)")->capture_default_str()->check(CLI::Range(0, 256));
   s->add_option("--context", a->context, "Context mapping: code (instance norm, reference) or paper (MLP + instance norm)")->capture_default_str();
   s->add_option("--negatives", a->negatives, "Contrastive negatives: minibatch (reference) or same-motion (paper)")->capture_default_str();
   s->add_option("--pairs", a->pairs, "Source/character windows: different (characters, paper) or independent (reference)")->capture_default_str();
@@ -220,27 +236,18 @@ void addTrainCommands(CLI::App& app) {
   s->add_flag("--no-adain", a->no_adain, "Ablation: without AdaIN");
   s->add_flag("--no-contrastive", a->no_contrastive, "Ablation: without the contrastive loss");
   s->add_flag("--sum-pairs", a->sum_pairs, "Sum the two identity (and cycle) terms as the paper, instead of averaging as the reference");
-  s->add_option("--checkpoint-every", a->checkpoint_every, "Steps between checkpoints")->capture_default_str()->check(CLI::PositiveNumber);
-  s->add_option("--validate-every", a->validate_every, "Steps between validations")->capture_default_str()->check(CLI::NonNegativeNumber);
-  s->add_option("--log-every", a->log_every, "Steps per loss-log row")->capture_default_str()->check(CLI::PositiveNumber);
-  s->add_option("--stop-after", a->stop_after, "Stop (with a checkpoint) after this many steps of this run")->check(CLI::NonNegativeNumber);
-  s->add_flag("--resume", a->resume, "Continue from the checkpoint in the output folder");
-  s->add_flag("-q,--quiet", a->quiet, "No progress bar");
   s->callback([a] { stage1(*a); });
 
   auto b = std::make_shared<Stage2Args>();
   auto* s2 = tr->add_subcommand("stage2", "Stage 2: one character's Neural Context Matcher (on a trained stage-1 model)");
   s2->add_option("--data", b->data, "Dataset cache (the one stage 1 used, or any with the same profile and features)")->required();
+  addTrainerOptions(s2, *b);
   s2->add_option("--model", b->model, "Stage-1 model (stage1.mocha)")->required();
   s2->add_option("--character", b->character, "Character(s) to train: a name, a comma-separated list or 'all' (see 'mocha dataset info'); several go to OUT/<name>/")->required();
-  s2->add_option("-o,--out", b->out, "Output folder (checkpoint, loss logs, plot)")->required();
   s2->add_option("--add-to", b->add_to, "Model bundle that receives the character (created from --model if absent; default OUT/model.mocha)");
   s2->add_option("--source-style", b->source_style, "Style of the neutral source motions")->capture_default_str();
-  s2->add_option("--steps", b->steps, "Optimisation steps (rollout - 1 per iteration)")->capture_default_str()->check(CLI::PositiveNumber);
-  s2->add_option("--batch", b->batch, "Sequences per batch")->capture_default_str()->check(CLI::Range(1, 4096));
   s2->add_option("--rollout", b->rollout, "Features per training sequence (reference 10, paper 9 = s + 1)")->capture_default_str()->check(CLI::Range(2, 1000));
   s2->add_option("--sequence-stride", b->sequence_stride, "Frames between training sequences")->capture_default_str()->check(CLI::Range(1, 100000));
-  s2->add_option("--lr", b->lr, "AdamW learning rate")->capture_default_str()->check(CLI::PositiveNumber);
   s2->add_option("--lr-decay", b->lr_decay, "Learning-rate factor every --lr-decay-every steps")->capture_default_str();
   s2->add_option("--lr-decay-every", b->lr_decay_every, "Steps between learning-rate decays")->capture_default_str()->check(CLI::PositiveNumber);
   s2->add_option("--temporal-weight", b->temporal_weight, "Weight of the newest tokens in distances (reference 3, paper 1)")->capture_default_str();
@@ -256,15 +263,6 @@ void addTrainCommands(CLI::App& app) {
   s2->add_flag("--no-prior", b->no_prior, "Ablation: without the prior net (s ~ N(0, I))");
   s2->add_flag("--no-autoregression", b->no_autoregression, "Ablation: without the previous character feature");
   s2->add_option("--database-windows", b->database_windows, "Character features kept in the bundle (nearest-neighbour baseline)")->capture_default_str()->check(CLI::Range(1, 1000000));
-  s2->add_option("--seed", b->seed, "Random seed")->capture_default_str();
-  s2->add_option("--device", b->device, "auto, cpu or cuda")->capture_default_str();
-  s2->add_option("--threads", b->threads, "CPU threads for libtorch (0 = all cores)")->capture_default_str()->check(CLI::Range(0, 256));
-  s2->add_option("--checkpoint-every", b->checkpoint_every, "Steps between checkpoints")->capture_default_str()->check(CLI::PositiveNumber);
-  s2->add_option("--validate-every", b->validate_every, "Steps between validations")->capture_default_str()->check(CLI::NonNegativeNumber);
-  s2->add_option("--log-every", b->log_every, "Steps per loss-log row")->capture_default_str()->check(CLI::PositiveNumber);
-  s2->add_option("--stop-after", b->stop_after, "Stop (with a checkpoint) after this many steps of this run")->check(CLI::NonNegativeNumber);
-  s2->add_flag("--resume", b->resume, "Continue from the checkpoint in the output folder");
-  s2->add_flag("-q,--quiet", b->quiet, "No progress bar");
   s2->callback([b] { stage2(*b); });
 }
 

@@ -24,13 +24,6 @@ Toy makeToy() {
 
 TrainerOptions trainerOptions(const std::string& dir, int64_t steps) { return test::toyTrainerOptions(dir, steps); }
 
-std::vector<std::string> csvRows(const std::string& path) {
-  std::ifstream in(path);
-  std::vector<std::string> rows;
-  std::string line;
-  while (std::getline(in, line)) rows.push_back(line);
-  return rows;
-}
 
 TEST(Stage1, SamplingPairsDifferentCharacters) {
   Toy t = makeToy();
@@ -81,7 +74,7 @@ TEST(Stage1, ResumeContinuesExactlyWhereItStopped) {
     o.resume = true;
     EXPECT_EQ(Trainer(o).run(task).steps_done, 6);
   }
-  const auto ra = csvRows(a + "/losses.csv"), rb = csvRows(b + "/losses.csv");
+  const auto ra = test::csvRows(a + "/losses.csv"), rb = test::csvRows(b + "/losses.csv");
   ASSERT_EQ(ra.size(), 7u);
   ASSERT_EQ(rb.size(), 7u);
   for (size_t i = 0; i < ra.size(); ++i) EXPECT_EQ(ra[i], rb[i]) << "row " << i;

@@ -22,13 +22,6 @@ struct Fixture {
   }
 };
 
-std::vector<std::string> csvRows(const std::string& path) {
-  std::ifstream in(path);
-  std::vector<std::string> rows;
-  std::string line;
-  while (std::getline(in, line)) rows.push_back(line);
-  return rows;
-}
 
 TEST(Stage2, FeatureSetsHoldSequencesOfConsecutiveWindows) {
   Fixture f;
@@ -109,7 +102,7 @@ TEST(Stage2, ResumeInTheMiddleOfARolloutContinuesExactly) {
     t.resume = true;
     EXPECT_EQ(Trainer(t).run(task).steps_done, 8);
   }
-  const auto ra = csvRows(a + "/losses.csv"), rb = csvRows(b + "/losses.csv");
+  const auto ra = test::csvRows(a + "/losses.csv"), rb = test::csvRows(b + "/losses.csv");
   ASSERT_EQ(ra.size(), 9u);
   ASSERT_EQ(rb.size(), 9u);
   for (size_t i = 0; i < ra.size(); ++i) EXPECT_EQ(ra[i], rb[i]) << "row " << i;
