@@ -4,7 +4,7 @@
 // FLOP count divided by the single-thread matrix-product peak measured in the same run.
 //
 //   build/bench/characterizer_latency_bench [--frames N] [--warmup N] [--config cpu|paper|both]
-//                                           [--method ncm|nn] [--profile mocha24|bandai]
+//                                           [--method ncm|nn] [--profile mocha24|bandai] [--slowest N]
 //
 // The authors' Python code took 49 ms median per frame at paper size on the 2-core machine.
 #include <torch/torch.h>
@@ -83,7 +83,8 @@ Pose syntheticPose(const Skeleton& sk, int f, double fps) {
   return p;
 }
 
-void run(const std::string& config, const std::string& profile, const std::string& method, int frames, int warmup, double peak) {
+void run(const std::string& config, const std::string& profile, const std::string& method, int frames, int warmup, double peak,
+         int slowest) {
   ModelBundle b = randomBundle(config, profile, 128);
   CharacterizerOptions o;
   o.character = "bench";
@@ -96,6 +97,14 @@ void run(const std::string& config, const std::string& profile, const std::strin
     Pose out = ch.push(p);
     const double dt = now() - t0;
     if (f >= warmup) ms.push_back(dt * 1000.0);
+  }
+  if (slowest > 0) {
+    std::vector<size_t> order(ms.size());
+    for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+    std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return ms[a] > ms[b]; });
+    std::printf("slowest frames:");
+    for (int i = 0; i < slowest && i < int(order.size()); ++i) std::printf(" #%zu %.1f ms", order[i] + size_t(warmup), ms[order[i]]);
+    std::printf("\n");
   }
   std::sort(ms.begin(), ms.end());
   const double median = ms[ms.size() / 2], p99 = ms[std::min(ms.size() - 1, size_t(std::ceil(0.99 * ms.size())) - 1)];
@@ -111,7 +120,7 @@ void run(const std::string& config, const std::string& profile, const std::strin
 }  // namespace
 
 int main(int argc, char** argv) {
-  int frames = 1000, warmup = 100;
+  int frames = 1000, warmup = 100, slowest = 0;
   std::string config = "both", method = "ncm", profile = "bandai";
   for (int i = 1; i < argc; ++i) {
     auto next = [&](const char* flag) -> const char* {
@@ -126,8 +135,9 @@ int main(int argc, char** argv) {
     else if (!std::strcmp(argv[i], "--config")) config = next("--config");
     else if (!std::strcmp(argv[i], "--method")) method = next("--method");
     else if (!std::strcmp(argv[i], "--profile")) profile = next("--profile");
+    else if (!std::strcmp(argv[i], "--slowest")) slowest = std::max(0, std::atoi(next("--slowest")));
     else {
-      std::fprintf(stderr, "usage: %s [--frames N] [--warmup N] [--config cpu|paper|both] [--method ncm|nn] [--profile bandai|mocha24]\n", argv[0]);
+      std::fprintf(stderr, "usage: %s [--frames N] [--warmup N] [--config cpu|paper|both] [--method ncm|nn] [--profile bandai|mocha24] [--slowest N]\n", argv[0]);
       return 2;
     }
   }
@@ -137,7 +147,7 @@ int main(int argc, char** argv) {
     const double peak = matmulPeak();
     std::printf("single-thread matrix-product peak: %.1f GFLOP/s\n", peak);
     for (const char* c : {"cpu", "paper"})
-      if (config == "both" || config == c) run(c, profile, method, frames, warmup, peak);
+      if (config == "both" || config == c) run(c, profile, method, frames, warmup, peak, slowest);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "error: %s\n", e.what());
     return 1;
