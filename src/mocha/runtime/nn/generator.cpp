@@ -34,12 +34,21 @@ void GeneratorOptions::validate() const {
 }
 
 torch::Tensor tokenInstanceNorm(const torch::Tensor& x, double eps) {
-  auto mean = x.mean({1}, /*keepdim=*/true);
-  auto std = x.std({1}, /*unbiased=*/true, /*keepdim=*/true);
+  auto [std, mean] = torch::std_mean(x, {1}, /*unbiased=*/true, /*keepdim=*/true);  // one pass
   return (x - mean) / (std + eps);
 }
 
 namespace {
+// A 1x1 convolution as one matrix product, (Cout x Cin) x (Cin x T V) per batch element: the same
+// function as Conv2d with a 1x1 kernel, without libtorch's slow generic convolution path.
+torch::Tensor pointwise(const torch::nn::Conv2d& conv, const torch::Tensor& x) {
+  const auto B = x.size(0), T = x.size(2), V = x.size(3);
+  const auto& w = conv->weight;
+  auto y = torch::matmul(w.view({w.size(0), w.size(1)}), x.reshape({B, x.size(1), T * V}));
+  if (conv->bias.defined()) y = y + conv->bias.view({1, -1, 1});
+  return y.view({B, w.size(0), T, V});
+}
+
 torch::Tensor graphTensor(const GraphSlices& g) {
   return torch::from_blob(const_cast<float*>(g.A.data()), {g.slices, g.nodes, g.nodes}, torch::kFloat32).clone();
 }
@@ -51,7 +60,7 @@ SpatialConvImpl::SpatialConvImpl(int in, int out, const GraphSlices& graph) : ou
 }
 
 torch::Tensor SpatialConvImpl::forward(const torch::Tensor& x) {
-  auto y = conv->forward(x);
+  auto y = pointwise(conv, x);
   const auto B = y.size(0), T = y.size(2), V = y.size(3);
   y = y.view({B, slices, out_channels, T, V});
   // sum_k y[:, k] A[k] ("nkctv,kvw->nctw"), as one small matrix product per slice: each y[:, k]
@@ -164,7 +173,7 @@ PatchEmbeddingImpl::PatchEmbeddingImpl(const GeneratorOptions& o, const Skeleton
 
 torch::Tensor PatchEmbeddingImpl::forward(const torch::Tensor& x) {
   auto y = x.permute({0, 3, 1, 2});  // (B, 15, T, J)
-  y = joint_block->forward(input->forward(y));
+  y = joint_block->forward(pointwise(input, y));
   y = torch::einsum("nctv,vp->nctp", {y, pool});
   y = F::avg_pool2d(y, F::AvgPool2dFuncOptions({patch, 1}).stride({patch, 1}));
   y = body_block->forward(y);                   // (B, C, T/patch, 6)
@@ -188,7 +197,7 @@ torch::Tensor OutputHeadImpl::forward(const torch::Tensor& z) {
   y = y.repeat_interleave(patch, 2);                                     // nearest, x patch in time
   y = torch::einsum("nctp,pv->nctv", {y, unpool});
   y = joint_block->forward(y);
-  y = output->forward(F::leaky_relu(y, F::LeakyReLUFuncOptions().negative_slope(0.2)));
+  y = pointwise(output, F::leaky_relu(y, F::LeakyReLUFuncOptions().negative_slope(0.2)));
   return y.permute({0, 2, 3, 1});                                        // (B, T, J, 15)
 }
 
