@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.h"
+#include "mocha/offline/eval/classifier.h"
 #include "mocha/offline/train/stage1.h"
 #include "mocha/offline/train/stage2.h"
 #include "mocha/runtime/error.h"
@@ -219,6 +220,30 @@ void stage2(Stage2Args a) {
   }
 }
 
+struct ClassifierArgs : TrainArgs {
+  std::string label = "style", output;
+  int window_stride = 20;
+  ClassifierArgs() { steps = 3000, batch = 32, lr = 3e-4, checkpoint_every = 500, validate_every = 500, log_every = 20; }
+};
+
+void classifier(const ClassifierArgs& a) {
+  setThreads(a);
+  eval::ClassifierOptions o;
+  if (a.label == "content") o.label = eval::LabelKind::Content;
+  else if (a.label != "style") fail("--label must be 'style' or 'content', not '" + a.label + "'");
+  const DatasetCache cache = readDatasetCache(a.data);
+  o.net.window = cache.features.window;
+  torch::manual_seed(a.seed);
+  eval::ClassifierTask task(cache, o, a.batch, a.window_stride);
+  std::printf("%s classifier: %zu classes, batch %d, %lld steps\n", a.label.c_str(), task.classes().size(), a.batch, (long long)a.steps);
+  train::TrainResult r = train::Trainer(trainerOptions(a, a.out)).run(task);
+  if (!report(r, a, a.out)) return;
+  eval::Classifier c = task.result();
+  const std::string path = a.output.empty() ? a.out + "/" + a.label + ".mcl" : a.output;
+  eval::writeClassifier(path, c);
+  std::printf("classifier: %s (test split top-1 %.3f, top-5 %.3f)\n", path.c_str(), r.last_validation["top1"], r.last_validation["top5"]);
+}
+
 }  // namespace
 
 void addTrainCommands(CLI::App& app) {
@@ -264,6 +289,15 @@ void addTrainCommands(CLI::App& app) {
   s2->add_flag("--no-autoregression", b->no_autoregression, "Ablation: without the previous character feature");
   s2->add_option("--database-windows", b->database_windows, "Character features kept in the bundle (nearest-neighbour baseline)")->capture_default_str()->check(CLI::Range(1, 1000000));
   s2->callback([b] { stage2(*b); });
+
+  auto c = std::make_shared<ClassifierArgs>();
+  auto* cl = tr->add_subcommand("classifier", "A style or content classifier for the evaluation (recognition accuracy, FMD features)");
+  cl->add_option("--data", c->data, "Dataset cache")->required();
+  addTrainerOptions(cl, *c);
+  cl->add_option("--label", c->label, "style or content")->capture_default_str();
+  cl->add_option("--save", c->output, "Classifier file (default OUT/<label>.mcl)");
+  cl->add_option("--window-stride", c->window_stride, "Frames between training windows")->capture_default_str()->check(CLI::PositiveNumber);
+  cl->callback([c] { classifier(*c); });
 }
 
 }  // namespace mocha::cli
