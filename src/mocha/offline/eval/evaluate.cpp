@@ -1,0 +1,266 @@
+#include "mocha/offline/eval/evaluate.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <sstream>
+
+#include "mocha/offline/progress.h"
+#include "mocha/runtime/error.h"
+#include "mocha/runtime/io.h"
+
+namespace mocha::eval {
+
+using json = nlohmann::json;
+
+Motion motionFromClipFrames(const ClipFrames& c, const Skeleton& sk) {
+  Motion m;
+  m.skeleton = sk;
+  m.frame_time = 1.0 / c.fps;
+  m.resize(c.frames);
+  for (int f = 0; f < c.frames; ++f) {
+    const Quat rr = Quat(c.rot[c.at(f, 0)]);
+    const Vec3 rp = Vec3(c.pos[c.at(f, 0)]);
+    m.position(f, 0) = rr.rotate(Vec3(c.pos[c.at(f, 1)])) + rp;
+    m.rotation(f, 0) = normalize(rr * Quat(c.rot[c.at(f, 1)]));
+    for (int j = 1; j < sk.size(); ++j) {
+      m.position(f, j) = Vec3(c.pos[c.at(f, j + 1)]);
+      m.rotation(f, j) = Quat(c.rot[c.at(f, j + 1)]);
+    }
+  }
+  return m;
+}
+
+namespace {
+
+// Raw X windows of a motion every `stride` frames (full windows only; at least one).
+torch::Tensor windowsOf(const Motion& m, const SkeletonMap& map, const FeatureOptions& features, int stride) {
+  const ClipFrames c = buildClipFrames(m, map, features);
+  const int T = features.window, J = map.joints();
+  std::vector<int> ends;
+  for (int e = T - 1; e < c.frames; e += stride) ends.push_back(e);
+  if (ends.empty()) ends.push_back(c.frames - 1);
+  auto x = torch::empty({int64_t(ends.size()), T, J, kJointChannels});
+  WindowFeatures w;
+  for (size_t i = 0; i < ends.size(); ++i) {
+    computeWindow(c, ends[i], T, w);
+    std::memcpy(x[int64_t(i)].data_ptr<float>(), w.X.data(), w.X.size() * sizeof(float));
+  }
+  return x;
+}
+
+int classIndex(const Classifier& c, const std::string& name) {
+  for (size_t i = 0; i < c.classes.size(); ++i)
+    if (c.classes[i] == name) return int(i);
+  return -1;
+}
+
+std::vector<float> toVector(const torch::Tensor& t) {
+  auto c = t.contiguous().to(torch::kFloat32);
+  return std::vector<float>(c.data_ptr<float>(), c.data_ptr<float>() + c.numel());
+}
+
+// Accumulates one row.
+struct RowSums {
+  torch::Tensor style_logits, content_logits, style_labels, content_labels;
+  std::map<std::string, std::vector<torch::Tensor>> features;  // per target character
+  double skate = 0, jerk = 0, bone = 0, root = 0;
+  long long outputs = 0;
+  void add(const torch::Tensor& sl, int style, const torch::Tensor& cl, int content, const torch::Tensor& feat, const std::string& target) {
+    auto append = [](torch::Tensor& all, const torch::Tensor& x) { all = all.defined() ? torch::cat({all, x}) : x; };
+    if (style >= 0) {
+      append(style_logits, sl);
+      append(style_labels, torch::full({sl.size(0)}, int64_t(style), torch::kLong));
+    }
+    if (content >= 0) {
+      append(content_logits, cl);
+      append(content_labels, torch::full({cl.size(0)}, int64_t(content), torch::kLong));
+    }
+    features[target].push_back(feat);
+  }
+};
+
+}  // namespace
+
+EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& content, const EvalOptions& opt) {
+  const auto t0 = std::chrono::steady_clock::now();
+  if (style.label != LabelKind::Style || content.label != LabelKind::Content) fail("evaluate: give a style and a content classifier");
+  if (style.map.joints() != cache.map.joints() || style.net.window != cache.features.window)
+    fail("evaluate: the classifiers were trained for another skeleton or window than the dataset cache's");
+  torch::NoGradGuard ng;
+  EvalReport rep;
+  const int T = cache.features.window;
+  // Sources: one unmirrored copy of each test-split clip of the source style.
+  std::vector<int> sources;
+  std::set<std::string> seen;
+  for (int e = 0; e < int(cache.entries.size()); ++e) {
+    const CacheEntry& en = cache.entries[e];
+    if (en.mirrored || en.clip.split != Split::Test || en.clip.style != opt.source_style || en.frames.frames < T) continue;
+    if (seen.insert(en.clip.path).second) sources.push_back(e);
+  }
+  if (sources.empty()) fail("evaluate: the cache has no test-split clips of style '" + opt.source_style + "'");
+  if (int(sources.size()) > opt.max_clips) {
+    std::vector<int> kept;
+    for (int i = 0; i < opt.max_clips; ++i) kept.push_back(sources[size_t(i) * sources.size() / opt.max_clips]);
+    sources = kept;
+  }
+  for (int e : sources) rep.source_clips.push_back(cache.entries[e].clip.path);
+  std::map<std::string, std::string> char_style;
+  for (const Character& c : cache.characters) char_style[c.name] = c.style;
+
+  // Real test-split windows per character: the ground-truth row and the FMD references.
+  std::map<std::string, torch::Tensor> real_features;
+  RowSums truth;
+  for (const CacheEntry& en : cache.entries) {
+    if (en.mirrored || en.clip.split != Split::Test || en.frames.frames < T) continue;
+    const Motion m = motionFromClipFrames(en.frames, cache.map.skeleton);
+    auto x = windowsOf(m, cache.map, cache.features, opt.window_stride);
+    auto sf = style.features(x);
+    if (!en.character.empty()) {
+      auto& r = real_features[en.character];
+      r = r.defined() ? torch::cat({r, sf}) : sf;
+    }
+    if (!seen.insert(en.clip.path + "#gt").second) continue;  // one copy per clip in the ground-truth row
+    truth.add(style.model->head->forward(sf), classIndex(style, en.clip.style), content.logits(x), classIndex(content, en.clip.content), sf,
+              en.character);
+    const Plausibility p = plausibility(m, cache.map, opt.plausibility);
+    truth.skate += p.skate_ratio;
+    truth.jerk += p.jerk;
+    ++truth.outputs;
+  }
+
+  auto finish = [&](const std::string& name, RowSums& s, bool with_fmd_against_real, bool plaus) {
+    EvalRow row;
+    row.method = name;
+    if (s.style_logits.defined()) {
+      row.sra1 = topKAccuracy(s.style_logits, s.style_labels, 1);
+      row.sra5 = topKAccuracy(s.style_logits, s.style_labels, 5);
+      row.windows = s.style_logits.size(0);
+    }
+    if (s.content_logits.defined()) {
+      row.cra1 = topKAccuracy(s.content_logits, s.content_labels, 1);
+      row.cra5 = topKAccuracy(s.content_logits, s.content_labels, 5);
+    }
+    double fmd = 0;
+    int n = 0;
+    for (auto& [target, parts] : s.features) {
+      auto it = real_features.find(target);
+      if (it == real_features.end() || target.empty()) continue;
+      auto gen = torch::cat(parts);
+      if (gen.size(0) < 2 || it->second.size(0) < 2) continue;
+      if (!with_fmd_against_real) continue;
+      fmd += frechetDistance(toVector(gen), toVector(it->second), int(gen.size(1)));
+      ++n;
+    }
+    row.fmd = n ? fmd / n : std::nan("");
+    row.outputs = s.outputs;
+    if (s.outputs) {
+      row.skate = s.skate / s.outputs;
+      row.jerk = s.jerk / s.outputs;
+      row.bone_cm = s.bone / s.outputs;
+      row.root_cm = s.root / s.outputs;
+    }
+    row.plausibility = plaus;
+    rep.rows.push_back(row);
+  };
+  finish("Ground truth (real test windows)", truth, false, false);
+
+  // Methods.
+  struct Run {
+    std::string name, path;
+    MatchMethod method;
+  };
+  std::vector<Run> runs;
+  for (const EvalModel& m : opt.models) {
+    runs.push_back({m.name, m.path, MatchMethod::Ncm});
+    if (m.nearest_neighbour_row) runs.push_back({"Nearest neighbour" + (opt.models.size() > 1 ? " (" + m.name + ")" : std::string()), m.path, MatchMethod::NearestNeighbour});
+  }
+  long long total_frames = 0;
+  for (int e : sources) total_frames += cache.entries[e].frames.frames;
+  std::vector<std::pair<Run, ModelBundle>> loaded;
+  long long work = 0;
+  for (const Run& r : runs) {
+    ModelBundle b = readModelBundle(r.path);
+    for (const auto& [name, meta] : b.characters)
+      if (char_style.count(name)) work += total_frames;
+    loaded.emplace_back(r, std::move(b));
+  }
+  ProgressBar bar("evaluate", work, opt.progress);
+  for (auto& [r, bundle] : loaded) {
+    RowSums sums;
+    for (const auto& [name, meta] : bundle.characters) {
+      if (!char_style.count(name)) continue;
+      if (rep.rows.size() == 1 && std::find(rep.characters.begin(), rep.characters.end(), name) == rep.characters.end())
+        rep.characters.push_back(name);
+      CharacterizerOptions co;
+      co.character = name;
+      co.method = r.method;
+      co.seed = opt.seed;
+      Characterizer ch(bundle, co);
+      const SkeletonMap out_map = [&] {
+        SkeletonMap m = cache.map;
+        m.skeleton = ch.outputSkeleton();
+        return m;
+      }();
+      for (int e : sources) {
+        const CacheEntry& en = cache.entries[e];
+        const Motion src = motionFromClipFrames(en.frames, cache.map.skeleton);
+        const Motion out = ch.run(src, [&bar] { bar.add(); });
+        auto x = windowsOf(out, out_map, cache.features, opt.window_stride);
+        auto sf = style.features(x);
+        sums.add(style.model->head->forward(sf), classIndex(style, char_style[name]), content.logits(x), classIndex(content, en.clip.content), sf, name);
+        const Plausibility p = plausibility(out, out_map, opt.plausibility, &ch.outputSkeleton(), &src);
+        sums.skate += p.skate_ratio;
+        sums.jerk += p.jerk;
+        sums.bone += p.bone_length_cm;
+        sums.root += p.root_deviation_cm;
+        ++sums.outputs;
+      }
+    }
+    finish(r.name, sums, true, true);
+  }
+  bar.finish();
+  rep.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return rep;
+}
+
+void writeReport(const std::string& dir, const EvalReport& rep, const EvalOptions& opt, const std::string& command) {
+  std::ostringstream md;
+  auto num = [](double v, int digits) {
+    if (std::isnan(v)) return std::string("-");
+    char b[32];
+    std::snprintf(b, sizeof b, "%.*f", digits, v);
+    return std::string(b);
+  };
+  md << "# Evaluation report\n\n";
+  md << "Command: `" << command << "` (" << num(rep.seconds / 60.0, 1) << " min)\n\n";
+  md << "| method | FMD | SRA top-1 | SRA top-5 | CRA top-1 | CRA top-5 | skate | jerk (m/s^3) | bone error (cm) | root deviation (cm) | windows |\n";
+  md << "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
+  for (const EvalRow& r : rep.rows)
+    md << "| " << r.method << " | " << num(r.fmd, 2) << " | " << num(100 * r.sra1, 1) << " | " << num(100 * r.sra5, 1) << " | "
+       << num(100 * r.cra1, 1) << " | " << num(100 * r.cra5, 1) << " | " << num(r.skate, 3) << " | " << num(r.jerk, 0) << " | "
+       << (r.plausibility ? num(r.bone_cm, 2) : "-") << " | " << (r.plausibility ? num(r.root_cm, 1) : "-") << " | " << r.windows << " |\n";
+  md << "\nProtocol: sources are " << rep.source_clips.size() << " `" << opt.source_style
+     << "`-style test-split takes (unmirrored); targets: every character of the model (" << rep.characters.size()
+     << "); windows every " << opt.window_stride << " frames. SRA: style classifier against the target's style; CRA: content classifier "
+     << "against the source's content; FMD: Frechet distance of the style classifier's features to the target character's real "
+     << "test-split windows, averaged over targets. Skate: share of frames with a toe below " << num(100 * opt.plausibility.contact_height, 0)
+     << " cm (above the clip's lowest) moving faster than " << num(opt.plausibility.skate_speed, 2) << " m/s.\n";
+  json j;
+  j["command"] = command;
+  j["seconds"] = rep.seconds;
+  j["sources"] = rep.source_clips;
+  j["characters"] = rep.characters;
+  for (const EvalRow& r : rep.rows)
+    j["rows"].push_back({{"method", r.method}, {"fmd", std::isnan(r.fmd) ? json(nullptr) : json(r.fmd)}, {"sra_top1", r.sra1},
+                         {"sra_top5", r.sra5}, {"cra_top1", r.cra1}, {"cra_top5", r.cra5}, {"skate", r.skate}, {"jerk", r.jerk},
+                         {"bone_cm", r.bone_cm}, {"root_cm", r.root_cm}, {"windows", r.windows}, {"outputs", r.outputs}});
+  writeFileAtomic(dir + "/report.md", md.str());
+  writeFileAtomic(dir + "/report.json", j.dump(2) + "\n");
+}
+
+}  // namespace mocha::eval

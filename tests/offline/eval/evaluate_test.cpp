@@ -1,0 +1,65 @@
+#include "mocha/offline/eval/evaluate.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+
+#include "mocha/runtime/error.h"
+#include "offline_fixtures.h"
+#include "test_util.h"
+
+namespace mocha::eval {
+namespace {
+
+Classifier trainToy(const test::ToySetup& t, LabelKind label) {
+  ClassifierOptions o;
+  o.net.window = 16;
+  o.label = label;
+  ClassifierTask task(t.cache, o, 8, 8);
+  train::Trainer(test::toyTrainerOptions(test::tempDir("eval-cls"), 4)).run(task);
+  return task.result();
+}
+
+TEST(Evaluate, MotionFromClipFramesRebuildsTheClip) {
+  test::ToySetup t = test::makeToySetup();
+  const CacheEntry& e = t.cache.entries[0];
+  const Motion m = motionFromClipFrames(e.frames, t.cache.map.skeleton);
+  const ClipFrames back = buildClipFrames(m, t.cache.map, t.cache.features);
+  for (int f = 0; f < e.frames.frames; f += 7)
+    for (int b = 1; b < back.bones; ++b) EXPECT_LT(length(Vec3(back.pos[back.at(f, b)]) - Vec3(e.frames.pos[e.frames.at(f, b)])), 1e-4);
+}
+
+TEST(Evaluate, RunsTheProtocolAndWritesTheReport) {
+  torch::set_num_threads(1);
+  test::ToySetup t = test::makeToySetup();
+  Classifier style = trainToy(t, LabelKind::Style), content = trainToy(t, LabelKind::Content);
+  EvalOptions o;
+  o.models = {{"MOCHA", test::toyCharacterBundle(), true}};
+  o.window_stride = 8;
+  o.progress = false;
+  const EvalReport r = evaluate(t.cache, style, content, o);
+  ASSERT_EQ(r.rows.size(), 3u);
+  EXPECT_EQ(r.rows[1].method, "MOCHA");
+  EXPECT_EQ(r.rows[2].method, "Nearest neighbour");
+  EXPECT_EQ(r.characters, (std::vector<std::string>{"giant", "proud"}));
+  EXPECT_EQ(r.source_clips.size(), 2u);  // one test take per (content, normal) group
+  for (const EvalRow& row : r.rows) {
+    EXPECT_GT(row.windows, 0) << row.method;
+    EXPECT_GE(row.sra1, 0.0);
+    EXPECT_LE(row.sra1, row.sra5);
+    EXPECT_LE(row.cra1, row.cra5);
+  }
+  EXPECT_TRUE(std::isfinite(r.rows[1].fmd));
+  EXPECT_EQ(r.rows[1].outputs, 4);  // 2 sources x 2 targets
+  EXPECT_LT(r.rows[1].bone_cm, 0.5);  // outputs keep the character's bone lengths
+  const std::string dir = test::tempDir("eval-report");
+  writeReport(dir, r, o, "mocha eval ...");
+  EXPECT_TRUE(std::filesystem::exists(dir + "/report.md"));
+  EXPECT_TRUE(std::filesystem::exists(dir + "/report.json"));
+  o.source_style = "sleepy";
+  EXPECT_THROW(evaluate(t.cache, style, content, o), Error);
+}
+
+}  // namespace
+}  // namespace mocha::eval
