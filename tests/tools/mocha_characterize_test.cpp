@@ -92,8 +92,8 @@ TEST(CliCharacterize, DemoWritesEveryCharacterOrSaysWhereToGetAClip) {
   EXPECT_TRUE(contains(r.output, "--clip")) << r.output;
 }
 
-TEST(CliCharacterize, TrainStage2ForSeveralCharactersThenCharacterize) {
-  const std::string data = test::makeBandaiLikeDataset("toy", {"walk", "run"}, {"normal", "proud"}, 4, 60);
+TEST(CliCharacterize, TrainStage2ForSeveralCharactersThenCharacterizeAndEvaluate) {
+  const std::string data = test::makeBandaiLikeDataset("toy", {"walk", "run"}, {"normal", "proud"}, 10, 60);
   const std::string dir = test::tempDir("cli-s2");
   std::filesystem::create_directories(dir + "/chars");
   for (const char* s : {"normal", "proud"})
@@ -115,6 +115,20 @@ TEST(CliCharacterize, TrainStage2ForSeveralCharactersThenCharacterize) {
   EXPECT_TRUE(contains(r.output, "2 character(s)")) << r.output;
   r = run("characterize " + toyInput(dir, 30, 20) + " -q --model " + dir + "/s2/model.mocha --character proud -o " + dir + "/o.bvh");
   EXPECT_EQ(r.code, 0) << r.output;
+  // The evaluation protocol on the same cache.
+  for (const char* label : {"style", "content"}) {
+    r = run(std::string("train classifier -q --data ") + dir + "/toy.mdc --label " + label + " -o " + dir + "/cls --steps 3 --batch 4 --threads 1");
+    ASSERT_EQ(r.code, 0) << r.output;
+  }
+  r = run("eval -q --model " + dir + "/s2/model.mocha --data " + dir + "/toy.mdc --style-classifier " + dir + "/cls/style.mcl --content-classifier " +
+          dir + "/cls/content.mcl -o " + dir + "/eval --stride 8 --threads 1");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, "Nearest neighbour")) << r.output;
+  EXPECT_TRUE(contains(readFile(dir + "/eval/report.md"), "| MOCHA |"));
+  r = run("eval -q --model " + dir + "/s2/model.mocha --data " + dir + "/toy.mdc --style-classifier " + dir + "/cls/content.mcl --content-classifier " +
+          dir + "/cls/content.mcl -o " + dir + "/eval2");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_TRUE(contains(r.output, "give a style and a content classifier")) << r.output;
   // Stage 2 on a model whose profile the cache does not use is refused.
   r = run("train stage2 -q --data " + dir + "/toy.mdc --model " + dir + "/missing.mocha --character proud -o " + dir + "/s3");
   EXPECT_EQ(r.code, 1);

@@ -12,5 +12,6 @@ void addDatasetCommands(CLI::App& app);
 void addModelCommands(CLI::App& app);
 void addTrainCommands(CLI::App& app);
 void addCharacterizeCommands(CLI::App& app);
+void addEvalCommands(CLI::App& app);
 
 }  // namespace mocha::cli

@@ -17,6 +17,7 @@ int main(int argc, char** argv) {
   mocha::cli::addModelCommands(app);
   mocha::cli::addTrainCommands(app);
   mocha::cli::addCharacterizeCommands(app);
+  mocha::cli::addEvalCommands(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -1,0 +1,78 @@
+// mocha eval: the paper's Table 1 protocol on a dataset cache (see offline/eval/evaluate.h).
+#include <torch/torch.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+#include <thread>
+
+#include "commands.h"
+#include "mocha/offline/eval/evaluate.h"
+#include "mocha/runtime/error.h"
+
+namespace mocha::cli {
+
+namespace {
+
+struct EvalArgs {
+  std::string model, data, out, style, content, source_style = "normal";
+  std::vector<std::string> ablations;  // NAME=BUNDLE
+  int max_clips = 12, stride = 30, threads = 0;
+  uint64_t seed = 1777;
+  bool quiet = false, no_nn = false;
+};
+
+void runEval(const EvalArgs& a, const std::string& command) {
+  torch::set_num_threads(a.threads > 0 ? a.threads : int(std::max(1u, std::thread::hardware_concurrency())));
+  eval::EvalOptions o;
+  o.models.push_back({"MOCHA", a.model, !a.no_nn});
+  for (const std::string& s : a.ablations) {
+    const size_t eq = s.find('=');
+    if (eq == std::string::npos || eq == 0 || eq + 1 == s.size()) fail("--ablation must be NAME=BUNDLE, not '" + s + "'");
+    o.models.push_back({s.substr(0, eq), s.substr(eq + 1), false});
+  }
+  o.source_style = a.source_style;
+  o.max_clips = a.max_clips;
+  o.window_stride = a.stride;
+  o.seed = a.seed;
+  o.progress = !a.quiet;
+  std::error_code ec;
+  std::filesystem::create_directories(a.out, ec);
+  if (ec) fail(a.out + ": cannot create the output folder (" + ec.message() + ")");
+  const DatasetCache cache = readDatasetCache(a.data);
+  eval::Classifier style = eval::readClassifier(a.style), content = eval::readClassifier(a.content);
+  const eval::EvalReport r = eval::evaluate(cache, style, content, o);
+  eval::writeReport(a.out, r, o, command);
+  std::printf("%-40s %8s %8s %8s %8s %8s\n", "method", "FMD", "SRA@1", "CRA@1", "skate", "jerk");
+  for (const auto& row : r.rows)
+    std::printf("%-40s %8.2f %8.3f %8.3f %8.3f %8.0f\n", row.method.c_str(), row.fmd, row.sra1, row.cra1, row.skate, row.jerk);
+  std::printf("report: %s/report.md, %s/report.json (%.1f min)\n", a.out.c_str(), a.out.c_str(), r.seconds / 60.0);
+}
+
+}  // namespace
+
+void addEvalCommands(CLI::App& app) {
+  auto a = std::make_shared<EvalArgs>();
+  auto* e = app.add_subcommand("eval", "Evaluate a model: FMD, style and content recognition, plausibility (paper Table 1)");
+  e->add_option("--model", a->model, "Model bundle with characters")->required();
+  e->add_option("--data", a->data, "Dataset cache (its test split gives sources and real windows)")->required();
+  e->add_option("--style-classifier", a->style, "Style classifier ('mocha train classifier --label style')")->required();
+  e->add_option("--content-classifier", a->content, "Content classifier ('mocha train classifier --label content')")->required();
+  e->add_option("-o,--out", a->out, "Output folder for report.md and report.json")->required();
+  e->add_option("--ablation", a->ablations, "NAME=BUNDLE: another model as its own row (repeatable)");
+  e->add_option("--source-style", a->source_style, "Style of the source clips")->capture_default_str();
+  e->add_option("--max-clips", a->max_clips, "Source clips at most")->capture_default_str()->check(CLI::PositiveNumber);
+  e->add_option("--stride", a->stride, "Frames between evaluated windows")->capture_default_str()->check(CLI::PositiveNumber);
+  e->add_option("--seed", a->seed, "Seed of the matcher's sampling")->capture_default_str();
+  e->add_option("--threads", a->threads, "CPU threads (0 = all cores)")->capture_default_str()->check(CLI::Range(0, 256));
+  e->add_flag("--no-nn", a->no_nn, "Leave out the nearest-neighbour baseline row");
+  e->add_flag("-q,--quiet", a->quiet, "No progress bar");
+  e->callback([a, e] {
+    std::string command = "mocha eval";
+    for (const auto& opt : e->get_options())
+      for (const auto& v : opt->results()) command += " " + opt->get_name() + " " + v;
+    runEval(*a, command);
+  });
+}
+
+}  // namespace mocha::cli
