@@ -37,4 +37,15 @@ class AtomicFile {
 // 64-bit FNV-1a (over 8-byte words), for content checksums in our binary files.
 uint64_t fnv1a(const void* data, size_t bytes, uint64_t seed = 14695981039346656037ull);
 
+// The container of checkpoints and classifiers (little-endian): an 8-byte magic, u32 format
+// version, u64 header bytes, header (JSON), u64 body bytes, body, u64 FNV-1a checksum of
+// everything before it, "MOCHAEND". Written atomically.
+void writeContainer(const std::string& path, const char (&magic)[8], uint32_t version, const std::string& header,
+                    const std::string& body);
+struct Container {
+  std::string header, body;
+};
+// Validates magic, version, sizes and checksum; errors name the path and `kind` ("checkpoint").
+Container readContainer(const std::string& path, const char (&magic)[8], uint32_t version, const std::string& kind);
+
 }  // namespace mocha

@@ -47,7 +47,6 @@ torch::Tensor Classifier::features(const torch::Tensor& x_raw) { return model->f
 
 namespace {
 const char kMagic[8] = {'M', 'O', 'C', 'H', 'A', 'C', 'L', 'S'};
-const char kEnd[8] = {'M', 'O', 'C', 'H', 'A', 'E', 'N', 'D'};
 }  // namespace
 
 void writeClassifier(const std::string& path, Classifier& c) {
@@ -63,42 +62,14 @@ void writeClassifier(const std::string& path, Classifier& c) {
   json h = {{"format", "mocha-classifier"}, {"label", labelKindName(c.label)}, {"classes", c.classes},
             {"net", json::parse(nn::generatorOptionsToJson(c.net))}, {"profile", json::parse(c.map.profile.toJson())},
             {"skeleton", skeletonToJson(c.map.skeleton)}};
-  const std::string header = h.dump();
-  std::string head(kMagic, 8);
-  const uint32_t version = kClassifierVersion;
-  const uint64_t hl = header.size(), bl = body.size();
-  head.append(reinterpret_cast<const char*>(&version), 4);
-  head.append(reinterpret_cast<const char*>(&hl), 8);
-  head += header;
-  head.append(reinterpret_cast<const char*>(&bl), 8);
-  const uint64_t sum = fnv1a(body.data(), body.size(), fnv1a(head.data(), head.size()));
-  AtomicFile f(path);
-  f.write(head.data(), head.size());
-  f.write(body.data(), body.size());
-  f.write(&sum, 8);
-  f.write(kEnd, 8);
-  f.commit();
+  writeContainer(path, kMagic, kClassifierVersion, h.dump(), blob.str());
 }
 
 Classifier readClassifier(const std::string& path) {
-  const std::string d = readFile(path);
-  if (d.size() < 36 || std::memcmp(d.data(), kMagic, 8) != 0) fail(path + ": not a mocha classifier");
-  uint32_t version;
-  uint64_t hl, bl;
-  std::memcpy(&version, d.data() + 8, 4);
-  if (version != kClassifierVersion)
-    fail(path + ": classifier format version " + std::to_string(version) + ", this mocha reads " + std::to_string(kClassifierVersion));
-  std::memcpy(&hl, d.data() + 12, 8);
-  if (20 + hl + 8 > d.size()) fail(path + ": truncated classifier");
-  std::memcpy(&bl, d.data() + 20 + hl, 8);
-  const size_t body_at = 28 + hl;
-  if (body_at + bl + 16 != d.size() || std::memcmp(d.data() + d.size() - 8, kEnd, 8) != 0) fail(path + ": truncated or corrupt classifier");
-  uint64_t stored;
-  std::memcpy(&stored, d.data() + body_at + bl, 8);
-  if (fnv1a(d.data() + body_at, bl, fnv1a(d.data(), body_at)) != stored) fail(path + ": corrupt classifier (checksum mismatch)");
+  const Container file = readContainer(path, kMagic, kClassifierVersion, "classifier");
   Classifier c;
   try {
-    const json h = json::parse(d.substr(20, hl));
+    const json h = json::parse(file.header);
     if (h.at("format") != "mocha-classifier") fail(path + ": not a mocha classifier");
     c.label = h.at("label") == "style" ? LabelKind::Style : LabelKind::Content;
     c.classes = h.at("classes").get<std::vector<std::string>>();
@@ -113,7 +84,7 @@ Classifier readClassifier(const std::string& path) {
   if (c.classes.size() < 2) fail(path + ": a classifier needs at least 2 classes");
   c.model = MotionClassifier(c.net, c.map, int(c.classes.size()));
   try {
-    std::istringstream in(d.substr(body_at, bl));
+    std::istringstream in(file.body);
     torch::serialize::InputArchive ar, model_ar;
     ar.load_from(in);
     ar.read("model", model_ar);

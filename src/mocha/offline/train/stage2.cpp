@@ -332,8 +332,7 @@ std::map<std::string, double> Stage2Task::validate() {
   // Nearest-neighbour targets (same action, first step) and per-frame nearest features.
   std::vector<int64_t> tgt;
   for (int64_t s = 0; s < S; ++s) {
-    const int a = v.action[v.seq_start[s]];
-    const auto& cpool = char_by_action_[a].empty() ? std::vector<int>{} : char_by_action_[a];
+    const auto& cpool = char_by_action_[v.action[v.seq_start[s]]];
     int best = 0;
     if (!cpool.empty()) {
       std::vector<int64_t> cp(cpool.begin(), cpool.end());

@@ -39,7 +39,6 @@ struct SigintScope {
 };
 
 const char kCkpMagic[8] = {'M', 'O', 'C', 'H', 'A', 'C', 'K', 'P'};
-const char kEnd[8] = {'M', 'O', 'C', 'H', 'A', 'E', 'N', 'D'};
 
 std::string rngState(const std::mt19937_64& rng) {
   std::ostringstream s;
@@ -74,55 +73,25 @@ void saveCheckpoint(const std::string& path, TrainingTask& task, torch::optim::O
   }
   std::ostringstream blob;
   ar.save_to(blob);
-  const std::string body = blob.str();
   json h = {{"format", "mocha-checkpoint"}, {"task", task.name()}, {"step", step}, {"rng", rngState(rng)},
             {"steps", opt.steps}, {"seed", opt.seed}};
-  const std::string header = h.dump();
-  std::string head(kCkpMagic, 8);
-  const uint32_t version = kCheckpointVersion;
-  head.append(reinterpret_cast<const char*>(&version), 4);
-  const uint64_t hl = header.size(), bl = body.size();
-  head.append(reinterpret_cast<const char*>(&hl), 8);
-  head += header;
-  head.append(reinterpret_cast<const char*>(&bl), 8);
-  const uint64_t sum = fnv1a(body.data(), body.size(), fnv1a(head.data(), head.size()));
-  AtomicFile f(path);
-  f.write(head.data(), head.size());
-  f.write(body.data(), body.size());
-  f.write(&sum, 8);
-  f.write(kEnd, 8);
-  f.commit();
+  writeContainer(path, kCkpMagic, kCheckpointVersion, h.dump(), blob.str());
 }
 
 // Returns the step stored; restores everything else in place.
 int64_t loadCheckpoint(const std::string& path, TrainingTask& task, torch::optim::Optimizer& optim, std::mt19937_64& rng,
                        const torch::Device& device) {
-  const std::string data = readFile(path);
-  if (data.size() < 36 || std::memcmp(data.data(), kCkpMagic, 8) != 0) fail(path + ": not a mocha checkpoint");
-  uint32_t version;
-  std::memcpy(&version, data.data() + 8, 4);
-  if (version != kCheckpointVersion)
-    fail(path + ": checkpoint format version " + std::to_string(version) + ", this mocha reads " + std::to_string(kCheckpointVersion));
-  uint64_t hl, bl;
-  std::memcpy(&hl, data.data() + 12, 8);
-  if (20 + hl + 8 > data.size()) fail(path + ": truncated checkpoint");
-  std::memcpy(&bl, data.data() + 20 + hl, 8);
-  const size_t body_at = 28 + hl;
-  if (body_at + bl + 16 != data.size() || std::memcmp(data.data() + data.size() - 8, kEnd, 8) != 0)
-    fail(path + ": truncated or corrupt checkpoint");
-  uint64_t stored;
-  std::memcpy(&stored, data.data() + body_at + bl, 8);
-  if (fnv1a(data.data() + body_at, bl, fnv1a(data.data(), body_at)) != stored) fail(path + ": corrupt checkpoint (checksum mismatch)");
+  const Container c = readContainer(path, kCkpMagic, kCheckpointVersion, "checkpoint");
   json h;
   try {
-    h = json::parse(data.substr(20, hl));
+    h = json::parse(c.header);
   } catch (const std::exception& e) {
     fail(path + ": corrupt checkpoint header (" + e.what() + ")");
   }
   if (h.value("task", "") != task.name())
     fail(path + ": checkpoint of task '" + h.value("task", "?") + "', not '" + task.name() + "'");
   try {
-    std::istringstream blob(data.substr(body_at, bl));
+    std::istringstream blob(c.body);
     torch::serialize::InputArchive ar;
     ar.load_from(blob, device);
     torch::serialize::InputArchive model_ar, ema_ar, optim_ar;

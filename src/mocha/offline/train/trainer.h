@@ -77,8 +77,8 @@ class Trainer {
   TrainerOptions opt_;
 };
 
-// Checkpoint file: "MOCHACKP", u32 version, u64 JSON length, JSON (task, step, options), the
-// torch archive (modules, EMA, optimiser, RNG states), u64 checksum, "MOCHAEND".
+// Checkpoint file: a container (io.h) with magic "MOCHACKP": JSON header (task, step, options,
+// batch RNG state) and the torch archive (modules, EMA, optimiser, task state, torch RNG state).
 constexpr uint32_t kCheckpointVersion = 1;
 
 // Writes an SVG plot of the CSV columns (log-scale y) next to it. Returns false if no data.
