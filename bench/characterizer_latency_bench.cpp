@@ -61,8 +61,8 @@ ModelBundle randomBundle(const std::string& config, const std::string& profile_n
   c.ncm_options = nn::NcmOptions::forGenerator(g);
   c.ncm = nn::NeuralContextMatcher(c.ncm_options);
   const int64_t N = g.tokens(), C = g.channels;
-  c.src_cnt_mean = c.z_mean = c.search_mean = torch::zeros({N, C});
-  c.src_cnt_std = c.z_std = c.search_std = torch::ones({N, C});
+  c.norm.src_cnt_mean = c.norm.z_mean = c.norm.search_mean = torch::zeros({N, C});
+  c.norm.src_cnt_std = c.norm.z_std = c.norm.search_std = torch::ones({N, C});
   c.database_z = torch::randn({database, N, C});
   c.database_action = torch::zeros({database}, torch::kLong);
   c.skeleton = map.skeleton;

@@ -61,17 +61,12 @@ CharacterizerOptions characterizerOptions(const CharacterizeArgs& a) {
 Motion loadInput(const std::string& path, const ModelBundle& model, const std::string& units, double& fps, int& frames) {
   BvhUnits u;
   if (!parseUnits(units, u)) fail("--units: '" + units + "' is not one of auto, m, cm, mm, inch, cmu or a number of metres per unit");
-  BvhReadOptions ro;
-  ro.metres_per_unit = u.metres_per_unit;
-  if (u.metres_per_unit == 0 && !model.profile.units.empty() && parseUnits(model.profile.units, u)) ro.metres_per_unit = u.metres_per_unit;
-  BvhClip bvh = readBvh(path, ro);
-  if (bvh.motion.frames < 2) fail(path + ": the clip has " + std::to_string(bvh.motion.frames) + " frame(s); at least 2 are needed");
-  if (!(bvh.motion.fps() >= 1.0 && bvh.motion.fps() <= 1000.0))
-    fail(path + ": frame rate " + std::to_string(bvh.motion.fps()) + " fps cannot be resampled (1 to 1000 fps supported)");
-  SkeletonMap map = mapSkeleton(model.profile, bvh.motion.skeleton, path);
-  fps = bvh.motion.fps();
-  frames = bvh.motion.frames;
-  return resampleMotion(extractMotion(bvh.motion, map), model.features.fps);
+  SkeletonMap map;
+  SourceTiming timing;
+  Motion m = loadNetworkMotion(path, model.profile, model.features.fps, map, u.metres_per_unit, &timing);
+  fps = timing.fps;
+  frames = timing.frames;
+  return m;
 }
 
 // Characterizes `input` into `out_path`; returns the output frame count.

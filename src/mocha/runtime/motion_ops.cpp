@@ -433,13 +433,18 @@ Motion scaleBones(const Motion& m, const SkeletonMap& map, const BoneScale& scal
   return out;
 }
 
-Motion loadNetworkMotion(const std::string& path, const SkeletonProfile& profile, double fps, SkeletonMap& map) {
+Motion loadNetworkMotion(const std::string& path, const SkeletonProfile& profile, double fps, SkeletonMap& map,
+                         double metres_per_unit, SourceTiming* source) {
   BvhReadOptions ro;
   BvhUnits units;
-  if (!profile.units.empty() && parseUnits(profile.units, units)) ro.metres_per_unit = units.metres_per_unit;
+  ro.metres_per_unit = metres_per_unit;
+  if (ro.metres_per_unit == 0 && !profile.units.empty() && parseUnits(profile.units, units)) ro.metres_per_unit = units.metres_per_unit;
   BvhClip bvh = readBvh(path, ro);
+  if (bvh.motion.frames < 2) fail(path + ": the clip has " + std::to_string(bvh.motion.frames) + " frame(s); at least 2 are needed");
+  if (!(bvh.motion.fps() >= 1.0 && bvh.motion.fps() <= 1000.0))
+    fail(path + ": frame rate " + std::to_string(bvh.motion.fps()) + " fps cannot be resampled (1 to 1000 fps supported)");
   map = mapSkeleton(profile, bvh.motion.skeleton, path);
-  if (bvh.motion.frames < 2) fail(path + ": clip has fewer than 2 frames");
+  if (source) *source = {bvh.motion.fps(), bvh.motion.frames};
   return resampleMotion(extractMotion(bvh.motion, map), fps);
 }
 

@@ -33,15 +33,15 @@ TEST(Stage2, FeatureSetsHoldSequencesOfConsecutiveWindows) {
   EXPECT_GT(d.validation.sequences(), 0u);
   EXPECT_EQ(d.source.z.size(0), int64_t(d.source.sequences()) * o.rollout);
   EXPECT_EQ(d.source.z.sizes().slice(1).vec(), (std::vector<int64_t>{f.generator->options.tokens(), 16}));
-  EXPECT_TRUE(torch::isfinite(d.z_std).all().item<bool>());
-  EXPECT_GT(d.search_std.min().item<float>(), 0.f);
+  EXPECT_TRUE(torch::isfinite(d.norm.z_std).all().item<bool>());
+  EXPECT_GT(d.norm.search_std.min().item<float>(), 0.f);
   // The giant's bones are 1.3 times the training skeleton's.
   const Skeleton& base = f.stage1.skeleton;
   for (int j = 1; j < base.size(); ++j)
     EXPECT_NEAR(length(d.character_skeleton.offsets[j]), 1.3 * length(base.offsets[j]), 1e-4) << base.names[j];
   // Temporal weight: 1 for the oldest tokens, 3 for the newest.
-  EXPECT_FLOAT_EQ(d.weight[0][0].item<float>(), 1.f);
-  EXPECT_FLOAT_EQ(d.weight[-1][0].item<float>(), 3.f);
+  EXPECT_FLOAT_EQ(d.norm.weight[0][0].item<float>(), 1.f);
+  EXPECT_FLOAT_EQ(d.norm.weight[-1][0].item<float>(), 3.f);
 }
 
 TEST(Stage2, UnknownCharacterAndMissingSourceStyleAreReported) {

@@ -127,9 +127,8 @@ ClassifierTask::ClassifierTask(const DatasetCache& cache, const ClassifierOption
   }
   if (train_.empty()) fail("classifier: no training windows");
   const int J = cache.map.joints();
-  auto stat = [&](const std::vector<float>& v) { return torch::from_blob(const_cast<float*>(v.data()), {J, kJointChannels}, torch::kFloat32).clone(); };
-  x_mean_ = stat(cache.stats.x_mean);
-  x_std_ = stat(cache.stats.x_std);
+  x_mean_ = nn::jointStats(cache.stats.x_mean, J);
+  x_std_ = nn::jointStats(cache.stats.x_std, J);
   model_ = MotionClassifier(opt.net, cache.map, int(classes_.size()));
   ema_ = MotionClassifier(opt.net, cache.map, int(classes_.size()));
 }

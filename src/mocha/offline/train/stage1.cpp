@@ -8,22 +8,16 @@ namespace mocha::train {
 
 using torch::indexing::Slice;
 
-namespace {
-torch::Tensor statTensor(const std::vector<float>& v, int joints) {
-  return torch::from_blob(const_cast<float*>(v.data()), {joints, kJointChannels}, torch::kFloat32).clone();
-}
-}  // namespace
-
 Stage1Data::Stage1Data(const DatasetCache& cache, const Stage1Options& opt) : cache_(&cache), opt_(opt) {
   const int T = opt.generator.window;
   if (T != cache.features.window)
     fail("stage 1: the model's window (" + std::to_string(T) + " frames) differs from the dataset cache's (" +
          std::to_string(cache.features.window) + "); rebuild the cache with --window " + std::to_string(T));
   const int J = cache.map.joints();
-  x_mean = statTensor(cache.stats.x_mean, J);
-  x_std = statTensor(cache.stats.x_std, J);
-  y_mean = statTensor(cache.stats.y_mean, J);
-  y_std = statTensor(cache.stats.y_std, J);
+  x_mean = nn::jointStats(cache.stats.x_mean, J);
+  x_std = nn::jointStats(cache.stats.x_std, J);
+  y_mean = nn::jointStats(cache.stats.y_mean, J);
+  y_std = nn::jointStats(cache.stats.y_std, J);
   parents25.push_back(-1);
   for (int p : cache.map.skeleton.parents) parents25.push_back(p + 1);
   std::map<std::string, int> char_index;

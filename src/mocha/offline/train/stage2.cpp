@@ -18,27 +18,26 @@ using json = nlohmann::json;
 
 namespace {
 
-torch::Tensor statTensor(const std::vector<float>& v, int joints) {
-  return torch::from_blob(const_cast<float*>(v.data()), {joints, kJointChannels}, torch::kFloat32).clone();
-}
 
-// Per-(token, channel) mean and std of f(z) (or of z) over a set, in chunks.
-void setStats(const torch::Tensor& z, nn::Generator& g, bool context, torch::Tensor& mean, torch::Tensor& std,
-              torch::Tensor* sum_out = nullptr, torch::Tensor* sq_out = nullptr) {
+// Sums of f(z) (or of z) over a set, in chunks.
+FeatureSums setSums(const torch::Tensor& z, nn::Generator& g, bool context) {
   torch::NoGradGuard ng;
-  auto sum = torch::zeros(z.sizes().slice(1), torch::kFloat64), sq = torch::zeros_like(sum);
+  FeatureSums s{torch::zeros(z.sizes().slice(1), torch::kFloat64), torch::zeros(z.sizes().slice(1), torch::kFloat64), double(z.size(0))};
   for (int64_t i = 0; i < z.size(0); i += 1024) {
     auto part = z.index({Slice(i, std::min(z.size(0), i + 1024))});
     if (context) part = g->context(part);
     auto d = part.to(torch::kFloat64);
-    sum += d.sum(0);
-    sq += d.pow(2).sum(0);
+    s.sum += d.sum(0);
+    s.sq += d.pow(2).sum(0);
   }
-  const double n = double(z.size(0));
-  mean = (sum / n).to(torch::kFloat32);
-  std = ((sq / n - (sum / n).pow(2)).clamp_min(0) * (n / std::max(1.0, n - 1))).sqrt().to(torch::kFloat32) + 1e-5f;
-  if (sum_out) *sum_out = sum;
-  if (sq_out) *sq_out = sq;
+  return s;
+}
+
+// Mean and unbiased std (+ 1e-5) from sums.
+void meanStd(const FeatureSums& s, torch::Tensor& mean, torch::Tensor& std) {
+  auto m = s.sum / s.n;
+  mean = m.to(torch::kFloat32);
+  std = ((s.sq / s.n - m.pow(2)).clamp_min(0) * (s.n / std::max(1.0, s.n - 1))).sqrt().to(torch::kFloat32) + 1e-5f;
 }
 
 }  // namespace
@@ -61,7 +60,7 @@ Stage2Data::Stage2Data(const DatasetCache& cache, const ModelBundle& b, nn::Gene
     fail("stage 2: the dataset cache's features (window, frame rate, reference frame) differ from the stage-1 model's");
   if (opt.rollout < 2) fail("stage 2: --rollout must be at least 2");
   const int T = b.features.window, J = b.skeleton.size(), R = opt.rollout;
-  const auto x_mean = statTensor(b.stats.x_mean, J), x_std = statTensor(b.stats.x_std, J);
+  const auto x_mean = nn::jointStats(b.stats.x_mean, J), x_std = nn::jointStats(b.stats.x_std, J);
 
   // Actions and entries.
   std::map<std::string, int> action_index;
@@ -95,7 +94,6 @@ Stage2Data::Stage2Data(const DatasetCache& cache, const ModelBundle& b, nn::Gene
   for (const Pick& p : picks) {
     const CacheEntry& en = cache.entries[p.entry];
     const int frames = en.frames.frames;
-    (p.set == &character ? character_frames : source_frames) += p.set == &validation ? 0 : frames;
     for (int first = T - 1; first + R - 1 <= frames - 1; first += std::max(1, opt.sequence_stride)) {
       p.set->seq_start.push_back(int(refs[p.set].size()));
       for (int k = 0; k < R; ++k) {
@@ -123,7 +121,6 @@ Stage2Data::Stage2Data(const DatasetCache& cache, const ModelBundle& b, nn::Gene
   if (shared) {
     source = shared->source;
     validation = shared->validation;
-    source_frames = shared->source_frames;
   }
   if (character.sequences() == 0) fail("stage 2: character '" + opt.character + "' has no training clips of " + std::to_string(T + R - 1) + " frames or more");
   if (source.sequences() == 0) fail("stage 2: no training clips of style '" + opt.source_style + "' (the source motions); see --source-style");
@@ -155,22 +152,12 @@ Stage2Data::Stage2Data(const DatasetCache& cache, const ModelBundle& b, nn::Gene
   bar.finish();
 
   // Statistics.
-  weight = nn::temporalWeight(g->options.tokens(), 6, opt.temporal_weight_max);
-  torch::Tensor s2, q2, unused_mean, unused_std;
-  if (shared) {
-    src_cnt_mean = shared->src_cnt_mean, src_cnt_std = shared->src_cnt_std;
-    src_cnt_sum_ = shared->src_cnt_sum_, src_cnt_sq_ = shared->src_cnt_sq_;
-  } else {
-    setStats(source.z, g, true, src_cnt_mean, src_cnt_std, &src_cnt_sum_, &src_cnt_sq_);
-  }
-  const torch::Tensor& s1 = src_cnt_sum_;
-  const torch::Tensor& q1 = src_cnt_sq_;
-  setStats(character.z, g, false, z_mean, z_std);
-  setStats(character.z, g, true, unused_mean, unused_std, &s2, &q2);
-  const double n_all = double(source.z.size(0) + character.z.size(0));
-  auto mean = (s1 + s2) / n_all;
-  search_mean = mean.to(torch::kFloat32);
-  search_std = (((q1 + q2) / n_all - mean.pow(2)).clamp_min(0) * (n_all / (n_all - 1))).sqrt().to(torch::kFloat32) + 1e-5f;
+  norm.weight = nn::temporalWeight(g->options.tokens(), 6, opt.temporal_weight_max);
+  src_cnt_sums_ = shared ? shared->src_cnt_sums_ : setSums(source.z, g, true);
+  meanStd(src_cnt_sums_, norm.src_cnt_mean, norm.src_cnt_std);
+  meanStd(setSums(character.z, g, false), norm.z_mean, norm.z_std);
+  const FeatureSums cha_cnt = setSums(character.z, g, true);
+  meanStd({src_cnt_sums_.sum + cha_cnt.sum, src_cnt_sums_.sq + cha_cnt.sq, src_cnt_sums_.n + cha_cnt.n}, norm.search_mean, norm.search_std);
 
   // The character's skeleton: bone lengths of its (proportion-changed) clips, hips at its mean height.
   character_skeleton = cache.map.skeleton;
@@ -197,15 +184,12 @@ Stage2Task::Stage2Task(const Stage2Data& data, nn::Generator& generator, const S
   ncm_ = nn::NeuralContextMatcher(o);
   ema_ = nn::NeuralContextMatcher(o);
   iterations_ = std::max<int64_t>(1, total_steps / (opt.rollout - 1));
-  w_ = data.weight;
-  src_cnt_mean_ = data.src_cnt_mean, src_cnt_std_ = data.src_cnt_std;
-  z_mean_ = data.z_mean, z_std_ = data.z_std;
-  search_mean_ = data.search_mean, search_std_ = data.search_std;
+  norm_ = data.norm;
   torch::NoGradGuard ng;
   std::vector<int64_t> firsts;
   for (int s : data.character.seq_start) firsts.push_back(s);
   auto first_z = data.character.z.index_select(0, torch::tensor(firsts));
-  char_keys_ = ((generator_->context(first_z) - search_mean_) / search_std_ * w_).reshape({int64_t(firsts.size()), -1});
+  char_keys_ = norm_.normSearch(generator_->context(first_z)).reshape({int64_t(firsts.size()), -1});
   src_by_action_.resize(data.actions.size());
   char_by_action_.resize(data.actions.size());
   for (size_t s = 0; s < data.source.sequences(); ++s) src_by_action_[data.source.action[data.source.seq_start[s]]].push_back(int(s));
@@ -221,7 +205,8 @@ void Stage2Task::to(const torch::Device& device) {
   ncm_->to(device);
   ema_->to(device);
   generator_->to(device);
-  for (torch::Tensor* t : {&w_, &src_cnt_mean_, &src_cnt_std_, &z_mean_, &z_std_, &search_mean_, &search_std_, &char_keys_}) *t = t->to(device);
+  norm_ = data_.norm.to(device);
+  char_keys_ = char_keys_.to(device);
 }
 
 double Stage2Task::studentProbability(int64_t it) const {
@@ -257,26 +242,23 @@ void Stage2Task::drawBatch(std::mt19937_64& rng) {
   auto c_hat = cnt;
   if (opt_.context_noise > 0) {
     auto u = torch::rand({B, 1, 1, 1}, cnt.options());
-    c_hat = cnt + opt_.context_noise * (search_std_ / w_ + 1.0) * u * torch::randn_like(cnt);
+    c_hat = cnt + opt_.context_noise * (norm_.search_std / norm_.weight + 1.0) * u * torch::randn_like(cnt);
   }
-  c_hat_s_ = (c_hat - search_mean_) / search_std_ * w_;
-  src_cn_ = (c_hat - src_cnt_mean_) / src_cnt_std_ * w_;
+  c_hat_s_ = norm_.normSearch(c_hat);
+  src_cn_ = norm_.normSource(c_hat);
   // Nearest character sequence of the same action by the first step's context.
   const auto& cpool = char_by_action_[a];
   std::vector<int64_t> cp(cpool.begin(), cpool.end());
   auto ci = torch::tensor(cp).to(device_);
-  auto keys = char_keys_.index_select(0, ci);
-  auto q = c_hat_s_.select(1, 0).reshape({B, -1});
-  auto d = keys.pow(2).sum(1).unsqueeze(0) - 2 * torch::matmul(q, keys.t());
-  auto best = d.argmin(1).to(torch::kCPU);
+  auto best = nn::nearestRows(char_keys_.index_select(0, ci), c_hat_s_.select(1, 0).reshape({B, -1})).to(torch::kCPU);
   std::vector<int64_t> cidx;
   for (int b = 0; b < B; ++b) {
     const int s = cpool[size_t(best[b].item<int64_t>())];
     for (int k = 0; k < R; ++k) cidx.push_back(data_.character.seq_start[s] + k);
   }
   auto z_cha = data_.character.z.index_select(0, torch::tensor(cidx)).to(device_);
-  c_gt_s_ = ((generator_->context(z_cha) - search_mean_) / search_std_ * w_).view({B, R, N, C});
-  z_gt_ = ((z_cha - z_mean_) / z_std_ * w_).view({B, R, N, C});
+  c_gt_s_ = norm_.normSearch(generator_->context(z_cha)).view({B, R, N, C});
+  z_gt_ = norm_.normZ(z_cha).view({B, R, N, C});
   prev_ = dropoutCondition(z_gt_.select(1, 0));
 }
 
@@ -298,7 +280,7 @@ std::map<std::string, torch::Tensor> Stage2Task::step(std::mt19937_64& rng, int6
   auto total = l_z + klWeight(it) * opt_.lambda_kl * l_kl;
   std::map<std::string, torch::Tensor> losses;
   if (opt_.lambda_dist > 0) {
-    auto c_pred = (context(out / w_ * z_std_ + z_mean_) - search_mean_) / search_std_ * w_;
+    auto c_pred = norm_.normSearch(context(norm_.denormZ(out)));
     auto ref = c_hat_s_.select(1, k);
     auto d_pred = (c_pred - ref).norm(2, -1), d_gt = (c_gt_s_.select(1, k) - ref).norm(2, -1);
     auto l_dist = (d_pred - d_gt).abs().mean();
@@ -327,37 +309,33 @@ std::map<std::string, double> Stage2Task::validate() {
   const int64_t S = int64_t(v.sequences()), N = generator_->options.tokens(), C = generator_->options.channels;
   auto z = v.z.to(device_).view({S, R, N, C});
   auto cnt = generator_->context(z.view({S * R, N, C})).view({S, R, N, C});
-  auto cs = (cnt - search_mean_) / search_std_ * w_;
-  auto cn = (cnt - src_cnt_mean_) / src_cnt_std_ * w_;
+  auto cs = norm_.normSearch(cnt);
+  auto cn = norm_.normSource(cnt);
   // Nearest-neighbour targets (same action, first step) and per-frame nearest features.
   std::vector<int64_t> tgt;
   for (int64_t s = 0; s < S; ++s) {
+    // Among the same action's sequences; all of them when the character lacks the action.
     const auto& cpool = char_by_action_[v.action[v.seq_start[s]]];
-    int best = 0;
+    auto q = cs[s][0].reshape({1, -1});
+    int best;
     if (!cpool.empty()) {
       std::vector<int64_t> cp(cpool.begin(), cpool.end());
-      auto keys = char_keys_.index_select(0, torch::tensor(cp).to(device_));
-      auto q = cs[s][0].reshape({-1});
-      best = cpool[size_t((keys.pow(2).sum(1) - 2 * torch::mv(keys, q)).argmin().item<int64_t>())];
+      best = cpool[size_t(nn::nearestRows(char_keys_.index_select(0, torch::tensor(cp).to(device_)), q)[0].item<int64_t>())];
     } else {
-      auto q = cs[s][0].reshape({-1});
-      best = int((char_keys_.pow(2).sum(1) - 2 * torch::mv(char_keys_, q)).argmin().item<int64_t>());
+      best = int(nn::nearestRows(char_keys_, q)[0].item<int64_t>());
     }
     for (int k = 0; k < R; ++k) tgt.push_back(data_.character.seq_start[best] + k);
   }
-  auto z_gt = ((data_.character.z.index_select(0, torch::tensor(tgt)).to(device_) - z_mean_) / z_std_ * w_).view({S, R, N, C});
+  auto z_gt = norm_.normZ(data_.character.z.index_select(0, torch::tensor(tgt)).to(device_)).view({S, R, N, C});
   auto prev = z_gt.select(1, 0);
   double l1 = 0, dist = 0, nn_dist = 0;
   for (int k = 1; k < R; ++k) {
     auto c = opt_.autoregressive ? torch::cat({cn.select(1, k), prev}, 1) : cn.select(1, k);
     auto pred = ema_->sample(c, true);
     l1 += (pred - z_gt.select(1, k)).abs().mean().item<double>();
-    auto c_pred = (context(pred / w_ * z_std_ + z_mean_) - search_mean_) / search_std_ * w_;
+    auto c_pred = norm_.normSearch(context(norm_.denormZ(pred)));
     dist += (c_pred - cs.select(1, k)).norm(2, -1).mean().item<double>();
-    auto q = cs.select(1, k).reshape({S, -1});
-    auto d = char_keys_.pow(2).sum(1).unsqueeze(0) - 2 * torch::matmul(q, char_keys_.t()) + q.pow(2).sum(1, true);
-    auto nn_idx = d.argmin(1);
-    auto nn_c = char_keys_.index_select(0, nn_idx).view({S, N, C});
+    auto nn_c = char_keys_.index_select(0, nn::nearestRows(char_keys_, cs.select(1, k).reshape({S, -1}))).view({S, N, C});
     nn_dist += (nn_c - cs.select(1, k)).norm(2, -1).mean().item<double>();
     prev = pred;
   }
@@ -397,10 +375,7 @@ nn::CharacterModel makeCharacterModel(Stage2Task& task, const Stage2Data& data, 
   task.ema()->to(torch::kCPU);
   m.ncm = task.ema();
   m.temporal_weight_max = opt.temporal_weight_max;
-  m.weight = data.weight;
-  m.src_cnt_mean = data.src_cnt_mean, m.src_cnt_std = data.src_cnt_std;
-  m.z_mean = data.z_mean, m.z_std = data.z_std;
-  m.search_mean = data.search_mean, m.search_std = data.search_std;
+  m.norm = data.norm;
   // The database: evenly spread character features.
   const int64_t M = data.character.z.size(0), K = std::min<int64_t>(M, std::max(1, opt.database_windows));
   std::vector<int64_t> idx, act;

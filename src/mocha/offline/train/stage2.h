@@ -60,6 +60,12 @@ struct FeatureSet {
   size_t sequences() const { return seq_start.size(); }
 };
 
+// Float64 per-(token, channel) sums over n features and of their squares (for statistics).
+struct FeatureSums {
+  torch::Tensor sum, sq;
+  double n = 0;
+};
+
 // Which cache entries feed each set, encoding, statistics.
 class Stage2Data {
  public:
@@ -69,15 +75,13 @@ class Stage2Data {
              const Stage2Data* shared_source = nullptr);
   FeatureSet source, character, validation;  // validation: test-split source sequences
   std::vector<std::string> actions;          // content labels
-  torch::Tensor weight;                      // (N, 1)
-  torch::Tensor src_cnt_mean, src_cnt_std, z_mean, z_std, search_mean, search_std;
+  nn::FeatureNorm norm;                      // statistics of the sets (see character_model.h)
   Skeleton character_skeleton;               // network joints, the character's bone lengths
   const Character* character_def = nullptr;
-  long long source_frames = 0, character_frames = 0;
   std::string source_style;
 
  private:
-  torch::Tensor src_cnt_sum_, src_cnt_sq_;  // float64 sums over the source set (for the search statistics)
+  FeatureSums src_cnt_sums_;  // float64 sums of the source contexts (the search statistics pool them with the character's)
 };
 
 class Stage2Task : public TrainingTask {
@@ -118,7 +122,7 @@ class Stage2Task : public TrainingTask {
   std::vector<int> usable_actions_;
   // The rollout in progress.
   torch::Tensor src_cn_, z_gt_, c_hat_s_, c_gt_s_, prev_;  // (B, R, N, C) / (B, N, C)
-  torch::Tensor w_, src_cnt_mean_, src_cnt_std_, z_mean_, z_std_, search_mean_, search_std_;
+  nn::FeatureNorm norm_;  // data_.norm on the training device
 };
 
 // The trained character as the runtime stores it (EMA matcher, statistics, a database of

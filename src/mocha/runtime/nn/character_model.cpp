@@ -17,11 +17,13 @@ torch::Tensor temporalWeight(int tokens, int parts, double max_weight) {
   return w.repeat_interleave(parts).unsqueeze(1).to(torch::kFloat32);
 }
 
-int64_t CharacterModel::nearest(const torch::Tensor& cnt, const torch::Tensor& keys) const {
-  auto q = normSearch(cnt).reshape({1, -1});
-  // |k - q|^2 = |k|^2 - 2 k.q (+ |q|^2, the same for every key).
-  auto d = keys.pow(2).sum(1) - 2 * torch::mv(keys, q[0]);
-  return d.argmin().item<int64_t>();
+torch::Tensor nearestRows(const torch::Tensor& keys, const torch::Tensor& queries) {
+  // |k - q|^2 = |k|^2 - 2 k.q (+ |q|^2, the same for every key of a query).
+  return (keys.pow(2).sum(1).unsqueeze(0) - 2 * torch::matmul(queries, keys.t())).argmin(1);
+}
+
+FeatureNorm FeatureNorm::to(const torch::Device& d) const {
+  return {weight.to(d), src_cnt_mean.to(d), src_cnt_std.to(d), z_mean.to(d), z_std.to(d), search_mean.to(d), search_std.to(d)};
 }
 
 namespace {
@@ -33,7 +35,8 @@ std::string CharacterModel::sectionBytes() {
   ncm->to(torch::kCPU);
   ncm->save(ncm_ar);
   ar.write("ncm", ncm_ar);
-  const torch::Tensor* ts[] = {&src_cnt_mean, &src_cnt_std, &z_mean, &z_std, &search_mean, &search_std, &database_z, &database_action};
+  const torch::Tensor* ts[] = {&norm.src_cnt_mean, &norm.src_cnt_std, &norm.z_mean,  &norm.z_std,
+                               &norm.search_mean,  &norm.search_std,  &database_z, &database_action};
   for (int i = 0; i < 8; ++i) {
     torch::Tensor t = ts[i]->to(torch::kCPU);
     if (i == 6) t = t.to(torch::kHalf);  // the database is stored in half precision
@@ -78,27 +81,22 @@ CharacterModel CharacterModel::fromBundle(const std::string& name, const std::st
     torch::serialize::InputArchive ncm_ar;
     ar.read("ncm", ncm_ar);
     loadModuleChecked(*c.ncm, ncm_ar, what);
-    torch::Tensor* ts[] = {&c.src_cnt_mean, &c.src_cnt_std, &c.z_mean, &c.z_std, &c.search_mean, &c.search_std, &c.database_z, &c.database_action};
+    torch::Tensor* ts[] = {&c.norm.src_cnt_mean, &c.norm.src_cnt_std, &c.norm.z_mean, &c.norm.z_std,
+                           &c.norm.search_mean,  &c.norm.search_std,  &c.database_z,  &c.database_action};
     for (int i = 0; i < 8; ++i) ar.read(kTensorNames[i], *ts[i]);
   } catch (const c10::Error& e) {
     fail(what + ": unreadable character data (" + std::string(e.what_without_backtrace()).substr(0, 300) + ")");
   }
   const std::vector<int64_t> shape = {c.ncm_options.tokens, c.ncm_options.channels};
-  for (torch::Tensor* t : {&c.src_cnt_mean, &c.src_cnt_std, &c.z_mean, &c.z_std, &c.search_mean, &c.search_std})
+  for (torch::Tensor* t : {&c.norm.src_cnt_mean, &c.norm.src_cnt_std, &c.norm.z_mean, &c.norm.z_std, &c.norm.search_mean, &c.norm.search_std})
     if (t->sizes().vec() != shape) fail(what + ": feature statistics have the wrong shape");
   if (c.database_z.dim() != 3 || c.database_z.size(0) < 1 || c.database_z.sizes().slice(1).vec() != shape ||
       c.database_action.dim() != 1 || c.database_action.size(0) != c.database_z.size(0))
     fail(what + ": the feature database has the wrong shape");
   c.database_z = c.database_z.to(torch::kFloat32);
-  c.weight = temporalWeight(c.ncm_options.tokens, 6, c.temporal_weight_max);
+  c.norm.weight = temporalWeight(c.ncm_options.tokens, 6, c.temporal_weight_max);
   c.ncm->eval();
   return c;
-}
-
-void CharacterModel::to(const torch::Device& d) {
-  ncm->to(d);
-  for (torch::Tensor* t : {&weight, &src_cnt_mean, &src_cnt_std, &z_mean, &z_std, &search_mean, &search_std, &database_z, &database_action})
-    *t = t->to(d);
 }
 
 }  // namespace mocha::nn

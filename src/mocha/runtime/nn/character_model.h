@@ -25,35 +25,39 @@ namespace mocha::nn {
 
 torch::Tensor temporalWeight(int tokens, int parts, double max_weight);  // (N, 1)
 
-struct CharacterModel {
-  std::string name, description;
-  NcmOptions ncm_options;
-  NeuralContextMatcher ncm{nullptr};
-  double temporal_weight_max = 3.0;
-  torch::Tensor weight;                           // (N, 1)
-  torch::Tensor src_cnt_mean, src_cnt_std;        // (N, C)
+// Row index of the nearest key (Euclidean) for each query: keys (K, D), queries (B, D) -> (B).
+torch::Tensor nearestRows(const torch::Tensor& keys, const torch::Tensor& queries);
+
+// The normalisations above, in one place (stage 2 trains with them, the runtime applies them).
+struct FeatureNorm {
+  torch::Tensor weight;                      // (N, 1)
+  torch::Tensor src_cnt_mean, src_cnt_std;   // (N, C)
   torch::Tensor z_mean, z_std;
   torch::Tensor search_mean, search_std;
-  torch::Tensor database_z;                       // (K, N, C) encoded character features
-  torch::Tensor database_action;                  // (K) int64 action (content) index, -1 unknown
-  Skeleton skeleton;                              // network joints with the character's proportions
-  std::string metadata_json = "{}";               // everything else (clips, training record, figures)
 
   torch::Tensor normSource(const torch::Tensor& cnt) const { return (cnt - src_cnt_mean) / src_cnt_std * weight; }
   torch::Tensor normZ(const torch::Tensor& z) const { return (z - z_mean) / z_std * weight; }
   torch::Tensor denormZ(const torch::Tensor& zn) const { return zn / weight * z_std + z_mean; }
   torch::Tensor normSearch(const torch::Tensor& cnt) const { return (cnt - search_mean) / search_std * weight; }
+  FeatureNorm to(const torch::Device& d) const;
+};
 
-  // Index of the database feature whose context (normalised for searching) is nearest to `cnt`
-  // (N, C); `database_cnt` are the database's contexts, precomputed by the caller.
-  int64_t nearest(const torch::Tensor& cnt, const torch::Tensor& database_search_keys) const;
+struct CharacterModel {
+  std::string name, description;
+  NcmOptions ncm_options;
+  NeuralContextMatcher ncm{nullptr};
+  double temporal_weight_max = 3.0;
+  FeatureNorm norm;
+  torch::Tensor database_z;                       // (K, N, C) encoded character features
+  torch::Tensor database_action;                  // (K) int64 action (content) index, -1 unknown
+  Skeleton skeleton;                              // network joints with the character's proportions
+  std::string metadata_json = "{}";               // everything else (clips, training record, figures)
 
   // Section bytes and header metadata (with the configuration and skeleton), and back.
   std::string sectionBytes();
   std::string headerJson() const;
   static CharacterModel fromBundle(const std::string& name, const std::string& header_json, const std::string& section_bytes,
                                    const std::string& source);
-  void to(const torch::Device& d);
 };
 
 }  // namespace mocha::nn

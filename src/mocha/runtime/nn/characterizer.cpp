@@ -88,16 +88,13 @@ struct Characterizer::Impl {
     if (character.ncm_options.channels != gopt.channels || character.ncm_options.tokens != gopt.tokens())
       fail("model: character '" + o.character + "' was trained for another network size");
     if (character.skeleton.size() != J) fail("model: character '" + o.character + "' has a skeleton of another size");
-    auto stat = [&](const std::vector<float>& v) {
-      return torch::from_blob(const_cast<float*>(v.data()), {J, kJointChannels}, torch::kFloat32).clone();
-    };
-    x_mean = stat(b.stats.x_mean);
-    x_std = stat(b.stats.x_std);
-    y_mean = stat(b.stats.y_mean);
-    y_std = stat(b.stats.y_std);
+    x_mean = nn::jointStats(b.stats.x_mean, J);
+    x_std = nn::jointStats(b.stats.x_std, J);
+    y_mean = nn::jointStats(b.stats.y_mean, J);
+    y_std = nn::jointStats(b.stats.y_std, J);
     {
       torch::NoGradGuard ng;
-      search_keys = character.normSearch(generator->context(character.database_z)).reshape({character.database_z.size(0), -1});
+      search_keys = character.norm.normSearch(generator->context(character.database_z)).reshape({character.database_z.size(0), -1});
     }
     reference = std::make_unique<CausalReferenceFrame>(map, features.reference, features.fps);
     if (opt.foot_ik) foot_ik = std::make_unique<FootIk>(map, FootIkOptions{}, features.fps);
@@ -181,12 +178,12 @@ struct Characterizer::Impl {
     torch::Tensor z_cha;
     const bool ar = character.ncm_options.autoregressive;
     if (opt.method == MatchMethod::NearestNeighbour || (!started && ar)) {
-      const int64_t k = character.nearest(cnt[0], search_keys);
+      const int64_t k = nn::nearestRows(search_keys, character.norm.normSearch(cnt).reshape({1, -1}))[0].item<int64_t>();
       z_cha = character.database_z.index({Slice(k, k + 1)});
     } else {
-      auto c = character.normSource(cnt);
-      if (ar) c = torch::cat({c, character.normZ(z_prev)}, 1);
-      z_cha = character.denormZ(character.ncm->sample(c, opt.deterministic, &gen));
+      auto c = character.norm.normSource(cnt);
+      if (ar) c = torch::cat({c, character.norm.normZ(z_prev)}, 1);
+      z_cha = character.norm.denormZ(character.ncm->sample(c, opt.deterministic, &gen));
     }
     z_prev = z_cha;
 

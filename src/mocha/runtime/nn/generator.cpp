@@ -324,6 +324,11 @@ GeneratorOptions generatorOptionsFromJson(const std::string& text, const std::st
   return o;
 }
 
+torch::Tensor jointStats(const std::vector<float>& v, int joints) {
+  if (v.size() != size_t(joints) * 15) fail("statistics: " + std::to_string(v.size()) + " values for " + std::to_string(joints) + " joints");
+  return torch::from_blob(const_cast<float*>(v.data()), {joints, 15}, torch::kFloat32).clone();
+}
+
 std::string moduleToBytes(torch::nn::Module& m) {
   torch::serialize::OutputArchive ar;
   m.save(ar);

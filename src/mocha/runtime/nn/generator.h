@@ -206,6 +206,10 @@ FrameCost runtimeFrameCost(const GeneratorOptions& o, int joints);
 
 namespace mocha::nn {
 
+// A per-joint statistic ([joints][15] floats, as NormStats and FeatureStats store them) as a
+// (joints, 15) tensor.
+torch::Tensor jointStats(const std::vector<float>& values, int joints);
+
 // Options as JSON (stored in model bundles) and back; errors name `source` and the field.
 std::string generatorOptionsToJson(const GeneratorOptions& o);
 GeneratorOptions generatorOptionsFromJson(const std::string& json_text, const std::string& source);
