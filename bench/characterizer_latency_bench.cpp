@@ -1,7 +1,8 @@
 // Per-frame latency of the streaming characterizer (Characterizer::push: features, bodypart
 // encoder, context matcher, characterizer, output head) on one thread, for the `cpu` and `paper`
 // configurations, with random weights (the cost does not depend on them), next to the frame's
-// FLOP count divided by the single-thread matrix-product peak measured in the same run.
+// FLOP count divided by the single-thread matrix-product peak measured in the same run, and next
+// to the tail of a loop of constant work of the same median duration (the machine's own p99).
 //
 //   build/bench/characterizer_latency_bench [--frames N] [--warmup N] [--config cpu|paper|both]
 //                                           [--method ncm|nn] [--profile mocha24|bandai] [--slowest N]
@@ -41,6 +42,36 @@ double matmulPeak() {
     }
   }
   return best;
+}
+
+struct Percentiles {
+  double median = 0, p99 = 0;
+};
+Percentiles percentiles(std::vector<double> ms) {
+  std::sort(ms.begin(), ms.end());
+  return {ms[ms.size() / 2], ms[std::min(ms.size() - 1, size_t(std::ceil(0.99 * ms.size())) - 1)]};
+}
+
+// The machine's own tail: a loop of identical work (repeated 256 x 256 matrix products, sized to
+// the frame's median) timed like the frames. Its p99 / median is what a workload of perfectly
+// constant cost gets on this machine in this run (virtual machines stall every thread now and then).
+Percentiles constantWorkTail(double target_ms, int iterations) {
+  auto a = torch::randn({256, 256}), b = torch::randn({256, 256});
+  auto c = torch::matmul(a, b);
+  double one = 1e9;
+  for (int i = 0; i < 20; ++i) {
+    const double t0 = now();
+    c = torch::matmul(a, b);
+    one = std::min(one, (now() - t0) * 1000.0);
+  }
+  const int reps = std::max(1, int(target_ms / one));
+  std::vector<double> ms;
+  for (int i = 0; i < iterations; ++i) {
+    const double t0 = now();
+    for (int r = 0; r < reps; ++r) c = torch::matmul(a, b);
+    ms.push_back((now() - t0) * 1000.0);
+  }
+  return percentiles(ms);
 }
 
 ModelBundle randomBundle(const std::string& config, const std::string& profile_name, int database) {
@@ -106,8 +137,7 @@ void run(const std::string& config, const std::string& profile, const std::strin
     for (int i = 0; i < slowest && i < int(order.size()); ++i) std::printf(" #%zu %.1f ms", order[i] + size_t(warmup), ms[order[i]]);
     std::printf("\n");
   }
-  std::sort(ms.begin(), ms.end());
-  const double median = ms[ms.size() / 2], p99 = ms[std::min(ms.size() - 1, size_t(std::ceil(0.99 * ms.size())) - 1)];
+  const auto [median, p99] = percentiles(ms);
   const nn::GeneratorOptions g = nn::generatorOptionsFromJson(b.generator_json, "bench");
   const long long gen = nn::runtimeFrameCost(g, b.skeleton.size()).total();
   const long long ncm = method == "nn" ? 0 : nn::ncmFrameCost(nn::NcmOptions::forGenerator(g));
@@ -115,6 +145,9 @@ void run(const std::string& config, const std::string& profile, const std::strin
   const double bound_ms = gflop / peak * 1000.0;
   std::printf("%-6s %-8s %-4s %6d frames  median %7.2f ms  p99 %7.2f ms  (%5.0f Hz)   %.3f GFLOP/frame, bound %6.2f ms  median/bound %.2fx\n",
               config.c_str(), profile.c_str(), method.c_str(), frames, median, p99, 1000.0 / median, gflop, bound_ms, median / bound_ms);
+  const Percentiles machine = constantWorkTail(median, frames);
+  std::printf("       constant work of the same median, same count: median %7.2f ms  p99 %7.2f ms   p99/median: frames %.2fx, constant work %.2fx\n",
+              machine.median, machine.p99, p99 / median, machine.p99 / machine.median);
 }
 
 }  // namespace

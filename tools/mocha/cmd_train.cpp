@@ -199,9 +199,7 @@ void stage2(Stage2Args a) {
       if (!n.empty()) names.push_back(n);
   }
   if (names.empty()) fail("--character: no character named");
-  nn::Generator generator(nn::generatorOptionsFromJson(stage1.generator_json, a.model), stage1.skeletonMap());
-  nn::moduleFromBytes(*generator, stage1.sections.at("generator"), a.model + " (generator)");
-  generator->eval();
+  nn::Generator generator = nn::loadGenerator(stage1, a.model);
   for (auto& p : generator->parameters()) p.set_requires_grad(false);
   generator->to(train::Trainer::pickDevice(a.device));
   const std::string target = a.add_to.empty() ? a.out + "/model.mocha" : a.add_to;

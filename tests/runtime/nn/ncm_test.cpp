@@ -49,6 +49,29 @@ TEST(Ncm, SeededSamplingIsReproducible) {
   EXPECT_TRUE(torch::equal(m->sample(c, true), m->sample(c, true)));
 }
 
+TEST(Ncm, FrozenDecoderAndReadOutOnlyLayerGiveTheSameValues) {
+  NcmOptions o = NcmOptions::forGenerator(GeneratorOptions::preset("cpu"));
+  o.tokens = 6;
+  NeuralContextMatcher m(o);
+  m->eval();
+  torch::NoGradGuard ng;
+  auto c = torch::randn({2, 12, o.channels});
+  auto s = torch::randn({2, o.channels});
+  auto plain = m->decode(s, c);
+  m->freeze();
+  EXPECT_LT((m->decode(s, c) - plain).abs().max().item<float>(), 1e-5f);
+  m->train();  // drops the frozen block: training sees the whole first layer again
+  m->eval();
+  EXPECT_TRUE(torch::equal(m->decode(s, c), plain));
+  // The prior's last layer computes only the two read-out tokens: the same as all of them.
+  auto layer = m->prior_net->layers[0]->as<PostNormEncoderLayer>();
+  auto x = torch::randn({2, 14, o.channels});
+  auto all = layer->forward(x);
+  auto two = layer->forward(x, 2);
+  ASSERT_EQ(two.size(1), 2);
+  EXPECT_LT((two - all.narrow(1, 0, 2)).abs().max().item<float>(), 1e-5f);
+}
+
 TEST(Ncm, KlOfIdenticalGaussiansIsZeroAndMatchesTheClosedForm) {
   auto mu = torch::tensor({{0.5f, -1.f}}), lv = torch::tensor({{0.2f, -0.3f}});
   EXPECT_NEAR(gaussianKl(mu, lv, mu, lv).item<float>(), 0.f, 1e-7);

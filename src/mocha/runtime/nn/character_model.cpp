@@ -95,7 +95,7 @@ CharacterModel CharacterModel::fromBundle(const std::string& name, const std::st
     fail(what + ": the feature database has the wrong shape");
   c.database_z = c.database_z.to(torch::kFloat32);
   c.norm.weight = temporalWeight(c.ncm_options.tokens, 6, c.temporal_weight_max);
-  c.ncm->eval();
+  c.ncm->freeze();  // eval mode, the constant first decoder block precomputed
   return c;
 }
 

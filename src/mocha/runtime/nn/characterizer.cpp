@@ -78,12 +78,8 @@ struct Characterizer::Impl {
     map = b.skeletonMap();
     T = features.window;
     J = map.joints();
-    const auto gopt = nn::generatorOptionsFromJson(b.generator_json, "model");
-    generator = nn::Generator(gopt, map);
-    auto g = b.sections.find("generator");
-    if (g == b.sections.end()) fail("model: no generator weights");
-    nn::moduleFromBytes(*generator, g->second, "model (generator)");
-    generator->eval();
+    generator = nn::loadGenerator(b, "model");
+    const nn::GeneratorOptions& gopt = generator->options;
     character = nn::CharacterModel::fromBundle(o.character, it->second, b.sections.at("character/" + o.character), "model");
     if (character.ncm_options.channels != gopt.channels || character.ncm_options.tokens != gopt.tokens())
       fail("model: character '" + o.character + "' was trained for another network size");

@@ -1,5 +1,7 @@
 #include "mocha/runtime/nn/generator.h"
 
+#include <algorithm>
+
 #include "mocha/runtime/error.h"
 
 namespace mocha::nn {
@@ -34,20 +36,29 @@ void GeneratorOptions::validate() const {
 }
 
 torch::Tensor tokenInstanceNorm(const torch::Tensor& x, double eps) {
-  auto [std, mean] = torch::std_mean(x, {1}, /*unbiased=*/true, /*keepdim=*/true);  // one pass
-  return (x - mean) / (std + eps);
+  // Two passes (mean, then the centred squares): the same statistics as torch::std_mean, which
+  // reduces a non-last axis 6x slower on one thread (measured on (1, 90, 128)).
+  auto d = x - x.mean({1}, /*keepdim=*/true);
+  auto std = (d.square().sum({1}, /*keepdim=*/true) / double(x.size(1) - 1)).sqrt();
+  return d / (std + eps);
 }
 
 namespace {
-// A 1x1 convolution as one matrix product, (Cout x Cin) x (Cin x T V) per batch element: the same
-// function as Conv2d with a 1x1 kernel, without libtorch's slow generic convolution path.
-torch::Tensor pointwise(const torch::nn::Conv2d& conv, const torch::Tensor& x) {
-  const auto B = x.size(0), T = x.size(2), V = x.size(3);
-  const auto& w = conv->weight;
-  auto y = torch::matmul(w.view({w.size(0), w.size(1)}), x.reshape({B, x.size(1), T * V}));
-  if (conv->bias.defined()) y = y + conv->bias.view({1, -1, 1});
-  return y.view({B, w.size(0), T, V});
+// A 1x1 convolution as one 2-D matrix product (Cout x Cin) x (Cin x B T V): the same function as
+// Conv2d with a 1x1 kernel without libtorch's generic convolution path, and without
+// torch::matmul's batched path for a (1, Cin, T V) batch (measured 5.6x slower than mm for
+// (384 x 32) x (32 x 1440) on one thread). For B = 1 the transposes are views, no copies.
+torch::Tensor pointwise(const torch::Tensor& weight, const torch::Tensor& bias, const torch::Tensor& x) {
+  const auto B = x.size(0), Cin = x.size(1), Cout = weight.size(0);
+  const auto cols = x.numel() / (B * Cin);
+  auto w = weight.reshape({Cout, Cin});
+  auto xs = x.reshape({B, Cin, cols}).transpose(0, 1).reshape({Cin, B * cols});
+  auto y = bias.defined() ? torch::addmm(bias.view({Cout, 1}), w, xs) : torch::mm(w, xs);
+  auto shape = x.sizes().vec();
+  shape[1] = Cout;
+  return y.view({Cout, B, cols}).transpose(0, 1).reshape(shape);
 }
+torch::Tensor pointwise(const torch::nn::Conv2d& conv, const torch::Tensor& x) { return pointwise(conv->weight, conv->bias, x); }
 
 torch::Tensor graphTensor(const GraphSlices& g) {
   return torch::from_blob(const_cast<float*>(g.A.data()), {g.slices, g.nodes, g.nodes}, torch::kFloat32).clone();
@@ -60,13 +71,24 @@ SpatialConvImpl::SpatialConvImpl(int in, int out, const GraphSlices& graph) : ou
 }
 
 torch::Tensor SpatialConvImpl::forward(const torch::Tensor& x) {
-  auto y = pointwise(conv, x);
-  const auto B = y.size(0), T = y.size(2), V = y.size(3);
-  y = y.view({B, slices, out_channels, T, V});
+  const auto B = x.size(0), Cin = x.size(1), T = x.size(2), V = x.size(3);
+  const int64_t K = slices, Cout = out_channels;
+  if (Cin < Cout) {
+    // Mix over the nodes first, on the narrower input: sum_k W_k (x A_k) + sum_k b_k colsum(A_k),
+    // the same function with Cin instead of Cout channels in the node products (the embedding's
+    // joint block: 32 instead of 128) and one (Cout x K Cin) x (K Cin x T V) product.
+    auto mixed = torch::matmul(x.reshape({B * Cin * T, V}), A.permute({1, 0, 2}).reshape({V, K * V}));  // [(b,c,t), (k,w)]
+    mixed = mixed.view({B, Cin, T, K, V}).permute({0, 3, 1, 2, 4}).reshape({B, K * Cin, T, V});
+    auto w = conv->weight.view({K, Cout, Cin}).permute({1, 0, 2}).reshape({Cout, K * Cin});
+    auto y = pointwise(w, torch::Tensor(), mixed);
+    if (conv->bias.defined()) y = y + (conv->bias.view({K, Cout, 1}) * A.sum(1).view({K, 1, V})).sum(0).view({1, Cout, 1, V});
+    return y;
+  }
+  auto y = pointwise(conv, x).view({B, K, Cout, T, V});
   // sum_k y[:, k] A[k] ("nkctv,kvw->nctw"), as one small matrix product per slice: each y[:, k]
   // is contiguous, so these are (B C T) x V x V products without copies (einsum permutes).
   auto out = torch::matmul(y.select(1, 0), A[0]);
-  for (int k = 1; k < slices; ++k) out.add_(torch::matmul(y.select(1, k), A[k]));
+  for (int64_t k = 1; k < K; ++k) out.add_(torch::matmul(y.select(1, k), A[k]));
   return out;
 }
 
@@ -77,8 +99,24 @@ StgcnBlockImpl::StgcnBlockImpl(int in, int out, int kt, const GraphSlices& graph
                                                      .padding_mode(torch::kReflect)));
 }
 
+torch::Tensor reflectPadTime(const torch::Tensor& x, int p) {
+  // [x_p .. x_1, x_0 .. x_{T-1}, x_{T-2} .. x_{T-1-p}] along dim 2, as padding_mode reflect; one
+  // concatenation of slices (libtorch's reflection_pad2d measured 10x slower on (1, 128, 60, 24)).
+  const int64_t T = x.size(2);
+  if (p <= 0) return x;
+  if (p >= T) fail("reflection padding of " + std::to_string(p) + " frames needs more than " + std::to_string(T) + " frames");
+  std::vector<torch::Tensor> parts;
+  for (int i = p; i >= 1; --i) parts.push_back(x.narrow(2, i, 1));
+  parts.push_back(x);
+  for (int i = 1; i <= p; ++i) parts.push_back(x.narrow(2, T - 1 - i, 1));
+  return torch::cat(parts, 2);
+}
+
 torch::Tensor StgcnBlockImpl::forward(const torch::Tensor& x) {
-  return tcn->forward(gcn->forward(F::leaky_relu(x, F::LeakyReLUFuncOptions().negative_slope(0.2))));
+  auto y = gcn->forward(F::leaky_relu(x, F::LeakyReLUFuncOptions().negative_slope(0.2)));
+  // The temporal conv's reflect padding, done here; the conv itself then pads nothing.
+  const int p = int(tcn->weight.size(2) - 1) / 2;
+  return F::conv2d(reflectPadTime(y, p), tcn->weight, F::Conv2dFuncOptions().bias(tcn->bias));
 }
 
 AttentionImpl::AttentionImpl(int dim, int heads_, int dim_head_, double dropout_)
@@ -259,9 +297,9 @@ FrameCost runtimeFrameCost(const GeneratorOptions& o, int J) {
   const long long T = o.window, C = o.channels, c0 = C / o.temporal_patch, P = kBodyParts;
   const long long Tp = T / o.temporal_patch, N = o.tokens(), Kj = 3, Kb = 2;
   auto stgcn = [](long long t, long long v, long long cin, long long cout, long long k, long long kt) {
-    return t * v * cin * cout * k   // 1x1 conv to K * Cout
-           + k * cout * t * v * v    // graph einsum
-           + t * v * cout * cout * kt;  // temporal conv
+    return t * v * cin * cout * k            // 1x1 conv to K * Cout
+           + k * std::min(cin, cout) * t * v * v  // node mixing, on the narrower side (SpatialConv)
+           + t * v * cout * cout * kt;           // temporal conv
   };
   FrameCost f;
   f.embedding = T * J * 15 * c0 + stgcn(T, J, c0, C, Kj, o.joint_kernel) + C * T * J * P + stgcn(Tp, P, C, C, Kb, o.body_kernel);
@@ -365,6 +403,15 @@ void moduleFromBytes(torch::nn::Module& m, const std::string& bytes, const std::
     fail(what + ": unreadable weights (" + std::string(e.what_without_backtrace()).substr(0, 300) + ")");
   }
   loadModuleChecked(m, ar, what);
+}
+
+Generator loadGenerator(const ModelBundle& b, const std::string& what) {
+  Generator g(generatorOptionsFromJson(b.generator_json, what), b.skeletonMap());
+  auto it = b.sections.find("generator");
+  if (it == b.sections.end()) fail(what + ": no generator weights");
+  moduleFromBytes(*g, it->second, what + " (generator)");
+  g->eval();
+  return g;
 }
 
 }  // namespace mocha::nn

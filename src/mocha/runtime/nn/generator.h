@@ -14,6 +14,7 @@
 
 #include <string>
 
+#include "mocha/runtime/model_bundle.h"
 #include "mocha/runtime/nn/graph.h"
 
 namespace mocha::nn {
@@ -51,7 +52,12 @@ struct GeneratorOptions {
 // with the unbiased std, as the reference's mean_variance_norm.
 torch::Tensor tokenInstanceNorm(const torch::Tensor& x, double eps = 1e-5);
 
+// Reflection padding of p frames on both ends of the time axis (dim 2 of (B, C, T, V)), as
+// Conv2d's padding_mode reflect; needs p < T.
+torch::Tensor reflectPadTime(const torch::Tensor& x, int p);
+
 // 1x1 conv to K * Cout channels, then sum_k x[k] A[k] over the nodes ("nkctv,kvw->nctw").
+// Computed node-mixing first when Cin < Cout (the same function, fewer operations).
 class SpatialConvImpl : public torch::nn::Module {
  public:
   SpatialConvImpl(int in, int out, const GraphSlices& graph);
@@ -221,5 +227,8 @@ void loadModuleChecked(torch::nn::Module& m, torch::serialize::InputArchive& arc
 // A module's parameters and buffers as a libtorch archive in memory, and back.
 std::string moduleToBytes(torch::nn::Module& m);
 void moduleFromBytes(torch::nn::Module& m, const std::string& bytes, const std::string& what);
+
+// The bundle's stage-1 generator with its weights, in eval mode; `what` names the bundle in errors.
+Generator loadGenerator(const ModelBundle& bundle, const std::string& what);
 
 }  // namespace mocha::nn

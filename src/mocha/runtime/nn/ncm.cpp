@@ -129,9 +129,15 @@ PostNormEncoderLayerImpl::PostNormEncoderLayerImpl(const NcmOptions& o) : dropou
   norm2 = register_module("norm2", layerNorm(o.channels));
 }
 
-torch::Tensor PostNormEncoderLayerImpl::forward(const torch::Tensor& x_in) {
+torch::Tensor PostNormEncoderLayerImpl::forward(const torch::Tensor& x_in, int64_t outputs) {
   const bool tr = is_training();
-  auto x = norm1->forward(x_in + drop(self_attn->forward(x_in, x_in), dropout, tr));
+  torch::Tensor x;
+  if (outputs > 0 && outputs < x_in.size(1)) {
+    auto q = x_in.narrow(1, 0, outputs);
+    x = norm1->forward(q + drop(self_attn->forward(q, x_in), dropout, tr));
+  } else {
+    x = norm1->forward(x_in + drop(self_attn->forward(x_in, x_in), dropout, tr));
+  }
   auto ff = linear2->forward(drop(torch::relu(linear1->forward(x)), dropout, tr));
   return norm2->forward(x + drop(ff, dropout, tr));
 }
@@ -147,9 +153,16 @@ PostNormDecoderLayerImpl::PostNormDecoderLayerImpl(const NcmOptions& o) : dropou
 }
 
 torch::Tensor PostNormDecoderLayerImpl::forward(const torch::Tensor& x_in, const torch::Tensor& memory) {
+  return crossBlock(selfBlock(x_in), memory);
+}
+
+torch::Tensor PostNormDecoderLayerImpl::selfBlock(const torch::Tensor& x_in) {
+  return norm1->forward(x_in + drop(self_attn->forward(x_in, x_in), dropout, is_training()));
+}
+
+torch::Tensor PostNormDecoderLayerImpl::crossBlock(const torch::Tensor& x_in, const torch::Tensor& memory) {
   const bool tr = is_training();
-  auto x = norm1->forward(x_in + drop(self_attn->forward(x_in, x_in), dropout, tr));
-  x = norm2->forward(x + drop(multihead_attn->forward(x, memory), dropout, tr));
+  auto x = norm2->forward(x_in + drop(multihead_attn->forward(x_in, memory), dropout, tr));
   auto ff = linear2->forward(drop(torch::relu(linear1->forward(x)), dropout, tr));
   return norm3->forward(x + drop(ff, dropout, tr));
 }
@@ -165,7 +178,8 @@ std::pair<torch::Tensor, torch::Tensor> LatentEncoderImpl::forward(const torch::
   const int64_t B = tokens.size(0);
   auto x = torch::cat({mu_token.expand({B, 1, -1}), logvar_token.expand({B, 1, -1}), tokens}, 1);
   x = drop(x + pe.index({Slice(0, x.size(1))}).unsqueeze(0), dropout, is_training());
-  for (auto& layer : *layers) x = layer->as<PostNormEncoderLayer>()->forward(x);
+  // Only the two read-out tokens of the last layer are used: that layer computes just them.
+  for (size_t i = 0; i < layers->size(); ++i) x = layers[i]->as<PostNormEncoderLayer>()->forward(x, i + 1 == layers->size() ? 2 : 0);
   return {x.select(1, 0), x.select(1, 1)};
 }
 
@@ -193,10 +207,27 @@ std::pair<torch::Tensor, torch::Tensor> NeuralContextMatcherImpl::posterior(cons
 torch::Tensor NeuralContextMatcherImpl::decode(const torch::Tensor& s, const torch::Tensor& c) {
   const int64_t B = c.size(0);
   auto memory = torch::cat({s.unsqueeze(1), c}, 1);
-  auto x = pe.index({Slice(0, options.tokens)}).unsqueeze(0).expand({B, -1, -1});
-  x = drop(x, options.dropout, is_training());
-  for (auto& layer : *decoder) x = layer->as<PostNormDecoderLayer>()->forward(x, memory);
+  torch::Tensor x;
+  size_t first = 0;
+  if (frozen_first_.defined() && !is_training() && frozen_first_.device() == c.device()) {
+    x = decoder[0]->as<PostNormDecoderLayer>()->crossBlock(frozen_first_.expand({B, -1, -1}), memory);
+    first = 1;
+  } else {
+    x = drop(pe.index({Slice(0, options.tokens)}).unsqueeze(0).expand({B, -1, -1}), options.dropout, is_training());
+  }
+  for (size_t i = first; i < decoder->size(); ++i) x = decoder[i]->as<PostNormDecoderLayer>()->forward(x, memory);
   return x;
+}
+
+void NeuralContextMatcherImpl::freeze() {
+  torch::NoGradGuard ng;
+  eval();
+  frozen_first_ = decoder[0]->as<PostNormDecoderLayer>()->selfBlock(pe.index({Slice(0, options.tokens)}).unsqueeze(0));
+}
+
+void NeuralContextMatcherImpl::train(bool on) {
+  if (on) frozen_first_ = torch::Tensor();
+  torch::nn::Module::train(on);
 }
 
 torch::Tensor NeuralContextMatcherImpl::sample(const torch::Tensor& c, bool deterministic, torch::Generator* gen) {

@@ -55,7 +55,9 @@ TORCH_MODULE(MultiheadAttention);
 class PostNormEncoderLayerImpl : public torch::nn::Module {
  public:
   PostNormEncoderLayerImpl(const NcmOptions& o);
-  torch::Tensor forward(const torch::Tensor& x);
+  // outputs = 0: every token; otherwise only the first `outputs` tokens are computed (queries
+  // restricted, keys and values all of x): the same values for those tokens.
+  torch::Tensor forward(const torch::Tensor& x, int64_t outputs = 0);
   MultiheadAttention self_attn{nullptr};
   torch::nn::Linear linear1{nullptr}, linear2{nullptr};
   torch::nn::LayerNorm norm1{nullptr}, norm2{nullptr};
@@ -67,6 +69,9 @@ class PostNormDecoderLayerImpl : public torch::nn::Module {
  public:
   PostNormDecoderLayerImpl(const NcmOptions& o);
   torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& memory);
+  // The self-attention block alone (norm1(x + self_attn(x))), and the rest of the layer after it.
+  torch::Tensor selfBlock(const torch::Tensor& x);
+  torch::Tensor crossBlock(const torch::Tensor& x, const torch::Tensor& memory);
   MultiheadAttention self_attn{nullptr}, multihead_attn{nullptr};
   torch::nn::Linear linear1{nullptr}, linear2{nullptr};
   torch::nn::LayerNorm norm1{nullptr}, norm2{nullptr}, norm3{nullptr};
@@ -97,11 +102,19 @@ class NeuralContextMatcherImpl : public torch::nn::Module {
   torch::Tensor decode(const torch::Tensor& s, const torch::Tensor& c);
   // Inference: s = mu (deterministic) or mu + exp(logvar / 2) * eps with eps drawn from `gen`.
   torch::Tensor sample(const torch::Tensor& c, bool deterministic, torch::Generator* gen = nullptr);
+  // For inference with fixed weights: precomputes the decoder's first self-attention block,
+  // whose input is the positional encoding alone (the same for every frame). Call after the
+  // weights are loaded; train() drops it, and it is not used on another device than the input.
+  void freeze();
+  void train(bool on = true) override;
 
   NcmOptions options;
   LatentEncoder prior_net{nullptr}, posterior_net{nullptr};
   torch::nn::ModuleList decoder{nullptr};
   torch::Tensor pe;  // (max tokens, C) sinusoidal positional encoding (buffer)
+
+ private:
+  torch::Tensor frozen_first_;  // (1, N, C) decoder layer 0's self-attention block, see freeze()
 };
 TORCH_MODULE(NeuralContextMatcher);
 
