@@ -53,6 +53,7 @@ add_library(mocha_offline STATIC
   mocha/offline/eval/metrics.cpp
   mocha/offline/eval/classifier.cpp
   mocha/offline/eval/evaluate.cpp
+  mocha/offline/eval/tsne.cpp
   mocha/offline/train/trainer.cpp
 )
 target_precompile_headers(mocha_offline PRIVATE <torch/torch.h>)

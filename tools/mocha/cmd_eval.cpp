@@ -17,7 +17,7 @@ namespace {
 struct EvalArgs {
   std::string model, data, out, style, content, source_style = "normal";
   std::vector<std::string> ablations;  // NAME=BUNDLE
-  int max_clips = 12, stride = 30, threads = 0;
+  int max_clips = 12, stride = 30, threads = 0, context_points = 150;
   uint64_t seed = 1777;
   bool quiet = false, no_nn = false;
 };
@@ -34,6 +34,7 @@ void runEval(const EvalArgs& a, const std::string& command) {
   o.source_style = a.source_style;
   o.max_clips = a.max_clips;
   o.window_stride = a.stride;
+  o.context_points = a.context_points;
   o.seed = a.seed;
   o.progress = !a.quiet;
   std::error_code ec;
@@ -46,7 +47,8 @@ void runEval(const EvalArgs& a, const std::string& command) {
   std::printf("%-40s %8s %8s %8s %8s %8s\n", "method", "FMD", "SRA@1", "CRA@1", "skate", "jerk");
   for (const auto& row : r.rows)
     std::printf("%-40s %8.2f %8.3f %8.3f %8.3f %8.0f\n", row.method.c_str(), row.fmd, row.sra1, row.cra1, row.skate, row.jerk);
-  std::printf("report: %s/report.md, %s/report.json (%.1f min)\n", a.out.c_str(), a.out.c_str(), r.seconds / 60.0);
+  std::printf("report: %s/report.md, %s/report.json%s (%.1f min)\n", a.out.c_str(), a.out.c_str(),
+              r.context.xy.empty() ? "" : (", " + a.out + "/context.svg").c_str(), r.seconds / 60.0);
 }
 
 }  // namespace
@@ -58,11 +60,14 @@ void addEvalCommands(CLI::App& app) {
   e->add_option("--data", a->data, "Dataset cache (its test split gives sources and real windows)")->required();
   e->add_option("--style-classifier", a->style, "Style classifier ('mocha train classifier --label style')")->required();
   e->add_option("--content-classifier", a->content, "Content classifier ('mocha train classifier --label content')")->required();
-  e->add_option("-o,--out", a->out, "Output folder for report.md and report.json")->required();
+  e->add_option("-o,--out", a->out, "Output folder for report.md, report.json and context.svg")->required();
   e->add_option("--ablation", a->ablations, "NAME=BUNDLE: another model as its own row (repeatable)");
   e->add_option("--source-style", a->source_style, "Style of the source clips")->capture_default_str();
   e->add_option("--max-clips", a->max_clips, "Source clips at most")->capture_default_str()->check(CLI::PositiveNumber);
   e->add_option("--stride", a->stride, "Frames between evaluated windows")->capture_default_str()->check(CLI::PositiveNumber);
+  e->add_option("--context-points", a->context_points, "Real windows per character in the context plot (0 = no plot)")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 2000));
   e->add_option("--seed", a->seed, "Seed of the matcher's sampling")->capture_default_str();
   e->add_option("--threads", a->threads, "CPU threads (0 = all cores)")->capture_default_str()->check(CLI::Range(0, 256));
   e->add_flag("--no-nn", a->no_nn, "Leave out the nearest-neighbour baseline row");

@@ -2,10 +2,12 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 
 #include "mocha/runtime/error.h"
+#include "mocha/runtime/io.h"
 #include "offline_fixtures.h"
 #include "test_util.h"
 
@@ -57,6 +59,17 @@ TEST(Evaluate, RunsTheProtocolAndWritesTheReport) {
   writeReport(dir, r, o, "mocha eval ...");
   EXPECT_TRUE(std::filesystem::exists(dir + "/report.md"));
   EXPECT_TRUE(std::filesystem::exists(dir + "/report.json"));
+  // The context plot: real windows of every character with windows, plus the source and output.
+  const ContextPlot& c = r.context;
+  ASSERT_FALSE(c.xy.empty());
+  EXPECT_EQ(c.xy.size(), 2 * c.group.size());
+  EXPECT_NE(std::find(c.groups.begin(), c.groups.end(), "normal"), c.groups.end());
+  ASSERT_EQ(c.highlights.size(), 3u);
+  EXPECT_EQ(c.highlights[0].label, "source (normal)");
+  EXPECT_EQ(c.highlights[1].label, "matched (giant)");
+  EXPECT_EQ(c.highlights[2].index, int(c.group.size()) - 1);
+  EXPECT_TRUE(std::filesystem::exists(dir + "/context.svg"));
+  EXPECT_NE(readFile(dir + "/report.md").find("context.svg"), std::string::npos);
   o.source_style = "sleepy";
   EXPECT_THROW(evaluate(t.cache, style, content, o), Error);
 }

@@ -12,6 +12,7 @@
 #include "mocha/offline/progress.h"
 #include "mocha/runtime/error.h"
 #include "mocha/runtime/io.h"
+#include "mocha/runtime/nn/generator.h"
 
 namespace mocha::eval {
 
@@ -84,6 +85,25 @@ struct RowSums {
   }
 };
 
+// Context features f(E(x)) of raw X windows with the first model's generator, flattened (B, N C).
+struct ContextEncoder {
+  nn::Generator generator{nullptr};
+  torch::Tensor x_mean, x_std;
+  ContextEncoder(const ModelBundle& b, const std::string& what) : generator(nn::loadGenerator(b, what)) {
+    const int J = b.skeleton.size();
+    x_mean = nn::jointStats(b.stats.x_mean, J);
+    x_std = nn::jointStats(b.stats.x_std, J);
+  }
+  torch::Tensor operator()(const torch::Tensor& x) {
+    std::vector<torch::Tensor> parts;
+    for (int64_t i = 0; i < x.size(0); i += 64) {
+      auto b = x.narrow(0, i, std::min<int64_t>(64, x.size(0) - i));
+      parts.push_back(generator->context(generator->encode((b - x_mean) / x_std)).flatten(1));
+    }
+    return torch::cat(parts);
+  }
+};
+
 }  // namespace
 
 EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& content, const EvalOptions& opt) {
@@ -112,6 +132,22 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
   std::map<std::string, std::string> char_style;
   for (const Character& c : cache.characters) char_style[c.name] = c.style;
 
+  // The context plot's encoder and, per character, every how many real windows one is kept.
+  std::unique_ptr<ContextEncoder> context;
+  std::map<std::string, std::vector<torch::Tensor>> context_real;  // per character, (k, N C)
+  std::map<std::string, long long> context_every, context_seen;
+  if (opt.context_points > 0 && !opt.models.empty()) {
+    const ModelBundle b = readModelBundle(opt.models[0].path);
+    if (b.skeleton.size() == cache.map.joints() && b.features.window == T) {
+      context = std::make_unique<ContextEncoder>(b, opt.models[0].path);
+      std::map<std::string, long long> windows;
+      for (const CacheEntry& en : cache.entries)
+        if (!en.mirrored && en.clip.split == Split::Test && en.frames.frames >= T && !en.character.empty())
+          windows[en.character] += (en.frames.frames - T) / opt.window_stride + 1;
+      for (const auto& [name, n] : windows) context_every[name] = std::max(1LL, (n + opt.context_points - 1) / opt.context_points);
+    }
+  }
+
   // Real test-split windows per character: the ground-truth row and the FMD references.
   std::map<std::string, torch::Tensor> real_features;
   RowSums truth;
@@ -123,6 +159,12 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
     if (!en.character.empty()) {
       auto& r = real_features[en.character];
       r = r.defined() ? torch::cat({r, sf}) : sf;
+      if (context) {
+        std::vector<int64_t> keep;
+        for (int64_t i = 0; i < x.size(0); ++i)
+          if (context_seen[en.character]++ % context_every[en.character] == 0) keep.push_back(i);
+        if (!keep.empty()) context_real[en.character].push_back((*context)(x.index_select(0, torch::tensor(keep))));
+      }
     }
     if (!seen.insert(en.clip.path + "#gt").second) continue;  // one copy per clip in the ground-truth row
     truth.add(style.model->head->forward(sf), classIndex(style, en.clip.style), content.logits(x), classIndex(content, en.clip.content), sf,
@@ -189,8 +231,25 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
       if (char_style.count(name)) work += total_frames;
     loaded.emplace_back(r, std::move(b));
   }
+  // The highlighted source window: the middle window of the first source clip; its target: the
+  // first character of the first model other than the source style.
+  torch::Tensor context_source, context_output;
+  std::string context_target;
+  int64_t context_window = 0;
+  if (context && !loaded.empty()) {
+    for (const auto& [name, meta] : loaded[0].second.characters)
+      if (char_style.count(name) && name != opt.source_style && context_real.count(name)) {
+        context_target = name;
+        break;
+      }
+    const Motion src = motionFromClipFrames(cache.entries[sources[0]].frames, cache.map.skeleton);
+    auto x = windowsOf(src, cache.map, cache.features, opt.window_stride);
+    context_window = x.size(0) / 2;
+    context_source = (*context)(x.narrow(0, context_window, 1));
+  }
   ProgressBar bar("evaluate", work, opt.progress);
   for (auto& [r, bundle] : loaded) {
+    const bool first_run = &r == &loaded[0].first;
     RowSums sums;
     for (const auto& [name, meta] : bundle.characters) {
       if (!char_style.count(name)) continue;
@@ -211,6 +270,8 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
         const Motion src = motionFromClipFrames(en.frames, cache.map.skeleton);
         const Motion out = ch.run(src, [&bar] { bar.add(); });
         auto x = windowsOf(out, out_map, cache.features, opt.window_stride);
+        if (first_run && name == context_target && e == sources[0] && context_window < x.size(0))
+          context_output = (*context)(x.narrow(0, context_window, 1));
         auto sf = style.features(x);
         sums.add(style.model->head->forward(sf), classIndex(style, char_style[name]), content.logits(x), classIndex(content, en.clip.content), sf, name);
         const Plausibility p = plausibility(out, out_map, opt.plausibility, &ch.outputSkeleton(), &src);
@@ -224,6 +285,41 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
     finish(r.name, sums, true, true);
   }
   bar.finish();
+
+  if (context && !context_real.empty()) {
+    ContextPlot& plot = rep.context;
+    std::vector<torch::Tensor> rows;
+    for (auto& [name, parts] : context_real) {
+      auto all = torch::cat(parts);
+      for (int64_t i = 0; i < all.size(0); ++i) plot.group.push_back(int(plot.groups.size()));
+      plot.groups.push_back(name);
+      rows.push_back(all);
+    }
+    if (context_source.defined() && context_output.defined()) {
+      // The match: the target character's real window nearest to the source window in context space.
+      auto target = torch::cat(context_real[context_target]);
+      const int64_t nearest = (target - context_source).pow(2).sum(1).argmin().item<int64_t>();
+      int64_t offset = 0;
+      for (auto& [name, parts] : context_real) {
+        if (name == context_target) break;
+        for (auto& p : parts) offset += p.size(0);
+      }
+      const int n = int(plot.group.size());
+      plot.highlights = {{n, "source (" + opt.source_style + ")"}, {int(offset + nearest), "matched (" + context_target + ")"},
+                         {n + 1, "output (" + context_target + ")"}};
+      plot.group.push_back(int(std::find(plot.groups.begin(), plot.groups.end(), opt.source_style) - plot.groups.begin()));
+      plot.group.push_back(int(std::find(plot.groups.begin(), plot.groups.end(), context_target) - plot.groups.begin()));
+      rows.push_back(context_source);
+      rows.push_back(context_output);
+    }
+    auto all = torch::cat(rows).contiguous();
+    if (all.size(0) >= 4) {
+      const std::vector<float> points = toVector(all);
+      plot.xy = tsne(points, int(all.size(1)));
+    } else {
+      rep.context = ContextPlot();
+    }
+  }
   rep.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return rep;
 }
@@ -255,10 +351,21 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
   j["seconds"] = rep.seconds;
   j["sources"] = rep.source_clips;
   j["characters"] = rep.characters;
+  if (!rep.context.xy.empty()) j["context_plot"] = "context.svg";
   for (const EvalRow& r : rep.rows)
     j["rows"].push_back({{"method", r.method}, {"fmd", std::isnan(r.fmd) ? json(nullptr) : json(r.fmd)}, {"sra_top1", r.sra1},
                          {"sra_top5", r.sra5}, {"cra_top1", r.cra1}, {"cra_top5", r.cra5}, {"skate", r.skate}, {"jerk", r.jerk},
                          {"bone_cm", r.bone_cm}, {"root_cm", r.root_cm}, {"windows", r.windows}, {"outputs", r.outputs}});
+  if (!rep.context.xy.empty()) {
+    writeScatterSvg(dir + "/context.svg", rep.context.xy, rep.context.group, rep.context.groups, rep.context.highlights,
+                    "Context features f(E(x)) of real test windows by character (t-SNE)");
+    md << "\n![Context space](context.svg)\n\nContext space (paper Figure 8 b): t-SNE of the first model's context features of up to "
+       << opt.context_points << " real test-split windows per character";
+    if (!rep.context.highlights.empty())
+      md << ", with one source window, its nearest real window of the target character in context space (the match) and "
+            "MOCHA's output window for that source and target";
+    md << ".\n";
+  }
   writeFileAtomic(dir + "/report.md", md.str());
   writeFileAtomic(dir + "/report.json", j.dump(2) + "\n");
 }

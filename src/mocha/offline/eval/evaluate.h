@@ -12,6 +12,9 @@
 //   skate, jerk, bone-length error (against the character's skeleton), root deviation (from the
 //   source's root path), averaged over outputs.
 // The "Ground truth" row applies the classifiers to the real test-split windows.
+// The context plot: the first model's context features f(E(x)) of real test windows of every
+// character, of one source window, of its nearest real window of the first target character (the
+// match), and of MOCHA's output window for that source and target, by t-SNE.
 #pragma once
 
 #include <string>
@@ -20,6 +23,7 @@
 #include "mocha/offline/dataset_cache.h"
 #include "mocha/offline/eval/classifier.h"
 #include "mocha/offline/eval/metrics.h"
+#include "mocha/offline/eval/tsne.h"
 #include "mocha/runtime/characterizer.h"
 
 namespace mocha::eval {
@@ -37,6 +41,9 @@ struct EvalOptions {
   int window_stride = 30;
   uint64_t seed = 1777;
   PlausibilityOptions plausibility;
+  // Context-space plot (paper Figure 8 b): at most this many real test windows per character
+  // (every window_stride frames, thinned evenly), projected by t-SNE; 0 = no plot.
+  int context_points = 150;
   bool progress = true;
 };
 
@@ -48,9 +55,17 @@ struct EvalRow {
   bool plausibility = true;  // false for the ground-truth row's bone/root columns
 };
 
+struct ContextPlot {
+  std::vector<double> xy;                  // 2-D t-SNE positions
+  std::vector<int> group;                  // index into groups, per point
+  std::vector<std::string> groups;         // character names
+  std::vector<ScatterHighlight> highlights;  // source window, its matched target window, MOCHA's output
+};
+
 struct EvalReport {
   std::vector<EvalRow> rows;
   std::vector<std::string> characters, source_clips;
+  ContextPlot context;  // empty without a plot
   double seconds = 0;
 };
 
@@ -59,7 +74,7 @@ Motion motionFromClipFrames(const ClipFrames& frames, const Skeleton& skeleton);
 
 EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& content, const EvalOptions& options);
 
-// report.md (a table and the protocol) and report.json.
+// report.md (a table and the protocol), report.json and, with a context plot, context.svg.
 void writeReport(const std::string& dir, const EvalReport& report, const EvalOptions& options, const std::string& command);
 
 }  // namespace mocha::eval
