@@ -186,6 +186,7 @@ void stage2(Stage2Args a) {
   o.teacher_fraction = a.teacher;
   o.ramp_fraction = a.ramp;
   o.database_windows = a.database_windows;
+  o.feature_cache_dir = a.out + "/features";
   o.progress = !a.quiet;
   const ModelBundle stage1 = readModelBundle(a.model);
   const DatasetCache cache = readDatasetCache(a.data);

@@ -16,12 +16,8 @@ struct Fixture {
   test::ToySetup toy = test::makeToySetup();
   ModelBundle stage1 = readModelBundle(test::toyStage1Bundle());
   nn::Generator generator{nullptr};
-  Fixture() {
-    generator = nn::Generator(nn::generatorOptionsFromJson(stage1.generator_json, "toy"), stage1.skeletonMap());
-    nn::moduleFromBytes(*generator, stage1.sections.at("generator"), "toy");
-  }
+  Fixture() { generator = nn::loadGenerator(stage1, "toy"); }
 };
-
 
 TEST(Stage2, FeatureSetsHoldSequencesOfConsecutiveWindows) {
   Fixture f;
@@ -42,6 +38,44 @@ TEST(Stage2, FeatureSetsHoldSequencesOfConsecutiveWindows) {
   // Temporal weight: 1 for the oldest tokens, 3 for the newest.
   EXPECT_FLOAT_EQ(d.norm.weight[0][0].item<float>(), 1.f);
   EXPECT_FLOAT_EQ(d.norm.weight[-1][0].item<float>(), 3.f);
+}
+
+TEST(Stage2, EncodedFeatureSetsAreReadBackFromTheFeatureCache) {
+  Fixture f;
+  Stage2Options o = test::toyStage2Options("giant");
+  o.feature_cache_dir = test::tempDir("stage2-features");
+  Stage2Data first(f.toy.cache, f.stage1, f.generator, o);
+  std::vector<std::string> files;
+  for (const auto& e : std::filesystem::directory_iterator(o.feature_cache_dir)) files.push_back(e.path().string());
+  ASSERT_EQ(files.size(), 3u);  // source, character, validation
+  // Read back, not encoded again: the same values even with the generator's weights zeroed.
+  {
+    torch::NoGradGuard ng;
+    for (auto& p : f.generator->parameters()) p.zero_();
+  }
+  Stage2Data again(f.toy.cache, f.stage1, f.generator, o);
+  EXPECT_TRUE(torch::equal(first.source.z, again.source.z));
+  EXPECT_TRUE(torch::equal(first.character.z, again.character.z));
+  EXPECT_TRUE(torch::equal(first.validation.z, again.validation.z));
+  // Another character: its own file, the source sets reused.
+  o.character = "proud";
+  f.generator = nn::loadGenerator(f.stage1, "toy");
+  Stage2Data proud(f.toy.cache, f.stage1, f.generator, o);
+  EXPECT_TRUE(torch::equal(first.source.z, proud.source.z));
+  EXPECT_EQ(std::distance(std::filesystem::directory_iterator(o.feature_cache_dir), std::filesystem::directory_iterator{}), 4);
+  // A damaged file is refused with its name.
+  for (const std::string& path : files) {
+    std::fstream io(path, std::ios::in | std::ios::out | std::ios::binary);
+    io.seekp(60);
+    io.put('\x7f');
+  }
+  o.character = "giant";
+  try {
+    Stage2Data broken(f.toy.cache, f.stage1, f.generator, o);
+    ADD_FAILURE() << "a damaged feature set was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("encoded-"), std::string::npos) << e.what();
+  }
 }
 
 TEST(Stage2, UnknownCharacterAndMissingSourceStyleAreReported) {

@@ -7,9 +7,11 @@
 #include <map>
 #include <nlohmann/json.hpp>
 #include <set>
+#include <sstream>
 
 #include "mocha/offline/progress.h"
 #include "mocha/runtime/error.h"
+#include "mocha/runtime/io.h"
 
 namespace mocha::train {
 
@@ -18,6 +20,9 @@ using json = nlohmann::json;
 
 namespace {
 
+// Encoded feature set file: a container (io.h), JSON header {"windows": M}, body M x N x C floats.
+const char kFeatureMagic[8] = {'M', 'O', 'C', 'H', 'A', 'F', 'T', 'S'};
+constexpr uint32_t kFeatureVersion = 1;
 
 // Sums of f(z) (or of z) over a set, in chunks.
 FeatureSums setSums(const torch::Tensor& z, nn::Generator& g, bool context) {
@@ -125,10 +130,32 @@ Stage2Data::Stage2Data(const DatasetCache& cache, const ModelBundle& b, nn::Gene
   if (character.sequences() == 0) fail("stage 2: character '" + opt.character + "' has no training clips of " + std::to_string(T + R - 1) + " frames or more");
   if (source.sequences() == 0) fail("stage 2: no training clips of style '" + opt.source_style + "' (the source motions); see --source-style");
 
-  // Encode every window with the frozen generator.
+  // Encode every window with the frozen generator, or read the set back from the feature cache.
+  std::map<FeatureSet*, std::string> cached;
+  if (!opt.feature_cache_dir.empty()) {
+    const auto& gw = b.sections.at("generator");
+    std::ostringstream key;
+    key << std::hex << fnv1a(gw.data(), gw.size()) << b.generator_json << fnv1a(b.stats.x_mean.data(), b.stats.x_mean.size() * 4)
+        << fnv1a(b.stats.x_std.data(), b.stats.x_std.size() * 4) << T << ' ' << b.features.fps << ' ' << int(b.features.reference.mode);
+    for (FeatureSet* set : {&source, &character, &validation}) {
+      if (shared && set != &character) continue;
+      std::ostringstream k;
+      k << key.str();
+      for (const Ref& r : refs[set]) {
+        const CacheEntry& en = cache.entries[r.entry];
+        k << '|' << en.clip.path << ' ' << en.character << ' ' << en.frames.frames << ' ' << r.end;
+      }
+      const std::string text = k.str();
+      char hex[17];
+      std::snprintf(hex, sizeof hex, "%016llx", (unsigned long long)fnv1a(text.data(), text.size()));
+      const std::string name = set == &character ? "character-" + opt.character : set == &source ? "source-" + opt.source_style : "validation-" + opt.source_style;
+      cached[set] = opt.feature_cache_dir + "/encoded-" + name + "-" + hex + ".mft";
+    }
+  }
   long long total = 0;
-  for (auto& [set, r] : refs) total += (long long)r.size();
-  ProgressBar bar("encode", total, opt.progress);
+  for (auto& [set, r] : refs)
+    if (!(shared && set != &character) && !(cached.count(set) && std::filesystem::exists(cached[set]))) total += (long long)r.size();
+  ProgressBar bar("encode", total, opt.progress && total > 0);
   torch::NoGradGuard ng;
   g->eval();
   WindowFeatures w;
@@ -137,6 +164,14 @@ Stage2Data::Stage2Data(const DatasetCache& cache, const ModelBundle& b, nn::Gene
     if (shared && set != &character) continue;
     set->rollout = R;
     const auto& r = refs[set];
+    const int64_t N = g->options.tokens(), C = g->options.channels;
+    if (cached.count(set) && std::filesystem::exists(cached[set])) {
+      const Container c = readContainer(cached[set], kFeatureMagic, kFeatureVersion, "encoded feature set");
+      if (c.body.size() != size_t(r.size()) * N * C * sizeof(float)) fail(cached[set] + ": the encoded feature set has the wrong size (delete it)");
+      set->z = torch::empty({int64_t(r.size()), N, C});
+      std::memcpy(set->z.data_ptr<float>(), c.body.data(), c.body.size());
+      continue;
+    }
     set->z = torch::empty({int64_t(r.size()), g->options.tokens(), g->options.channels});
     for (size_t i = 0; i < r.size(); i += size_t(opt.encode_batch)) {
       const size_t m = std::min(r.size() - i, size_t(opt.encode_batch));
@@ -145,8 +180,15 @@ Stage2Data::Stage2Data(const DatasetCache& cache, const ModelBundle& b, nn::Gene
         computeWindow(cache.entries[r[i + k].entry].frames, r[i + k].end, T, w);
         std::memcpy(x[int64_t(k)].data_ptr<float>(), w.X.data(), n * sizeof(float));
       }
-      set->z.index_put_({Slice(int64_t(i), int64_t(i + m))}, g->encode((x - x_mean) / x_std));
+      set->z.index_put_({Slice(int64_t(i), int64_t(i + m))}, g->encode((x - x_mean) / x_std).to(torch::kCPU));
       bar.add((long long)m);
+    }
+    if (cached.count(set)) {
+      std::error_code ec;
+      std::filesystem::create_directories(opt.feature_cache_dir, ec);
+      const auto z = set->z.contiguous();
+      writeContainer(cached[set], kFeatureMagic, kFeatureVersion, "{\"windows\": " + std::to_string(r.size()) + "}",
+                     std::string(reinterpret_cast<const char*>(z.data_ptr<float>()), z.numel() * sizeof(float)));
     }
   }
   bar.finish();

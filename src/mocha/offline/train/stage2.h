@@ -48,6 +48,10 @@ struct Stage2Options {
   int database_windows = 128;          // character features kept in the bundle (nearest-neighbour baseline, first frame)
   int validation_sequences = 64;       // test-split source sequences for the validation figures
   int encode_batch = 64;
+  // Folder for the encoded feature sets ("" = keep none): a resumed run or a run for another
+  // character reads them back instead of encoding again. One file per set, named by a
+  // fingerprint of the stage-1 generator, the normalisation and the windows the set holds.
+  std::string feature_cache_dir;
   bool progress = true;
 };
 
