@@ -45,11 +45,11 @@ double matmulPeak() {
 }
 
 struct Percentiles {
-  double median = 0, p99 = 0;
+  double median = 0, p99 = 0, best = 0;  // best: the fastest frame, the cost without interference
 };
 Percentiles percentiles(std::vector<double> ms) {
   std::sort(ms.begin(), ms.end());
-  return {ms[ms.size() / 2], ms[std::min(ms.size() - 1, size_t(std::ceil(0.99 * ms.size())) - 1)]};
+  return {ms[ms.size() / 2], ms[std::min(ms.size() - 1, size_t(std::ceil(0.99 * ms.size())) - 1)], ms.front()};
 }
 
 // The machine's own tail: a loop of identical work (repeated 256 x 256 matrix products, sized to
@@ -137,7 +137,7 @@ void run(const std::string& config, const std::string& profile, const std::strin
     for (int i = 0; i < slowest && i < int(order.size()); ++i) std::printf(" #%zu %.1f ms", order[i] + size_t(warmup), ms[order[i]]);
     std::printf("\n");
   }
-  const auto [median, p99] = percentiles(ms);
+  const auto [median, p99, best] = percentiles(ms);
   const nn::GeneratorOptions g = nn::generatorOptionsFromJson(b.generator_json, "bench");
   const long long gen = nn::runtimeFrameCost(g, b.skeleton.size()).total();
   const long long ncm = method == "nn" ? 0 : nn::ncmFrameCost(nn::NcmOptions::forGenerator(g));
@@ -145,6 +145,7 @@ void run(const std::string& config, const std::string& profile, const std::strin
   const double bound_ms = gflop / peak * 1000.0;
   std::printf("%-6s %-8s %-4s %6d frames  median %7.2f ms  p99 %7.2f ms  (%5.0f Hz)   %.3f GFLOP/frame, bound %6.2f ms  median/bound %.2fx\n",
               config.c_str(), profile.c_str(), method.c_str(), frames, median, p99, 1000.0 / median, gflop, bound_ms, median / bound_ms);
+  std::printf("       fastest frame %.2f ms = %.2fx the bound\n", best, best / bound_ms);
   const Percentiles machine = constantWorkTail(median, frames);
   std::printf("       constant work of the same median, same count: median %7.2f ms  p99 %7.2f ms   p99/median: frames %.2fx, constant work %.2fx\n",
               machine.median, machine.p99, p99 / median, machine.p99 / machine.median);

@@ -119,7 +119,7 @@ void stage1(const Stage1Args& a) {
 }
 
 struct Stage2Args : TrainArgs {
-  std::string model, character, add_to, source_style = "normal";
+  std::string model, character, add_to, source_style = "normal", feature_cache;
   int rollout = 10, sequence_stride = 30, database_windows = 128;
   double lr_decay = 0.99, temporal_weight = 3.0, noise = 1.0, condition_dropout = 0.8, lambda_kl = 0.01, kl_warmup = 0.125,
          lambda_dist = 0.1, teacher = 0.25, ramp = 0.25;
@@ -186,7 +186,7 @@ void stage2(Stage2Args a) {
   o.teacher_fraction = a.teacher;
   o.ramp_fraction = a.ramp;
   o.database_windows = a.database_windows;
-  o.feature_cache_dir = a.out + "/features";
+  o.feature_cache_dir = a.feature_cache.empty() ? a.out + "/features" : a.feature_cache;
   o.progress = !a.quiet;
   const ModelBundle stage1 = readModelBundle(a.model);
   const DatasetCache cache = readDatasetCache(a.data);
@@ -286,6 +286,7 @@ void addTrainCommands(CLI::App& app) {
   s2->add_flag("--paper", b->paper, "Algorithm 1 as the paper states it (overrides the reference's extras)");
   s2->add_flag("--no-prior", b->no_prior, "Ablation: without the prior net (s ~ N(0, I))");
   s2->add_flag("--no-autoregression", b->no_autoregression, "Ablation: without the previous character feature");
+  s2->add_option("--feature-cache", b->feature_cache, "Folder of the encoded feature sets (default OUT/features; share it between runs)");
   s2->add_option("--database-windows", b->database_windows, "Character features kept in the bundle (nearest-neighbour baseline)")->capture_default_str()->check(CLI::Range(1, 1000000));
   s2->callback([b] { stage2(*b); });
 
