@@ -53,6 +53,9 @@ TEST(Evaluate, RunsTheProtocolAndWritesTheReport) {
     EXPECT_LE(row.cra1, row.cra5);
   }
   EXPECT_TRUE(std::isfinite(r.rows[1].fmd));
+  ASSERT_EQ(r.model_training.size(), 1u);  // how the model was trained, from its metadata
+  EXPECT_NE(r.model_training[0].find("steps at batch"), std::string::npos) << r.model_training[0];
+  EXPECT_NE(r.model_training[0].find("giant"), std::string::npos) << r.model_training[0];
   EXPECT_EQ(r.rows[1].outputs, 4);  // 2 sources x 2 targets
   EXPECT_LT(r.rows[1].bone_cm, 0.5);  // outputs keep the character's bone lengths
   const std::string dir = test::tempDir("eval-report");

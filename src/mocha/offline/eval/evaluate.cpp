@@ -104,6 +104,42 @@ struct ContextEncoder {
   }
 };
 
+// One line on how a bundle was trained, from its metadata.
+std::string trainingSummary(const std::string& name, const std::string& path, const ModelBundle& b) {
+  std::ostringstream o;
+  o << name << " (`" << path << "`): ";
+  try {
+    const json m = json::parse(b.metadata_json);
+    if (m.contains("stage1")) {
+      const json& s = m["stage1"];
+      o << "stage 1 " << s.value("config", std::string("?")) << ", " << s.value("steps", 0) << " steps at batch " << s.value("batch", 0)
+        << (s.value("adain", true) ? "" : ", without AdaIN") << (s.value("contrastive", true) ? "" : ", without the contrastive loss");
+    } else {
+      o << "stage 1 not recorded";
+    }
+    std::map<std::string, std::vector<std::string>> by_recipe;  // stage-2 recipe -> characters
+    for (const auto& [character, meta] : b.characters) {
+      const json c = json::parse(meta);
+      std::ostringstream r;
+      if (c.contains("training")) {
+        const json& t = c["training"];
+        r << t.value("steps", 0) << " steps at batch " << t.value("batch", 0) << (t.value("prior", true) ? "" : ", without the prior net")
+          << (t.value("autoregressive", true) ? "" : ", without autoregression") << (t.value("paper", false) ? ", paper recipe" : "");
+      } else {
+        r << "not recorded";
+      }
+      by_recipe[r.str()].push_back(character);
+    }
+    for (const auto& [recipe, names] : by_recipe) {
+      o << "; stage 2 " << recipe << ":";
+      for (const auto& n : names) o << " " << n;
+    }
+  } catch (const json::exception& e) {
+    o << "metadata unreadable (" << e.what() << ")";
+  }
+  return o.str();
+}
+
 }  // namespace
 
 EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& content, const EvalOptions& opt) {
@@ -229,6 +265,7 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
     ModelBundle b = readModelBundle(r.path);
     for (const auto& [name, meta] : b.characters)
       if (char_style.count(name)) work += total_frames;
+    if (r.method == MatchMethod::Ncm) rep.model_training.push_back(trainingSummary(r.name, r.path, b));
     loaded.emplace_back(r, std::move(b));
   }
   // The highlighted source window: the middle window of the first source clip; its target: the
@@ -340,6 +377,10 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
     md << "| " << r.method << " | " << num(r.fmd, 2) << " | " << num(100 * r.sra1, 1) << " | " << num(100 * r.sra5, 1) << " | "
        << num(100 * r.cra1, 1) << " | " << num(100 * r.cra5, 1) << " | " << num(r.skate, 3) << " | " << num(r.jerk, 0) << " | "
        << (r.plausibility ? num(r.bone_cm, 2) : "-") << " | " << (r.plausibility ? num(r.root_cm, 1) : "-") << " | " << r.windows << " |\n";
+  if (!rep.model_training.empty()) {
+    md << "\nModels:\n\n";
+    for (const std::string& line : rep.model_training) md << "- " << line << "\n";
+  }
   md << "\nProtocol: sources are " << rep.source_clips.size() << " `" << opt.source_style
      << "`-style test-split takes (unmirrored); targets: every character of the model (" << rep.characters.size()
      << "); windows every " << opt.window_stride << " frames. SRA: style classifier against the target's style; CRA: content classifier "
@@ -351,6 +392,7 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
   j["seconds"] = rep.seconds;
   j["sources"] = rep.source_clips;
   j["characters"] = rep.characters;
+  j["models"] = rep.model_training;
   if (!rep.context.xy.empty()) j["context_plot"] = "context.svg";
   for (const EvalRow& r : rep.rows)
     j["rows"].push_back({{"method", r.method}, {"fmd", std::isnan(r.fmd) ? json(nullptr) : json(r.fmd)}, {"sra_top1", r.sra1},

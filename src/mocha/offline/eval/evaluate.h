@@ -64,6 +64,9 @@ struct ContextPlot {
 
 struct EvalReport {
   std::vector<EvalRow> rows;
+  // Per model (EvalOptions::models order): how it was trained, from the bundle's metadata
+  // (stage-1 settings and steps, per character the stage-2 settings and steps).
+  std::vector<std::string> model_training;
   std::vector<std::string> characters, source_clips;
   ContextPlot context;  // empty without a plot
   double seconds = 0;
