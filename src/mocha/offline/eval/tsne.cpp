@@ -196,12 +196,23 @@ void writeScatterSvg(const std::string& path, const std::vector<double>& xy, con
                   palette[size_t(std::max(0, group[i])) % (sizeof palette / sizeof *palette)]);
     s << buf;
   }
+  std::vector<std::pair<double, double>> placed;  // label anchors so far: labels must not overlap
   for (const ScatterHighlight& h : highlights) {
     if (h.index < 0 || size_t(h.index) >= n) fail("scatter plot: highlighted point " + std::to_string(h.index) + " does not exist");
-    std::snprintf(buf, sizeof buf, "<circle cx='%.1f' cy='%.1f' r='7' fill='none' stroke='black' stroke-width='2'/>\n", px(size_t(h.index)),
-                  py(size_t(h.index)));
+    const double cx = px(size_t(h.index)), cy = py(size_t(h.index));
+    std::snprintf(buf, sizeof buf, "<circle cx='%.1f' cy='%.1f' r='7' fill='none' stroke='black' stroke-width='2'/>\n", cx, cy);
     s << buf;
-    std::snprintf(buf, sizeof buf, "<text x='%.1f' y='%.1f'>", px(size_t(h.index)) + 9, py(size_t(h.index)) - 6);
+    double lx = cx + 9, ly = cy - 6;
+    for (bool moved = true; moved;) {
+      moved = false;
+      for (const auto& [ox, oy] : placed)
+        if (std::abs(ox - lx) < 110 && std::abs(oy - ly) < 14) {
+          ly = oy + 15;
+          moved = true;
+        }
+    }
+    placed.emplace_back(lx, ly);
+    std::snprintf(buf, sizeof buf, "<text x='%.1f' y='%.1f'>", lx, ly);
     s << buf << esc(h.label) << "</text>\n";
   }
   for (size_t g = 0; g < names.size(); ++g) {
