@@ -19,6 +19,7 @@ struct EvalArgs {
   std::vector<std::string> ablations;  // NAME=BUNDLE
   int max_clips = 12, stride = 30, threads = 0, context_points = 150;
   uint64_t seed = 1777;
+  double smooth = 0;
   bool quiet = false, no_nn = false;
 };
 
@@ -36,6 +37,7 @@ void runEval(const EvalArgs& a, const std::string& command) {
   o.window_stride = a.stride;
   o.context_points = a.context_points;
   o.seed = a.seed;
+  o.smoothing_halflife = a.smooth;
   o.progress = !a.quiet;
   std::error_code ec;
   std::filesystem::create_directories(a.out, ec);
@@ -70,6 +72,9 @@ void addEvalCommands(CLI::App& app) {
       ->check(CLI::Range(0, 2000));
   e->add_option("--seed", a->seed, "Seed of the matcher's sampling")->capture_default_str();
   e->add_option("--threads", a->threads, "CPU threads (0 = all cores)")->capture_default_str()->check(CLI::Range(0, 256));
+  e->add_option("--smooth", a->smooth, "The characterizer's output smoothing half-life in seconds (0 = off)")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 2.0));
   e->add_flag("--no-nn", a->no_nn, "Leave out the nearest-neighbour baseline row");
   e->add_flag("-q,--quiet", a->quiet, "No progress bar");
   e->callback([a, e] {

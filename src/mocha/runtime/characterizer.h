@@ -53,6 +53,10 @@ struct CharacterizerOptions {
   RootScaling root = RootScaling::Ratio;
   bool foot_ik = false;             // lock feet the source has in contact (two-bone leg IK)
   double min_hip_speed = 0.05;      // m/s: below this mean source hip speed the ratio is 1
+  // Output smoothing (not in the paper or the reference, which smooths only local positions):
+  // each frame's joint rotations and hips offset move toward the prediction by the exponential
+  // blend with this half-life, in seconds; 0 = off (the network's output as it is).
+  double smoothing_halflife = 0;
 };
 
 struct Pose {

@@ -105,6 +105,25 @@ TEST(Characterizer, FootIkChangesOnlyTheLegs) {
     }
 }
 
+TEST(Characterizer, SmoothingDampsFrameToFrameChangeAndStartsOnThePrediction) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "proud";
+  const Motion src = toySource(b, 40);
+  const Motion plain = Characterizer(b, o).run(src);
+  o.smoothing_halflife = 0.1;
+  const Motion smooth = Characterizer(b, o).run(src);
+  // Mean angle between consecutive frames' joint rotations (all joints but the hips).
+  auto change = [](const Motion& m) {
+    double sum = 0;
+    for (int f = 1; f < m.frames; ++f)
+      for (int j = 1; j < m.joints(); ++j) sum += angleBetween(m.rotation(f - 1, j), m.rotation(f, j));
+    return sum / ((m.frames - 1) * (m.joints() - 1));
+  };
+  EXPECT_LT(change(smooth), 0.8 * change(plain));
+  for (int j = 0; j < plain.joints(); ++j) EXPECT_NEAR(angleBetween(plain.rotation(0, j), smooth.rotation(0, j)), 0.0, 1e-9);
+}
+
 TEST(Characterizer, BadRequestsAreClearErrors) {
   const ModelBundle b = readModelBundle(test::toyCharacterBundle());
   CharacterizerOptions o;

@@ -296,6 +296,7 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
       co.character = name;
       co.method = r.method;
       co.seed = opt.seed;
+      co.smoothing_halflife = opt.smoothing_halflife;
       Characterizer ch(bundle, co);
       const SkeletonMap out_map = [&] {
         SkeletonMap m = cache.map;
@@ -383,7 +384,8 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
   }
   md << "\nProtocol: sources are " << rep.source_clips.size() << " `" << opt.source_style
      << "`-style test-split takes (unmirrored); targets: every character of the model (" << rep.characters.size()
-     << "); windows every " << opt.window_stride << " frames. SRA: style classifier against the target's style; CRA: content classifier "
+     << "); windows every " << opt.window_stride << " frames"
+     << (opt.smoothing_halflife > 0 ? "; output smoothing half-life " + num(opt.smoothing_halflife, 3) + " s" : std::string()) << ". SRA: style classifier against the target's style; CRA: content classifier "
      << "against the source's content; FMD: Frechet distance of the style classifier's features to the target character's real "
      << "test-split windows, averaged over targets. Skate: share of frames with a toe below " << num(100 * opt.plausibility.contact_height, 0)
      << " cm (above the clip's lowest) moving faster than " << num(opt.plausibility.skate_speed, 2) << " m/s.\n";

@@ -65,6 +65,8 @@ struct Characterizer::Impl {
   Quat out_root_rot;
   std::vector<Vec3> gpos;
   std::vector<Quat> grot;
+  std::vector<Quat> smooth_rot;  // smoothed local rotations (hips: relative to the reference frame)
+  Vec3 smooth_hips;
   Motion fk_scratch;
 
   Impl(const ModelBundle& b, const CharacterizerOptions& o) : opt(o) {
@@ -196,7 +198,19 @@ struct Characterizer::Impl {
       out.rotations[j] = quatFromMatrix(matrixFrom6D(six));
     }
     const float* hv = last;
-    const Vec3 hips_local{hv[0], hv[1], hv[2]};
+    Vec3 hips_local{hv[0], hv[1], hv[2]};
+    if (opt.smoothing_halflife > 0) {
+      if (started) {
+        const double a = 1.0 - std::pow(0.5, 1.0 / (features.fps * opt.smoothing_halflife));  // share of the new prediction
+        for (int j = 0; j < J; ++j) smooth_rot[j] = slerp(smooth_rot[j], out.rotations[j], a);
+        smooth_hips = smooth_hips + (hips_local - smooth_hips) * a;
+      } else {
+        smooth_rot = out.rotations;
+        smooth_hips = hips_local;
+      }
+      out.rotations = smooth_rot;
+      hips_local = smooth_hips;
+    }
 
     // 5. Root motion: scaled source displacement, the source's rotation.
     double ratio = 1.0;
