@@ -31,7 +31,7 @@ struct CharacterizeArgs {
   std::string input, model, character, output, method = "ncm", root = "ratio", units = "auto";
   uint64_t seed = 1777;
   bool foot_ik = false, deterministic = false, quiet = false;
-  double smooth = 0;
+  double smooth = 0.05;  // measured: see docs/eval (the library default is 0)
   int threads = 1;
 };
 
@@ -200,7 +200,7 @@ void addCharacterizeCommands(CLI::App& app) {
   c->add_flag("--deterministic", a->deterministic, "Decode the prior's mean instead of sampling");
   c->add_option("--root", a->root, "Root motion: ratio (paper), clamped (reference) or none")->capture_default_str();
   c->add_flag("--foot-ik", a->foot_ik, "Lock the feet where the source's are in contact (two-bone leg IK)");
-  c->add_option("--smooth", a->smooth, "Output smoothing half-life in seconds (0 = off)")->capture_default_str()->check(CLI::Range(0.0, 2.0));
+  c->add_option("--smooth", a->smooth, "Output smoothing half-life in seconds (0 = the network output as it is)")->capture_default_str()->check(CLI::Range(0.0, 2.0));
   c->add_option("--units", a->units, "Input units: auto, m, cm, mm, inch, cmu or metres per unit")->capture_default_str();
   c->add_option("--threads", a->threads, "CPU threads")->capture_default_str()->check(CLI::Range(1, 256));
   c->add_flag("-q,--quiet", a->quiet, "No progress bar");
