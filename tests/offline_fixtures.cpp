@@ -108,8 +108,7 @@ const std::string& toyCharacterBundle() {
     const ModelBundle s1 = readModelBundle(toyStage1Bundle());
     const std::string out = tempDir("toy-characters") + "/model.mocha";
     for (const char* name : {"proud", "giant"}) {
-      nn::Generator g(nn::generatorOptionsFromJson(s1.generator_json, "toy"), s1.skeletonMap());
-      nn::moduleFromBytes(*g, s1.sections.at("generator"), "toy");
+      nn::Generator g = nn::loadGenerator(s1, "toy");
       const train::Stage2Options o = toyStage2Options(name);
       train::Stage2Data data(t.cache, s1, g, o);
       train::Stage2Task task(data, g, o, 6);

@@ -168,12 +168,36 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
   std::map<std::string, std::string> char_style;
   for (const Character& c : cache.characters) char_style[c.name] = c.style;
 
+  // Methods, each model's bundle read once.
+  struct Run {
+    std::string name, path;
+    MatchMethod method;
+  };
+  std::vector<Run> runs;
+  for (const EvalModel& m : opt.models) {
+    runs.push_back({m.name, m.path, MatchMethod::Ncm});
+    if (m.nearest_neighbour_row) runs.push_back({"Nearest neighbour" + (opt.models.size() > 1 ? " (" + m.name + ")" : std::string()), m.path, MatchMethod::NearestNeighbour});
+  }
+  long long total_frames = 0;
+  for (int e : sources) total_frames += cache.entries[e].frames.frames;
+  std::map<std::string, ModelBundle> bundles;  // by path
+  std::vector<std::pair<Run, const ModelBundle*>> loaded;
+  long long work = 0;
+  for (const Run& r : runs) {
+    if (!bundles.count(r.path)) bundles.emplace(r.path, readModelBundle(r.path));
+    const ModelBundle& b = bundles.at(r.path);
+    for (const auto& [name, meta] : b.characters)
+      if (char_style.count(name)) work += total_frames;
+    if (r.method == MatchMethod::Ncm) rep.model_training.push_back(trainingSummary(r.name, r.path, b));
+    loaded.emplace_back(r, &b);
+  }
+
   // The context plot's encoder and, per character, every how many real windows one is kept.
   std::unique_ptr<ContextEncoder> context;
   std::map<std::string, std::vector<torch::Tensor>> context_real;  // per character, (k, N C)
   std::map<std::string, long long> context_every, context_seen;
-  if (opt.context_points > 0 && !opt.models.empty()) {
-    const ModelBundle b = readModelBundle(opt.models[0].path);
+  if (opt.context_points > 0 && !loaded.empty()) {
+    const ModelBundle& b = *loaded[0].second;
     if (b.skeleton.size() == cache.map.joints() && b.features.window == T) {
       context = std::make_unique<ContextEncoder>(b, opt.models[0].path);
       std::map<std::string, long long> windows;
@@ -247,34 +271,13 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
   };
   finish("Ground truth (real test windows)", truth, false, false);
 
-  // Methods.
-  struct Run {
-    std::string name, path;
-    MatchMethod method;
-  };
-  std::vector<Run> runs;
-  for (const EvalModel& m : opt.models) {
-    runs.push_back({m.name, m.path, MatchMethod::Ncm});
-    if (m.nearest_neighbour_row) runs.push_back({"Nearest neighbour" + (opt.models.size() > 1 ? " (" + m.name + ")" : std::string()), m.path, MatchMethod::NearestNeighbour});
-  }
-  long long total_frames = 0;
-  for (int e : sources) total_frames += cache.entries[e].frames.frames;
-  std::vector<std::pair<Run, ModelBundle>> loaded;
-  long long work = 0;
-  for (const Run& r : runs) {
-    ModelBundle b = readModelBundle(r.path);
-    for (const auto& [name, meta] : b.characters)
-      if (char_style.count(name)) work += total_frames;
-    if (r.method == MatchMethod::Ncm) rep.model_training.push_back(trainingSummary(r.name, r.path, b));
-    loaded.emplace_back(r, std::move(b));
-  }
   // The highlighted source window: the middle window of the first source clip; its target: the
   // first character of the first model other than the source style.
   torch::Tensor context_source, context_output;
   std::string context_target;
   int64_t context_window = 0;
   if (context && !loaded.empty()) {
-    for (const auto& [name, meta] : loaded[0].second.characters)
+    for (const auto& [name, meta] : loaded[0].second->characters)
       if (char_style.count(name) && name != opt.source_style && context_real.count(name)) {
         context_target = name;
         break;
@@ -288,7 +291,7 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
   for (auto& [r, bundle] : loaded) {
     const bool first_run = &r == &loaded[0].first;
     RowSums sums;
-    for (const auto& [name, meta] : bundle.characters) {
+    for (const auto& [name, meta] : bundle->characters) {
       if (!char_style.count(name)) continue;
       if (rep.rows.size() == 1 && std::find(rep.characters.begin(), rep.characters.end(), name) == rep.characters.end())
         rep.characters.push_back(name);
@@ -297,7 +300,7 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
       co.method = r.method;
       co.seed = opt.seed;
       co.smoothing_halflife = opt.smoothing_halflife;
-      Characterizer ch(bundle, co);
+      Characterizer ch(*bundle, co);
       const SkeletonMap out_map = [&] {
         SkeletonMap m = cache.map;
         m.skeleton = ch.outputSkeleton();
