@@ -1,8 +1,10 @@
 // Per-frame latency of the streaming characterizer (Characterizer::push: features, bodypart
 // encoder, context matcher, characterizer, output head) on one thread, for the `cpu` and `paper`
 // configurations, with random weights (the cost does not depend on them), next to the frame's
-// FLOP count divided by the single-thread matrix-product peak measured in the same run, and next
-// to the tail of a loop of constant work of the same median duration (the machine's own p99).
+// FLOP count divided by the single-thread matrix-product peak measured in the same run (for the
+// network as written and for what the runtime executes: the same output through exact equivalent
+// orders, see nn::computedFrameCost), and next to the tail of a loop of constant work of the same
+// median duration (the machine's own p99).
 //
 //   build/bench/characterizer_latency_bench [--frames N] [--warmup N] [--config cpu|paper|both]
 //                                           [--method ncm|nn] [--profile mocha24|bandai] [--slowest N]
@@ -15,6 +17,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <functional>
 #include <string>
 
 #include "mocha/runtime/characterizer.h"
@@ -114,6 +117,58 @@ Pose syntheticPose(const Skeleton& sk, int f, double fps) {
   return p;
 }
 
+// Median time of each network stage on its own, on the inputs a frame gives it (random ones of
+// the same shapes): where the frame's time goes. The rest of a frame (features, normalisation,
+// pose output) is the frame's median minus their sum.
+void stageBreakdown(const ModelBundle& b, bool ncm_on, int iterations, double frame_median) {
+  c10::InferenceMode inference;
+  nn::Generator g = nn::loadGenerator(b, "bench");
+  nn::CharacterModel c = nn::CharacterModel::fromBundle("bench", b.characters.at("bench"), b.sections.at("character/bench"), "bench");
+  const auto& o = g->options;
+  auto x = torch::randn({1, o.window, int64_t(b.skeleton.size()), kJointChannels});
+  auto z = g->encode(x), tokens = g->embedding->forward(x) + g->pos_emb;
+  auto cond = torch::randn({1, c.ncm_options.conditionTokens(), int64_t(o.channels)});
+  auto s = torch::randn({1, int64_t(o.channels)});
+  auto dec = g->decode(z, z);
+  struct Stage { const char* name; std::function<void()> fn; };
+  std::vector<Stage> stages = {
+      {"embedding", [&] { g->embedding->forward(x); }},
+      {"encoder", [&] { auto t = tokens; for (const auto& l : *g->encoder) t = l->as<nn::EncoderLayer>()->forward(t); }},
+      {"context", [&] { g->context(z); }},
+      {"decoder", [&] { g->decode(z, z); }},
+      {"head", [&] { g->output_head->newestFrame(dec, 0); }},
+  };
+  if (ncm_on) {
+    stages.push_back({"matcher prior", [&] { c.ncm->prior(cond); }});
+    stages.push_back({"matcher decoder", [&] { c.ncm->decode(s, cond); }});
+  }
+  // The whole chain as a frame runs it (each stage's output feeding the next), for comparison with
+  // the sum of the stages alone (weights and activations no longer all in cache).
+  auto chain = [&] {
+    auto zs = g->encode(x);
+    auto cnt = g->context(zs);
+    torch::Tensor zc = zs;
+    if (ncm_on) zc = c.norm.denormZ(c.ncm->sample(torch::cat({c.norm.normSource(cnt), c.norm.normZ(zs)}, 1), false));
+    g->newestFrame(zs, zc, 0);
+  };
+  stages.push_back({"(chain)", chain});
+  double sum = 0;
+  std::printf("       stages (median of %d runs each):", iterations);
+  for (auto& st : stages) {
+    for (int i = 0; i < 10; ++i) st.fn();
+    std::vector<double> ms;
+    for (int i = 0; i < iterations; ++i) {
+      const double t0 = now();
+      st.fn();
+      ms.push_back((now() - t0) * 1000.0);
+    }
+    const double m = percentiles(ms).median;
+    if (st.name[0] != '(') sum += m;
+    std::printf(" %s %.2f,", st.name, m);
+  }
+  std::printf(" rest of the frame %.2f ms\n", frame_median - sum);
+}
+
 void run(const std::string& config, const std::string& profile, const std::string& method, int frames, int warmup, double peak,
          int slowest) {
   ModelBundle b = randomBundle(config, profile, 128);
@@ -139,13 +194,20 @@ void run(const std::string& config, const std::string& profile, const std::strin
   }
   const auto [median, p99, best] = percentiles(ms);
   const nn::GeneratorOptions g = nn::generatorOptionsFromJson(b.generator_json, "bench");
-  const long long gen = nn::runtimeFrameCost(g, b.skeleton.size()).total();
+  // The network as written (every layer over the whole window) and what the runtime executes for
+  // the same output (equivalent orders, the newest frame only; nn::computedFrameCost).
+  const long long written = nn::runtimeFrameCost(g, b.skeleton.size()).total();
+  const long long executed = nn::computedFrameCost(g, b.skeleton.size(), o.root != RootScaling::None).total();
   const long long ncm = method == "nn" ? 0 : nn::ncmFrameCost(nn::NcmOptions::forGenerator(g));
-  const double gflop = 2.0 * double(gen + ncm) / 1e9;
-  const double bound_ms = gflop / peak * 1000.0;
-  std::printf("%-6s %-8s %-4s %6d frames  median %7.2f ms  p99 %7.2f ms  (%5.0f Hz)   %.3f GFLOP/frame, bound %6.2f ms  median/bound %.2fx\n",
-              config.c_str(), profile.c_str(), method.c_str(), frames, median, p99, 1000.0 / median, gflop, bound_ms, median / bound_ms);
-  std::printf("       fastest frame %.2f ms = %.2fx the bound\n", best, best / bound_ms);
+  const double gflop = 2.0 * double(written + ncm) / 1e9, gflop_run = 2.0 * double(executed + ncm) / 1e9;
+  const double bound_ms = gflop / peak * 1000.0, run_bound_ms = gflop_run / peak * 1000.0;
+  std::printf("%-6s %-8s %-4s %6d frames  median %7.2f ms  p99 %7.2f ms  (%5.0f Hz)\n", config.c_str(), profile.c_str(), method.c_str(),
+              frames, median, p99, 1000.0 / median);
+  std::printf("       network as written: %.3f GFLOP/frame, bound %6.2f ms, median/bound %.2fx, fastest frame %.2f ms = %.2fx\n", gflop,
+              bound_ms, median / bound_ms, best, best / bound_ms);
+  std::printf("       as executed:        %.3f GFLOP/frame, bound %6.2f ms, median/bound %.2fx, fastest frame %.2f ms = %.2fx\n", gflop_run,
+              run_bound_ms, median / run_bound_ms, best, best / run_bound_ms);
+  stageBreakdown(b, method != "nn", std::min(frames, 300), median);
   const Percentiles machine = constantWorkTail(median, frames);
   std::printf("       constant work of the same median, same count: median %7.2f ms  p99 %7.2f ms   p99/median: frames %.2fx, constant work %.2fx\n",
               machine.median, machine.p99, p99 / median, machine.p99 / machine.median);

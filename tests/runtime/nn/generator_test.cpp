@@ -119,6 +119,78 @@ TEST(Generator, ReflectPaddingAndNodeMixingOrderMatchLibtorch) {
   }
 }
 
+// The embedding's and the head's equivalent orders (pool before the temporal conv, fused with the
+// patch average; the head's graph conv per token) against the layers in their written order, in
+// value and in the weights' gradients (training runs the same code), and frozen for inference.
+TEST(Generator, EmbeddingAndHeadEqualTheirDirectFormulation) {
+  for (const char* preset : {"cpu", "paper"}) {
+    GeneratorOptions o = GeneratorOptions::preset(preset);
+    Generator g(o, mocha24());
+    g->train();
+    auto x = torch::randn({2, 60, 24, 15});
+    auto z = torch::randn({2, o.tokens(), o.channels});
+    auto grads = [&](const torch::Tensor& loss) {
+      g->zero_grad();
+      loss.backward();
+      return std::vector<torch::Tensor>{g->embedding->joint_block->tcn->weight.grad().clone(),
+                                        g->embedding->joint_block->tcn->bias.grad().clone(),
+                                        g->output_head->joint_block->gcn->conv->weight.grad().clone()};
+    };
+    auto w = torch::randn({2, 90, o.channels}), v = torch::randn({2, 60, 24, 15});
+    auto fast = g->embedding->forward(x), direct = g->embedding->forwardDirect(x);
+    EXPECT_LT((fast - direct).abs().max().item<float>(), 1e-4f) << preset << " embedding";
+    auto head_fast = g->output_head->forward(z), head_direct = g->output_head->forwardDirect(z);
+    EXPECT_LT((head_fast - head_direct).abs().max().item<float>(), 1e-4f) << preset << " head";
+    auto ga = grads((fast * w).sum() + (head_fast * v).sum());
+    auto gb = grads((g->embedding->forwardDirect(x) * w).sum() + (g->output_head->forwardDirect(z) * v).sum());
+    for (size_t i = 0; i < ga.size(); ++i)
+      EXPECT_LT((ga[i] - gb[i]).abs().max().item<float>(), 1e-3f * (1 + gb[i].abs().max().item<float>())) << preset << " gradient " << i;
+    g->freeze();
+    torch::NoGradGuard ng;
+    EXPECT_LT((g->embedding->forward(x) - direct).abs().max().item<float>(), 1e-4f) << preset << " frozen embedding";
+    g->train();  // drops the frozen kernel: a weight change is seen again
+    g->embedding->joint_block->tcn->weight.mul_(2);
+    EXPECT_LT((g->embedding->forward(x) - g->embedding->forwardDirect(x)).abs().max().item<float>(), 1e-4f) << preset;
+  }
+}
+
+// The runtime's output: the newest frame (from the last tokens of the last decoder layer when no
+// joint is tracked) and a tracked joint over the window equal the full head's, for the shipped
+// kernels and for ones whose receptive field spans several token times.
+TEST(Generator, NewestFrameEqualsTheFullHead) {
+  struct Case { int patch, joint_kernel, body_kernel; bool adain; ContextMapping context; };
+  for (Case c : {Case{4, 5, 3, true, ContextMapping::InstanceNorm}, Case{2, 9, 5, false, ContextMapping::MlpInstanceNorm},
+                 Case{4, 11, 7, true, ContextMapping::InstanceNorm}}) {
+    GeneratorOptions o = GeneratorOptions::preset("cpu");
+    o.temporal_patch = c.patch;
+    o.joint_kernel = c.joint_kernel;
+    o.body_kernel = c.body_kernel;
+    o.adain = c.adain;
+    o.context = c.context;
+    Generator g(o, mocha24());
+    g->freeze();
+    torch::NoGradGuard ng;
+    auto zs = torch::randn({2, o.tokens(), o.channels}), zc = torch::randn({2, o.tokens(), o.channels});
+    auto full = g->head(g->decode(zs, zc));
+    const std::string what = "patch " + std::to_string(c.patch) + " kernels " + std::to_string(c.joint_kernel) + ", " + std::to_string(c.body_kernel);
+    for (int track : {-1, 0, 5}) {
+      HeadOutput got = g->newestFrame(zs, zc, track);
+      ASSERT_EQ(got.newest.sizes(), full.select(1, o.window - 1).sizes());
+      EXPECT_LT((got.newest - full.select(1, o.window - 1)).abs().max().item<float>(), 1e-4f) << what << " track " << track;
+      EXPECT_EQ(got.track.defined(), track >= 0);
+      if (track >= 0) EXPECT_LT((got.track - full.select(2, track)).abs().max().item<float>(), 1e-4f) << what << " track " << track;
+    }
+    EXPECT_LT(g->output_head->newestFrameTokenTimes(), o.window / o.temporal_patch);
+    // The cost model counts less than the full window, least without a track, but not nothing.
+    const FrameCost written = runtimeFrameCost(o, 24), tracked = computedFrameCost(o, 24), newest = computedFrameCost(o, 24, false);
+    EXPECT_LT(tracked.total(), written.total());
+    EXPECT_LT(newest.decoder, tracked.decoder);
+    EXPECT_LT(newest.head, tracked.head);
+    EXPECT_GT(newest.head, 0);
+    EXPECT_EQ(tracked.encoder, written.encoder);
+  }
+}
+
 TEST(Parity, GeneratorReproducesTheReference) {
   test::ParityData d;
   if (!test::loadParity(d)) GTEST_SKIP() << "../shared/reference/parity not found: parity test skipped";
@@ -136,6 +208,13 @@ TEST(Parity, GeneratorReproducesTheReference) {
   test::expectTensorsClose(z_tra, d.at("out.z_translated"), "characterizer decoder");
   test::expectTensorsClose(g->head(d.at("out.z_translated")), d.at("out.Ytil"), "output head");
   test::expectTensorsClose(g->forward(xs, xc), d.at("out.G_src_cha"), "whole generator");
+  // The inference path: frozen constants, the newest frame only.
+  g->freeze();
+  test::expectTensorsClose(g->embedding->forward(xs), d.at("out.embed_src"), "body-patch embedding (frozen)");
+  const int64_t T = d.at("out.Ytil").size(1);
+  const HeadOutput newest = g->newestFrame(d.at("out.z_src"), d.at("out.z_cha"), 0);
+  test::expectTensorsClose(newest.newest, d.at("out.Ytil").select(1, T - 1), "newest output frame");
+  test::expectTensorsClose(newest.track, d.at("out.Ytil").select(2, 0), "hips over the window");
 }
 
 TEST(ReferenceNames, MapEveryGeneratorAndProjectorKey) {

@@ -186,8 +186,12 @@ struct Characterizer::Impl {
     z_prev = z_cha;
 
     // 4. Characterize.
-    auto y = (generator->head(generator->decode(z_src, z_cha))[0] * y_std + y_mean).contiguous();  // (T, J, 15)
-    const float* last = y.data_ptr<float>() + size_t(T - 1) * J * kJointChannels;
+    // Only the newest frame of the output window is kept, and only it is computed, with the hips
+    // over the window when the root motion is scaled by their speed.
+    const bool root_track = opt.root != RootScaling::None;
+    const nn::HeadOutput head = generator->newestFrame(z_src, z_cha, root_track ? 0 : -1);
+    auto y = (head.newest[0] * y_std + y_mean).contiguous();  // (J, 15)
+    const float* last = y.data_ptr<float>();
     Pose out;
     out.rotations.resize(J);
     out.positions = character.skeleton.offsets;
@@ -216,9 +220,10 @@ struct Characterizer::Impl {
     double ratio = 1.0;
     if (opt.root != RootScaling::None) {
       double out_speed = 0, src_speed = 0;
-      const float* yp = y.data_ptr<float>();
+      auto hips = (head.track[0] * y_std[0] + y_mean[0]).contiguous();  // (T, 15)
+      const float* yp = hips.data_ptr<float>();
       for (int t = 0; t < T; ++t) {
-        const float* a = yp + size_t(t) * J * kJointChannels + 9;
+        const float* a = yp + size_t(t) * kJointChannels + 9;
         const float* s = window.Y.data() + size_t(t) * J * kJointChannels + 9;
         out_speed += std::sqrt(double(a[0]) * a[0] + double(a[1]) * a[1] + double(a[2]) * a[2]);
         src_speed += std::sqrt(double(s[0]) * s[0] + double(s[1]) * s[1] + double(s[2]) * s[2]);

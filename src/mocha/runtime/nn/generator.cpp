@@ -33,6 +33,8 @@ void GeneratorOptions::validate() const {
   need(heads >= 1 && depth >= 1 && encoder_dim_head >= 1 && decoder_dim_head >= 1 && mlp_dim >= 1, "sizes must be positive");
   need(dropout >= 0 && dropout < 1, "dropout must be in [0, 1)");
   need(joint_kernel % 2 == 1 && body_kernel % 2 == 1, "temporal kernels must be odd");
+  // Reflection padding needs fewer padded frames than the sequence has.
+  need(joint_kernel / 2 < window && body_kernel / 2 < window / temporal_patch, "a temporal kernel must be shorter than twice what it pads (window frames, window / temporal_patch tokens)");
 }
 
 torch::Tensor tokenInstanceNorm(const torch::Tensor& x, double eps) {
@@ -59,6 +61,8 @@ torch::Tensor pointwise(const torch::Tensor& weight, const torch::Tensor& bias, 
   return y.view({Cout, B, cols}).transpose(0, 1).reshape(shape);
 }
 torch::Tensor pointwise(const torch::nn::Conv2d& conv, const torch::Tensor& x) { return pointwise(conv->weight, conv->bias, x); }
+
+torch::Tensor leaky(const torch::Tensor& x) { return F::leaky_relu(x, F::LeakyReLUFuncOptions().negative_slope(0.2)); }
 
 torch::Tensor graphTensor(const GraphSlices& g) {
   return torch::from_blob(const_cast<float*>(g.A.data()), {g.slices, g.nodes, g.nodes}, torch::kFloat32).clone();
@@ -112,12 +116,14 @@ torch::Tensor reflectPadTime(const torch::Tensor& x, int p) {
   return torch::cat(parts, 2);
 }
 
-torch::Tensor StgcnBlockImpl::forward(const torch::Tensor& x) {
-  auto y = gcn->forward(F::leaky_relu(x, F::LeakyReLUFuncOptions().negative_slope(0.2)));
+torch::Tensor StgcnBlockImpl::spatial(const torch::Tensor& x) { return gcn->forward(leaky(x)); }
+
+torch::Tensor StgcnBlockImpl::temporal(const torch::Tensor& y) {
   // The temporal conv's reflect padding, done here; the conv itself then pads nothing.
-  const int p = int(tcn->weight.size(2) - 1) / 2;
-  return F::conv2d(reflectPadTime(y, p), tcn->weight, F::Conv2dFuncOptions().bias(tcn->bias));
+  return F::conv2d(reflectPadTime(y, pad()), tcn->weight, F::Conv2dFuncOptions().bias(tcn->bias));
 }
+
+torch::Tensor StgcnBlockImpl::forward(const torch::Tensor& x) { return temporal(spatial(x)); }
 
 AttentionImpl::AttentionImpl(int dim, int heads_, int dim_head_, double dropout_)
     : heads(heads_), dim_head(dim_head_), dropout(dropout_) {
@@ -192,11 +198,17 @@ DecoderLayerImpl::DecoderLayerImpl(const GeneratorOptions& o) {
   ff = register_module("ff", FeedForward(o.channels, o.mlp_dim, o.dropout));
 }
 
-torch::Tensor DecoderLayerImpl::forward(const torch::Tensor& x, const torch::Tensor& s, const torch::Tensor& f_s, ContextMap& f) {
+torch::Tensor DecoderLayerImpl::forward(const torch::Tensor& x, const torch::Tensor& s, const torch::Tensor& f_s, ContextMap& f,
+                                        int64_t keep) {
   // AdaIN (no residual); without it (ablation) the tokens are only normalised.
   auto y = adain ? adain->forward(x, s) : tokenInstanceNorm(x);
   // Cross-attention with the context mapping: Q = W_q f(y), K = W_k f(s), V = W_v s.
-  y = attn->forward(f->forward(y), f_s, s) + y;
+  auto q = f->forward(y);  // over all tokens (its normalisation's statistics)
+  if (keep > 0 && keep < y.size(1)) {
+    q = q.narrow(1, q.size(1) - keep, keep);
+    y = y.narrow(1, y.size(1) - keep, keep);
+  }
+  y = attn->forward(q, f_s, s) + y;
   return ff->forward(y) + y;
 }
 
@@ -209,7 +221,7 @@ PatchEmbeddingImpl::PatchEmbeddingImpl(const GeneratorOptions& o, const Skeleton
   pool = register_buffer("pool", torch::from_blob(const_cast<float*>(P.data()), {map.joints(), kBodyParts}, torch::kFloat32).clone());
 }
 
-torch::Tensor PatchEmbeddingImpl::forward(const torch::Tensor& x) {
+torch::Tensor PatchEmbeddingImpl::forwardDirect(const torch::Tensor& x) {
   auto y = x.permute({0, 3, 1, 2});  // (B, 15, T, J)
   y = joint_block->forward(pointwise(input, y));
   y = torch::einsum("nctv,vp->nctp", {y, pool});
@@ -219,7 +231,44 @@ torch::Tensor PatchEmbeddingImpl::forward(const torch::Tensor& x) {
   return y.permute({0, 2, 3, 1}).reshape({B, -1, C});  // token = t * 6 + part
 }
 
-OutputHeadImpl::OutputHeadImpl(const GeneratorOptions& o, const SkeletonMap& map) : patch(o.temporal_patch), channels(o.channels) {
+std::pair<torch::Tensor, torch::Tensor> PatchEmbeddingImpl::fusedTemporal() {
+  // mean_{j < patch} sum_k w[k] x[patch t + j + k] = sum_m w'[m] x[patch t + m] with
+  // w'[m] = mean_j w[m - j]: the kernel shifted by 0 .. patch - 1 taps and averaged.
+  const auto& w = joint_block->tcn->weight;  // (C, C, kt, 1)
+  torch::Tensor fused;
+  for (int j = 0; j < patch; ++j) {
+    auto shifted = F::pad(w, F::PadFuncOptions({0, 0, j, patch - 1 - j}));
+    fused = fused.defined() ? fused + shifted : shifted;
+  }
+  // The part mean of the bias: b times each part's pooling weights' sum (1 for a mean).
+  auto bias = joint_block->tcn->bias.view({1, -1, 1, 1}) * pool.sum(0).view({1, 1, 1, -1});
+  return {fused / double(patch), bias};
+}
+
+void PatchEmbeddingImpl::freeze() {
+  torch::NoGradGuard ng;
+  eval();
+  std::tie(fused_w_, fused_b_) = fusedTemporal();
+}
+
+void PatchEmbeddingImpl::train(bool on) {
+  if (on) fused_w_ = fused_b_ = torch::Tensor();
+  torch::nn::Module::train(on);
+}
+
+torch::Tensor PatchEmbeddingImpl::forward(const torch::Tensor& x) {
+  auto y = joint_block->spatial(pointwise(input, x.permute({0, 3, 1, 2})));  // (B, C, T, J)
+  y = torch::matmul(y, pool);                                                 // part means (B, C, T, 6)
+  const bool frozen = fused_w_.defined() && !is_training() && fused_w_.device() == x.device();
+  auto [w, b] = frozen ? std::make_pair(fused_w_, fused_b_) : fusedTemporal();
+  y = F::conv2d(reflectPadTime(y, joint_block->pad()), w, F::Conv2dFuncOptions().stride({patch, 1})) + b;
+  y = body_block->forward(y);  // (B, C, T/patch, 6)
+  const auto B = y.size(0), C = y.size(1);
+  return y.permute({0, 2, 3, 1}).reshape({B, -1, C});  // token = t * 6 + part
+}
+
+OutputHeadImpl::OutputHeadImpl(const GeneratorOptions& o, const SkeletonMap& map)
+    : patch(o.temporal_patch), channels(o.channels), window(o.window) {
   const int c0 = o.channels / o.temporal_patch;
   body_block = register_module("body_block", StgcnBlock(o.channels, o.channels, o.body_kernel, bodyGraph(map)));
   joint_block = register_module("joint_block", StgcnBlock(o.channels, c0, o.joint_kernel, jointGraph(map)));
@@ -228,15 +277,52 @@ OutputHeadImpl::OutputHeadImpl(const GeneratorOptions& o, const SkeletonMap& map
   unpool = register_buffer("unpool", torch::from_blob(const_cast<float*>(U.data()), {kBodyParts, map.joints()}, torch::kFloat32).clone());
 }
 
-torch::Tensor OutputHeadImpl::forward(const torch::Tensor& z) {
+torch::Tensor OutputHeadImpl::forwardDirect(const torch::Tensor& z) {
   const auto B = z.size(0);
   auto y = z.view({B, -1, kBodyParts, channels}).permute({0, 3, 1, 2});  // (B, C, T/patch, 6)
   y = body_block->forward(y);
   y = y.repeat_interleave(patch, 2);                                     // nearest, x patch in time
   y = torch::einsum("nctp,pv->nctv", {y, unpool});
   y = joint_block->forward(y);
-  y = pointwise(output, F::leaky_relu(y, F::LeakyReLUFuncOptions().negative_slope(0.2)));
+  y = pointwise(output, leaky(y));
   return y.permute({0, 2, 3, 1});                                        // (B, T, J, 15)
+}
+
+torch::Tensor OutputHeadImpl::forward(const torch::Tensor& z) {
+  const auto B = z.size(0);
+  auto y = z.view({B, -1, kBodyParts, channels}).permute({0, 3, 1, 2});  // (B, C, T/patch, 6)
+  y = torch::matmul(body_block->forward(y), unpool);                     // (B, C, T/patch, J)
+  y = joint_block->spatial(y).repeat_interleave(patch, 2);               // per token, then x patch in time
+  y = pointwise(output, leaky(joint_block->temporal(y)));
+  return y.permute({0, 2, 3, 1});                                        // (B, T, J, 15)
+}
+
+namespace {
+// Token times whose frames the joint block's temporal conv reads for frame T - 1.
+int jointTokenTimes(int window, int patch, int joint_pad) { return window / patch - (window - 1 - joint_pad) / patch; }
+}  // namespace
+
+int OutputHeadImpl::newestFrameTokenTimes() const {
+  return std::min(window / patch, jointTokenTimes(window, patch, joint_block->pad()) + body_block->pad());
+}
+
+HeadOutput OutputHeadImpl::newestFrame(const torch::Tensor& z, int track_joint) {
+  const auto B = z.size(0);
+  const int64_t Lz = z.size(1) / kBodyParts, pj = joint_block->pad();
+  const int64_t Lj = std::min<int64_t>(Lz, jointTokenTimes(window, patch, int(pj)));
+  auto y = z.view({B, Lz, kBodyParts, channels}).permute({0, 3, 1, 2});  // (B, C, Lz, 6)
+  // With the last tokens only, the body block's outputs at the last Lj times are exact (the
+  // reflection at the end maps inside the tokens given); the earlier ones are not read.
+  y = joint_block->spatial(torch::matmul(body_block->forward(y), unpool));  // (B, c0, Lz, J)
+  HeadOutput out;
+  auto last = y.narrow(2, Lz - Lj, Lj).repeat_interleave(patch, 2);
+  last = joint_block->temporal(last.narrow(2, last.size(2) - (pj + 1), pj + 1)).narrow(2, pj, 1);  // (B, c0, 1, J)
+  out.newest = pointwise(output, leaky(last)).select(2, 0).transpose(1, 2);                        // (B, J, 15)
+  if (track_joint >= 0) {
+    auto t = joint_block->temporal(y.narrow(3, track_joint, 1).repeat_interleave(patch, 2));  // (B, c0, T, 1)
+    out.track = pointwise(output, leaky(t)).select(3, 0).transpose(1, 2);                   // (B, T, 15)
+  }
+  return out;
 }
 
 GeneratorImpl::GeneratorImpl(const GeneratorOptions& o, const SkeletonMap& map) : options(o) {
@@ -261,11 +347,22 @@ torch::Tensor GeneratorImpl::encode(const torch::Tensor& x) {
 
 torch::Tensor GeneratorImpl::context(const torch::Tensor& z) { return context_map->forward(z); }
 
-torch::Tensor GeneratorImpl::decode(const torch::Tensor& z_src, const torch::Tensor& z_cha) {
+torch::Tensor GeneratorImpl::decode(const torch::Tensor& z_src, const torch::Tensor& z_cha, int64_t keep) {
   auto f_cha = context_map->forward(z_cha);
   auto x = z_src;
-  for (const auto& layer : *decoder) x = layer->as<DecoderLayer>()->forward(x, z_cha, f_cha, context_map);
+  for (size_t i = 0; i < decoder->size(); ++i)
+    x = decoder[i]->as<DecoderLayer>()->forward(x, z_cha, f_cha, context_map, i + 1 == decoder->size() ? keep : 0);
   return x;
+}
+
+HeadOutput GeneratorImpl::newestFrame(const torch::Tensor& z_src, const torch::Tensor& z_cha, int track_joint) {
+  const int64_t keep = track_joint >= 0 ? 0 : int64_t(output_head->newestFrameTokenTimes()) * kBodyParts;
+  return output_head->newestFrame(decode(z_src, z_cha, keep), track_joint);
+}
+
+void GeneratorImpl::freeze() {
+  eval();
+  embedding->freeze();
 }
 
 torch::Tensor GeneratorImpl::forward(const torch::Tensor& x_src, const torch::Tensor& x_cha) {
@@ -293,21 +390,60 @@ ParameterCounts countParameters(GeneratorImpl& g) {
 
 namespace mocha::nn {
 
+namespace {
+struct CostTerms {
+  long long T, C, c0, P, Tp, N, Kj, Kb, ie, id;
+  explicit CostTerms(const GeneratorOptions& o)
+      : T(o.window), C(o.channels), c0(o.channels / o.temporal_patch), P(kBodyParts), Tp(o.window / o.temporal_patch),
+        N(o.tokens()), Kj(3), Kb(2), ie(o.heads * o.encoder_dim_head), id(o.heads * o.decoder_dim_head) {}
+};
+// Graph conv on t frames of v nodes: 1x1 conv to K * Cout, node mixing on the narrower side.
+long long spatialCost(long long t, long long v, long long cin, long long cout, long long k) {
+  return t * v * cin * cout * k + k * std::min(cin, cout) * t * v * v;
+}
+long long stgcnCost(long long t, long long v, long long cin, long long cout, long long k, long long kt) {
+  return spatialCost(t, v, cin, cout, k) + t * v * cout * cout * kt;
+}
+long long encoderCost(const GeneratorOptions& o, const CostTerms& c) {
+  return o.depth * (3 * c.N * c.C * c.ie + 2 * c.N * c.N * c.ie + c.N * c.ie * c.C + 2 * c.N * c.C * o.mlp_dim);
+}
+long long contextCost(const GeneratorOptions& o, const CostTerms& c) {
+  return o.context == ContextMapping::MlpInstanceNorm ? o.depth * 2 * c.N * c.C * c.C + 2 * c.N * c.C * c.C : 0;
+}
+// One decoder layer whose output keeps `q` of the N tokens.
+long long decoderLayerCost(const GeneratorOptions& o, const CostTerms& c, long long q) {
+  return (o.adain ? c.C * 2 * c.C + 4 * c.C * c.C : 0) + q * c.C * c.id + 2 * c.N * c.C * c.id + 2 * q * c.N * c.id + q * c.id * c.C +
+         2 * q * c.C * o.mlp_dim;
+}
+}  // namespace
+
 FrameCost runtimeFrameCost(const GeneratorOptions& o, int J) {
-  const long long T = o.window, C = o.channels, c0 = C / o.temporal_patch, P = kBodyParts;
-  const long long Tp = T / o.temporal_patch, N = o.tokens(), Kj = 3, Kb = 2;
-  auto stgcn = [](long long t, long long v, long long cin, long long cout, long long k, long long kt) {
-    return t * v * cin * cout * k            // 1x1 conv to K * Cout
-           + k * std::min(cin, cout) * t * v * v  // node mixing, on the narrower side (SpatialConv)
-           + t * v * cout * cout * kt;           // temporal conv
-  };
+  const CostTerms c(o);
   FrameCost f;
-  f.embedding = T * J * 15 * c0 + stgcn(T, J, c0, C, Kj, o.joint_kernel) + C * T * J * P + stgcn(Tp, P, C, C, Kb, o.body_kernel);
-  const long long ie = o.heads * o.encoder_dim_head, id = o.heads * o.decoder_dim_head;
-  f.encoder = o.depth * (3 * N * C * ie + 2 * N * N * ie + N * ie * C + 2 * N * C * o.mlp_dim);
-  if (o.context == ContextMapping::MlpInstanceNorm) f.context = o.depth * 2 * N * C * C + 2 * N * C * C;
-  f.decoder = o.depth * ((o.adain ? C * 2 * C + 4 * C * C : 0) + 3 * N * C * id + 2 * N * N * id + N * id * C + 2 * N * C * o.mlp_dim);
-  f.head = stgcn(Tp, P, C, C, Kb, o.body_kernel) + C * T * P * J + stgcn(T, J, C, c0, Kj, o.joint_kernel) + T * J * c0 * 15;
+  f.embedding = c.T * J * 15 * c.c0 + stgcnCost(c.T, J, c.c0, c.C, c.Kj, o.joint_kernel) + c.C * c.T * J * c.P +
+                stgcnCost(c.Tp, c.P, c.C, c.C, c.Kb, o.body_kernel);
+  f.encoder = encoderCost(o, c);
+  f.context = contextCost(o, c);
+  f.decoder = o.depth * decoderLayerCost(o, c, c.N);
+  f.head = stgcnCost(c.Tp, c.P, c.C, c.C, c.Kb, o.body_kernel) + c.C * c.T * c.P * J + stgcnCost(c.T, J, c.C, c.c0, c.Kj, o.joint_kernel) +
+           c.T * J * c.c0 * 15;
+  return f;
+}
+
+FrameCost computedFrameCost(const GeneratorOptions& o, int J, bool root_track) {
+  const CostTerms c(o);
+  const long long pj = (o.joint_kernel - 1) / 2, pb = (o.body_kernel - 1) / 2;
+  const long long Lj = std::min<long long>(c.Tp, jointTokenTimes(o.window, o.temporal_patch, int(pj)));
+  const long long Lz = root_track ? c.Tp : std::min(c.Tp, Lj + pb);  // token times through the head
+  FrameCost f;
+  f.embedding = c.T * J * 15 * c.c0 + spatialCost(c.T, J, c.c0, c.C, c.Kj) + c.C * c.T * J * c.P +
+                c.Tp * c.P * c.C * c.C * (o.joint_kernel + o.temporal_patch - 1) + stgcnCost(c.Tp, c.P, c.C, c.C, c.Kb, o.body_kernel);
+  f.encoder = encoderCost(o, c);
+  f.context = contextCost(o, c);
+  f.decoder = (o.depth - 1) * decoderLayerCost(o, c, c.N) + decoderLayerCost(o, c, Lz * c.P);
+  const long long tracked = root_track ? c.T : 0;  // frames of the tracked joint
+  f.head = stgcnCost(Lz, c.P, c.C, c.C, c.Kb, o.body_kernel) + c.C * Lz * c.P * J + spatialCost(Lz, J, c.C, c.c0, c.Kj) +
+           ((pj + 1) * J + tracked) * c.c0 * c.c0 * o.joint_kernel + (J + tracked) * c.c0 * 15;
   return f;
 }
 
@@ -410,7 +546,7 @@ Generator loadGenerator(const ModelBundle& b, const std::string& what) {
   auto it = b.sections.find("generator");
   if (it == b.sections.end()) fail(what + ": no generator weights");
   moduleFromBytes(*g, it->second, what + " (generator)");
-  g->eval();
+  g->freeze();
   return g;
 }
 

@@ -72,7 +72,10 @@ TORCH_MODULE(SpatialConv);
 class StgcnBlockImpl : public torch::nn::Module {
  public:
   StgcnBlockImpl(int in, int out, int kt, const GraphSlices& graph);
-  torch::Tensor forward(const torch::Tensor& x);
+  torch::Tensor forward(const torch::Tensor& x);  // temporal(spatial(x))
+  torch::Tensor spatial(const torch::Tensor& x);   // LeakyReLU -> graph conv (each frame alone)
+  torch::Tensor temporal(const torch::Tensor& y);  // reflect padding -> temporal conv
+  int pad() const { return int(tcn->weight.size(2) - 1) / 2; }
   SpatialConv gcn{nullptr};
   torch::nn::Conv2d tcn{nullptr};
 };
@@ -134,34 +137,69 @@ class DecoderLayerImpl : public torch::nn::Module {
  public:
   DecoderLayerImpl(const GeneratorOptions& o);
   // x: source tokens, s: character tokens, f_s: context mapping of s (computed once per call).
-  torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& s, const torch::Tensor& f_s, ContextMap& f);
+  // keep > 0: only the last `keep` tokens of the output (the normalisations still see all of x).
+  torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& s, const torch::Tensor& f_s, ContextMap& f,
+                        int64_t keep = 0);
   AdaIn adain{nullptr};
   Attention attn{nullptr};
   FeedForward ff{nullptr};
 };
 TORCH_MODULE(DecoderLayer);
 
-// Body-patch embedding: (B, T, J, 15) -> (B, N, C), before the positional embedding.
+// Body-patch embedding: (B, T, J, 15) -> (B, N, C), before the positional embedding: 1x1 conv
+// to C / patch channels, joint STGCN block, mean over each part's joints, average over `patch`
+// frames, body STGCN block.
+//
+// Computed in an equivalent order (test: EmbeddingEqualsItsDirectFormulation): the part mean
+// commutes with the joint block's temporal conv (one kernel shared by every joint; the mean's
+// weights sum to 1, so the bias passes through), and the average of `patch` consecutive outputs
+// of a kt-tap conv is one (kt + patch - 1)-tap conv of stride `patch`. The temporal conv then runs
+// on 6 parts at T / patch outputs instead of J joints at T (the cpu frame: 103 M -> 12 M
+// multiply-adds). freeze() keeps that fused kernel for inference; train() drops it.
 class PatchEmbeddingImpl : public torch::nn::Module {
  public:
   PatchEmbeddingImpl(const GeneratorOptions& o, const SkeletonMap& map);
   torch::Tensor forward(const torch::Tensor& x);
+  // The layers in their written order (the reference's): the check on forward().
+  torch::Tensor forwardDirect(const torch::Tensor& x);
+  void freeze();
+  void train(bool on = true) override;
   torch::nn::Conv2d input{nullptr};
   StgcnBlock joint_block{nullptr}, body_block{nullptr};
   torch::Tensor pool;
   int patch;
+
+ private:
+  std::pair<torch::Tensor, torch::Tensor> fusedTemporal();  // (C, C, kt + patch - 1, 1), (C)
+  torch::Tensor fused_w_, fused_b_;  // see freeze()
 };
 TORCH_MODULE(PatchEmbedding);
 
-// De-STGCN: (B, N, C) -> (B, T, J, 15).
+// De-STGCN: (B, N, C) -> (B, T, J, 15): body STGCN block, each token copied to its `patch` frames
+// and its part to its joints, joint STGCN block, LeakyReLU, 1x1 conv to 15 channels.
+//
+// The joint block's LeakyReLU and graph conv act on each frame alone and a token's frames are
+// copies, so they run once per token and are copied after (the same function, 1 / patch of the
+// work). newestFrame() computes only what the runtime reads (test: NewestFrameEqualsTheFullHead).
+struct HeadOutput {
+  torch::Tensor newest;  // (B, J, 15): frame T - 1
+  torch::Tensor track;   // (B, T, 15): one joint over the whole window, or undefined
+};
 class OutputHeadImpl : public torch::nn::Module {
  public:
   OutputHeadImpl(const GeneratorOptions& o, const SkeletonMap& map);
   torch::Tensor forward(const torch::Tensor& z);
+  torch::Tensor forwardDirect(const torch::Tensor& z);  // the written order: the check on forward()
+  // The newest frame and, with track_joint >= 0, that joint over the window (the root motion's
+  // hip speed). z: all N tokens, or without a track only the last newestFrameTokenTimes() token
+  // times (the temporal convs' receptive field of frame T - 1; the reflection at the window's end
+  // stays inside it).
+  HeadOutput newestFrame(const torch::Tensor& z, int track_joint = -1);
+  int newestFrameTokenTimes() const;
   StgcnBlock body_block{nullptr}, joint_block{nullptr};
   torch::nn::Conv2d output{nullptr};
   torch::Tensor unpool;
-  int patch, channels;
+  int patch, channels, window;
 };
 TORCH_MODULE(OutputHead);
 
@@ -172,11 +210,18 @@ class GeneratorImpl : public torch::nn::Module {
   torch::Tensor encode(const torch::Tensor& x);
   // The context feature f(z).
   torch::Tensor context(const torch::Tensor& z);
-  // Characterizer decoder on encoded source and character features.
-  torch::Tensor decode(const torch::Tensor& z_src, const torch::Tensor& z_cha);
+  // Characterizer decoder on encoded source and character features; keep > 0: only the last
+  // `keep` tokens of the last layer are computed and returned.
+  torch::Tensor decode(const torch::Tensor& z_src, const torch::Tensor& z_cha, int64_t keep = 0);
   torch::Tensor head(const torch::Tensor& z) { return output_head->forward(z); }
+  // The runtime's output: frame T - 1 of head(decode(z_src, z_cha)) and, with track_joint >= 0,
+  // that joint over the window, computing only what they need (without a track the last decoder
+  // layer computes only the tokens the newest frame reads).
+  HeadOutput newestFrame(const torch::Tensor& z_src, const torch::Tensor& z_cha, int track_joint = -1);
   // G(src, cha) = head(decode(encode(src), encode(cha))).
   torch::Tensor forward(const torch::Tensor& x_src, const torch::Tensor& x_cha);
+  // Inference: eval mode and the constants of the equivalent orders precomputed (PatchEmbedding).
+  void freeze();
 
   GeneratorOptions options;
   PatchEmbedding embedding{nullptr};
@@ -206,7 +251,14 @@ struct FrameCost {
   long long embedding = 0, encoder = 0, context = 0, decoder = 0, head = 0;
   long long total() const { return embedding + encoder + context + decoder + head; }
 };
+// The network as written (every layer at full size, the whole output window): the figure a
+// FLOP bound of the architecture is measured against.
 FrameCost runtimeFrameCost(const GeneratorOptions& o, int joints);
+// What the runtime executes for the same output (newestFrame): the embedding's fused temporal
+// conv, the head's graph conv per token, the newest frame and, with `root_track` (the root
+// motion's hip speed, on unless root scaling is off), the hips over the window; without it only
+// the last decoder layer's tokens the newest frame reads.
+FrameCost computedFrameCost(const GeneratorOptions& o, int joints, bool root_track = true);
 
 }  // namespace mocha::nn
 
