@@ -17,6 +17,7 @@ namespace {
 struct EvalArgs {
   std::string model, data, out, style, content, source_style = "normal";
   std::vector<std::string> ablations;  // NAME=BUNDLE
+  std::vector<std::string> characters;
   int max_clips = 12, stride = 30, threads = 0, context_points = 150;
   uint64_t seed = 1777;
   double smooth = 0;
@@ -32,6 +33,7 @@ void runEval(const EvalArgs& a, const std::string& command) {
     if (eq == std::string::npos || eq == 0 || eq + 1 == s.size()) fail("--ablation must be NAME=BUNDLE, not '" + s + "'");
     o.models.push_back({s.substr(0, eq), s.substr(eq + 1), false});
   }
+  o.characters = a.characters;
   o.source_style = a.source_style;
   o.max_clips = a.max_clips;
   o.window_stride = a.stride;
@@ -64,6 +66,8 @@ void addEvalCommands(CLI::App& app) {
   e->add_option("--content-classifier", a->content, "Content classifier ('mocha train classifier --label content')")->required();
   e->add_option("-o,--out", a->out, "Output folder for report.md, report.json and context.svg")->required();
   e->add_option("--ablation", a->ablations, "NAME=BUNDLE: another model as its own row (repeatable)");
+  e->add_option("--characters", a->characters, "Target characters, comma-separated (default: every character of --model); every model must hold them")
+      ->delimiter(',');
   e->add_option("--source-style", a->source_style, "Style of the source clips")->capture_default_str();
   e->add_option("--max-clips", a->max_clips, "Source clips at most")->capture_default_str()->check(CLI::PositiveNumber);
   e->add_option("--stride", a->stride, "Frames between evaluated windows")->capture_default_str()->check(CLI::PositiveNumber);

@@ -8,6 +8,7 @@
 
 #include "mocha/runtime/error.h"
 #include "mocha/runtime/io.h"
+#include "mocha/runtime/model_bundle.h"
 #include "offline_fixtures.h"
 #include "test_util.h"
 
@@ -73,6 +74,30 @@ TEST(Evaluate, RunsTheProtocolAndWritesTheReport) {
   EXPECT_EQ(c.highlights[2].index, int(c.group.size()) - 1);
   EXPECT_TRUE(std::filesystem::exists(dir + "/context.svg"));
   EXPECT_NE(readFile(dir + "/report.md").find("context.svg"), std::string::npos);
+
+  // Named targets: every row on those only; a model without one of them is refused by name.
+  o.context_points = 0;
+  o.characters = {"proud"};
+  const EvalReport one = evaluate(t.cache, style, content, o);
+  EXPECT_EQ(one.characters, (std::vector<std::string>{"proud"}));
+  EXPECT_EQ(one.rows[1].outputs, 2);
+  ModelBundle partial = readModelBundle(test::toyCharacterBundle());
+  partial.characters.erase("proud");
+  partial.sections.erase("character/proud");
+  const std::string partial_path = test::tempDir("eval-partial") + "/giant-only.mocha";
+  writeModelBundle(partial_path, partial);
+  o.models.push_back({"without proud", partial_path, false});
+  try {
+    evaluate(t.cache, style, content, o);
+    ADD_FAILURE() << "a model without a target character was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("has no character 'proud'"), std::string::npos) << e.what();
+  }
+  o.characters = {"giant"};
+  EXPECT_EQ(evaluate(t.cache, style, content, o).rows.size(), 4u);  // ground truth, MOCHA, its baseline, the other model
+  o.characters = {"nobody"};
+  EXPECT_THROW(evaluate(t.cache, style, content, o), Error);
+  o.characters.clear();
   o.source_style = "sleepy";
   EXPECT_THROW(evaluate(t.cache, style, content, o), Error);
 }

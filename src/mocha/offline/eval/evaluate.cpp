@@ -182,15 +182,30 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
   for (int e : sources) total_frames += cache.entries[e].frames.frames;
   std::map<std::string, ModelBundle> bundles;  // by path
   std::vector<std::pair<Run, const ModelBundle*>> loaded;
-  long long work = 0;
   for (const Run& r : runs) {
     if (!bundles.count(r.path)) bundles.emplace(r.path, readModelBundle(r.path));
     const ModelBundle& b = bundles.at(r.path);
-    for (const auto& [name, meta] : b.characters)
-      if (char_style.count(name)) work += total_frames;
     if (r.method == MatchMethod::Ncm) rep.model_training.push_back(trainingSummary(r.name, r.path, b));
     loaded.emplace_back(r, &b);
   }
+  // Targets: the ones asked for, else every character of the first model the cache knows; every
+  // model must hold them all, so that the rows average over the same targets.
+  if (!opt.characters.empty()) {
+    for (const std::string& name : opt.characters) {
+      if (!char_style.count(name)) fail("evaluate: character '" + name + "' is not in the dataset cache");
+      if (std::find(rep.characters.begin(), rep.characters.end(), name) == rep.characters.end()) rep.characters.push_back(name);
+    }
+  } else if (!loaded.empty()) {
+    for (const auto& [name, meta] : loaded[0].second->characters)
+      if (char_style.count(name)) rep.characters.push_back(name);
+  }
+  if (rep.characters.empty()) fail("evaluate: no target character (the model's characters are not in the dataset cache)");
+  for (const auto& [r, b] : loaded)
+    for (const std::string& name : rep.characters)
+      if (!b->characters.count(name))
+        fail("evaluate: model '" + r.name + "' (" + r.path + ") has no character '" + name +
+             "'; evaluate the characters every model has (--characters)");
+  const long long work = total_frames * (long long)(rep.characters.size() * loaded.size());
 
   // The context plot's encoder and, per character, every how many real windows one is kept.
   std::unique_ptr<ContextEncoder> context;
@@ -277,8 +292,8 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
   std::string context_target;
   int64_t context_window = 0;
   if (context && !loaded.empty()) {
-    for (const auto& [name, meta] : loaded[0].second->characters)
-      if (char_style.count(name) && name != opt.source_style && context_real.count(name)) {
+    for (const std::string& name : rep.characters)
+      if (name != opt.source_style && context_real.count(name)) {
         context_target = name;
         break;
       }
@@ -291,10 +306,7 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
   for (auto& [r, bundle] : loaded) {
     const bool first_run = &r == &loaded[0].first;
     RowSums sums;
-    for (const auto& [name, meta] : bundle->characters) {
-      if (!char_style.count(name)) continue;
-      if (rep.rows.size() == 1 && std::find(rep.characters.begin(), rep.characters.end(), name) == rep.characters.end())
-        rep.characters.push_back(name);
+    for (const std::string& name : rep.characters) {
       CharacterizerOptions co;
       co.character = name;
       co.method = r.method;
@@ -386,8 +398,12 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
     for (const std::string& line : rep.model_training) md << "- " << line << "\n";
   }
   md << "\nProtocol: sources are " << rep.source_clips.size() << " `" << opt.source_style
-     << "`-style test-split takes (unmirrored); targets: every character of the model (" << rep.characters.size()
-     << "); windows every " << opt.window_stride << " frames"
+     << "`-style test-split takes (unmirrored); targets: " << (opt.characters.empty() ? "every character of the model" : "the characters named")
+     << " (" << rep.characters.size() << ":" << [&] {
+          std::string l;
+          for (const auto& c : rep.characters) l += " " + c;
+          return l;
+        }() << ", the same for every row); windows every " << opt.window_stride << " frames"
      << (opt.smoothing_halflife > 0 ? "; output smoothing half-life " + num(opt.smoothing_halflife, 3) + " s" : std::string()) << ". SRA: style classifier against the target's style; CRA: content classifier "
      << "against the source's content; FMD: Frechet distance of the style classifier's features to the target character's real "
      << "test-split windows, averaged over targets. Skate: share of frames with a toe below " << num(100 * opt.plausibility.contact_height, 0)

@@ -1,7 +1,8 @@
 // The evaluation protocol (paper 6.3, Table 1) on a dataset cache.
 //
 // Sources: `normal`-style test-split takes (unmirrored, one copy per clip), at most `max_clips`
-// spread evenly. Targets: every character of the model that the cache knows. For each method
+// spread evenly. Targets: EvalOptions::characters, by default every character of the first model
+// that the cache knows; every model is evaluated on the same targets. For each method
 // (MOCHA with its Neural Context Matcher, the nearest-neighbour baseline, and the same for every
 // ablation model given), every source clip is characterized into every target through the
 // streaming characterizer; windows of the output (every `window_stride` frames) are classified:
@@ -36,6 +37,9 @@ struct EvalModel {
 
 struct EvalOptions {
   std::vector<EvalModel> models;
+  // Target characters; empty: every character of the first model that the cache knows. Every
+  // model must hold every target (ablation models trained for a subset: name that subset).
+  std::vector<std::string> characters;
   std::string source_style = "normal";
   int max_clips = 12;
   int window_stride = 30;
