@@ -8,6 +8,7 @@
 //
 //   build/bench/characterizer_latency_bench [--frames N] [--warmup N] [--config cpu|paper|both]
 //                                           [--method ncm|nn] [--profile mocha24|bandai] [--slowest N]
+//                                           [--precision fp32|bf16|both]
 //
 // The authors' Python code took 49 ms median per frame at paper size on the 2-core machine.
 #include <torch/torch.h>
@@ -169,12 +170,13 @@ void stageBreakdown(const ModelBundle& b, bool ncm_on, int iterations, double fr
   std::printf(" rest of the frame %.2f ms\n", frame_median - sum);
 }
 
-void run(const std::string& config, const std::string& profile, const std::string& method, int frames, int warmup, double peak,
-         int slowest) {
+void run(const std::string& config, const std::string& profile, const std::string& method, bool bf16, int frames, int warmup,
+         double peak, int slowest) {
   ModelBundle b = randomBundle(config, profile, 128);
   CharacterizerOptions o;
   o.character = "bench";
   o.method = method == "nn" ? MatchMethod::NearestNeighbour : MatchMethod::Ncm;
+  o.precision = bf16 ? Precision::BFloat16 : Precision::Float32;
   Characterizer ch(b, o);
   std::vector<double> ms;
   for (int f = 0; f < warmup + frames; ++f) {
@@ -201,13 +203,34 @@ void run(const std::string& config, const std::string& profile, const std::strin
   const long long ncm = method == "nn" ? 0 : nn::ncmFrameCost(nn::NcmOptions::forGenerator(g));
   const double gflop = 2.0 * double(written + ncm) / 1e9, gflop_run = 2.0 * double(executed + ncm) / 1e9;
   const double bound_ms = gflop / peak * 1000.0, run_bound_ms = gflop_run / peak * 1000.0;
-  std::printf("%-6s %-8s %-4s %6d frames  median %7.2f ms  p99 %7.2f ms  (%5.0f Hz)\n", config.c_str(), profile.c_str(), method.c_str(),
-              frames, median, p99, 1000.0 / median);
+  std::printf("%-6s %-8s %-4s %-4s %6d frames  median %7.2f ms  p99 %7.2f ms  (%5.0f Hz)\n", config.c_str(), profile.c_str(),
+              method.c_str(), bf16 ? "bf16" : "fp32", frames, median, p99, 1000.0 / median);
+  if (bf16) {
+    // The same frames in float32, for how far bfloat16 moves the output pose.
+    CharacterizerOptions o32 = o;
+    o32.precision = Precision::Float32;
+    Characterizer c32(b, o32), c16(b, o);
+    double worst = 0, sum = 0;
+    long long n = 0;
+    for (int f = 0; f < std::min(frames, 300); ++f) {
+      Pose p = syntheticPose(ch.inputSkeleton(), f, ch.fps());
+      Pose a = c32.push(p), d = c16.push(p);
+      for (size_t j = 0; j < a.rotations.size(); ++j) {
+        const double deg = angleBetween(a.rotations[j], d.rotations[j]) * 180.0 / M_PI;
+        worst = std::max(worst, deg);
+        sum += deg;
+        ++n;
+      }
+    }
+    std::printf("       bf16 against fp32 on the same frames: joint rotations differ by %.3f degrees on average, %.2f at most\n", sum / n, worst);
+    if (o.method == MatchMethod::Ncm)
+      std::printf("       (the matcher samples its prior: the random draws are the same, the sampled features drift apart over frames)\n");
+  }
   std::printf("       network as written: %.3f GFLOP/frame, bound %6.2f ms, median/bound %.2fx, fastest frame %.2f ms = %.2fx\n", gflop,
               bound_ms, median / bound_ms, best, best / bound_ms);
   std::printf("       as executed:        %.3f GFLOP/frame, bound %6.2f ms, median/bound %.2fx, fastest frame %.2f ms = %.2fx\n", gflop_run,
               run_bound_ms, median / run_bound_ms, best, best / run_bound_ms);
-  stageBreakdown(b, method != "nn", std::min(frames, 300), median);
+  if (!bf16) stageBreakdown(b, method != "nn", std::min(frames, 300), median);
   const Percentiles machine = constantWorkTail(median, frames);
   std::printf("       constant work of the same median, same count: median %7.2f ms  p99 %7.2f ms   p99/median: frames %.2fx, constant work %.2fx\n",
               machine.median, machine.p99, p99 / median, machine.p99 / machine.median);
@@ -217,7 +240,7 @@ void run(const std::string& config, const std::string& profile, const std::strin
 
 int main(int argc, char** argv) {
   int frames = 1000, warmup = 100, slowest = 0;
-  std::string config = "both", method = "ncm", profile = "bandai";
+  std::string config = "both", method = "ncm", profile = "bandai", precision = "fp32";
   for (int i = 1; i < argc; ++i) {
     auto next = [&](const char* flag) -> const char* {
       if (i + 1 >= argc) {
@@ -232,8 +255,9 @@ int main(int argc, char** argv) {
     else if (!std::strcmp(argv[i], "--method")) method = next("--method");
     else if (!std::strcmp(argv[i], "--profile")) profile = next("--profile");
     else if (!std::strcmp(argv[i], "--slowest")) slowest = std::max(0, std::atoi(next("--slowest")));
+    else if (!std::strcmp(argv[i], "--precision")) precision = next("--precision");
     else {
-      std::fprintf(stderr, "usage: %s [--frames N] [--warmup N] [--config cpu|paper|both] [--method ncm|nn] [--profile bandai|mocha24] [--slowest N]\n", argv[0]);
+      std::fprintf(stderr, "usage: %s [--frames N] [--warmup N] [--config cpu|paper|both] [--method ncm|nn] [--profile bandai|mocha24] [--slowest N] [--precision fp32|bf16|both]\n", argv[0]);
       return 2;
     }
   }
@@ -243,7 +267,9 @@ int main(int argc, char** argv) {
     const double peak = matmulPeak();
     std::printf("single-thread matrix-product peak: %.1f GFLOP/s\n", peak);
     for (const char* c : {"cpu", "paper"})
-      if (config == "both" || config == c) run(c, profile, method, frames, warmup, peak, slowest);
+      if (config == "both" || config == c)
+        for (const char* p : {"fp32", "bf16"})
+          if (precision == "both" || precision == p) run(c, profile, method, std::strcmp(p, "bf16") == 0, frames, warmup, peak, slowest);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "error: %s\n", e.what());
     return 1;

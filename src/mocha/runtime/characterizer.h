@@ -45,6 +45,15 @@ enum class RootScaling {
   None,          // the source's root motion unchanged
 };
 
+// Number format of the networks' weights and activations (features, normalisation, root motion
+// and the output pose are float32 either way).
+enum class Precision {
+  Float32,   // the trained weights as they are: the port's exact output (parity tests)
+  BFloat16,  // bfloat16 (8-bit mantissa): matrix products on CPUs with AMX or AVX512-BF16 run
+             // several times faster; the output differs from Float32 by a fraction of a degree
+             // per joint (characterizer_latency_bench --precision both measures both)
+};
+
 struct CharacterizerOptions {
   std::string character;            // must be in the bundle
   MatchMethod method = MatchMethod::Ncm;
@@ -57,6 +66,7 @@ struct CharacterizerOptions {
   // each frame's joint rotations and hips offset move toward the prediction by the exponential
   // blend with this half-life, in seconds; 0 = off (the network's output as it is).
   double smoothing_halflife = 0;
+  Precision precision = Precision::Float32;
 };
 
 struct Pose {

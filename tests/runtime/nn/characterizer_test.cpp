@@ -124,6 +124,33 @@ TEST(Characterizer, SmoothingDampsFrameToFrameChangeAndStartsOnThePrediction) {
   for (int j = 0; j < plain.joints(); ++j) EXPECT_NEAR(angleBetween(plain.rotation(0, j), smooth.rotation(0, j)), 0.0, 1e-9);
 }
 
+// bfloat16 networks: the same kind of output, close to float32's (deterministic decoding, so
+// that only the number format differs).
+TEST(Characterizer, BFloat16StaysCloseToFloat32) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "proud";
+  o.deterministic = true;
+  const Motion src = toySource(b, 30);
+  const Motion full = Characterizer(b, o).run(src);
+  o.precision = Precision::BFloat16;
+  const Motion half = Characterizer(b, o).run(src);
+  ASSERT_EQ(half.frames, full.frames);
+  double sum = 0, worst = 0;
+  bool differs = false;
+  for (int f = 0; f < full.frames; ++f)
+    for (int j = 1; j < full.joints(); ++j) {
+      const double a = angleBetween(full.rotation(f, j), half.rotation(f, j));
+      sum += a;
+      worst = std::max(worst, a);
+      differs = differs || a > 0;
+    }
+  EXPECT_TRUE(differs);  // the format did change
+  EXPECT_LT(sum / (full.frames * (full.joints() - 1)), 0.02);  // radians: about a degree
+  EXPECT_LT(worst, 0.2);
+  EXPECT_LT(length(full.position(full.frames - 1, 0) - half.position(half.frames - 1, 0)), 0.05);
+}
+
 TEST(Characterizer, BadRequestsAreClearErrors) {
   const ModelBundle b = readModelBundle(test::toyCharacterBundle());
   CharacterizerOptions o;

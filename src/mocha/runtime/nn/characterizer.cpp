@@ -94,6 +94,13 @@ struct Characterizer::Impl {
       torch::NoGradGuard ng;
       search_keys = character.norm.normSearch(generator->context(character.database_z)).reshape({character.database_z.size(0), -1});
     }
+    if (opt.precision == Precision::BFloat16) {
+      // Converted after loading; frozen constants recomputed in the new format.
+      generator->to(torch::kBFloat16);
+      generator->freeze();
+      character.ncm->to(torch::kBFloat16);
+      character.ncm->freeze();
+    }
     reference = std::make_unique<CausalReferenceFrame>(map, features.reference, features.fps);
     if (opt.foot_ik) foot_ik = std::make_unique<FootIk>(map, FootIkOptions{}, features.fps);
     fk_scratch.skeleton = map.skeleton;
@@ -168,8 +175,10 @@ struct Characterizer::Impl {
     computeWindow(clip, clip.frames - 1, T, window);
 
     c10::InferenceMode inference;  // no autograd bookkeeping at all
+    // Network inputs in the networks' format, their outputs back in float32.
+    const auto net = [this](const torch::Tensor& t) { return opt.precision == Precision::BFloat16 ? t.to(torch::kBFloat16) : t; };
     auto x = torch::from_blob(window.X.data(), {1, T, J, kJointChannels}, torch::kFloat32);
-    auto z_src = generator->encode((x - x_mean) / x_std);
+    auto z_src = generator->encode(net((x - x_mean) / x_std));
     auto cnt = generator->context(z_src);
 
     // 3. The character feature.
@@ -179,9 +188,9 @@ struct Characterizer::Impl {
       const int64_t k = nn::nearestRows(search_keys, character.norm.normSearch(cnt).reshape({1, -1}))[0].item<int64_t>();
       z_cha = character.database_z.index({Slice(k, k + 1)});
     } else {
-      auto c = character.norm.normSource(cnt);
+      auto c = character.norm.normSource(cnt.to(torch::kFloat32));
       if (ar) c = torch::cat({c, character.norm.normZ(z_prev)}, 1);
-      z_cha = character.norm.denormZ(character.ncm->sample(c, opt.deterministic, &gen));
+      z_cha = character.norm.denormZ(character.ncm->sample(net(c), opt.deterministic, &gen).to(torch::kFloat32));
     }
     z_prev = z_cha;
 
@@ -189,8 +198,8 @@ struct Characterizer::Impl {
     // Only the newest frame of the output window is kept, and only it is computed, with the hips
     // over the window when the root motion is scaled by their speed.
     const bool root_track = opt.root != RootScaling::None;
-    const nn::HeadOutput head = generator->newestFrame(z_src, z_cha, root_track ? 0 : -1);
-    auto y = (head.newest[0] * y_std + y_mean).contiguous();  // (J, 15)
+    const nn::HeadOutput head = generator->newestFrame(z_src, net(z_cha), root_track ? 0 : -1);
+    auto y = (head.newest[0].to(torch::kFloat32) * y_std + y_mean).contiguous();  // (J, 15)
     const float* last = y.data_ptr<float>();
     Pose out;
     out.rotations.resize(J);
@@ -220,7 +229,7 @@ struct Characterizer::Impl {
     double ratio = 1.0;
     if (opt.root != RootScaling::None) {
       double out_speed = 0, src_speed = 0;
-      auto hips = (head.track[0] * y_std[0] + y_mean[0]).contiguous();  // (T, 15)
+      auto hips = (head.track[0].to(torch::kFloat32) * y_std[0] + y_mean[0]).contiguous();  // (T, 15)
       const float* yp = hips.data_ptr<float>();
       for (int t = 0; t < T; ++t) {
         const float* a = yp + size_t(t) * kJointChannels + 9;
