@@ -54,6 +54,17 @@ TEST(Evaluate, RunsTheProtocolAndWritesTheReport) {
     EXPECT_LE(row.cra1, row.cra5);
   }
   EXPECT_TRUE(std::isfinite(r.rows[1].fmd));
+  // Per target: one score per target character, shares and accuracies in [0, 1].
+  ASSERT_EQ(r.rows[1].per_target.size(), 2u);
+  long long per_target_windows = 0;
+  for (const TargetScore& t : r.rows[1].per_target) {
+    EXPECT_NE(std::find(r.characters.begin(), r.characters.end(), t.target), r.characters.end()) << t.target;
+    EXPECT_GE(t.read_as_share, t.sra1 > 0.5 ? t.sra1 : 0.0);  // the most-read style holds at least the correct share when that is a majority
+    EXPECT_LE(t.read_as_share, 1.0);
+    EXPECT_NE(std::find(style.classes.begin(), style.classes.end(), t.read_as), style.classes.end());
+    per_target_windows += t.windows;
+  }
+  EXPECT_EQ(per_target_windows, r.rows[1].windows);
   ASSERT_EQ(r.model_training.size(), 1u);  // how the model was trained, from its metadata
   EXPECT_NE(r.model_training[0].find("steps at batch"), std::string::npos) << r.model_training[0];
   EXPECT_NE(r.model_training[0].find("giant"), std::string::npos) << r.model_training[0];

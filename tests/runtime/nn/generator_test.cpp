@@ -120,13 +120,13 @@ TEST(Generator, ReflectPaddingAndNodeMixingOrderMatchLibtorch) {
 }
 
 // The embedding's and the head's equivalent orders (pool before the temporal conv, fused with the
-// patch average; the head's graph conv per token) against the layers in their written order, in
-// value and in the weights' gradients (training runs the same code), and frozen for inference.
+// patch average, in eval mode; the head's graph conv per token) against the layers in their
+// written order, in value and in the weights' gradients, and frozen for inference.
 TEST(Generator, EmbeddingAndHeadEqualTheirDirectFormulation) {
   for (const char* preset : {"cpu", "paper"}) {
     GeneratorOptions o = GeneratorOptions::preset(preset);
     Generator g(o, mocha24());
-    g->train();
+    g->eval();  // no dropout in these parts; eval mode takes the embedding's fused path
     auto x = torch::randn({2, 60, 24, 15});
     auto z = torch::randn({2, o.tokens(), o.channels});
     auto grads = [&](const torch::Tensor& loss) {
@@ -150,6 +150,7 @@ TEST(Generator, EmbeddingAndHeadEqualTheirDirectFormulation) {
     EXPECT_LT((g->embedding->forward(x) - direct).abs().max().item<float>(), 1e-4f) << preset << " frozen embedding";
     g->train();  // drops the frozen kernel: a weight change is seen again
     g->embedding->joint_block->tcn->weight.mul_(2);
+    g->eval();
     EXPECT_LT((g->embedding->forward(x) - g->embedding->forwardDirect(x)).abs().max().item<float>(), 1e-4f) << preset;
   }
 }

@@ -69,6 +69,7 @@ std::vector<float> toVector(const torch::Tensor& t) {
 struct RowSums {
   torch::Tensor style_logits, content_logits, style_labels, content_labels;
   std::map<std::string, std::vector<torch::Tensor>> features;  // per target character
+  std::map<std::string, std::pair<std::vector<torch::Tensor>, int>> style_by_target;  // logits, the target's style
   double skate = 0, jerk = 0, bone = 0, root = 0;
   long long outputs = 0;
   void add(const torch::Tensor& sl, int style, const torch::Tensor& cl, int content, const torch::Tensor& feat, const std::string& target) {
@@ -76,6 +77,9 @@ struct RowSums {
     if (style >= 0) {
       append(style_logits, sl);
       append(style_labels, torch::full({sl.size(0)}, int64_t(style), torch::kLong));
+      auto& t = style_by_target[target];
+      t.first.push_back(sl);
+      t.second = style;
     }
     if (content >= 0) {
       append(content_logits, cl);
@@ -262,6 +266,19 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
       row.cra1 = topKAccuracy(s.content_logits, s.content_labels, 1);
       row.cra5 = topKAccuracy(s.content_logits, s.content_labels, 5);
     }
+    for (const auto& [target, logits] : s.style_by_target) {
+      if (target.empty()) continue;
+      const auto pred = torch::cat(logits.first).argmax(1);
+      const auto counts = torch::bincount(pred, {}, int64_t(style.classes.size()));
+      const int64_t mode = counts.argmax().item<int64_t>();
+      TargetScore t;
+      t.target = target;
+      t.windows = pred.size(0);
+      t.sra1 = pred.eq(logits.second).to(torch::kDouble).mean().item<double>();
+      t.read_as = style.classes[size_t(mode)];
+      t.read_as_share = counts[mode].item<double>() / double(t.windows);
+      row.per_target.push_back(t);
+    }
     double fmd = 0;
     int n = 0;
     for (auto& [target, parts] : s.features) {
@@ -393,6 +410,27 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
     md << "| " << r.method << " | " << num(r.fmd, 2) << " | " << num(100 * r.sra1, 1) << " | " << num(100 * r.sra5, 1) << " | "
        << num(100 * r.cra1, 1) << " | " << num(100 * r.cra5, 1) << " | " << num(r.skate, 3) << " | " << num(r.jerk, 0) << " | "
        << (r.plausibility ? num(r.bone_cm, 2) : "-") << " | " << (r.plausibility ? num(r.root_cm, 1) : "-") << " | " << r.windows << " |\n";
+  // Per target: each method's style recognition and what its output is read as.
+  std::vector<std::string> targets;
+  for (const EvalRow& r : rep.rows)
+    for (const TargetScore& t : r.per_target)
+      if (std::find(targets.begin(), targets.end(), t.target) == targets.end()) targets.push_back(t.target);
+  if (!targets.empty()) {
+    md << "\nStyle recognition per target: SRA top-1 % (the style the classifier reads most often, its share %)\n\n| target |";
+    for (const EvalRow& r : rep.rows) md << " " << r.method << " |";
+    md << "\n| --- |";
+    for (size_t i = 0; i < rep.rows.size(); ++i) md << " --- |";
+    md << "\n";
+    for (const std::string& target : targets) {
+      md << "| " << target << " |";
+      for (const EvalRow& r : rep.rows) {
+        auto it = std::find_if(r.per_target.begin(), r.per_target.end(), [&](const TargetScore& t) { return t.target == target; });
+        if (it == r.per_target.end()) md << " - |";
+        else md << " " << num(100 * it->sra1, 1) << " (" << it->read_as << " " << num(100 * it->read_as_share, 0) << ") |";
+      }
+      md << "\n";
+    }
+  }
   if (!rep.model_training.empty()) {
     md << "\nModels:\n\n";
     for (const std::string& line : rep.model_training) md << "- " << line << "\n";
@@ -418,7 +456,14 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
   for (const EvalRow& r : rep.rows)
     j["rows"].push_back({{"method", r.method}, {"fmd", std::isnan(r.fmd) ? json(nullptr) : json(r.fmd)}, {"sra_top1", r.sra1},
                          {"sra_top5", r.sra5}, {"cra_top1", r.cra1}, {"cra_top5", r.cra5}, {"skate", r.skate}, {"jerk", r.jerk},
-                         {"bone_cm", r.bone_cm}, {"root_cm", r.root_cm}, {"windows", r.windows}, {"outputs", r.outputs}});
+                         {"bone_cm", r.bone_cm}, {"root_cm", r.root_cm}, {"windows", r.windows}, {"outputs", r.outputs},
+                         {"per_target", [&] {
+                            json t = json::array();
+                            for (const TargetScore& s : r.per_target)
+                              t.push_back({{"target", s.target}, {"sra_top1", s.sra1}, {"read_as", s.read_as},
+                                           {"read_as_share", s.read_as_share}, {"windows", s.windows}});
+                            return t;
+                          }()}});
   if (!rep.context.xy.empty()) {
     writeScatterSvg(dir + "/context.svg", rep.context.xy, rep.context.group, rep.context.groups, rep.context.highlights,
                     "Context features f(E(x)) of real test windows by character (t-SNE)");

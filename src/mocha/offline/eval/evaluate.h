@@ -52,7 +52,16 @@ struct EvalOptions {
   bool progress = true;
 };
 
+// Style recognition of one target: SRA top-1 on its windows and the style the classifier reads
+// most often in them (with that style's share): what the output looks like to the classifier.
+struct TargetScore {
+  std::string target, read_as;
+  double sra1 = 0, read_as_share = 0;
+  long long windows = 0;
+};
+
 struct EvalRow {
+  std::vector<TargetScore> per_target;  // by target character (ground truth: by real character)
   std::string method;
   double fmd = 0, sra1 = 0, sra5 = 0, cra1 = 0, cra5 = 0;
   double skate = 0, jerk = 0, bone_cm = 0, root_cm = 0;

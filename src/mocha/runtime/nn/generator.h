@@ -155,7 +155,8 @@ TORCH_MODULE(DecoderLayer);
 // weights sum to 1, so the bias passes through), and the average of `patch` consecutive outputs
 // of a kt-tap conv is one (kt + patch - 1)-tap conv of stride `patch`. The temporal conv then runs
 // on 6 parts at T / patch outputs instead of J joints at T (the cpu frame: 103 M -> 12 M
-// multiply-adds). freeze() keeps that fused kernel for inference; train() drops it.
+// multiply-adds). In eval mode only: training runs the written order (its backward pass measured
+// faster). freeze() keeps the fused kernel; train() drops it.
 class PatchEmbeddingImpl : public torch::nn::Module {
  public:
   PatchEmbeddingImpl(const GeneratorOptions& o, const SkeletonMap& map);
