@@ -179,7 +179,9 @@ TEST(Generator, NewestFrameEqualsTheFullHead) {
       ASSERT_EQ(got.newest.sizes(), full.select(1, o.window - 1).sizes());
       EXPECT_LT((got.newest - full.select(1, o.window - 1)).abs().max().item<float>(), 1e-4f) << what << " track " << track;
       EXPECT_EQ(got.track.defined(), track >= 0);
-      if (track >= 0) EXPECT_LT((got.track - full.select(2, track)).abs().max().item<float>(), 1e-4f) << what << " track " << track;
+      if (track >= 0) {
+        EXPECT_LT((got.track - full.select(2, track)).abs().max().item<float>(), 1e-4f) << what << " track " << track;
+      }
     }
     EXPECT_LT(g->output_head->newestFrameTokenTimes(), o.window / o.temporal_patch);
     // The cost model counts less than the full window, least without a track, but not nothing.
