@@ -67,7 +67,7 @@ std::vector<float> toVector(const torch::Tensor& t) {
 
 // Accumulates one row.
 struct RowSums {
-  torch::Tensor style_logits, content_logits, style_labels, content_labels;
+  torch::Tensor content_logits, content_labels;
   std::map<std::string, std::vector<torch::Tensor>> features;  // per target character
   std::map<std::string, std::pair<std::vector<torch::Tensor>, int>> style_by_target;  // logits, the target's style
   double skate = 0, jerk = 0, bone = 0, root = 0;
@@ -75,8 +75,6 @@ struct RowSums {
   void add(const torch::Tensor& sl, int style, const torch::Tensor& cl, int content, const torch::Tensor& feat, const std::string& target) {
     auto append = [](torch::Tensor& all, const torch::Tensor& x) { all = all.defined() ? torch::cat({all, x}) : x; };
     if (style >= 0) {
-      append(style_logits, sl);
-      append(style_labels, torch::full({sl.size(0)}, int64_t(style), torch::kLong));
       auto& t = style_by_target[target];
       t.first.push_back(sl);
       t.second = style;
@@ -257,10 +255,17 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
   auto finish = [&](const std::string& name, RowSums& s, bool with_fmd_against_real, bool plaus) {
     EvalRow row;
     row.method = name;
-    if (s.style_logits.defined()) {
-      row.sra1 = topKAccuracy(s.style_logits, s.style_labels, 1);
-      row.sra5 = topKAccuracy(s.style_logits, s.style_labels, 5);
-      row.windows = s.style_logits.size(0);
+    if (!s.style_by_target.empty()) {  // over every target's windows
+      std::vector<torch::Tensor> logits, labels;
+      for (const auto& [target, l] : s.style_by_target)
+        for (const auto& x : l.first) {
+          logits.push_back(x);
+          labels.push_back(torch::full({x.size(0)}, int64_t(l.second), torch::kLong));
+        }
+      const auto all = torch::cat(logits), all_labels = torch::cat(labels);
+      row.sra1 = topKAccuracy(all, all_labels, 1);
+      row.sra5 = topKAccuracy(all, all_labels, 5);
+      row.windows = all.size(0);
     }
     if (s.content_logits.defined()) {
       row.cra1 = topKAccuracy(s.content_logits, s.content_labels, 1);
