@@ -8,9 +8,13 @@
 //
 //   build/bench/characterizer_latency_bench [--frames N] [--warmup N] [--config cpu|paper|both]
 //                                           [--method ncm|nn] [--profile mocha24|bandai] [--slowest N]
-//                                           [--precision fp32|bf16|both]
+//                                           [--precision fp32|bf16|both] [--ops|--op-shapes]
+//
+// --ops adds the frame's operator profile: top-level ATen calls per frame and their time by kind
+// (--op-shapes: by kind and input shapes).
 //
 // The authors' Python code took 49 ms median per frame at paper size on the 2-core machine.
+#include <ATen/record_function.h>
 #include <torch/torch.h>
 
 #include <algorithm>
@@ -19,6 +23,7 @@
 #include <cstdio>
 #include <cstring>
 #include <functional>
+#include <map>
 #include <string>
 
 #include "mocha/runtime/characterizer.h"
@@ -47,6 +52,56 @@ double matmulPeak() {
   }
   return best;
 }
+
+// Top-level ATen operators (not the ones they call) of the frames run while an OpProfile is alive:
+// how many a frame dispatches and where their time goes (the per-call overhead shows as many
+// cheap calls).
+struct OpProfile {
+  struct Entry { long long calls = 0; double seconds = 0; };
+  static thread_local int depth;
+  static thread_local double started;
+  static std::map<std::string, Entry>& table() { static std::map<std::string, Entry> t; return t; }
+  static bool& shapes() { static bool s = false; return s; }
+  at::CallbackHandle handle;
+  OpProfile() {
+    table().clear();
+    handle = at::addThreadLocalCallback(at::RecordFunctionCallback(
+        [](const at::RecordFunction&) -> std::unique_ptr<at::ObserverContext> {
+          if (depth++ == 0) started = now();
+          return nullptr;
+        },
+        [](const at::RecordFunction& fn, at::ObserverContext*) {
+          if (--depth == 0) {
+            std::string key = fn.name();
+            if (shapes())
+              for (const auto& v : fn.inputs())
+                if (v.isTensor()) {
+                  key += " [";
+                  for (auto d : v.toTensor().sizes()) key += std::to_string(d) + ",";
+                  key += "]";
+                }
+            auto& e = table()[key];
+            ++e.calls;
+            e.seconds += now() - started;
+          }
+        }).scopes({at::RecordScope::FUNCTION}).needsInputs(shapes()));
+  }
+  ~OpProfile() { at::removeCallback(handle); }
+  void print(int frames, double frame_ms) const {
+    std::vector<std::pair<std::string, Entry>> rows(table().begin(), table().end());
+    std::sort(rows.begin(), rows.end(), [](const auto& a, const auto& b) { return a.second.seconds > b.second.seconds; });
+    long long calls = 0;
+    double total = 0;
+    for (const auto& [n, e] : rows) calls += e.calls, total += e.seconds;
+    std::printf("       operators per frame: %.0f top-level calls, %.2f ms of the %.2f ms frame (profiled, so slower)\n", double(calls) / frames,
+                total * 1000.0 / frames, frame_ms);
+    for (size_t i = 0; i < rows.size() && i < (shapes() ? 40 : 14); ++i)
+      std::printf("         %-28s %6.1f calls %7.3f ms  %6.2f us/call\n", rows[i].first.c_str(), double(rows[i].second.calls) / frames,
+                  rows[i].second.seconds * 1000.0 / frames, rows[i].second.seconds * 1e6 / rows[i].second.calls);
+  }
+};
+thread_local int OpProfile::depth = 0;
+thread_local double OpProfile::started = 0;
 
 struct Percentiles {
   double median = 0, p99 = 0, best = 0;  // best: the fastest frame, the cost without interference
@@ -171,7 +226,7 @@ void stageBreakdown(const ModelBundle& b, bool ncm_on, int iterations, double fr
 }
 
 void run(const std::string& config, const std::string& profile, const std::string& method, bool bf16, int frames, int warmup,
-         double peak, int slowest) {
+         double& peak, int slowest, bool ops) {
   ModelBundle b = randomBundle(config, profile, 128);
   CharacterizerOptions o;
   o.character = "bench";
@@ -195,6 +250,11 @@ void run(const std::string& config, const std::string& profile, const std::strin
     std::printf("\n");
   }
   const auto [median, p99, best] = percentiles(ms);
+  // The peak again right after the frames: a machine slowed by its neighbours for a while would
+  // otherwise give a low peak and a flattering ratio. The higher of the two is used.
+  const double again = matmulPeak();
+  if (again > peak) std::printf("       matrix-product peak measured again after the frames: %.1f GFLOP/s (used from here on)\n", again);
+  peak = std::max(peak, again);
   const nn::GeneratorOptions g = nn::generatorOptionsFromJson(b.generator_json, "bench");
   // The network as written (every layer over the whole window) and what the runtime executes for
   // the same output (equivalent orders, the newest frame only; nn::computedFrameCost).
@@ -231,6 +291,17 @@ void run(const std::string& config, const std::string& profile, const std::strin
   std::printf("       as executed:        %.3f GFLOP/frame, bound %6.2f ms, median/bound %.2fx, fastest frame %.2f ms = %.2fx\n", gflop_run,
               run_bound_ms, median / run_bound_ms, best, best / run_bound_ms);
   if (!bf16) stageBreakdown(b, method != "nn", std::min(frames, 300), median);
+  if (ops) {
+    const int n = std::min(frames, 200);
+    double t0 = 0;
+    {
+      OpProfile prof;
+      t0 = now();
+      for (int f = 0; f < n; ++f) ch.push(syntheticPose(ch.inputSkeleton(), warmup + frames + f, ch.fps()));
+      t0 = now() - t0;
+      prof.print(n, t0 * 1000.0 / n);
+    }
+  }
   const Percentiles machine = constantWorkTail(median, frames);
   std::printf("       constant work of the same median, same count: median %7.2f ms  p99 %7.2f ms   p99/median: frames %.2fx, constant work %.2fx\n",
               machine.median, machine.p99, p99 / median, machine.p99 / machine.median);
@@ -240,6 +311,7 @@ void run(const std::string& config, const std::string& profile, const std::strin
 
 int main(int argc, char** argv) {
   int frames = 1000, warmup = 100, slowest = 0;
+  bool ops = false;
   std::string config = "both", method = "ncm", profile = "bandai", precision = "fp32";
   for (int i = 1; i < argc; ++i) {
     auto next = [&](const char* flag) -> const char* {
@@ -256,20 +328,22 @@ int main(int argc, char** argv) {
     else if (!std::strcmp(argv[i], "--profile")) profile = next("--profile");
     else if (!std::strcmp(argv[i], "--slowest")) slowest = std::max(0, std::atoi(next("--slowest")));
     else if (!std::strcmp(argv[i], "--precision")) precision = next("--precision");
+    else if (!std::strcmp(argv[i], "--ops")) ops = true;
+    else if (!std::strcmp(argv[i], "--op-shapes")) ops = OpProfile::shapes() = true;
     else {
-      std::fprintf(stderr, "usage: %s [--frames N] [--warmup N] [--config cpu|paper|both] [--method ncm|nn] [--profile bandai|mocha24] [--slowest N] [--precision fp32|bf16|both]\n", argv[0]);
+      std::fprintf(stderr, "usage: %s [--frames N] [--warmup N] [--config cpu|paper|both] [--method ncm|nn] [--profile bandai|mocha24] [--slowest N] [--precision fp32|bf16|both] [--ops|--op-shapes]\n", argv[0]);
       return 2;
     }
   }
   torch::set_num_threads(1);
   torch::manual_seed(1);
   try {
-    const double peak = matmulPeak();
+    double peak = matmulPeak();
     std::printf("single-thread matrix-product peak: %.1f GFLOP/s\n", peak);
     for (const char* c : {"cpu", "paper"})
       if (config == "both" || config == c)
         for (const char* p : {"fp32", "bf16"})
-          if (precision == "both" || precision == p) run(c, profile, method, std::strcmp(p, "bf16") == 0, frames, warmup, peak, slowest);
+          if (precision == "both" || precision == p) run(c, profile, method, std::strcmp(p, "bf16") == 0, frames, warmup, peak, slowest, ops);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "error: %s\n", e.what());
     return 1;

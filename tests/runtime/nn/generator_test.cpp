@@ -214,6 +214,8 @@ TEST(Parity, GeneratorReproducesTheReference) {
   // The inference path: frozen constants, the newest frame only.
   g->freeze();
   test::expectTensorsClose(g->embedding->forward(xs), d.at("out.embed_src"), "body-patch embedding (frozen)");
+  test::expectTensorsClose(g->encode(xs), d.at("out.z_src"), "encoder (frozen)");
+  test::expectTensorsClose(g->decode(d.at("out.z_src"), d.at("out.z_cha")), d.at("out.z_translated"), "characterizer decoder (frozen)");
   const int64_t T = d.at("out.Ytil").size(1);
   const HeadOutput newest = g->newestFrame(d.at("out.z_src"), d.at("out.z_cha"), 0);
   test::expectTensorsClose(newest.newest, d.at("out.Ytil").select(1, T - 1), "newest output frame");

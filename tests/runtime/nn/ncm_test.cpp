@@ -130,6 +130,8 @@ TEST(Parity, NcmReproducesTheReferencePriorPosteriorAndDecoder) {
   test::expectTensorsClose(plogvar, d.at("out.posterior_logvar"), "posterior log-variance");
   test::expectTensorsClose(m->decode(d.at("out.prior_mu"), c), d.at("out.ncm_decoded_from_prior_mu"), "decoder");
   test::expectTensorsClose(m->sample(c, true), d.at("out.ncm_decoded_from_prior_mu"), "deterministic sample");
+  m->freeze();  // the runtime's path: the constant first block
+  test::expectTensorsClose(m->decode(d.at("out.prior_mu"), c), d.at("out.ncm_decoded_from_prior_mu"), "decoder (frozen)");
 }
 
 TEST(ReferenceNames, MapEveryContextMatcherKey) {
