@@ -1,10 +1,11 @@
 // Per-frame latency of the streaming characterizer (Characterizer::push: features, bodypart
 // encoder, context matcher, characterizer, output head) on one thread, for the `cpu` and `paper`
 // configurations, with random weights (the cost does not depend on them), next to the frame's
-// FLOP count divided by the single-thread matrix-product peak measured in the same run (for the
-// network as written and for what the runtime executes: the same output through exact equivalent
-// orders, see nn::computedFrameCost), and next to the tail of a loop of constant work of the same
-// median duration (the machine's own p99).
+// FLOP count divided by the single-thread matrix-product peak measured in the same run (before
+// and after the frames, the higher of the two; for the network as written and for what the
+// runtime executes: the same output through exact equivalent orders, see nn::computedFrameCost),
+// and next to the tail of a loop of constant work of the same median duration (the machine's own
+// p99).
 //
 //   build/bench/characterizer_latency_bench [--frames N] [--warmup N] [--config cpu|paper|both]
 //                                           [--method ncm|nn] [--profile mocha24|bandai] [--slowest N]
@@ -293,14 +294,10 @@ void run(const std::string& config, const std::string& profile, const std::strin
   if (!bf16) stageBreakdown(b, method != "nn", std::min(frames, 300), median);
   if (ops) {
     const int n = std::min(frames, 200);
-    double t0 = 0;
-    {
-      OpProfile prof;
-      t0 = now();
-      for (int f = 0; f < n; ++f) ch.push(syntheticPose(ch.inputSkeleton(), warmup + frames + f, ch.fps()));
-      t0 = now() - t0;
-      prof.print(n, t0 * 1000.0 / n);
-    }
+    OpProfile prof;
+    const double t0 = now();
+    for (int f = 0; f < n; ++f) ch.push(syntheticPose(ch.inputSkeleton(), warmup + frames + f, ch.fps()));
+    prof.print(n, (now() - t0) * 1000.0 / n);
   }
   const Percentiles machine = constantWorkTail(median, frames);
   std::printf("       constant work of the same median, same count: median %7.2f ms  p99 %7.2f ms   p99/median: frames %.2fx, constant work %.2fx\n",
