@@ -65,24 +65,24 @@ std::vector<float> toVector(const torch::Tensor& t) {
   return std::vector<float>(c.data_ptr<float>(), c.data_ptr<float>() + c.numel());
 }
 
-// Accumulates one row.
+// Accumulates one row. Logits and labels are kept per batch and concatenated once at the end.
 struct RowSums {
-  torch::Tensor content_logits, content_labels;
+  struct Labelled {
+    std::vector<torch::Tensor> logits, labels;  // per batch: (n, classes), (n)
+    void add(const torch::Tensor& l, int label) {
+      logits.push_back(l);
+      labels.push_back(torch::full({l.size(0)}, int64_t(label), torch::kLong));
+    }
+  };
+  Labelled content;
+  std::map<std::string, Labelled> style_by_target;
   std::map<std::string, std::vector<torch::Tensor>> features;  // per target character
-  std::map<std::string, std::pair<std::vector<torch::Tensor>, int>> style_by_target;  // logits, the target's style
   double skate = 0, jerk = 0, bone = 0, root = 0;
   long long outputs = 0;
-  void add(const torch::Tensor& sl, int style, const torch::Tensor& cl, int content, const torch::Tensor& feat, const std::string& target) {
-    auto append = [](torch::Tensor& all, const torch::Tensor& x) { all = all.defined() ? torch::cat({all, x}) : x; };
-    if (style >= 0) {
-      auto& t = style_by_target[target];
-      t.first.push_back(sl);
-      t.second = style;
-    }
-    if (content >= 0) {
-      append(content_logits, cl);
-      append(content_labels, torch::full({cl.size(0)}, int64_t(content), torch::kLong));
-    }
+  void add(const torch::Tensor& sl, int style, const torch::Tensor& cl, int content_label, const torch::Tensor& feat,
+           const std::string& target) {
+    if (style >= 0) style_by_target[target].add(sl, style);
+    if (content_label >= 0) content.add(cl, content_label);
     features[target].push_back(feat);
   }
 };
@@ -255,34 +255,34 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
   auto finish = [&](const std::string& name, RowSums& s, bool with_fmd_against_real, bool plaus) {
     EvalRow row;
     row.method = name;
-    if (!s.style_by_target.empty()) {  // over every target's windows
-      std::vector<torch::Tensor> logits, labels;
-      for (const auto& [target, l] : s.style_by_target)
-        for (const auto& x : l.first) {
-          logits.push_back(x);
-          labels.push_back(torch::full({x.size(0)}, int64_t(l.second), torch::kLong));
-        }
-      const auto all = torch::cat(logits), all_labels = torch::cat(labels);
-      row.sra1 = topKAccuracy(all, all_labels, 1);
-      row.sra5 = topKAccuracy(all, all_labels, 5);
-      row.windows = all.size(0);
-    }
-    if (s.content_logits.defined()) {
-      row.cra1 = topKAccuracy(s.content_logits, s.content_labels, 1);
-      row.cra5 = topKAccuracy(s.content_logits, s.content_labels, 5);
-    }
-    for (const auto& [target, logits] : s.style_by_target) {
-      if (target.empty()) continue;
-      const auto pred = torch::cat(logits.first).argmax(1);
+    // Per target: SRA top-1 and the style its windows are read as most often; the row's SRA over
+    // every target's windows.
+    std::vector<torch::Tensor> all_logits, all_labels;
+    for (const auto& [target, l] : s.style_by_target) {
+      const auto logits = torch::cat(l.logits), labels = torch::cat(l.labels);
+      all_logits.push_back(logits);
+      all_labels.push_back(labels);
+      const auto pred = logits.argmax(1);
       const auto counts = torch::bincount(pred, {}, int64_t(style.classes.size()));
       const int64_t mode = counts.argmax().item<int64_t>();
       TargetScore t;
       t.target = target;
       t.windows = pred.size(0);
-      t.sra1 = pred.eq(logits.second).to(torch::kDouble).mean().item<double>();
+      t.sra1 = pred.eq(labels).to(torch::kDouble).mean().item<double>();
       t.read_as = style.classes[size_t(mode)];
       t.read_as_share = counts[mode].item<double>() / double(t.windows);
       row.per_target.push_back(t);
+    }
+    if (!all_logits.empty()) {
+      const auto logits = torch::cat(all_logits), labels = torch::cat(all_labels);
+      row.sra1 = topKAccuracy(logits, labels, 1);
+      row.sra5 = topKAccuracy(logits, labels, 5);
+      row.windows = logits.size(0);
+    }
+    if (!s.content.logits.empty()) {
+      const auto logits = torch::cat(s.content.logits), labels = torch::cat(s.content.labels);
+      row.cra1 = topKAccuracy(logits, labels, 1);
+      row.cra5 = topKAccuracy(logits, labels, 5);
     }
     double fmd = 0;
     int n = 0;
