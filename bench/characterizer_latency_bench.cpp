@@ -9,7 +9,12 @@
 //
 //   build/bench/characterizer_latency_bench [--frames N] [--warmup N] [--config cpu|paper|both]
 //                                           [--method ncm|nn] [--profile mocha24|bandai] [--slowest N]
-//                                           [--precision fp32|bf16|both] [--ops|--op-shapes]
+//                                           [--precision fp32|bf16-products|bf16|all]
+//                                           [--products packed|libtorch|both] [--ops|--op-shapes]
+//
+// Several variants (--precision all, --products both) run interleaved frame by frame on the same
+// poses, so their ratios come from the same moments of the machine. --products: the dense layers
+// through oneDNN's packed products (the default) or libtorch's, nn/packed_linear.h.
 //
 // --ops adds the frame's operator profile: top-level ATen calls per frame and their time by kind
 // (--op-shapes: by kind and input shapes).
@@ -30,6 +35,7 @@
 #include "mocha/runtime/characterizer.h"
 #include "mocha/runtime/nn/character_model.h"
 #include "mocha/runtime/nn/generator.h"
+#include "mocha/runtime/nn/packed_linear.h"
 
 using namespace mocha;
 
@@ -37,21 +43,28 @@ namespace {
 
 double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
 
-// Best single-thread SGEMM rate (GFLOP/s) over square products of a few sizes.
-double matmulPeak() {
-  double best = 0;
+// Best single-thread float32 matrix-product rate (GFLOP/s) over square products of a few sizes,
+// libtorch's (torch::matmul) and, where built, oneDNN's packed ones (the faster of the two is the
+// peak: the bound must not flatter the packed products).
+double matmulPeak(bool print = false) {
+  torch::NoGradGuard ng;
+  double best_torch = 0, best_packed = 0;
   for (int n : {256, 384, 512}) {
     auto a = torch::randn({n, n}), b = torch::randn({n, n});
-    auto c = torch::matmul(a, b);
-    for (int rep = 0; rep < 3; ++rep) {
-      const int iters = 20;
-      const double t0 = now();
-      for (int i = 0; i < iters; ++i) c = torch::matmul(a, b);
-      const double dt = (now() - t0) / iters;
-      best = std::max(best, 2.0 * n * n * n / dt / 1e9);
+    const nn::PackedLinear packed(b, {});
+    for (int which = 0; which < (packed.packed() ? 2 : 1); ++which) {
+      auto c = which ? packed.run(a) : torch::matmul(a, b);
+      for (int rep = 0; rep < 3; ++rep) {
+        const int iters = 20;
+        const double t0 = now();
+        for (int i = 0; i < iters; ++i) c = which ? packed.run(a) : torch::matmul(a, b);
+        const double rate = 2.0 * n * n * n / ((now() - t0) / iters) / 1e9;
+        (which ? best_packed : best_torch) = std::max(which ? best_packed : best_torch, rate);
+      }
     }
   }
-  return best;
+  if (print) std::printf("single-thread float32 matrix-product peak: libtorch %.1f GFLOP/s, oneDNN packed %.1f GFLOP/s\n", best_torch, best_packed);
+  return std::max(best_torch, best_packed);
 }
 
 // Top-level ATen operators (not the ones they call) of the frames run while an OpProfile is alive:
@@ -177,10 +190,12 @@ Pose syntheticPose(const Skeleton& sk, int f, double fps) {
 // Median time of each network stage on its own, on the inputs a frame gives it (random ones of
 // the same shapes): where the frame's time goes. The rest of a frame (features, normalisation,
 // pose output) is the frame's median minus their sum.
-void stageBreakdown(const ModelBundle& b, bool ncm_on, int iterations, double frame_median) {
+void stageBreakdown(const ModelBundle& b, bool ncm_on, nn::Products products, int iterations, double frame_median) {
   c10::InferenceMode inference;
   nn::Generator g = nn::loadGenerator(b, "bench");
   nn::CharacterModel c = nn::CharacterModel::fromBundle("bench", b.characters.at("bench"), b.sections.at("character/bench"), "bench");
+  g->freeze(products);
+  c.ncm->freeze(products);
   const auto& o = g->options;
   auto x = torch::randn({1, o.window, int64_t(b.skeleton.size()), kJointChannels});
   auto z = g->encode(x), tokens = g->embedding->forward(x) + g->pos_emb;
@@ -226,31 +241,63 @@ void stageBreakdown(const ModelBundle& b, bool ncm_on, int iterations, double fr
   std::printf(" rest of the frame %.2f ms\n", frame_median - sum);
 }
 
-void run(const std::string& config, const std::string& profile, const std::string& method, bool bf16, int frames, int warmup,
-         double& peak, int slowest, bool ops) {
+struct Variant {
+  Precision precision = Precision::Float32;
+  bool packed = true;
+  std::string label() const { return std::string(precisionName(precision)) + (packed ? "" : " (libtorch products)"); }
+};
+
+// How far a variant's output poses are from float32 with libtorch's products (the exact port).
+void printDeviation(const ModelBundle& b, const CharacterizerOptions& o, const Variant& v, const Skeleton& input, double fps, int frames) {
+  CharacterizerOptions exact = o, other = o;
+  exact.precision = Precision::Float32;
+  exact.packed_products = false;
+  other.precision = v.precision;
+  other.packed_products = v.packed;
+  Characterizer a(b, exact), d(b, other);
+  double worst = 0, sum = 0;
+  long long n = 0;
+  for (int f = 0; f < std::min(frames, 300); ++f) {
+    Pose p = syntheticPose(input, f, fps);
+    Pose pa = a.push(p), pd = d.push(p);
+    for (size_t j = 0; j < pa.rotations.size(); ++j) {
+      const double deg = angleBetween(pa.rotations[j], pd.rotations[j]) * 180.0 / M_PI;
+      worst = std::max(worst, deg);
+      sum += deg;
+      ++n;
+    }
+  }
+  std::printf("       against fp32 with libtorch products on the same frames: joint rotations differ by %.4f degrees on average, %.3f at most\n",
+              sum / n, worst);
+}
+
+void run(const std::string& config, const std::string& profile, const std::string& method, const std::vector<Variant>& variants, int frames,
+         int warmup, double& peak, int slowest, bool ops) {
   ModelBundle b = randomBundle(config, profile, 128);
   CharacterizerOptions o;
   o.character = "bench";
   o.method = method == "nn" ? MatchMethod::NearestNeighbour : MatchMethod::Ncm;
-  o.precision = bf16 ? Precision::BFloat16 : Precision::Float32;
-  Characterizer ch(b, o);
-  std::vector<double> ms;
+  std::vector<Characterizer> chars;
+  for (const Variant& v : variants) {
+    CharacterizerOptions ov = o;
+    ov.precision = v.precision;
+    ov.packed_products = v.packed;
+    chars.emplace_back(b, ov);
+  }
+  const Skeleton input = chars[0].inputSkeleton();
+  const double fps = chars[0].fps();
+  // Interleaved: every frame goes through each variant, starting with a different one each time.
+  std::vector<std::vector<double>> ms(variants.size());
   for (int f = 0; f < warmup + frames; ++f) {
-    Pose p = syntheticPose(ch.inputSkeleton(), f, ch.fps());
-    const double t0 = now();
-    Pose out = ch.push(p);
-    const double dt = now() - t0;
-    if (f >= warmup) ms.push_back(dt * 1000.0);
+    Pose p = syntheticPose(input, f, fps);
+    for (size_t k = 0; k < chars.size(); ++k) {
+      const size_t i = (k + size_t(f)) % chars.size();
+      const double t0 = now();
+      Pose out = chars[i].push(p);
+      const double dt = now() - t0;
+      if (f >= warmup) ms[i].push_back(dt * 1000.0);
+    }
   }
-  if (slowest > 0) {
-    std::vector<size_t> order(ms.size());
-    for (size_t i = 0; i < order.size(); ++i) order[i] = i;
-    std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return ms[a] > ms[b]; });
-    std::printf("slowest frames:");
-    for (int i = 0; i < slowest && i < int(order.size()); ++i) std::printf(" #%zu %.1f ms", order[i] + size_t(warmup), ms[order[i]]);
-    std::printf("\n");
-  }
-  const auto [median, p99, best] = percentiles(ms);
   // The peak again right after the frames: a machine slowed by its neighbours for a while would
   // otherwise give a low peak and a flattering ratio. The higher of the two is used.
   const double again = matmulPeak();
@@ -264,43 +311,45 @@ void run(const std::string& config, const std::string& profile, const std::strin
   const long long ncm = method == "nn" ? 0 : nn::ncmFrameCost(nn::NcmOptions::forGenerator(g));
   const double gflop = 2.0 * double(written + ncm) / 1e9, gflop_run = 2.0 * double(executed + ncm) / 1e9;
   const double bound_ms = gflop / peak * 1000.0, run_bound_ms = gflop_run / peak * 1000.0;
-  std::printf("%-6s %-8s %-4s %-4s %6d frames  median %7.2f ms  p99 %7.2f ms  (%5.0f Hz)\n", config.c_str(), profile.c_str(),
-              method.c_str(), bf16 ? "bf16" : "fp32", frames, median, p99, 1000.0 / median);
-  if (bf16) {
-    // The same frames in float32, for how far bfloat16 moves the output pose.
-    CharacterizerOptions o32 = o;
-    o32.precision = Precision::Float32;
-    Characterizer c32(b, o32), c16(b, o);
-    double worst = 0, sum = 0;
-    long long n = 0;
-    for (int f = 0; f < std::min(frames, 300); ++f) {
-      Pose p = syntheticPose(ch.inputSkeleton(), f, ch.fps());
-      Pose a = c32.push(p), d = c16.push(p);
-      for (size_t j = 0; j < a.rotations.size(); ++j) {
-        const double deg = angleBetween(a.rotations[j], d.rotations[j]) * 180.0 / M_PI;
-        worst = std::max(worst, deg);
-        sum += deg;
-        ++n;
-      }
+  double first_median = 0;
+  for (size_t i = 0; i < variants.size(); ++i) {
+    const Variant& v = variants[i];
+    if (slowest > 0) {
+      std::vector<size_t> order(ms[i].size());
+      for (size_t k = 0; k < order.size(); ++k) order[k] = k;
+      std::sort(order.begin(), order.end(), [&](size_t a, size_t c) { return ms[i][a] > ms[i][c]; });
+      std::printf("slowest frames:");
+      for (int k = 0; k < slowest && k < int(order.size()); ++k) std::printf(" #%zu %.1f ms", order[k] + size_t(warmup), ms[i][order[k]]);
+      std::printf("\n");
     }
-    std::printf("       bf16 against fp32 on the same frames: joint rotations differ by %.3f degrees on average, %.2f at most\n", sum / n, worst);
-    if (o.method == MatchMethod::Ncm)
-      std::printf("       (the matcher samples its prior: the random draws are the same, the sampled features drift apart over frames)\n");
+    const auto [median, p99, best] = percentiles(ms[i]);
+    if (i == 0) first_median = median;
+    std::printf("%-6s %-8s %-4s %-34s %6d frames  median %7.2f ms  p99 %7.2f ms  (%5.0f Hz)", config.c_str(), profile.c_str(),
+                method.c_str(), v.label().c_str(), frames, median, p99, 1000.0 / median);
+    if (i > 0) std::printf("  %.2fx the first's median", median / first_median);
+    std::printf("\n");
+    if (v.precision != Precision::Float32 || v.packed) {
+      printDeviation(b, o, v, input, fps, frames);
+      if (o.method == MatchMethod::Ncm)
+        std::printf("       (the matcher samples its prior: the random draws are the same, the sampled features drift apart over frames)\n");
+    }
+    std::printf("       network as written: %.3f GFLOP/frame, bound %6.2f ms, median/bound %.2fx, fastest frame %.2f ms = %.2fx\n", gflop,
+                bound_ms, median / bound_ms, best, best / bound_ms);
+    std::printf("       as executed:        %.3f GFLOP/frame, bound %6.2f ms, median/bound %.2fx, fastest frame %.2f ms = %.2fx\n",
+                gflop_run, run_bound_ms, median / run_bound_ms, best, best / run_bound_ms);
+    if (v.precision == Precision::Float32)
+      stageBreakdown(b, method != "nn", v.packed ? nn::Products::Packed : nn::Products::Libtorch, std::min(frames, 300), median);
+    if (ops) {
+      const int n = std::min(frames, 200);
+      OpProfile prof;
+      const double t0 = now();
+      for (int f = 0; f < n; ++f) chars[i].push(syntheticPose(input, warmup + frames + f, fps));
+      prof.print(n, (now() - t0) * 1000.0 / n);
+    }
   }
-  std::printf("       network as written: %.3f GFLOP/frame, bound %6.2f ms, median/bound %.2fx, fastest frame %.2f ms = %.2fx\n", gflop,
-              bound_ms, median / bound_ms, best, best / bound_ms);
-  std::printf("       as executed:        %.3f GFLOP/frame, bound %6.2f ms, median/bound %.2fx, fastest frame %.2f ms = %.2fx\n", gflop_run,
-              run_bound_ms, median / run_bound_ms, best, best / run_bound_ms);
-  if (!bf16) stageBreakdown(b, method != "nn", std::min(frames, 300), median);
-  if (ops) {
-    const int n = std::min(frames, 200);
-    OpProfile prof;
-    const double t0 = now();
-    for (int f = 0; f < n; ++f) ch.push(syntheticPose(ch.inputSkeleton(), warmup + frames + f, ch.fps()));
-    prof.print(n, (now() - t0) * 1000.0 / n);
-  }
+  const double median = percentiles(ms[0]).median, p99 = percentiles(ms[0]).p99;
   const Percentiles machine = constantWorkTail(median, frames);
-  std::printf("       constant work of the same median, same count: median %7.2f ms  p99 %7.2f ms   p99/median: frames %.2fx, constant work %.2fx\n",
+  std::printf("       constant work of the first's median, same count: median %7.2f ms  p99 %7.2f ms   p99/median: frames %.2fx, constant work %.2fx\n",
               machine.median, machine.p99, p99 / median, machine.p99 / machine.median);
 }
 
@@ -309,7 +358,7 @@ void run(const std::string& config, const std::string& profile, const std::strin
 int main(int argc, char** argv) {
   int frames = 1000, warmup = 100, slowest = 0;
   bool ops = false;
-  std::string config = "both", method = "ncm", profile = "bandai", precision = "fp32";
+  std::string config = "both", method = "ncm", profile = "bandai", precision = "fp32", products = "packed";
   for (int i = 1; i < argc; ++i) {
     auto next = [&](const char* flag) -> const char* {
       if (i + 1 >= argc) {
@@ -325,22 +374,32 @@ int main(int argc, char** argv) {
     else if (!std::strcmp(argv[i], "--profile")) profile = next("--profile");
     else if (!std::strcmp(argv[i], "--slowest")) slowest = std::max(0, std::atoi(next("--slowest")));
     else if (!std::strcmp(argv[i], "--precision")) precision = next("--precision");
+    else if (!std::strcmp(argv[i], "--products")) products = next("--products");
     else if (!std::strcmp(argv[i], "--ops")) ops = true;
     else if (!std::strcmp(argv[i], "--op-shapes")) ops = OpProfile::shapes() = true;
     else {
-      std::fprintf(stderr, "usage: %s [--frames N] [--warmup N] [--config cpu|paper|both] [--method ncm|nn] [--profile bandai|mocha24] [--slowest N] [--precision fp32|bf16|both] [--ops|--op-shapes]\n", argv[0]);
+      std::fprintf(stderr, "usage: %s [--frames N] [--warmup N] [--config cpu|paper|both] [--method ncm|nn] [--profile bandai|mocha24] [--slowest N] [--precision fp32|bf16-products|bf16|all] [--products packed|libtorch|both] [--ops|--op-shapes]\n", argv[0]);
       return 2;
     }
+  }
+  std::vector<Variant> variants;
+  for (Precision p : {Precision::Float32, Precision::BFloat16Products, Precision::BFloat16}) {
+    if (precision != "all" && precision != precisionName(p)) continue;
+    // libtorch's products only for float32 networks: bf16-products are the packed ones, and bf16
+    // networks run libtorch's anyway (its weights are not float32).
+    if (p == Precision::Float32 && products != "packed") variants.push_back({p, false});
+    if (p != Precision::Float32 || products != "libtorch") variants.push_back({p, true});
+  }
+  if (variants.empty() || (products != "packed" && products != "libtorch" && products != "both")) {
+    std::fprintf(stderr, "--precision must be fp32, bf16-products, bf16 or all and --products packed, libtorch or both\n");
+    return 2;
   }
   torch::set_num_threads(1);
   torch::manual_seed(1);
   try {
-    double peak = matmulPeak();
-    std::printf("single-thread matrix-product peak: %.1f GFLOP/s\n", peak);
+    double peak = matmulPeak(true);
     for (const char* c : {"cpu", "paper"})
-      if (config == "both" || config == c)
-        for (const char* p : {"fp32", "bf16"})
-          if (precision == "both" || precision == p) run(c, profile, method, std::strcmp(p, "bf16") == 0, frames, warmup, peak, slowest, ops);
+      if (config == "both" || config == c) run(c, profile, method, variants, frames, warmup, peak, slowest, ops);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "error: %s\n", e.what());
     return 1;

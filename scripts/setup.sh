@@ -12,6 +12,7 @@ packages=(
   build-essential cmake ninja-build pkg-config
   libtorch-dev            # neural networks (PyTorch 1.13 C++ API)
   libopenblas0-openmp     # fast BLAS for libtorch: the reference BLAS is ~18x slower
+  libdnnl-dev             # oneDNN: the runtime's packed matrix products (1.4-3x libtorch's here)
   libgtest-dev            # unit tests
   nlohmann-json3-dev      # profiles, characters, dataset metadata
   libcli11-dev            # command-line parsing

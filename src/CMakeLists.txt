@@ -35,10 +35,15 @@ add_library(mocha_nn STATIC
   mocha/runtime/nn/character_model.cpp
   mocha/runtime/nn/characterizer.cpp
   mocha/runtime/nn/reference_names.cpp
+  mocha/runtime/nn/packed_linear.cpp
 )
 target_compile_options(mocha_nn PRIVATE ${MOCHA_WARNINGS})
 target_link_libraries(mocha_nn PUBLIC mocha_runtime ${TORCH_LIBRARIES} PRIVATE nlohmann_json::nlohmann_json)
 target_precompile_headers(mocha_nn PRIVATE <torch/torch.h>)
+if(dnnl_FOUND)
+  target_compile_definitions(mocha_nn PRIVATE MOCHA_HAVE_ONEDNN)
+  target_link_libraries(mocha_nn PRIVATE DNNL::dnnl)
+endif()
 
 # Offline library: datasets, training, evaluation. Links the runtime.
 add_library(mocha_offline STATIC

@@ -55,8 +55,8 @@ CharacterizerOptions characterizerOptions(const CharacterizeArgs& a) {
   o.deterministic = a.deterministic;
   o.foot_ik = a.foot_ik;
   o.smoothing_halflife = a.smooth;
-  if (a.precision == "bf16") o.precision = Precision::BFloat16;
-  else if (a.precision != "fp32") fail("--precision must be 'fp32' or 'bf16', not '" + a.precision + "'");
+  if (!parsePrecision(a.precision, o.precision))
+    fail("--precision must be 'fp32', 'bf16-products' or 'bf16', not '" + a.precision + "'");
   return o;
 }
 
@@ -203,7 +203,7 @@ void addCharacterizeCommands(CLI::App& app) {
   c->add_option("--root", a->root, "Root motion: ratio (paper), clamped (reference) or none")->capture_default_str();
   c->add_flag("--foot-ik", a->foot_ik, "Lock the feet where the source's are in contact (two-bone leg IK)");
   c->add_option("--smooth", a->smooth, "Output smoothing half-life in seconds (0 = the network output as it is)")->capture_default_str()->check(CLI::Range(0.0, 2.0));
-  c->add_option("--precision", a->precision, "Network number format: fp32 (exact) or bf16 (faster on CPUs with AMX / AVX512-BF16)")
+  c->add_option("--precision", a->precision, "Network number format: fp32 (exact), bf16-products (bfloat16 matrix products, float32 elsewhere) or bf16 (all bfloat16; both faster on CPUs with AMX / AVX512-BF16)")
       ->capture_default_str();
   c->add_option("--units", a->units, "Input units: auto, m, cm, mm, inch, cmu or metres per unit")->capture_default_str();
   c->add_option("--threads", a->threads, "CPU threads")->capture_default_str()->check(CLI::Range(1, 256));

@@ -49,10 +49,15 @@ enum class RootScaling {
 // and the output pose are float32 either way).
 enum class Precision {
   Float32,   // the trained weights as they are: the port's exact output (parity tests)
-  BFloat16,  // bfloat16 (8-bit mantissa): matrix products on CPUs with AMX or AVX512-BF16 run
-             // several times faster; the output differs from Float32 by a fraction of a degree
-             // per joint (characterizer_latency_bench --precision both measures both)
+  BFloat16Products,  // float32 networks whose dense layers' matrix products take bfloat16
+                     // inputs and weights with float32 sums (oneDNN; Float32 without it)
+  BFloat16,  // bfloat16 (8-bit mantissa) everywhere: matrix products on CPUs with AMX or
+             // AVX512-BF16 run several times faster, libtorch's other bfloat16 operations slower;
+             // either bfloat16 form moves the output by a fraction of a degree per joint
+             // (characterizer_latency_bench --precision all measures all three)
 };
+const char* precisionName(Precision p);  // "fp32", "bf16-products", "bf16"
+bool parsePrecision(const std::string& name, Precision& out);
 
 struct CharacterizerOptions {
   std::string character;            // must be in the bundle
@@ -67,6 +72,10 @@ struct CharacterizerOptions {
   // blend with this half-life, in seconds; 0 = off (the network's output as it is).
   double smoothing_halflife = 0;
   Precision precision = Precision::Float32;
+  // The dense layers' products packed for oneDNN (nn/packed_linear.h; 1.4-3x libtorch's on this
+  // CPU) where built with it; false: libtorch's float32 ones (the bench's side-by-side
+  // comparison; BFloat16Products then runs as Float32).
+  bool packed_products = true;
 };
 
 struct Pose {

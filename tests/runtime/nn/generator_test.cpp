@@ -194,6 +194,30 @@ TEST(Generator, NewestFrameEqualsTheFullHead) {
   }
 }
 
+// freeze()'s packed dense products (oneDNN where built) give libtorch's values: encoder,
+// decoder (both context mappings) and the newest frame, float32 exact up to summation order;
+// bfloat16 products within their rounding.
+TEST(Generator, PackedProductsEqualLibtorchs) {
+  for (ContextMapping context : {ContextMapping::InstanceNorm, ContextMapping::MlpInstanceNorm}) {
+    GeneratorOptions o = GeneratorOptions::preset("cpu");
+    o.context = context;
+    Generator g(o, mocha24());
+    torch::NoGradGuard ng;
+    auto x = torch::randn({1, o.window, 24, 15}), zc = torch::randn({1, o.tokens(), o.channels});
+    g->freeze(Products::Libtorch);
+    const auto z = g->encode(x), d = g->decode(z, zc);
+    const auto newest = g->newestFrame(z, zc).newest;
+    g->freeze(Products::Packed);
+    const std::string what = contextMappingName(context);
+    EXPECT_LT((g->encode(x) - z).abs().max().item<float>(), 1e-4f) << what;
+    EXPECT_LT((g->decode(z, zc) - d).abs().max().item<float>(), 1e-4f) << what;
+    EXPECT_LT((g->newestFrame(z, zc).newest - newest).abs().max().item<float>(), 1e-4f) << what;
+    g->freeze(Products::PackedBFloat16);
+    const float err = (g->decode(z, zc) - d).abs().max().item<float>() / d.abs().max().item<float>();
+    EXPECT_LT(err, 5e-2f) << what;
+  }
+}
+
 TEST(Parity, GeneratorReproducesTheReference) {
   test::ParityData d;
   if (!test::loadParity(d)) GTEST_SKIP() << "../shared/reference/parity not found: parity test skipped";

@@ -130,8 +130,11 @@ TEST(Parity, NcmReproducesTheReferencePriorPosteriorAndDecoder) {
   test::expectTensorsClose(plogvar, d.at("out.posterior_logvar"), "posterior log-variance");
   test::expectTensorsClose(m->decode(d.at("out.prior_mu"), c), d.at("out.ncm_decoded_from_prior_mu"), "decoder");
   test::expectTensorsClose(m->sample(c, true), d.at("out.ncm_decoded_from_prior_mu"), "deterministic sample");
-  m->freeze();  // the runtime's path: the constant first block
+  m->freeze();  // the runtime's path: the constant first block, packed products
   test::expectTensorsClose(m->decode(d.at("out.prior_mu"), c), d.at("out.ncm_decoded_from_prior_mu"), "decoder (frozen)");
+  auto [fmu, flogvar] = m->prior(c);
+  test::expectTensorsClose(fmu, d.at("out.prior_mu"), "prior mu (frozen)");
+  test::expectTensorsClose(flogvar, d.at("out.prior_logvar"), "prior log-variance (frozen)");
 }
 
 TEST(ReferenceNames, MapEveryContextMatcherKey) {

@@ -19,6 +19,24 @@ namespace mocha {
 
 using torch::indexing::Slice;
 
+const char* precisionName(Precision p) {
+  switch (p) {
+    case Precision::Float32: return "fp32";
+    case Precision::BFloat16Products: return "bf16-products";
+    case Precision::BFloat16: return "bf16";
+  }
+  return "?";
+}
+
+bool parsePrecision(const std::string& name, Precision& out) {
+  for (Precision p : {Precision::Float32, Precision::BFloat16Products, Precision::BFloat16})
+    if (name == precisionName(p)) {
+      out = p;
+      return true;
+    }
+  return false;
+}
+
 std::vector<CharacterInfo> listCharacters(const ModelBundle& bundle) {
   std::vector<CharacterInfo> out;
   for (const auto& [name, meta] : bundle.characters) {
@@ -95,11 +113,17 @@ struct Characterizer::Impl {
       search_keys = character.norm.normSearch(generator->context(character.database_z)).reshape({character.database_z.size(0), -1});
     }
     if (opt.precision == Precision::BFloat16) {
-      // Converted after loading; frozen constants recomputed in the new format.
+      // Converted after loading; frozen constants recomputed in the new format (bfloat16 weights
+      // are not packed: libtorch's bfloat16 products).
       generator->to(torch::kBFloat16);
       generator->freeze();
       character.ncm->to(torch::kBFloat16);
       character.ncm->freeze();
+    } else if (opt.precision == Precision::BFloat16Products || !opt.packed_products) {
+      // Loaded with packed float32 products; packed again for bfloat16, or dropped.
+      const auto products = !opt.packed_products ? nn::Products::Libtorch : nn::Products::PackedBFloat16;
+      generator->freeze(products);
+      character.ncm->freeze(products);
     }
     reference = std::make_unique<CausalReferenceFrame>(map, features.reference, features.fps);
     if (opt.foot_ik) foot_ik = std::make_unique<FootIk>(map, FootIkOptions{}, features.fps);

@@ -136,13 +136,20 @@ AttentionImpl::AttentionImpl(int dim, int heads_, int dim_head_, double dropout_
 
 torch::Tensor AttentionImpl::forward(const torch::Tensor& q_in, const torch::Tensor& k_in, const torch::Tensor& v_in) {
   const auto B = q_in.size(0), N = q_in.size(1), M = k_in.size(1);
-  auto q = to_q->forward(q_in).view({B, N, heads, dim_head}).transpose(1, 2);
-  auto k = to_k->forward(k_in).view({B, M, heads, dim_head}).transpose(1, 2);
-  auto v = to_v->forward(v_in).view({B, M, heads, dim_head}).transpose(1, 2);
+  auto q = runLinear(to_q, q_, q_in).view({B, N, heads, dim_head}).transpose(1, 2);
+  auto k = runLinear(to_k, k_, k_in).view({B, M, heads, dim_head}).transpose(1, 2);
+  auto v = runLinear(to_v, v_, v_in).view({B, M, heads, dim_head}).transpose(1, 2);
   auto attn = torch::softmax(torch::matmul(q, k.transpose(-1, -2)) * (1.0 / std::sqrt(double(dim_head))), -1);
   attn = F::dropout(attn, F::DropoutFuncOptions().p(dropout).training(is_training()));
   auto out = torch::matmul(attn, v).transpose(1, 2).reshape({B, N, heads * dim_head});
-  return F::dropout(to_out->forward(out), F::DropoutFuncOptions().p(dropout).training(is_training()));
+  return F::dropout(runLinear(to_out, out_, out), F::DropoutFuncOptions().p(dropout).training(is_training()));
+}
+
+void AttentionImpl::pack(Products p) {
+  q_ = packLinear(to_q, Activation::None, p);
+  k_ = packLinear(to_k, Activation::None, p);
+  v_ = packLinear(to_v, Activation::None, p);
+  out_ = packLinear(to_out, Activation::None, p);
 }
 
 FeedForwardImpl::FeedForwardImpl(int dim, int hidden, double dropout_) : dropout(dropout_) {
@@ -151,8 +158,13 @@ FeedForwardImpl::FeedForwardImpl(int dim, int hidden, double dropout_) : dropout
 }
 
 torch::Tensor FeedForwardImpl::forward(const torch::Tensor& x) {
-  auto y = F::dropout(torch::gelu(fc1->forward(x)), F::DropoutFuncOptions().p(dropout).training(is_training()));
-  return F::dropout(fc2->forward(y), F::DropoutFuncOptions().p(dropout).training(is_training()));
+  auto y = F::dropout(runLinear(fc1, fc1_, x, Activation::Gelu), F::DropoutFuncOptions().p(dropout).training(is_training()));
+  return F::dropout(runLinear(fc2, fc2_, y), F::DropoutFuncOptions().p(dropout).training(is_training()));
+}
+
+void FeedForwardImpl::pack(Products p) {
+  fc1_ = packLinear(fc1, Activation::Gelu, p);
+  fc2_ = packLinear(fc2, Activation::None, p);
 }
 
 ContextMapImpl::ContextMapImpl(int dim, ContextMapping k) : kind(k) {
@@ -164,8 +176,13 @@ ContextMapImpl::ContextMapImpl(int dim, ContextMapping k) : kind(k) {
 
 torch::Tensor ContextMapImpl::forward(const torch::Tensor& z) {
   if (kind == ContextMapping::InstanceNorm) return tokenInstanceNorm(z);
-  auto h = F::leaky_relu(fc1->forward(z), F::LeakyReLUFuncOptions().negative_slope(0.2));
-  return tokenInstanceNorm(fc2->forward(h));
+  auto h = F::leaky_relu(runLinear(fc1, fc1_, z), F::LeakyReLUFuncOptions().negative_slope(0.2));
+  return tokenInstanceNorm(runLinear(fc2, fc2_, h));
+}
+
+void ContextMapImpl::pack(Products p) {
+  fc1_ = packLinear(fc1, Activation::None, p);
+  fc2_ = packLinear(fc2, Activation::None, p);
 }
 
 AdaInImpl::AdaInImpl(int dim) {
@@ -362,9 +379,20 @@ HeadOutput GeneratorImpl::newestFrame(const torch::Tensor& z_src, const torch::T
   return output_head->newestFrame(decode(z_src, z_cha, keep), track_joint);
 }
 
-void GeneratorImpl::freeze() {
+void GeneratorImpl::freeze(Products products) {
   eval();
   embedding->freeze();
+  for (size_t i = 0; i < encoder->size(); ++i) {
+    auto layer = encoder[i]->as<EncoderLayer>();
+    layer->attn->pack(products);
+    layer->ff->pack(products);
+  }
+  for (size_t i = 0; i < decoder->size(); ++i) {
+    auto layer = decoder[i]->as<DecoderLayer>();
+    layer->attn->pack(products);
+    layer->ff->pack(products);
+  }
+  context_map->pack(products);
 }
 
 torch::Tensor GeneratorImpl::forward(const torch::Tensor& x_src, const torch::Tensor& x_cha) {

@@ -16,6 +16,7 @@
 
 #include "mocha/runtime/model_bundle.h"
 #include "mocha/runtime/nn/graph.h"
+#include "mocha/runtime/nn/packed_linear.h"
 
 namespace mocha::nn {
 
@@ -88,9 +89,13 @@ class AttentionImpl : public torch::nn::Module {
  public:
   AttentionImpl(int dim, int heads, int dim_head, double dropout);
   torch::Tensor forward(const torch::Tensor& q_in, const torch::Tensor& k_in, const torch::Tensor& v_in);
+  void pack(Products p);  // the projections through packed products (inference)
   torch::nn::Linear to_q{nullptr}, to_k{nullptr}, to_v{nullptr}, to_out{nullptr};
   int heads, dim_head;
   double dropout;
+
+ private:
+  PackedLinear q_, k_, v_, out_;
 };
 TORCH_MODULE(Attention);
 
@@ -99,8 +104,12 @@ class FeedForwardImpl : public torch::nn::Module {
  public:
   FeedForwardImpl(int dim, int hidden, double dropout);
   torch::Tensor forward(const torch::Tensor& x);
+  void pack(Products p);  // GELU fused into the first product
   torch::nn::Linear fc1{nullptr}, fc2{nullptr};
   double dropout;
+
+ private:
+  PackedLinear fc1_, fc2_;
 };
 TORCH_MODULE(FeedForward);
 
@@ -109,8 +118,12 @@ class ContextMapImpl : public torch::nn::Module {
  public:
   ContextMapImpl(int dim, ContextMapping kind);
   torch::Tensor forward(const torch::Tensor& z);
+  void pack(Products p);
   ContextMapping kind;
   torch::nn::Linear fc1{nullptr}, fc2{nullptr};
+
+ private:
+  PackedLinear fc1_, fc2_;
 };
 TORCH_MODULE(ContextMap);
 
@@ -221,8 +234,9 @@ class GeneratorImpl : public torch::nn::Module {
   HeadOutput newestFrame(const torch::Tensor& z_src, const torch::Tensor& z_cha, int track_joint = -1);
   // G(src, cha) = head(decode(encode(src), encode(cha))).
   torch::Tensor forward(const torch::Tensor& x_src, const torch::Tensor& x_cha);
-  // Inference: eval mode and the constants of the equivalent orders precomputed (PatchEmbedding).
-  void freeze();
+  // Inference: eval mode, the constants of the equivalent orders precomputed (PatchEmbedding)
+  // and the transformer's dense layers packed for `products` (used under no-grad/inference mode).
+  void freeze(Products products = Products::Packed);
 
   GeneratorOptions options;
   PatchEmbedding embedding{nullptr};

@@ -96,22 +96,43 @@ torch::Tensor MultiheadAttentionImpl::forward(const torch::Tensor& q_in, const t
   const int64_t B = q_in.size(0), Lq = q_in.size(1), Lk = kv_in.size(1), C = q_in.size(2), d = C / heads;
   auto w = in_proj_weight.chunk(3, 0);
   auto b = in_proj_bias.chunk(3, 0);
-  auto q = torch::nn::functional::linear(q_in, w[0], b[0]).view({B, Lq, heads, d}).transpose(1, 2);
+  // The packed products check that in_proj_weight has not changed since pack() (its slices
+  // share its version counter); otherwise, and without pack(), libtorch's.
+  const bool packed = q_.usable(in_proj_weight, q_in) && (q_in.is_same(kv_in) || k_.usable(in_proj_weight, kv_in));
+  auto q = (packed ? q_.run(q_in) : torch::nn::functional::linear(q_in, w[0], b[0])).view({B, Lq, heads, d}).transpose(1, 2);
   torch::Tensor k, v;
   if (q_in.is_same(kv_in)) {
-    auto kvw = torch::nn::functional::linear(kv_in, in_proj_weight.index({Slice(C, 3 * C)}), in_proj_bias.index({Slice(C, 3 * C)}));
+    auto kvw = packed ? kv_.run(kv_in)
+                      : torch::nn::functional::linear(kv_in, in_proj_weight.index({Slice(C, 3 * C)}), in_proj_bias.index({Slice(C, 3 * C)}));
     auto parts = kvw.chunk(2, -1);
     k = parts[0], v = parts[1];
   } else {
-    k = torch::nn::functional::linear(kv_in, w[1], b[1]);
-    v = torch::nn::functional::linear(kv_in, w[2], b[2]);
+    k = packed ? k_.run(kv_in) : torch::nn::functional::linear(kv_in, w[1], b[1]);
+    v = packed ? v_.run(kv_in) : torch::nn::functional::linear(kv_in, w[2], b[2]);
   }
   k = k.reshape({B, Lk, heads, d}).transpose(1, 2);
   v = v.reshape({B, Lk, heads, d}).transpose(1, 2);
   auto attn = torch::matmul(q * (1.0 / std::sqrt(double(d))), k.transpose(-2, -1)).softmax(-1);
   if (dropout > 0 && is_training()) attn = F::dropout(attn, F::DropoutFuncOptions().p(dropout).training(true));
   auto out = torch::matmul(attn, v).transpose(1, 2).reshape({B, Lq, C});
-  return out_proj->forward(out);
+  return runLinear(out_proj, out_, out);
+}
+
+void MultiheadAttentionImpl::pack(Products p) {
+  out_ = packLinear(out_proj, Activation::None, p);
+  if (p == Products::Libtorch) {
+    q_ = k_ = v_ = kv_ = PackedLinear();
+    return;
+  }
+  const auto precision = p == Products::PackedBFloat16 ? ProductPrecision::BFloat16 : ProductPrecision::Float32;
+  const int64_t C = in_proj_weight.size(1);
+  auto w = in_proj_weight.chunk(3, 0);
+  auto b = in_proj_bias.chunk(3, 0);
+  q_ = PackedLinear(w[0], b[0], Activation::None, precision, in_proj_weight);
+  k_ = PackedLinear(w[1], b[1], Activation::None, precision, in_proj_weight);
+  v_ = PackedLinear(w[2], b[2], Activation::None, precision, in_proj_weight);
+  kv_ = PackedLinear(in_proj_weight.index({Slice(C, 3 * C)}), in_proj_bias.index({Slice(C, 3 * C)}), Activation::None, precision,
+                     in_proj_weight);
 }
 
 namespace {
@@ -138,8 +159,14 @@ torch::Tensor PostNormEncoderLayerImpl::forward(const torch::Tensor& x_in, int64
   } else {
     x = norm1->forward(x_in + drop(self_attn->forward(x_in, x_in), dropout, tr));
   }
-  auto ff = linear2->forward(drop(torch::relu(linear1->forward(x)), dropout, tr));
+  auto ff = runLinear(linear2, linear2_, drop(runLinear(linear1, linear1_, x, Activation::Relu), dropout, tr));
   return norm2->forward(x + drop(ff, dropout, tr));
+}
+
+void PostNormEncoderLayerImpl::pack(Products p) {
+  self_attn->pack(p);
+  linear1_ = packLinear(linear1, Activation::Relu, p);
+  linear2_ = packLinear(linear2, Activation::None, p);
 }
 
 PostNormDecoderLayerImpl::PostNormDecoderLayerImpl(const NcmOptions& o) : dropout(o.dropout) {
@@ -163,8 +190,15 @@ torch::Tensor PostNormDecoderLayerImpl::selfBlock(const torch::Tensor& x_in) {
 torch::Tensor PostNormDecoderLayerImpl::crossBlock(const torch::Tensor& x_in, const torch::Tensor& memory) {
   const bool tr = is_training();
   auto x = norm2->forward(x_in + drop(multihead_attn->forward(x_in, memory), dropout, tr));
-  auto ff = linear2->forward(drop(torch::relu(linear1->forward(x)), dropout, tr));
+  auto ff = runLinear(linear2, linear2_, drop(runLinear(linear1, linear1_, x, Activation::Relu), dropout, tr));
   return norm3->forward(x + drop(ff, dropout, tr));
+}
+
+void PostNormDecoderLayerImpl::pack(Products p) {
+  self_attn->pack(p);
+  multihead_attn->pack(p);
+  linear1_ = packLinear(linear1, Activation::Relu, p);
+  linear2_ = packLinear(linear2, Activation::None, p);
 }
 
 LatentEncoderImpl::LatentEncoderImpl(const NcmOptions& o) : dropout(o.dropout) {
@@ -219,9 +253,13 @@ torch::Tensor NeuralContextMatcherImpl::decode(const torch::Tensor& s, const tor
   return x;
 }
 
-void NeuralContextMatcherImpl::freeze() {
+void NeuralContextMatcherImpl::freeze(Products products) {
   torch::NoGradGuard ng;
   eval();
+  for (auto* net : {&prior_net, &posterior_net})
+    if (*net)
+      for (size_t i = 0; i < (*net)->layers->size(); ++i) (*net)->layers[i]->as<PostNormEncoderLayer>()->pack(products);
+  for (size_t i = 0; i < decoder->size(); ++i) decoder[i]->as<PostNormDecoderLayer>()->pack(products);
   frozen_first_ = decoder[0]->as<PostNormDecoderLayer>()->selfBlock(pe.index({Slice(0, options.tokens)}).unsqueeze(0));
 }
 

@@ -14,6 +14,8 @@
 
 #include <torch/torch.h>
 
+#include "mocha/runtime/nn/packed_linear.h"
+
 #include <string>
 
 namespace mocha::nn {
@@ -45,10 +47,14 @@ class MultiheadAttentionImpl : public torch::nn::Module {
  public:
   MultiheadAttentionImpl(int dim, int heads, double dropout);
   torch::Tensor forward(const torch::Tensor& q, const torch::Tensor& kv);
+  void pack(Products p);  // the projections through packed products (inference)
   torch::Tensor in_proj_weight, in_proj_bias;
   torch::nn::Linear out_proj{nullptr};
   int heads;
   double dropout;
+
+ private:
+  PackedLinear q_, k_, v_, kv_, out_;
 };
 TORCH_MODULE(MultiheadAttention);
 
@@ -58,10 +64,14 @@ class PostNormEncoderLayerImpl : public torch::nn::Module {
   // outputs = 0: every token; otherwise only the first `outputs` tokens are computed (queries
   // restricted, keys and values all of x): the same values for those tokens.
   torch::Tensor forward(const torch::Tensor& x, int64_t outputs = 0);
+  void pack(Products p);
   MultiheadAttention self_attn{nullptr};
   torch::nn::Linear linear1{nullptr}, linear2{nullptr};
   torch::nn::LayerNorm norm1{nullptr}, norm2{nullptr};
   double dropout;
+
+ private:
+  PackedLinear linear1_, linear2_;
 };
 TORCH_MODULE(PostNormEncoderLayer);
 
@@ -72,10 +82,14 @@ class PostNormDecoderLayerImpl : public torch::nn::Module {
   // The self-attention block alone (norm1(x + self_attn(x))), and the rest of the layer after it.
   torch::Tensor selfBlock(const torch::Tensor& x);
   torch::Tensor crossBlock(const torch::Tensor& x, const torch::Tensor& memory);
+  void pack(Products p);
   MultiheadAttention self_attn{nullptr}, multihead_attn{nullptr};
   torch::nn::Linear linear1{nullptr}, linear2{nullptr};
   torch::nn::LayerNorm norm1{nullptr}, norm2{nullptr}, norm3{nullptr};
   double dropout;
+
+ private:
+  PackedLinear linear1_, linear2_;
 };
 TORCH_MODULE(PostNormDecoderLayer);
 
@@ -105,7 +119,8 @@ class NeuralContextMatcherImpl : public torch::nn::Module {
   // For inference with fixed weights: precomputes the decoder's first self-attention block,
   // whose input is the positional encoding alone (the same for every frame). Call after the
   // weights are loaded; train() drops it, and it is not used on another device than the input.
-  void freeze();
+  // Also packs the dense layers for `products` (used under no-grad/inference mode).
+  void freeze(Products products = Products::Packed);
   void train(bool on = true) override;
 
   NcmOptions options;

@@ -1,0 +1,75 @@
+// Inference-only dense layers through oneDNN: y = act(x W^T + b) with the weights reordered once
+// into the matrix-product kernel's own layout (one primitive per row count, built on first use
+// and kept). On this machine's CPU (AVX-512) oneDNN's float32 products ran 1.4-3x faster than
+// libtorch's (OpenBLAS) on the networks' shapes (90 or 182 rows, 128-1024 wide); bench/
+// characterizer_latency_bench measures the frame with and without them.
+//
+// Where oneDNN is missing (MOCHA_HAVE_ONEDNN undefined) or the input does not qualify (not a CPU
+// float32 tensor, autograd recording, weights changed since packing), run() falls back to the
+// plain libtorch expression, so callers need no second code path. Float32 packing is exact up
+// to summation order (parity tests: within 1e-4 of the reference outputs).
+#pragma once
+
+#include <torch/torch.h>
+
+#include <memory>
+
+namespace mocha::nn {
+
+// The matrix products' arithmetic: Float32 (exact up to summation order) or BFloat16 (inputs
+// and weights rounded to bfloat16, accumulation and output in float32; the CPU's AMX or
+// AVX512-BF16 units where present).
+enum class ProductPrecision { Float32, BFloat16 };
+
+// How a frozen network runs its dense layers' products (GeneratorImpl::freeze, the matcher's).
+enum class Products {
+  Libtorch,        // torch::nn::Linear as trained (OpenBLAS here)
+  Packed,          // oneDNN, float32, weights packed once (libtorch where oneDNN is missing)
+  PackedBFloat16,  // oneDNN, ProductPrecision::BFloat16
+};
+const char* productsName(Products p);
+
+enum class Activation { None, Relu, Gelu /* erf form, as torch::gelu */ };
+
+// True when this build has oneDNN (packing does something).
+bool packedProductsAvailable();
+
+class PackedLinear {
+ public:
+  PackedLinear() = default;
+  // Packs weight (N, K) and bias (N) or undefined. `owner` is the parameter they are (views
+  // of): the weight itself by default. A reference to it is kept, so usable() can tell whether
+  // it is still the same tensor at the same version (no in-place update since packing; the bias
+  // is assumed to change with it). Inference tensors (c10::InferenceMode) have no version: an
+  // in-place change to them under inference mode goes unnoticed, so pack after loading.
+  PackedLinear(const torch::Tensor& weight, const torch::Tensor& bias, Activation act = Activation::None,
+               ProductPrecision precision = ProductPrecision::Float32, const torch::Tensor& owner = {});
+  // Whether run(x) takes the packed path: packed, `owner` is the tensor packed and unchanged
+  // since, x is a CPU float32 tensor of the right width, and autograd is not recording (the
+  // packed path has no backward). Callers fall back to their libtorch expression otherwise.
+  bool usable(const torch::Tensor& owner, const torch::Tensor& x) const;
+  // act(x W^T + b) for x (..., K); through libtorch (reference()) where the packed path does
+  // not apply to x.
+  torch::Tensor run(const torch::Tensor& x) const;
+  // The same through libtorch, without autograd through the weights (the check on run()).
+  torch::Tensor reference(const torch::Tensor& x) const;
+  bool packed() const { return impl_ != nullptr; }
+  Activation activation() const { return act_; }
+
+ private:
+  struct Impl;
+  std::shared_ptr<Impl> impl_;
+  torch::Tensor weight_, bias_, owner_;
+  Activation act_ = Activation::None;
+  int64_t version_ = 0;
+};
+
+// Packs l for `products` (an empty PackedLinear for Products::Libtorch or a null l).
+PackedLinear packLinear(const torch::nn::Linear& l, Activation act, Products products);
+
+// act(l(x)) through p when p packs l's current weights and autograd is not recording; else
+// through the module.
+torch::Tensor runLinear(const torch::nn::Linear& l, const PackedLinear& p, const torch::Tensor& x,
+                        Activation act = Activation::None);
+
+}  // namespace mocha::nn
