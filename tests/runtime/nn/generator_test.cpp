@@ -207,7 +207,9 @@ TEST(Generator, PackedProductsEqualLibtorchs) {
     g->freeze(Products::Libtorch);
     const auto z = g->encode(x), d = g->decode(z, zc);
     const auto newest = g->newestFrame(z, zc).newest;
+    EXPECT_FALSE(g->embedding->packedUsable(x));
     g->freeze(Products::Packed);
+    EXPECT_EQ(g->embedding->packedUsable(x), packedProductsAvailable());
     const std::string what = contextMappingName(context);
     EXPECT_LT((g->encode(x) - z).abs().max().item<float>(), 1e-4f) << what;
     EXPECT_LT((g->decode(z, zc) - d).abs().max().item<float>(), 1e-4f) << what;
@@ -215,6 +217,8 @@ TEST(Generator, PackedProductsEqualLibtorchs) {
     g->freeze(Products::PackedBFloat16);
     const float err = (g->decode(z, zc) - d).abs().max().item<float>() / d.abs().max().item<float>();
     EXPECT_LT(err, 5e-2f) << what;
+    const float err_enc = (g->encode(x) - z).abs().max().item<float>() / z.abs().max().item<float>();
+    EXPECT_LT(err_enc, 5e-2f) << what;
   }
 }
 

@@ -103,17 +103,17 @@ StgcnBlockImpl::StgcnBlockImpl(int in, int out, int kt, const GraphSlices& graph
                                                      .padding_mode(torch::kReflect)));
 }
 
-torch::Tensor reflectPadTime(const torch::Tensor& x, int p) {
+torch::Tensor reflectPadTime(const torch::Tensor& x, int p, int64_t dim) {
   // [x_p .. x_1, x_0 .. x_{T-1}, x_{T-2} .. x_{T-1-p}] along dim 2, as padding_mode reflect; one
   // concatenation of slices (libtorch's reflection_pad2d measured 10x slower on (1, 128, 60, 24)).
-  const int64_t T = x.size(2);
+  const int64_t T = x.size(dim);
   if (p <= 0) return x;
   if (p >= T) fail("reflection padding of " + std::to_string(p) + " frames needs more than " + std::to_string(T) + " frames");
   std::vector<torch::Tensor> parts;
-  for (int i = p; i >= 1; --i) parts.push_back(x.narrow(2, i, 1));
+  for (int i = p; i >= 1; --i) parts.push_back(x.narrow(dim, i, 1));
   parts.push_back(x);
-  for (int i = 1; i <= p; ++i) parts.push_back(x.narrow(2, T - 1 - i, 1));
-  return torch::cat(parts, 2);
+  for (int i = 1; i <= p; ++i) parts.push_back(x.narrow(dim, T - 1 - i, 1));
+  return torch::cat(parts, dim);
 }
 
 torch::Tensor StgcnBlockImpl::spatial(const torch::Tensor& x) { return gcn->forward(leaky(x)); }
@@ -262,20 +262,80 @@ std::pair<torch::Tensor, torch::Tensor> PatchEmbeddingImpl::fusedTemporal() {
   return {fused / double(patch), bias};
 }
 
-void PatchEmbeddingImpl::freeze() {
+void PatchEmbeddingImpl::freeze(Products products) {
   torch::NoGradGuard ng;
   eval();
   std::tie(fused_w_, fused_b_) = fusedTemporal();
+  packed_ = false;
+  pk_ = Packed();
+  if (products == Products::Libtorch || !packedProductsAvailable() || fused_w_.scalar_type() != torch::kFloat32 ||
+      !fused_w_.device().is_cpu())
+    return;
+  const auto precision = productPrecision(products);
+  const auto& jg = joint_block->gcn;
+  const auto& bg = body_block->gcn;
+  const int64_t K = jg->slices, C = jg->out_channels, c0 = input->weight.size(0), Kb = bg->slices;
+  const int64_t taps = fused_w_.size(2);
+  pk_.input = PackedLinear(input->weight.reshape({c0, -1}), input->bias, Activation::None, precision, input->weight);
+  // Joint graph conv then part mean: sum_k W_k x (A_k P), mixing first (channels (k, c)).
+  const auto AP = torch::matmul(jg->A, pool);  // (K, J, 6)
+  pk_.joint_mix = AP.permute({2, 0, 1}).reshape({kBodyParts * K, -1}).contiguous();
+  pk_.joint = PackedLinear(jg->conv->weight.view({K, C, c0}).permute({1, 0, 2}).reshape({C, K * c0}), {}, Activation::None, precision,
+                           jg->conv->weight);
+  // The fused temporal conv over (channel, tap) windows; the joint conv's bias is constant in
+  // time, so it comes out of the temporal conv times the kernel's sum over taps.
+  pk_.temporal = PackedLinear(fused_w_.reshape({C, C * taps}), {}, Activation::None, precision, joint_block->tcn->weight);
+  torch::Tensor bias = fused_b_.reshape({C, kBodyParts}).t();  // (6, C)
+  if (jg->conv->bias.defined()) {
+    const auto joint_bias = AP.sum(1).t().matmul(jg->conv->bias.view({K, C}));  // (6, C)
+    bias = bias + joint_bias.matmul(fused_w_.sum({2, 3}).t());
+  }
+  pk_.bias = bias.contiguous();
+  // Body block: graph conv mixing first, then its temporal conv over (channel, tap) windows.
+  pk_.body_mix = bg->A.permute({2, 0, 1}).reshape({kBodyParts * Kb, kBodyParts}).contiguous();
+  pk_.body = PackedLinear(bg->conv->weight.view({Kb, C, C}).permute({1, 0, 2}).reshape({C, Kb * C}), {}, Activation::None, precision,
+                          bg->conv->weight);
+  pk_.body_bias = bg->conv->bias.defined() ? bg->A.sum(1).t().matmul(bg->conv->bias.view({Kb, C})).contiguous()
+                                           : torch::zeros({kBodyParts, C});
+  const auto& bt = body_block->tcn;
+  pk_.body_temporal = PackedLinear(bt->weight.reshape({C, -1}), bt->bias, Activation::None, precision, bt->weight);
+  packed_ = true;
+}
+
+bool PatchEmbeddingImpl::packedUsable(const torch::Tensor& x) const {
+  return packed_ && pk_.input.usable(input->weight, x) && pk_.joint.current(joint_block->gcn->conv->weight) &&
+         pk_.temporal.current(joint_block->tcn->weight) && pk_.body.current(body_block->gcn->conv->weight) &&
+         pk_.body_temporal.current(body_block->tcn->weight);
+}
+
+torch::Tensor PatchEmbeddingImpl::forwardPacked(const torch::Tensor& x) {
+  // Channels-last throughout: (B, T, nodes, channels); token = t * 6 + part at the end for free.
+  const int64_t B = x.size(0), T = x.size(1), J = x.size(2), C = pk_.bias.size(1);
+  auto y = leaky(pk_.input.run(x)).view({B * T, J, -1});                         // (B T, J, c0)
+  y = pk_.joint.run(torch::matmul(pk_.joint_mix, y).view({B * T * kBodyParts, -1})).view({B, T, kBodyParts, C});
+  auto win = reflectPadTime(y, joint_block->pad(), 1).unfold(1, fused_w_.size(2), patch);  // (B, T', 6, C, taps)
+  const int64_t Tp = win.size(1);
+  y = (pk_.temporal.run(win.reshape({B * Tp * kBodyParts, -1})).view({B, Tp, kBodyParts, C}) + pk_.bias);
+  // Body block: LeakyReLU, graph conv (mixing first), temporal conv.
+  y = pk_.body.run(torch::matmul(pk_.body_mix, leaky(y).view({B * Tp, kBodyParts, C})).view({B * Tp * kBodyParts, -1}));
+  y = (y.view({B, Tp, kBodyParts, C}) + pk_.body_bias);
+  win = reflectPadTime(y, body_block->pad(), 1).unfold(1, 2 * body_block->pad() + 1, 1);  // (B, T', 6, C, kt)
+  return pk_.body_temporal.run(win.reshape({B * Tp * kBodyParts, -1})).view({B, Tp * kBodyParts, C});
 }
 
 void PatchEmbeddingImpl::train(bool on) {
-  if (on) fused_w_ = fused_b_ = torch::Tensor();
+  if (on) {
+    fused_w_ = fused_b_ = torch::Tensor();
+    packed_ = false;
+    pk_ = Packed();
+  }
   torch::nn::Module::train(on);
 }
 
 torch::Tensor PatchEmbeddingImpl::forward(const torch::Tensor& x) {
   // Training keeps the written order: its backward pass measured 7 % faster at cpu size, batch 16.
   if (is_training()) return forwardDirect(x);
+  if (packedUsable(x)) return forwardPacked(x);
   auto y = joint_block->spatial(pointwise(input, x.permute({0, 3, 1, 2})));  // (B, C, T, J)
   y = torch::matmul(y, pool);                                                 // part means (B, C, T, 6)
   const bool frozen = fused_w_.defined() && fused_w_.device() == x.device() && fused_w_.dtype() == x.dtype();
@@ -381,7 +441,7 @@ HeadOutput GeneratorImpl::newestFrame(const torch::Tensor& z_src, const torch::T
 
 void GeneratorImpl::freeze(Products products) {
   eval();
-  embedding->freeze();
+  embedding->freeze(products);
   for (size_t i = 0; i < encoder->size(); ++i) {
     auto layer = encoder[i]->as<EncoderLayer>();
     layer->attn->pack(products);

@@ -53,9 +53,9 @@ struct GeneratorOptions {
 // with the unbiased std, as the reference's mean_variance_norm.
 torch::Tensor tokenInstanceNorm(const torch::Tensor& x, double eps = 1e-5);
 
-// Reflection padding of p frames on both ends of the time axis (dim 2 of (B, C, T, V)), as
-// Conv2d's padding_mode reflect; needs p < T.
-torch::Tensor reflectPadTime(const torch::Tensor& x, int p);
+// Reflection padding of p frames on both ends of the time axis (dim 2 of (B, C, T, V), or `dim`),
+// as Conv2d's padding_mode reflect; needs p < T.
+torch::Tensor reflectPadTime(const torch::Tensor& x, int p, int64_t dim = 2);
 
 // 1x1 conv to K * Cout channels, then sum_k x[k] A[k] over the nodes ("nkctv,kvw->nctw").
 // Computed node-mixing first when Cin < Cout (the same function, fewer operations).
@@ -170,14 +170,23 @@ TORCH_MODULE(DecoderLayer);
 // on 6 parts at T / patch outputs instead of J joints at T (the cpu frame: 103 M -> 12 M
 // multiply-adds). In eval mode only: training runs the written order (its backward pass measured
 // faster). freeze() keeps the fused kernel; train() drops it.
+//
+// With packed products (freeze(Products::Packed...)), inference runs channels-last (B, T, J, C)
+// through them: the input 1x1 conv; the joint graph conv fused with the part mean (node mixing by
+// A_k P first, on 6 parts instead of J joints, then one product over the K slices' channels);
+// the fused temporal conv as one product over its im2col windows; the body block the same way.
+// The same function (test: EmbeddingEqualsItsDirectFormulation), the biases carried through.
 class PatchEmbeddingImpl : public torch::nn::Module {
  public:
   PatchEmbeddingImpl(const GeneratorOptions& o, const SkeletonMap& map);
   torch::Tensor forward(const torch::Tensor& x);
   // The layers in their written order (the reference's): the check on forward().
   torch::Tensor forwardDirect(const torch::Tensor& x);
-  void freeze();
+  void freeze(Products products = Products::Packed);
   void train(bool on = true) override;
+  // Whether forward(x) takes the packed path (frozen with packed products, weights unchanged
+  // since, autograd not recording, a CPU float32 x).
+  bool packedUsable(const torch::Tensor& x) const;
   torch::nn::Conv2d input{nullptr};
   StgcnBlock joint_block{nullptr}, body_block{nullptr};
   torch::Tensor pool;
@@ -186,6 +195,17 @@ class PatchEmbeddingImpl : public torch::nn::Module {
  private:
   std::pair<torch::Tensor, torch::Tensor> fusedTemporal();  // (C, C, kt + patch - 1, 1), (C)
   torch::Tensor fused_w_, fused_b_;  // see freeze()
+  // The packed inference path (see above); `packed_` false without it.
+  struct Packed {
+    PackedLinear input, joint, temporal, body, body_temporal;
+    torch::Tensor joint_mix;    // (6 K, J): row (part, slice), column joint: (A_k P)[joint, part]
+    torch::Tensor bias;         // (6, C): the joint conv's bias through the part mean and the temporal conv, plus its own
+    torch::Tensor body_mix;     // (6 K, 6): row (part w, slice k), column part v: A_k[v, w]
+    torch::Tensor body_bias;    // (6, C): the body graph conv's bias after its node mixing
+  };
+  bool packed_ = false;
+  Packed pk_;
+  torch::Tensor forwardPacked(const torch::Tensor& x);
 };
 TORCH_MODULE(PatchEmbedding);
 

@@ -124,7 +124,7 @@ void MultiheadAttentionImpl::pack(Products p) {
     q_ = k_ = v_ = kv_ = PackedLinear();
     return;
   }
-  const auto precision = p == Products::PackedBFloat16 ? ProductPrecision::BFloat16 : ProductPrecision::Float32;
+  const auto precision = productPrecision(p);
   const int64_t C = in_proj_weight.size(1);
   auto w = in_proj_weight.chunk(3, 0);
   auto b = in_proj_bias.chunk(3, 0);

@@ -136,11 +136,14 @@ torch::Tensor PackedLinear::run(const torch::Tensor& x) const { return reference
 
 #endif
 
-bool PackedLinear::usable(const torch::Tensor& owner, const torch::Tensor& x) const {
+bool PackedLinear::current(const torch::Tensor& owner) const {
   // The same tensor (this object keeps it alive, so no other tensor can take its place at the
   // same address) with no in-place update since packing (views share the version counter).
-  if (!impl_ || !owner.defined() || owner.unsafeGetTensorImpl() != owner_.unsafeGetTensorImpl() || versionOf(owner) != version_)
-    return false;
+  return impl_ && owner.defined() && owner.unsafeGetTensorImpl() == owner_.unsafeGetTensorImpl() && versionOf(owner) == version_;
+}
+
+bool PackedLinear::usable(const torch::Tensor& owner, const torch::Tensor& x) const {
+  if (!current(owner)) return false;
   if (torch::GradMode::is_enabled() && (owner.requires_grad() || x.requires_grad())) return false;
   return x.scalar_type() == torch::kFloat32 && x.device().is_cpu() && x.dim() >= 1 && x.size(-1) == weight_.size(1);
 }
@@ -158,10 +161,13 @@ const char* productsName(Products p) {
   return "?";
 }
 
+ProductPrecision productPrecision(Products p) {
+  return p == Products::PackedBFloat16 ? ProductPrecision::BFloat16 : ProductPrecision::Float32;
+}
+
 PackedLinear packLinear(const torch::nn::Linear& l, Activation act, Products products) {
   if (!l || products == Products::Libtorch) return {};
-  return PackedLinear(l->weight, l->bias, act,
-                      products == Products::PackedBFloat16 ? ProductPrecision::BFloat16 : ProductPrecision::Float32);
+  return PackedLinear(l->weight, l->bias, act, productPrecision(products));
 }
 
 torch::Tensor runLinear(const torch::nn::Linear& l, const PackedLinear& p, const torch::Tensor& x, Activation act) {

@@ -48,6 +48,8 @@ class PackedLinear {
   // since, x is a CPU float32 tensor of the right width, and autograd is not recording (the
   // packed path has no backward). Callers fall back to their libtorch expression otherwise.
   bool usable(const torch::Tensor& owner, const torch::Tensor& x) const;
+  // Packed, and `owner` is the tensor packed, unchanged since (the first half of usable()).
+  bool current(const torch::Tensor& owner) const;
   // act(x W^T + b) for x (..., K); through libtorch (reference()) where the packed path does
   // not apply to x.
   torch::Tensor run(const torch::Tensor& x) const;
@@ -63,6 +65,9 @@ class PackedLinear {
   Activation act_ = Activation::None;
   int64_t version_ = 0;
 };
+
+// ProductPrecision of a packed Products value.
+ProductPrecision productPrecision(Products p);
 
 // Packs l for `products` (an empty PackedLinear for Products::Libtorch or a null l).
 PackedLinear packLinear(const torch::nn::Linear& l, Activation act, Products products);
