@@ -174,6 +174,7 @@ TEST(Generator, NewestFrameEqualsTheFullHead) {
     auto zs = torch::randn({2, o.tokens(), o.channels}), zc = torch::randn({2, o.tokens(), o.channels});
     auto full = g->head(g->decode(zs, zc));
     const std::string what = "patch " + std::to_string(c.patch) + " kernels " + std::to_string(c.joint_kernel) + ", " + std::to_string(c.body_kernel);
+    EXPECT_EQ(g->output_head->packedUsable(zs), packedProductsAvailable());
     for (int track : {-1, 0, 5}) {
       HeadOutput got = g->newestFrame(zs, zc, track);
       ASSERT_EQ(got.newest.sizes(), full.select(1, o.window - 1).sizes());

@@ -192,9 +192,14 @@ AdaInImpl::AdaInImpl(int dim) {
 
 torch::Tensor AdaInImpl::forward(const torch::Tensor& x, const torch::Tensor& s) {
   auto g = s.mean({1});  // (B, C)
-  auto gb = fc2->forward(F::leaky_relu(fc1->forward(g), F::LeakyReLUFuncOptions().negative_slope(0.2)));
+  auto gb = runLinear(fc2, fc2_, F::leaky_relu(runLinear(fc1, fc1_, g), F::LeakyReLUFuncOptions().negative_slope(0.2)));
   auto parts = gb.chunk(2, -1);
   return (1 + parts[0].unsqueeze(1)) * tokenInstanceNorm(x) + parts[1].unsqueeze(1);
+}
+
+void AdaInImpl::pack(Products p) {
+  fc1_ = packLinear(fc1, Activation::None, p);
+  fc2_ = packLinear(fc2, Activation::None, p);
 }
 
 EncoderLayerImpl::EncoderLayerImpl(const GeneratorOptions& o) {
@@ -227,6 +232,27 @@ torch::Tensor DecoderLayerImpl::forward(const torch::Tensor& x, const torch::Ten
   }
   y = attn->forward(q, f_s, s) + y;
   return ff->forward(y) + y;
+}
+
+void PackedBodyBlock::pack(StgcnBlockImpl& block, ProductPrecision precision) {
+  const auto& g = block.gcn;
+  const int64_t K = g->slices, C = g->out_channels, Cin = g->conv->weight.size(1), V = g->A.size(1);
+  mix = g->A.permute({2, 0, 1}).reshape({V * K, V}).contiguous();
+  gcn = PackedLinear(g->conv->weight.view({K, C, Cin}).permute({1, 0, 2}).reshape({C, K * Cin}), {}, Activation::None, precision,
+                     g->conv->weight);
+  bias = g->conv->bias.defined() ? g->A.sum(1).t().matmul(g->conv->bias.view({K, C})).contiguous() : torch::zeros({V, C});
+  tcn = PackedLinear(block.tcn->weight.reshape({C, -1}), block.tcn->bias, Activation::None, precision, block.tcn->weight);
+}
+
+bool PackedBodyBlock::current(const StgcnBlockImpl& block) const {
+  return gcn.current(block.gcn->conv->weight) && tcn.current(block.tcn->weight);
+}
+
+torch::Tensor PackedBodyBlock::run(const torch::Tensor& y, int pad) const {
+  const int64_t B = y.size(0), L = y.size(1), V = y.size(2), C = bias.size(1);
+  auto h = gcn.run(torch::matmul(mix, leaky(y).reshape({B * L, V, -1})).view({B * L * V, -1})).view({B, L, V, C}) + bias;
+  auto win = reflectPadTime(h, pad, 1).unfold(1, 2 * pad + 1, 1);  // (B, L, V, C, kt)
+  return tcn.run(win.reshape({B * L * V, -1})).view({B, L, V, C});
 }
 
 PatchEmbeddingImpl::PatchEmbeddingImpl(const GeneratorOptions& o, const SkeletonMap& map) : patch(o.temporal_patch) {
@@ -273,8 +299,7 @@ void PatchEmbeddingImpl::freeze(Products products) {
     return;
   const auto precision = productPrecision(products);
   const auto& jg = joint_block->gcn;
-  const auto& bg = body_block->gcn;
-  const int64_t K = jg->slices, C = jg->out_channels, c0 = input->weight.size(0), Kb = bg->slices;
+  const int64_t K = jg->slices, C = jg->out_channels, c0 = input->weight.size(0);
   const int64_t taps = fused_w_.size(2);
   pk_.input = PackedLinear(input->weight.reshape({c0, -1}), input->bias, Activation::None, precision, input->weight);
   // Joint graph conv then part mean: sum_k W_k x (A_k P), mixing first (channels (k, c)).
@@ -291,21 +316,13 @@ void PatchEmbeddingImpl::freeze(Products products) {
     bias = bias + joint_bias.matmul(fused_w_.sum({2, 3}).t());
   }
   pk_.bias = bias.contiguous();
-  // Body block: graph conv mixing first, then its temporal conv over (channel, tap) windows.
-  pk_.body_mix = bg->A.permute({2, 0, 1}).reshape({kBodyParts * Kb, kBodyParts}).contiguous();
-  pk_.body = PackedLinear(bg->conv->weight.view({Kb, C, C}).permute({1, 0, 2}).reshape({C, Kb * C}), {}, Activation::None, precision,
-                          bg->conv->weight);
-  pk_.body_bias = bg->conv->bias.defined() ? bg->A.sum(1).t().matmul(bg->conv->bias.view({Kb, C})).contiguous()
-                                           : torch::zeros({kBodyParts, C});
-  const auto& bt = body_block->tcn;
-  pk_.body_temporal = PackedLinear(bt->weight.reshape({C, -1}), bt->bias, Activation::None, precision, bt->weight);
+  pk_.body.pack(*body_block, precision);
   packed_ = true;
 }
 
 bool PatchEmbeddingImpl::packedUsable(const torch::Tensor& x) const {
   return packed_ && pk_.input.usable(input->weight, x) && pk_.joint.current(joint_block->gcn->conv->weight) &&
-         pk_.temporal.current(joint_block->tcn->weight) && pk_.body.current(body_block->gcn->conv->weight) &&
-         pk_.body_temporal.current(body_block->tcn->weight);
+         pk_.temporal.current(joint_block->tcn->weight) && pk_.body.current(*body_block);
 }
 
 torch::Tensor PatchEmbeddingImpl::forwardPacked(const torch::Tensor& x) {
@@ -315,12 +332,8 @@ torch::Tensor PatchEmbeddingImpl::forwardPacked(const torch::Tensor& x) {
   y = pk_.joint.run(torch::matmul(pk_.joint_mix, y).view({B * T * kBodyParts, -1})).view({B, T, kBodyParts, C});
   auto win = reflectPadTime(y, joint_block->pad(), 1).unfold(1, fused_w_.size(2), patch);  // (B, T', 6, C, taps)
   const int64_t Tp = win.size(1);
-  y = (pk_.temporal.run(win.reshape({B * Tp * kBodyParts, -1})).view({B, Tp, kBodyParts, C}) + pk_.bias);
-  // Body block: LeakyReLU, graph conv (mixing first), temporal conv.
-  y = pk_.body.run(torch::matmul(pk_.body_mix, leaky(y).view({B * Tp, kBodyParts, C})).view({B * Tp * kBodyParts, -1}));
-  y = (y.view({B, Tp, kBodyParts, C}) + pk_.body_bias);
-  win = reflectPadTime(y, body_block->pad(), 1).unfold(1, 2 * body_block->pad() + 1, 1);  // (B, T', 6, C, kt)
-  return pk_.body_temporal.run(win.reshape({B * Tp * kBodyParts, -1})).view({B, Tp * kBodyParts, C});
+  y = pk_.temporal.run(win.reshape({B * Tp * kBodyParts, -1})).view({B, Tp, kBodyParts, C}) + pk_.bias;
+  return pk_.body.run(y, body_block->pad()).view({B, Tp * kBodyParts, C});
 }
 
 void PatchEmbeddingImpl::train(bool on) {
@@ -381,6 +394,33 @@ namespace {
 int jointTokenTimes(int window, int patch, int joint_pad) { return window / patch - (window - 1 - joint_pad) / patch; }
 }  // namespace
 
+void OutputHeadImpl::freeze(Products products) {
+  torch::NoGradGuard ng;
+  packed_ = false;
+  body_ = PackedBodyBlock();
+  joint_ = PackedLinear();
+  const auto& g = joint_block->gcn;
+  if (products == Products::Libtorch || !packedProductsAvailable() || g->conv->weight.scalar_type() != torch::kFloat32 ||
+      !g->conv->weight.device().is_cpu())
+    return;
+  // The shortcut needs the unpooling to copy (one 1 per joint), as unpoolMatrix() makes it.
+  if (!torch::equal(unpool.sum(0), torch::ones({unpool.size(1)}, unpool.options())) ||
+      !torch::equal(unpool * unpool, unpool))
+    return;
+  const auto precision = productPrecision(products);
+  body_.pack(*body_block, precision);
+  joint_ = PackedLinear(g->conv->weight.reshape({g->conv->weight.size(0), -1}), g->conv->bias, Activation::None, precision,
+                        g->conv->weight);
+  const auto UA = torch::matmul(unpool, g->A);  // (K, 6, J)
+  joint_mix_ = UA.permute({2, 1, 0}).reshape({UA.size(2), -1}).contiguous();
+  packed_ = true;
+}
+
+bool OutputHeadImpl::packedUsable(const torch::Tensor& z) const {
+  return packed_ && !is_training() && z.scalar_type() == torch::kFloat32 && z.device().is_cpu() && body_.current(*body_block) &&
+         joint_.current(joint_block->gcn->conv->weight) && !(torch::GradMode::is_enabled() && joint_block->gcn->conv->weight.requires_grad());
+}
+
 int OutputHeadImpl::newestFrameTokenTimes() const {
   return std::min(window / patch, jointTokenTimes(window, patch, joint_block->pad()) + body_block->pad());
 }
@@ -389,10 +429,20 @@ HeadOutput OutputHeadImpl::newestFrame(const torch::Tensor& z, int track_joint) 
   const auto B = z.size(0);
   const int64_t Lz = z.size(1) / kBodyParts, pj = joint_block->pad();
   const int64_t Lj = std::min<int64_t>(Lz, jointTokenTimes(window, patch, int(pj)));
-  auto y = z.view({B, Lz, kBodyParts, channels}).permute({0, 3, 1, 2});  // (B, C, Lz, 6)
   // With the last tokens only, the body block's outputs at the last Lj times are exact (the
   // reflection at the end maps inside the tokens given); the earlier ones are not read.
-  y = joint_block->spatial(torch::matmul(body_block->forward(y), unpool));  // (B, c0, Lz, J)
+  torch::Tensor y;
+  if (packedUsable(z)) {
+    // Channels-last; the unpooling copies each part to its joints (a 0/1 matrix), so the LeakyReLU
+    // and the 1x1 conv run on the 6 parts and the copy is folded into the node mixing.
+    auto h = joint_.run(leaky(body_.run(z.reshape({B, Lz, kBodyParts, channels}), body_block->pad())));  // (B, Lz, 6, K c0)
+    const int64_t J = joint_mix_.size(0);
+    h = torch::matmul(joint_mix_, h.view({B * Lz, joint_mix_.size(1), -1}));  // (B Lz, J, c0)
+    y = h.view({B, Lz, J, -1}).permute({0, 3, 1, 2});                          // (B, c0, Lz, J)
+  } else {
+    y = z.view({B, Lz, kBodyParts, channels}).permute({0, 3, 1, 2});          // (B, C, Lz, 6)
+    y = joint_block->spatial(torch::matmul(body_block->forward(y), unpool));  // (B, c0, Lz, J)
+  }
   HeadOutput out;
   auto last = y.narrow(2, Lz - Lj, Lj).repeat_interleave(patch, 2);
   last = joint_block->temporal(last.narrow(2, last.size(2) - (pj + 1), pj + 1)).narrow(2, pj, 1);  // (B, c0, 1, J)
@@ -442,6 +492,7 @@ HeadOutput GeneratorImpl::newestFrame(const torch::Tensor& z_src, const torch::T
 void GeneratorImpl::freeze(Products products) {
   eval();
   embedding->freeze(products);
+  output_head->freeze(products);
   for (size_t i = 0; i < encoder->size(); ++i) {
     auto layer = encoder[i]->as<EncoderLayer>();
     layer->attn->pack(products);
@@ -449,6 +500,7 @@ void GeneratorImpl::freeze(Products products) {
   }
   for (size_t i = 0; i < decoder->size(); ++i) {
     auto layer = decoder[i]->as<DecoderLayer>();
+    if (layer->adain) layer->adain->pack(products);
     layer->attn->pack(products);
     layer->ff->pack(products);
   }

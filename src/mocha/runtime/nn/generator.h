@@ -82,6 +82,19 @@ class StgcnBlockImpl : public torch::nn::Module {
 };
 TORCH_MODULE(StgcnBlock);
 
+// A body-level STGCN block on channels-last (B, L, 6, C) through packed products, the same
+// function as StgcnBlockImpl::forward on (B, C, L, 6): LeakyReLU, the graph conv mixing the parts
+// first and then the K slices' channels in one product, the temporal conv as one product over
+// its (channel, tap) windows.
+struct PackedBodyBlock {
+  PackedLinear gcn, tcn;
+  torch::Tensor mix;   // (6 K, 6): row (part w, slice k), column part v: A_k[v, w]
+  torch::Tensor bias;  // (6, C): the graph conv's bias after the node mixing
+  void pack(StgcnBlockImpl& block, ProductPrecision precision);
+  bool current(const StgcnBlockImpl& block) const;  // packed, and the block's weights unchanged since
+  torch::Tensor run(const torch::Tensor& y, int pad) const;
+};
+
 // Multi-head attention without LayerNorm: q = W_q q_in, k = W_k k_in, v = W_v v_in,
 // softmax(q k^T / sqrt(d)) with dropout on the weights, output Linear + dropout. The caller
 // passes the context-mapped inputs (the decoder: q_in = f(x), k_in = f(s), v_in = s).
@@ -133,7 +146,11 @@ class AdaInImpl : public torch::nn::Module {
  public:
   explicit AdaInImpl(int dim);
   torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& s);
+  void pack(Products p);
   torch::nn::Linear fc1{nullptr}, fc2{nullptr};
+
+ private:
+  PackedLinear fc1_, fc2_;
 };
 TORCH_MODULE(AdaIn);
 
@@ -197,11 +214,10 @@ class PatchEmbeddingImpl : public torch::nn::Module {
   torch::Tensor fused_w_, fused_b_;  // see freeze()
   // The packed inference path (see above); `packed_` false without it.
   struct Packed {
-    PackedLinear input, joint, temporal, body, body_temporal;
+    PackedLinear input, joint, temporal;
     torch::Tensor joint_mix;    // (6 K, J): row (part, slice), column joint: (A_k P)[joint, part]
     torch::Tensor bias;         // (6, C): the joint conv's bias through the part mean and the temporal conv, plus its own
-    torch::Tensor body_mix;     // (6 K, 6): row (part w, slice k), column part v: A_k[v, w]
-    torch::Tensor body_bias;    // (6, C): the body graph conv's bias after its node mixing
+    PackedBodyBlock body;
   };
   bool packed_ = false;
   Packed pk_;
@@ -230,10 +246,20 @@ class OutputHeadImpl : public torch::nn::Module {
   // stays inside it).
   HeadOutput newestFrame(const torch::Tensor& z, int track_joint = -1);
   int newestFrameTokenTimes() const;
+  // Packs the body block and the joint block's graph conv for newestFrame() (channels-last, see
+  // PackedBodyBlock; the joint conv on the 6 parts before the unpooling copies them to the joints).
+  void freeze(Products products);
+  bool packedUsable(const torch::Tensor& z) const;  // not in training, packed, weights unchanged, CPU float32
   StgcnBlock body_block{nullptr}, joint_block{nullptr};
   torch::nn::Conv2d output{nullptr};
   torch::Tensor unpool;
   int patch, channels, window;
+
+ private:
+  bool packed_ = false;
+  PackedBodyBlock body_;
+  PackedLinear joint_;     // the joint graph conv's 1x1 conv C -> K c0 (with its bias), on parts
+  torch::Tensor joint_mix_;  // (J, 6 K): row joint w, column (part p, slice k): (U A_k)[p, w]
 };
 TORCH_MODULE(OutputHead);
 
