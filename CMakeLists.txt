@@ -23,7 +23,7 @@ find_package(nlohmann_json 3.10 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(Torch REQUIRED)
 # oneDNN (Debian: libdnnl-dev, the same library libtorch links): the runtime's packed dense
-# products (src/mocha/runtime/nn/packed_linear.h). Without it they fall back to libtorch's.
+# products (src/mocha/runtime/nn/packed.h). Without it they fall back to libtorch's.
 option(MOCHA_WITH_ONEDNN "Packed matrix products through oneDNN in the runtime" ON)
 if(MOCHA_WITH_ONEDNN)
   find_package(dnnl CONFIG QUIET)

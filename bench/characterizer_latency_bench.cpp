@@ -14,7 +14,7 @@
 //
 // Several variants (--precision all, --products both) run interleaved frame by frame on the same
 // poses, so their ratios come from the same moments of the machine. --products: the dense layers
-// through oneDNN's packed products (the default) or libtorch's, nn/packed_linear.h.
+// through oneDNN's packed products (the default) or libtorch's, nn/packed.h.
 //
 // --ops adds the frame's operator profile: top-level ATen calls per frame and their time by kind
 // (--op-shapes: by kind and input shapes).
@@ -35,7 +35,7 @@
 #include "mocha/runtime/characterizer.h"
 #include "mocha/runtime/nn/character_model.h"
 #include "mocha/runtime/nn/generator.h"
-#include "mocha/runtime/nn/packed_linear.h"
+#include "mocha/runtime/nn/packed.h"
 
 using namespace mocha;
 

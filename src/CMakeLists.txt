@@ -35,7 +35,7 @@ add_library(mocha_nn STATIC
   mocha/runtime/nn/character_model.cpp
   mocha/runtime/nn/characterizer.cpp
   mocha/runtime/nn/reference_names.cpp
-  mocha/runtime/nn/packed_linear.cpp
+  mocha/runtime/nn/packed.cpp
 )
 target_compile_options(mocha_nn PRIVATE ${MOCHA_WARNINGS})
 target_link_libraries(mocha_nn PUBLIC mocha_runtime ${TORCH_LIBRARIES} PRIVATE nlohmann_json::nlohmann_json)

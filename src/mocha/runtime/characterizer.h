@@ -72,7 +72,7 @@ struct CharacterizerOptions {
   // blend with this half-life, in seconds; 0 = off (the network's output as it is).
   double smoothing_halflife = 0;
   Precision precision = Precision::Float32;
-  // The dense layers' products packed for oneDNN (nn/packed_linear.h; 1.4-3x libtorch's on this
+  // The dense layers' products packed for oneDNN (nn/packed.h; 1.4-3x libtorch's on this
   // CPU) where built with it; false: libtorch's float32 ones (the bench's side-by-side
   // comparison; BFloat16Products then runs as Float32).
   bool packed_products = true;

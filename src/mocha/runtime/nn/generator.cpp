@@ -136,10 +136,13 @@ AttentionImpl::AttentionImpl(int dim, int heads_, int dim_head_, double dropout_
 
 torch::Tensor AttentionImpl::forward(const torch::Tensor& q_in, const torch::Tensor& k_in, const torch::Tensor& v_in) {
   const auto B = q_in.size(0), N = q_in.size(1), M = k_in.size(1);
-  auto q = runLinear(to_q, q_, q_in).view({B, N, heads, dim_head}).transpose(1, 2);
-  auto k = runLinear(to_k, k_, k_in).view({B, M, heads, dim_head}).transpose(1, 2);
-  auto v = runLinear(to_v, v_, v_in).view({B, M, heads, dim_head}).transpose(1, 2);
-  auto attn = torch::softmax(torch::matmul(q, k.transpose(-1, -2)) * (1.0 / std::sqrt(double(dim_head))), -1);
+  const double scale = 1.0 / std::sqrt(double(dim_head));
+  auto qp = runLinear(to_q, q_, q_in), kp = runLinear(to_k, k_, k_in), vp = runLinear(to_v, v_, v_in);
+  if (!is_training() && packedAttentionUsable(qp, kp, vp)) return runLinear(to_out, out_, nn::attention(qp, kp, vp, heads, scale));
+  auto q = qp.view({B, N, heads, dim_head}).transpose(1, 2);
+  auto k = kp.view({B, M, heads, dim_head}).transpose(1, 2);
+  auto v = vp.view({B, M, heads, dim_head}).transpose(1, 2);
+  auto attn = torch::softmax(torch::matmul(q, k.transpose(-1, -2)) * scale, -1);
   attn = F::dropout(attn, F::DropoutFuncOptions().p(dropout).training(is_training()));
   auto out = torch::matmul(attn, v).transpose(1, 2).reshape({B, N, heads * dim_head});
   return F::dropout(runLinear(to_out, out_, out), F::DropoutFuncOptions().p(dropout).training(is_training()));

@@ -16,7 +16,7 @@
 
 #include "mocha/runtime/model_bundle.h"
 #include "mocha/runtime/nn/graph.h"
-#include "mocha/runtime/nn/packed_linear.h"
+#include "mocha/runtime/nn/packed.h"
 
 namespace mocha::nn {
 

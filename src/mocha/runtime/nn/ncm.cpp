@@ -99,7 +99,7 @@ torch::Tensor MultiheadAttentionImpl::forward(const torch::Tensor& q_in, const t
   // The packed products check that in_proj_weight has not changed since pack() (its slices
   // share its version counter); otherwise, and without pack(), libtorch's.
   const bool packed = q_.usable(in_proj_weight, q_in) && (q_in.is_same(kv_in) || k_.usable(in_proj_weight, kv_in));
-  auto q = (packed ? q_.run(q_in) : torch::nn::functional::linear(q_in, w[0], b[0])).view({B, Lq, heads, d}).transpose(1, 2);
+  auto q_rows = packed ? q_.run(q_in) : torch::nn::functional::linear(q_in, w[0], b[0]);
   torch::Tensor k, v;
   if (q_in.is_same(kv_in)) {
     auto kvw = packed ? kv_.run(kv_in)
@@ -110,6 +110,9 @@ torch::Tensor MultiheadAttentionImpl::forward(const torch::Tensor& q_in, const t
     k = packed ? k_.run(kv_in) : torch::nn::functional::linear(kv_in, w[1], b[1]);
     v = packed ? v_.run(kv_in) : torch::nn::functional::linear(kv_in, w[2], b[2]);
   }
+  if (!is_training() && packedAttentionUsable(q_rows, k, v))
+    return runLinear(out_proj, out_, nn::attention(q_rows, k, v, heads, 1.0 / std::sqrt(double(d))));
+  auto q = q_rows.view({B, Lq, heads, d}).transpose(1, 2);
   k = k.reshape({B, Lk, heads, d}).transpose(1, 2);
   v = v.reshape({B, Lk, heads, d}).transpose(1, 2);
   auto attn = torch::matmul(q * (1.0 / std::sqrt(double(d))), k.transpose(-2, -1)).softmax(-1);

@@ -14,7 +14,7 @@
 
 #include <torch/torch.h>
 
-#include "mocha/runtime/nn/packed_linear.h"
+#include "mocha/runtime/nn/packed.h"
 
 #include <string>
 

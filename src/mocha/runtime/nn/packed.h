@@ -1,4 +1,7 @@
-// Inference-only dense layers through oneDNN: y = act(x W^T + b) with the weights reordered once
+// Inference-only matrix products through oneDNN: dense layers (PackedLinear) and the attention
+// core (attention()).
+//
+// Dense layers: y = act(x W^T + b) with the weights reordered once
 // into the matrix-product kernel's own layout (one primitive per row count, built on first use
 // and kept). On this machine's CPU (AVX-512) oneDNN's float32 products ran 1.4-3x faster than
 // libtorch's (OpenBLAS) on the networks' shapes (90 or 182 rows, 128-1024 wide); bench/
@@ -76,5 +79,15 @@ PackedLinear packLinear(const torch::nn::Linear& l, Activation act, Products pro
 // through the module.
 torch::Tensor runLinear(const torch::nn::Linear& l, const PackedLinear& p, const torch::Tensor& x,
                         Activation act = Activation::None);
+
+// The attention core softmax(q k^T * scale) v per head, for q (B, Lq, H d) and k, v (B, Lk, H d)
+// whose last dimension is contiguous (any row stride: views of the projections' outputs); returns
+// (B, Lq, H d) contiguous, heads side by side. Through oneDNN where built and the inputs qualify
+// (CPU float32, autograd not recording): the strided views read in place, the scale fused into
+// the first product, the softmax oneDNN's, the second product writing straight into the
+// (B, Lq, H d) layout. libtorch's batched products otherwise (attentionReference()).
+torch::Tensor attention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, int64_t heads, double scale);
+torch::Tensor attentionReference(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, int64_t heads, double scale);
+bool packedAttentionUsable(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v);
 
 }  // namespace mocha::nn

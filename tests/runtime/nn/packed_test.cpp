@@ -1,7 +1,8 @@
-#include "mocha/runtime/nn/packed_linear.h"
+#include "mocha/runtime/nn/packed.h"
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdio>
 
 namespace mocha::nn {
@@ -79,6 +80,35 @@ TEST(PackedLinear, FallsBackWhenWeightsChangeAutogradRecordsOrTheInputDoesNotQua
   // Libtorch products pack nothing.
   EXPECT_FALSE(packLinear(l, Activation::None, Products::Libtorch).packed());
   EXPECT_STREQ(productsName(Products::PackedBFloat16), "packed-bf16");
+}
+
+// The attention core on strided views (k and v halves of one projection, as the matcher's
+// self-attention makes them), for several shapes, against libtorch's batched products.
+TEST(PackedAttention, EqualsLibtorchOnStridedViews) {
+  torch::manual_seed(6);
+  torch::NoGradGuard ng;
+  struct Case { int64_t B, Lq, Lk, heads, d; };
+  for (Case c : {Case{1, 90, 90, 4, 32}, Case{1, 90, 181, 4, 64}, Case{2, 2, 182, 4, 16}, Case{1, 7, 5, 1, 8}}) {
+    auto q = torch::randn({c.B, c.Lq, c.heads * c.d});
+    auto kv = torch::randn({c.B, c.Lk, 2 * c.heads * c.d});
+    auto parts = kv.chunk(2, -1);
+    const double scale = 1.0 / std::sqrt(double(c.d));
+    EXPECT_EQ(packedAttentionUsable(q, parts[0], parts[1]), packedProductsAvailable());
+    const auto got = attention(q, parts[0], parts[1], c.heads, scale);
+    const auto want = attentionReference(q, parts[0].contiguous(), parts[1].contiguous(), c.heads, scale);
+    ASSERT_EQ(got.sizes(), want.sizes());
+    EXPECT_TRUE(got.is_contiguous());
+    EXPECT_LT((got - want).abs().max().item<float>(), 1e-5f) << "Lq " << c.Lq << " Lk " << c.Lk << " d " << c.d;
+    // The reference itself: each head's softmax(q k^T scale) v, head by head.
+    const int64_t h = c.heads - 1;
+    auto qh = q.narrow(2, h * c.d, c.d), kh = parts[0].narrow(2, h * c.d, c.d), vh = parts[1].narrow(2, h * c.d, c.d);
+    auto one = torch::softmax(torch::matmul(qh, kh.transpose(1, 2)) * scale, -1).matmul(vh);
+    EXPECT_LT((want.narrow(2, h * c.d, c.d) - one).abs().max().item<float>(), 1e-5f);
+  }
+  // Autograd recording: not usable (no backward), the reference is.
+  torch::AutoGradMode grad(true);
+  auto q = torch::randn({1, 4, 8}, torch::requires_grad());
+  EXPECT_FALSE(packedAttentionUsable(q, q, q));
 }
 
 // Weights made under inference mode (the bench loads models there) have no version counter:

@@ -1,6 +1,8 @@
-#include "mocha/runtime/nn/packed_linear.h"
+#include "mocha/runtime/nn/packed.h"
 
 #include <cassert>
+#include <cmath>
+#include <map>
 #include <mutex>
 #include <unordered_map>
 #include <vector>
@@ -125,9 +127,71 @@ torch::Tensor PackedLinear::run(const torch::Tensor& x) const {
   return y;
 }
 
+
+namespace {
+
+// The two products and the softmax for one set of shapes and strides, built once and kept.
+struct AttentionPrimitives {
+  dnnl::matmul scores, mix;
+  dnnl::softmax_forward softmax;
+  dnnl::memory::desc q, kt, score, v, out;
+};
+
+const AttentionPrimitives& attentionPrimitives(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, int64_t heads,
+                                               double scale) {
+  using dt = dnnl::memory::data_type;
+  using md = dnnl::memory::desc;
+  const int64_t B = q.size(0), Lq = q.size(1), Lk = k.size(1), d = q.size(2) / heads;
+  const std::vector<int64_t> key = {B, Lq, Lk, heads, d, q.stride(0), q.stride(1), k.stride(0), k.stride(1), v.stride(0), v.stride(1),
+                                    int64_t(std::llround(scale * 1e9))};
+  static std::mutex mutex;
+  static std::map<std::vector<int64_t>, AttentionPrimitives> cache;
+  std::lock_guard<std::mutex> lock(mutex);
+  auto it = cache.find(key);
+  if (it != cache.end()) return it->second;
+  if (cache.size() > 256) cache.clear();  // shapes come from a few layers: only a misuse grows it
+  AttentionPrimitives p;
+  // (B, H, L, d) views of the (B, L, H d) rows; k read transposed as (B, H, d, Lk).
+  p.q = md({B, heads, Lq, d}, dt::f32, {q.stride(0), d, q.stride(1), 1});
+  p.kt = md({B, heads, d, Lk}, dt::f32, {k.stride(0), d, 1, k.stride(1)});
+  p.score = md({B, heads, Lq, Lk}, dt::f32, dnnl::memory::format_tag::abcd);
+  p.v = md({B, heads, Lk, d}, dt::f32, {v.stride(0), d, v.stride(1), 1});
+  p.out = md({B, heads, Lq, d}, dt::f32, {Lq * heads * d, d, heads * d, 1});
+  auto& eng = cpuEngine();
+  dnnl::primitive_attr scaled;
+  scaled.set_output_scales(0, {float(scale)});
+  p.scores = dnnl::matmul(dnnl::matmul::primitive_desc(dnnl::matmul::desc(p.q, p.kt, p.score), scaled, eng));
+  p.softmax = dnnl::softmax_forward(
+      dnnl::softmax_forward::primitive_desc(dnnl::softmax_forward::desc(dnnl::prop_kind::forward_inference, p.score, 3), eng));
+  p.mix = dnnl::matmul(dnnl::matmul::primitive_desc(dnnl::matmul::desc(p.score, p.v, p.out), eng));
+  return cache.emplace(key, std::move(p)).first->second;
+}
+
+}  // namespace
+
+torch::Tensor attention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, int64_t heads, double scale) {
+  if (!packedAttentionUsable(q, k, v)) return attentionReference(q, k, v, heads, scale);
+  const AttentionPrimitives& p = attentionPrimitives(q, k, v, heads, scale);
+  const int64_t B = q.size(0), Lq = q.size(1), Lk = k.size(1);
+  auto scores = torch::empty({B, heads, Lq, Lk}, q.options());
+  auto out = torch::empty({B, Lq, q.size(2)}, q.options());
+  auto& eng = cpuEngine();
+  dnnl::memory mq(p.q, eng, q.data_ptr()), mk(p.kt, eng, k.data_ptr()), ms(p.score, eng, scores.data_ptr()), mv(p.v, eng, v.data_ptr()),
+      mo(p.out, eng, out.data_ptr());
+  dnnl::stream stream(eng);
+  p.scores.execute(stream, {{DNNL_ARG_SRC, mq}, {DNNL_ARG_WEIGHTS, mk}, {DNNL_ARG_DST, ms}});
+  p.softmax.execute(stream, {{DNNL_ARG_SRC, ms}, {DNNL_ARG_DST, ms}});
+  p.mix.execute(stream, {{DNNL_ARG_SRC, ms}, {DNNL_ARG_WEIGHTS, mv}, {DNNL_ARG_DST, mo}});
+  stream.wait();
+  return out;
+}
+
 #else
 
 bool packedProductsAvailable() { return false; }
+torch::Tensor attention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, int64_t heads, double scale) {
+  return attentionReference(q, k, v, heads, scale);
+}
 struct PackedLinear::Impl {};
 PackedLinear::PackedLinear(const torch::Tensor& weight, const torch::Tensor& bias, Activation act, ProductPrecision,
                            const torch::Tensor& owner)
@@ -135,6 +199,24 @@ PackedLinear::PackedLinear(const torch::Tensor& weight, const torch::Tensor& bia
 torch::Tensor PackedLinear::run(const torch::Tensor& x) const { return reference(x); }
 
 #endif
+
+torch::Tensor attentionReference(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, int64_t heads, double scale) {
+  const int64_t B = q.size(0), Lq = q.size(1), Lk = k.size(1), d = q.size(2) / heads;
+  auto qh = q.reshape({B, Lq, heads, d}).transpose(1, 2);
+  auto kh = k.reshape({B, Lk, heads, d}).transpose(1, 2);
+  auto vh = v.reshape({B, Lk, heads, d}).transpose(1, 2);
+  auto attn = torch::softmax(torch::matmul(qh, kh.transpose(-1, -2)) * scale, -1);
+  return torch::matmul(attn, vh).transpose(1, 2).reshape({B, Lq, heads * d});
+}
+
+bool packedAttentionUsable(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v) {
+  if (!packedProductsAvailable()) return false;
+  for (const auto* t : {&q, &k, &v})
+    if (t->dim() != 3 || t->scalar_type() != torch::kFloat32 || !t->device().is_cpu() || t->stride(2) != 1 ||
+        (torch::GradMode::is_enabled() && t->requires_grad()))
+      return false;
+  return q.size(0) == k.size(0) && k.size(0) == v.size(0) && k.size(1) == v.size(1) && q.size(2) == k.size(2) && k.size(2) == v.size(2);
+}
 
 bool PackedLinear::current(const torch::Tensor& owner) const {
   // The same tensor (this object keeps it alive, so no other tensor can take its place at the
