@@ -5,6 +5,7 @@
 #include <algorithm>
 
 #include "mocha/runtime/error.h"
+#include "mocha/runtime/nn/packed.h"
 #include "offline_fixtures.h"
 #include "test_util.h"
 
@@ -124,8 +125,9 @@ TEST(Characterizer, SmoothingDampsFrameToFrameChangeAndStartsOnThePrediction) {
   for (int j = 0; j < plain.joints(); ++j) EXPECT_NEAR(angleBetween(plain.rotation(0, j), smooth.rotation(0, j)), 0.0, 1e-9);
 }
 
-// bfloat16 networks: the same kind of output, close to float32's (deterministic decoding, so
-// that only the number format differs).
+// bfloat16 networks and bfloat16 products: the same kind of output, close to float32's
+// (deterministic decoding, so that only the number format differs); float32 with libtorch's
+// products instead of the packed ones: the same output up to summation order.
 TEST(Characterizer, BFloat16StaysCloseToFloat32) {
   const ModelBundle b = readModelBundle(test::toyCharacterBundle());
   CharacterizerOptions o;
@@ -133,22 +135,36 @@ TEST(Characterizer, BFloat16StaysCloseToFloat32) {
   o.deterministic = true;
   const Motion src = toySource(b, 30);
   const Motion full = Characterizer(b, o).run(src);
-  o.precision = Precision::BFloat16;
-  const Motion half = Characterizer(b, o).run(src);
-  ASSERT_EQ(half.frames, full.frames);
-  double sum = 0, worst = 0;
-  bool differs = false;
-  for (int f = 0; f < full.frames; ++f)
-    for (int j = 1; j < full.joints(); ++j) {
-      const double a = angleBetween(full.rotation(f, j), half.rotation(f, j));
-      sum += a;
-      worst = std::max(worst, a);
-      differs = differs || a > 0;
+  struct Case { Precision precision; bool packed; };
+  for (Case c : {Case{Precision::BFloat16, true}, Case{Precision::BFloat16Products, true}, Case{Precision::Float32, false}}) {
+    CharacterizerOptions oc = o;
+    oc.precision = c.precision;
+    oc.packed_products = c.packed;
+    const Motion half = Characterizer(b, oc).run(src);
+    const std::string what = std::string(precisionName(c.precision)) + (c.packed ? "" : " libtorch");
+    ASSERT_EQ(half.frames, full.frames);
+    double sum = 0, worst = 0;
+    for (int f = 0; f < full.frames; ++f)
+      for (int j = 1; j < full.joints(); ++j) {
+        const double a = angleBetween(full.rotation(f, j), half.rotation(f, j));
+        sum += a;
+        worst = std::max(worst, a);
+      }
+    if (c.precision == Precision::Float32) {
+      EXPECT_LT(worst, 1e-3) << what;  // radians: summation order only
+    } else {
+      if (c.precision == Precision::BFloat16 || nn::packedProductsAvailable()) {
+        EXPECT_GT(worst, 0.0) << what;  // the format did change
+      }
+      EXPECT_LT(sum / (full.frames * (full.joints() - 1)), 0.02) << what;  // radians: about a degree
+      EXPECT_LT(worst, 0.2) << what;
     }
-  EXPECT_TRUE(differs);  // the format did change
-  EXPECT_LT(sum / (full.frames * (full.joints() - 1)), 0.02);  // radians: about a degree
-  EXPECT_LT(worst, 0.2);
-  EXPECT_LT(length(full.position(full.frames - 1, 0) - half.position(half.frames - 1, 0)), 0.05);
+    EXPECT_LT(length(full.position(full.frames - 1, 0) - half.position(half.frames - 1, 0)), 0.05) << what;
+  }
+  Precision p;
+  EXPECT_TRUE(parsePrecision("bf16-products", p));
+  EXPECT_EQ(p, Precision::BFloat16Products);
+  EXPECT_FALSE(parsePrecision("fp16", p));
 }
 
 TEST(Characterizer, BadRequestsAreClearErrors) {
