@@ -104,7 +104,7 @@ StgcnBlockImpl::StgcnBlockImpl(int in, int out, int kt, const GraphSlices& graph
 }
 
 torch::Tensor reflectPadTime(const torch::Tensor& x, int p, int64_t dim) {
-  // [x_p .. x_1, x_0 .. x_{T-1}, x_{T-2} .. x_{T-1-p}] along dim 2, as padding_mode reflect; one
+  // [x_p .. x_1, x_0 .. x_{T-1}, x_{T-2} .. x_{T-1-p}] along `dim`, as padding_mode reflect; one
   // concatenation of slices (libtorch's reflection_pad2d measured 10x slower on (1, 128, 60, 24)).
   const int64_t T = x.size(dim);
   if (p <= 0) return x;

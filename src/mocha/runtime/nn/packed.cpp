@@ -2,7 +2,9 @@
 
 #include <cassert>
 #include <cmath>
+#include <deque>
 #include <map>
+#include <memory>
 #include <mutex>
 #include <unordered_map>
 #include <vector>
@@ -43,7 +45,8 @@ dnnl::engine& cpuEngine() {
 }  // namespace
 
 // One matmul primitive per row count M (the weights' packed layout may depend on M), each with
-// its own reordered copy of the weights.
+// its own reordered copy of the weights. A deque: entries handed out stay where they are while
+// another thread adds one.
 struct PackedLinear::Impl {
   struct Entry {
     int64_t rows;
@@ -55,7 +58,7 @@ struct PackedLinear::Impl {
   ProductPrecision precision = ProductPrecision::Float32;
   torch::Tensor weight, bias;  // float32, contiguous: (N, K), (1, N) or undefined
   mutable std::mutex mutex;
-  mutable std::vector<Entry> entries;
+  mutable std::deque<Entry> entries;
 
   const Entry& entry(int64_t rows) const {
     std::lock_guard<std::mutex> lock(mutex);
@@ -127,7 +130,6 @@ torch::Tensor PackedLinear::run(const torch::Tensor& x) const {
   return y;
 }
 
-
 namespace {
 
 // The two products and the softmax for one set of shapes and strides, built once and kept.
@@ -137,7 +139,7 @@ struct AttentionPrimitives {
   dnnl::memory::desc q, kt, score, v, out;
 };
 
-const AttentionPrimitives& attentionPrimitives(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, int64_t heads,
+std::shared_ptr<const AttentionPrimitives> attentionPrimitives(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, int64_t heads,
                                                double scale) {
   using dt = dnnl::memory::data_type;
   using md = dnnl::memory::desc;
@@ -145,12 +147,14 @@ const AttentionPrimitives& attentionPrimitives(const torch::Tensor& q, const tor
   const std::vector<int64_t> key = {B, Lq, Lk, heads, d, q.stride(0), q.stride(1), k.stride(0), k.stride(1), v.stride(0), v.stride(1),
                                     int64_t(std::llround(scale * 1e9))};
   static std::mutex mutex;
-  static std::map<std::vector<int64_t>, AttentionPrimitives> cache;
+  // Shared pointers: a caller keeps its primitives even if the cache is cleared meanwhile.
+  static std::map<std::vector<int64_t>, std::shared_ptr<const AttentionPrimitives>> cache;
   std::lock_guard<std::mutex> lock(mutex);
   auto it = cache.find(key);
   if (it != cache.end()) return it->second;
   if (cache.size() > 256) cache.clear();  // shapes come from a few layers: only a misuse grows it
-  AttentionPrimitives p;
+  auto made = std::make_shared<AttentionPrimitives>();
+  AttentionPrimitives& p = *made;
   // (B, H, L, d) views of the (B, L, H d) rows; k read transposed as (B, H, d, Lk).
   p.q = md({B, heads, Lq, d}, dt::f32, {q.stride(0), d, q.stride(1), 1});
   p.kt = md({B, heads, d, Lk}, dt::f32, {k.stride(0), d, 1, k.stride(1)});
@@ -164,14 +168,16 @@ const AttentionPrimitives& attentionPrimitives(const torch::Tensor& q, const tor
   p.softmax = dnnl::softmax_forward(
       dnnl::softmax_forward::primitive_desc(dnnl::softmax_forward::desc(dnnl::prop_kind::forward_inference, p.score, 3), eng));
   p.mix = dnnl::matmul(dnnl::matmul::primitive_desc(dnnl::matmul::desc(p.score, p.v, p.out), eng));
-  return cache.emplace(key, std::move(p)).first->second;
+  cache.emplace(key, made);
+  return made;
 }
 
 }  // namespace
 
 torch::Tensor attention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, int64_t heads, double scale) {
   if (!packedAttentionUsable(q, k, v)) return attentionReference(q, k, v, heads, scale);
-  const AttentionPrimitives& p = attentionPrimitives(q, k, v, heads, scale);
+  const auto primitives = attentionPrimitives(q, k, v, heads, scale);
+  const AttentionPrimitives& p = *primitives;
   const int64_t B = q.size(0), Lq = q.size(1), Lk = k.size(1);
   auto scores = torch::empty({B, heads, Lq, Lk}, q.options());
   auto out = torch::empty({B, Lq, q.size(2)}, q.options());
