@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <cstdio>
 
@@ -109,6 +110,17 @@ TEST(PackedAttention, EqualsLibtorchOnStridedViews) {
   torch::AutoGradMode grad(true);
   auto q = torch::randn({1, 4, 8}, torch::requires_grad());
   EXPECT_FALSE(packedAttentionUsable(q, q, q));
+}
+
+TEST(PackedMixNodes, EqualsTheBroadcastProduct) {
+  torch::manual_seed(7);
+  torch::NoGradGuard ng;
+  for (auto [N, R, V, C] : {std::array<int64_t, 4>{15, 12, 6, 256}, std::array<int64_t, 4>{60, 18, 21, 64}, std::array<int64_t, 4>{1, 3, 2, 5}}) {
+    auto M = torch::randn({R, V}), y = torch::randn({N, V, C});
+    const auto got = mixNodes(M, y);
+    ASSERT_EQ(got.sizes(), (std::vector<int64_t>{N, R, C}));
+    EXPECT_LT(maxRelative(got, torch::matmul(M, y)), 1e-5f) << N << " " << R << " " << V << " " << C;
+  }
 }
 
 // Weights made under inference mode (the bench loads models there) have no version counter:

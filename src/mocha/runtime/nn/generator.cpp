@@ -253,7 +253,7 @@ bool PackedBodyBlock::current(const StgcnBlockImpl& block) const {
 
 torch::Tensor PackedBodyBlock::run(const torch::Tensor& y, int pad) const {
   const int64_t B = y.size(0), L = y.size(1), V = y.size(2), C = bias.size(1);
-  auto h = gcn.run(torch::matmul(mix, leaky(y).reshape({B * L, V, -1})).view({B * L * V, -1})).view({B, L, V, C}) + bias;
+  auto h = gcn.run(mixNodes(mix, leaky(y).reshape({B * L, V, -1})).view({B * L * V, -1})).view({B, L, V, C}) + bias;
   auto win = reflectPadTime(h, pad, 1).unfold(1, 2 * pad + 1, 1);  // (B, L, V, C, kt)
   return tcn.run(win.reshape({B * L * V, -1})).view({B, L, V, C});
 }
@@ -332,7 +332,7 @@ torch::Tensor PatchEmbeddingImpl::forwardPacked(const torch::Tensor& x) {
   // Channels-last throughout: (B, T, nodes, channels); token = t * 6 + part at the end for free.
   const int64_t B = x.size(0), T = x.size(1), J = x.size(2), C = pk_.bias.size(1);
   auto y = leaky(pk_.input.run(x)).view({B * T, J, -1});                         // (B T, J, c0)
-  y = pk_.joint.run(torch::matmul(pk_.joint_mix, y).view({B * T * kBodyParts, -1})).view({B, T, kBodyParts, C});
+  y = pk_.joint.run(mixNodes(pk_.joint_mix, y).view({B * T * kBodyParts, -1})).view({B, T, kBodyParts, C});
   auto win = reflectPadTime(y, joint_block->pad(), 1).unfold(1, fused_w_.size(2), patch);  // (B, T', 6, C, taps)
   const int64_t Tp = win.size(1);
   y = pk_.temporal.run(win.reshape({B * Tp * kBodyParts, -1})).view({B, Tp, kBodyParts, C}) + pk_.bias;
@@ -440,7 +440,7 @@ HeadOutput OutputHeadImpl::newestFrame(const torch::Tensor& z, int track_joint) 
     // and the 1x1 conv run on the 6 parts and the copy is folded into the node mixing.
     auto h = joint_.run(leaky(body_.run(z.reshape({B, Lz, kBodyParts, channels}), body_block->pad())));  // (B, Lz, 6, K c0)
     const int64_t J = joint_mix_.size(0);
-    h = torch::matmul(joint_mix_, h.view({B * Lz, joint_mix_.size(1), -1}));  // (B Lz, J, c0)
+    h = mixNodes(joint_mix_, h.view({B * Lz, joint_mix_.size(1), -1}));  // (B Lz, J, c0)
     y = h.view({B, Lz, J, -1}).permute({0, 3, 1, 2});                          // (B, c0, Lz, J)
   } else {
     y = z.view({B, Lz, kBodyParts, channels}).permute({0, 3, 1, 2});          // (B, C, Lz, 6)

@@ -192,9 +192,51 @@ torch::Tensor attention(const torch::Tensor& q, const torch::Tensor& k, const to
   return out;
 }
 
+
+namespace {
+
+std::shared_ptr<const dnnl::matmul> mixPrimitive(int64_t N, int64_t R, int64_t V, int64_t C) {
+  using dt = dnnl::memory::data_type;
+  using tag = dnnl::memory::format_tag;
+  const std::vector<int64_t> key = {N, R, V, C};
+  static std::mutex mutex;
+  static std::map<std::vector<int64_t>, std::shared_ptr<const dnnl::matmul>> cache;
+  std::lock_guard<std::mutex> lock(mutex);
+  auto it = cache.find(key);
+  if (it != cache.end()) return it->second;
+  if (cache.size() > 256) cache.clear();
+  const dnnl::memory::desc m({1, R, V}, dt::f32, tag::abc), y({N, V, C}, dt::f32, tag::abc), out({N, R, C}, dt::f32, tag::abc);
+  auto made = std::make_shared<const dnnl::matmul>(dnnl::matmul::primitive_desc(dnnl::matmul::desc(m, y, out), cpuEngine()));
+  cache.emplace(key, made);
+  return made;
+}
+
+}  // namespace
+
+torch::Tensor mixNodes(const torch::Tensor& M, const torch::Tensor& y) {
+  const bool fits = M.dim() == 2 && y.dim() == 3 && M.size(1) == y.size(1) && M.scalar_type() == torch::kFloat32 &&
+                    y.scalar_type() == torch::kFloat32 && M.device().is_cpu() && y.device().is_cpu() &&
+                    !(torch::GradMode::is_enabled() && (M.requires_grad() || y.requires_grad()));
+  if (!fits) return torch::matmul(M, y);
+  const auto Mc = M.contiguous(), yc = y.contiguous();
+  const int64_t N = y.size(0), R = M.size(0), V = M.size(1), C = y.size(2);
+  const auto prim = mixPrimitive(N, R, V, C);
+  auto out = torch::empty({N, R, C}, y.options());
+  using dt = dnnl::memory::data_type;
+  using tag = dnnl::memory::format_tag;
+  auto& eng = cpuEngine();
+  dnnl::memory mm({{1, R, V}, dt::f32, tag::abc}, eng, Mc.data_ptr()), my({{N, V, C}, dt::f32, tag::abc}, eng, yc.data_ptr()),
+      mo({{N, R, C}, dt::f32, tag::abc}, eng, out.data_ptr());
+  dnnl::stream stream(eng);
+  prim->execute(stream, {{DNNL_ARG_SRC, mm}, {DNNL_ARG_WEIGHTS, my}, {DNNL_ARG_DST, mo}});
+  stream.wait();
+  return out;
+}
+
 #else
 
 bool packedProductsAvailable() { return false; }
+torch::Tensor mixNodes(const torch::Tensor& M, const torch::Tensor& y) { return torch::matmul(M, y); }
 torch::Tensor attention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, int64_t heads, double scale) {
   return attentionReference(q, k, v, heads, scale);
 }

@@ -90,4 +90,9 @@ torch::Tensor attention(const torch::Tensor& q, const torch::Tensor& k, const to
 torch::Tensor attentionReference(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, int64_t heads, double scale);
 bool packedAttentionUsable(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v);
 
+// Node mixing out[n] = M y[n] for M (R, V) and y (N, V, C) contiguous: (N, R, C). Through one
+// oneDNN product with M broadcast over n where built (libtorch's broadcast matmul runs N tiny
+// products); torch::matmul otherwise or when autograd records.
+torch::Tensor mixNodes(const torch::Tensor& M, const torch::Tensor& y);
+
 }  // namespace mocha::nn
