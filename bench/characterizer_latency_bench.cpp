@@ -17,7 +17,8 @@
 // through oneDNN's packed products (the default) or libtorch's, nn/packed.h.
 //
 // --ops adds the frame's operator profile: top-level ATen calls per frame and their time by kind
-// (--op-shapes: by kind and input shapes).
+// (--op-shapes: by kind and input shapes). oneDNN's packed products are not ATen calls: they
+// show only as the difference between the profiled total and the frame.
 //
 // The authors' Python code took 49 ms median per frame at paper size on the 2-core machine.
 #include <ATen/record_function.h>
