@@ -59,7 +59,7 @@ TEST(Evaluate, RunsTheProtocolAndWritesTheReport) {
   long long per_target_windows = 0;
   for (const TargetScore& t : r.rows[1].per_target) {
     EXPECT_NE(std::find(r.characters.begin(), r.characters.end(), t.target), r.characters.end()) << t.target;
-    EXPECT_GE(t.read_as_share, t.sra1);  // the most-read style holds at least the correct style's share
+    EXPECT_GE(t.read_as_share, t.sra1);  // one style per target here: the most-read style holds at least the correct one's share
     EXPECT_LE(t.read_as_share, 1.0);
     EXPECT_NE(std::find(style.classes.begin(), style.classes.end(), t.read_as), style.classes.end());
     per_target_windows += t.windows;

@@ -295,7 +295,6 @@ void PatchEmbeddingImpl::freeze(Products products) {
   torch::NoGradGuard ng;
   eval();
   std::tie(fused_w_, fused_b_) = fusedTemporal();
-  packed_ = false;
   pk_ = Packed();
   if (products == Products::Libtorch || !packedProductsAvailable() || fused_w_.scalar_type() != torch::kFloat32 ||
       !fused_w_.device().is_cpu())
@@ -320,11 +319,10 @@ void PatchEmbeddingImpl::freeze(Products products) {
   }
   pk_.bias = bias.contiguous();
   pk_.body.pack(*body_block, precision);
-  packed_ = true;
 }
 
 bool PatchEmbeddingImpl::packedUsable(const torch::Tensor& x) const {
-  return packed_ && pk_.input.usable(input->weight, x) && pk_.joint.current(joint_block->gcn->conv->weight) &&
+  return pk_.input.usable(input->weight, x) && pk_.joint.current(joint_block->gcn->conv->weight) &&
          pk_.temporal.current(joint_block->tcn->weight) && pk_.body.current(*body_block);
 }
 
@@ -342,7 +340,6 @@ torch::Tensor PatchEmbeddingImpl::forwardPacked(const torch::Tensor& x) {
 void PatchEmbeddingImpl::train(bool on) {
   if (on) {
     fused_w_ = fused_b_ = torch::Tensor();
-    packed_ = false;
     pk_ = Packed();
   }
   torch::nn::Module::train(on);
@@ -399,7 +396,6 @@ int jointTokenTimes(int window, int patch, int joint_pad) { return window / patc
 
 void OutputHeadImpl::freeze(Products products) {
   torch::NoGradGuard ng;
-  packed_ = false;
   body_ = PackedBodyBlock();
   joint_ = PackedLinear();
   const auto& g = joint_block->gcn;
@@ -416,11 +412,10 @@ void OutputHeadImpl::freeze(Products products) {
                         g->conv->weight);
   const auto UA = torch::matmul(unpool, g->A);  // (K, 6, J)
   joint_mix_ = UA.permute({2, 1, 0}).reshape({UA.size(2), -1}).contiguous();
-  packed_ = true;
 }
 
 bool OutputHeadImpl::packedUsable(const torch::Tensor& z) const {
-  return packed_ && !is_training() && z.scalar_type() == torch::kFloat32 && z.device().is_cpu() && body_.current(*body_block) &&
+  return !is_training() && z.scalar_type() == torch::kFloat32 && z.device().is_cpu() && body_.current(*body_block) &&
          joint_.current(joint_block->gcn->conv->weight) && !(torch::GradMode::is_enabled() && joint_block->gcn->conv->weight.requires_grad());
 }
 

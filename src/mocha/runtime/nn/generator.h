@@ -212,14 +212,13 @@ class PatchEmbeddingImpl : public torch::nn::Module {
  private:
   std::pair<torch::Tensor, torch::Tensor> fusedTemporal();  // (C, C, kt + patch - 1, 1), (C)
   torch::Tensor fused_w_, fused_b_;  // see freeze()
-  // The packed inference path (see above); `packed_` false without it.
+  // The packed inference path (see above); all empty without it (freeze() sets every piece or none).
   struct Packed {
     PackedLinear input, joint, temporal;
     torch::Tensor joint_mix;    // (6 K, J): row (part, slice), column joint: (A_k P)[joint, part]
     torch::Tensor bias;         // (6, C): the joint conv's bias through the part mean and the temporal conv, plus its own
     PackedBodyBlock body;
   };
-  bool packed_ = false;
   Packed pk_;
   torch::Tensor forwardPacked(const torch::Tensor& x);
 };
@@ -256,8 +255,7 @@ class OutputHeadImpl : public torch::nn::Module {
   int patch, channels, window;
 
  private:
-  bool packed_ = false;
-  PackedBodyBlock body_;
+  PackedBodyBlock body_;  // with joint_: both packed or both empty
   PackedLinear joint_;     // the joint graph conv's 1x1 conv C -> K c0 (with its bias), on parts
   torch::Tensor joint_mix_;  // (J, 6 K): row joint w, column (part p, slice k): (U A_k)[p, w]
 };

@@ -42,6 +42,28 @@ dnnl::engine& cpuEngine() {
   return engine;
 }
 
+// Primitives built once per shape key and kept (a process-wide cache for one kind). Shared
+// pointers: a caller keeps its primitive even if the cache is cleared meanwhile; it is cleared
+// past 256 entries (shapes come from a few layers: only a misuse grows it).
+template <class T>
+class PrimitiveCache {
+ public:
+  template <class Make>
+  std::shared_ptr<const T> get(const std::vector<int64_t>& key, Make make) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    auto it = cache_.find(key);
+    if (it != cache_.end()) return it->second;
+    if (cache_.size() > 256) cache_.clear();
+    auto made = std::make_shared<const T>(make());
+    cache_.emplace(key, made);
+    return made;
+  }
+
+ private:
+  std::mutex mutex_;
+  std::map<std::vector<int64_t>, std::shared_ptr<const T>> cache_;
+};
+
 }  // namespace
 
 // One matmul primitive per row count M (the weights' packed layout may depend on M), each with
@@ -139,37 +161,31 @@ struct AttentionPrimitives {
   dnnl::memory::desc q, kt, score, v, out;
 };
 
-std::shared_ptr<const AttentionPrimitives> attentionPrimitives(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, int64_t heads,
-                                               double scale) {
+std::shared_ptr<const AttentionPrimitives> attentionPrimitives(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
+                                                               int64_t heads, double scale) {
   using dt = dnnl::memory::data_type;
   using md = dnnl::memory::desc;
   const int64_t B = q.size(0), Lq = q.size(1), Lk = k.size(1), d = q.size(2) / heads;
   const std::vector<int64_t> key = {B, Lq, Lk, heads, d, q.stride(0), q.stride(1), k.stride(0), k.stride(1), v.stride(0), v.stride(1),
                                     int64_t(std::llround(scale * 1e9))};
-  static std::mutex mutex;
-  // Shared pointers: a caller keeps its primitives even if the cache is cleared meanwhile.
-  static std::map<std::vector<int64_t>, std::shared_ptr<const AttentionPrimitives>> cache;
-  std::lock_guard<std::mutex> lock(mutex);
-  auto it = cache.find(key);
-  if (it != cache.end()) return it->second;
-  if (cache.size() > 256) cache.clear();  // shapes come from a few layers: only a misuse grows it
-  auto made = std::make_shared<AttentionPrimitives>();
-  AttentionPrimitives& p = *made;
-  // (B, H, L, d) views of the (B, L, H d) rows; k read transposed as (B, H, d, Lk).
-  p.q = md({B, heads, Lq, d}, dt::f32, {q.stride(0), d, q.stride(1), 1});
-  p.kt = md({B, heads, d, Lk}, dt::f32, {k.stride(0), d, 1, k.stride(1)});
-  p.score = md({B, heads, Lq, Lk}, dt::f32, dnnl::memory::format_tag::abcd);
-  p.v = md({B, heads, Lk, d}, dt::f32, {v.stride(0), d, v.stride(1), 1});
-  p.out = md({B, heads, Lq, d}, dt::f32, {Lq * heads * d, d, heads * d, 1});
-  auto& eng = cpuEngine();
-  dnnl::primitive_attr scaled;
-  scaled.set_output_scales(0, {float(scale)});
-  p.scores = dnnl::matmul(dnnl::matmul::primitive_desc(dnnl::matmul::desc(p.q, p.kt, p.score), scaled, eng));
-  p.softmax = dnnl::softmax_forward(
-      dnnl::softmax_forward::primitive_desc(dnnl::softmax_forward::desc(dnnl::prop_kind::forward_inference, p.score, 3), eng));
-  p.mix = dnnl::matmul(dnnl::matmul::primitive_desc(dnnl::matmul::desc(p.score, p.v, p.out), eng));
-  cache.emplace(key, made);
-  return made;
+  static PrimitiveCache<AttentionPrimitives> cache;
+  return cache.get(key, [&] {
+    AttentionPrimitives p;
+    // (B, H, L, d) views of the (B, L, H d) rows; k read transposed as (B, H, d, Lk).
+    p.q = md({B, heads, Lq, d}, dt::f32, {q.stride(0), d, q.stride(1), 1});
+    p.kt = md({B, heads, d, Lk}, dt::f32, {k.stride(0), d, 1, k.stride(1)});
+    p.score = md({B, heads, Lq, Lk}, dt::f32, dnnl::memory::format_tag::abcd);
+    p.v = md({B, heads, Lk, d}, dt::f32, {v.stride(0), d, v.stride(1), 1});
+    p.out = md({B, heads, Lq, d}, dt::f32, {Lq * heads * d, d, heads * d, 1});
+    auto& eng = cpuEngine();
+    dnnl::primitive_attr scaled;
+    scaled.set_output_scales(0, {float(scale)});
+    p.scores = dnnl::matmul(dnnl::matmul::primitive_desc(dnnl::matmul::desc(p.q, p.kt, p.score), scaled, eng));
+    p.softmax = dnnl::softmax_forward(
+        dnnl::softmax_forward::primitive_desc(dnnl::softmax_forward::desc(dnnl::prop_kind::forward_inference, p.score, 3), eng));
+    p.mix = dnnl::matmul(dnnl::matmul::primitive_desc(dnnl::matmul::desc(p.score, p.v, p.out), eng));
+    return p;
+  });
 }
 
 }  // namespace
@@ -192,23 +208,17 @@ torch::Tensor attention(const torch::Tensor& q, const torch::Tensor& k, const to
   return out;
 }
 
-
 namespace {
 
 std::shared_ptr<const dnnl::matmul> mixPrimitive(int64_t N, int64_t R, int64_t V, int64_t C) {
   using dt = dnnl::memory::data_type;
   using tag = dnnl::memory::format_tag;
   const std::vector<int64_t> key = {N, R, V, C};
-  static std::mutex mutex;
-  static std::map<std::vector<int64_t>, std::shared_ptr<const dnnl::matmul>> cache;
-  std::lock_guard<std::mutex> lock(mutex);
-  auto it = cache.find(key);
-  if (it != cache.end()) return it->second;
-  if (cache.size() > 256) cache.clear();
-  const dnnl::memory::desc m({1, R, V}, dt::f32, tag::abc), y({N, V, C}, dt::f32, tag::abc), out({N, R, C}, dt::f32, tag::abc);
-  auto made = std::make_shared<const dnnl::matmul>(dnnl::matmul::primitive_desc(dnnl::matmul::desc(m, y, out), cpuEngine()));
-  cache.emplace(key, made);
-  return made;
+  static PrimitiveCache<dnnl::matmul> cache;
+  return cache.get(key, [&] {
+    const dnnl::memory::desc m({1, R, V}, dt::f32, tag::abc), y({N, V, C}, dt::f32, tag::abc), out({N, R, C}, dt::f32, tag::abc);
+    return dnnl::matmul(dnnl::matmul::primitive_desc(dnnl::matmul::desc(m, y, out), cpuEngine()));
+  });
 }
 
 }  // namespace
