@@ -62,7 +62,11 @@ TEST(Ncm, FrozenDecoderAndReadOutOnlyLayerGiveTheSameValues) {
   EXPECT_LT((m->decode(s, c) - plain).abs().max().item<float>(), 1e-5f);
   m->train();  // drops the frozen block: training sees the whole first layer again
   m->eval();
-  EXPECT_TRUE(torch::equal(m->decode(s, c), plain));
+  EXPECT_LT((m->decode(s, c) - plain).abs().max().item<float>(), 1e-5f);
+  // The first layer's self-attention is computed again: a change to it shows (a kept frozen
+  // block would hide it and give the old values).
+  m->decoder[0]->as<PostNormDecoderLayer>()->self_attn->out_proj->weight.mul_(3.0);
+  EXPECT_GT((m->decode(s, c) - plain).abs().max().item<float>(), 1e-3f);
   // The prior's last layer computes only the two read-out tokens: the same as all of them.
   auto layer = m->prior_net->layers[0]->as<PostNormEncoderLayer>();
   auto x = torch::randn({2, 14, o.channels});

@@ -53,6 +53,33 @@ TEST(PackedLinear, BFloat16ProductsStayWithinBFloat16Rounding) {
   }
 }
 
+// ProductOutput::ProductFormat: bfloat16 out of bfloat16 products (whichever path runs), float32
+// out of float32 ones; a bfloat16 input goes straight in.
+TEST(PackedLinear, ProductFormatOutputIsBFloat16ForBFloat16Products) {
+  torch::manual_seed(8);
+  torch::NoGradGuard ng;
+  torch::nn::Linear l(128, 64);
+  const PackedLinear half = packLinear(l, Activation::None, Products::PackedBFloat16, ProductOutput::ProductFormat);
+  const PackedLinear full = packLinear(l, Activation::None, Products::Packed, ProductOutput::ProductFormat);
+  auto x = torch::randn({90, 128});
+  const auto want = l->forward(x);
+  EXPECT_EQ(half.outputType(), torch::kBFloat16);
+  EXPECT_EQ(full.outputType(), torch::kFloat32);
+  const auto y = runLinear(l, half, x);
+  EXPECT_EQ(y.scalar_type(), torch::kBFloat16);
+  EXPECT_LT(maxRelative(y.to(torch::kFloat32), want), 2e-2f);
+  EXPECT_TRUE(half.usable(l->weight, x.to(torch::kBFloat16)));
+  EXPECT_FALSE(full.usable(l->weight, x.to(torch::kBFloat16)));
+  EXPECT_LT(maxRelative(runLinear(l, half, x.to(torch::kBFloat16)).to(torch::kFloat32), want), 2e-2f);
+  EXPECT_EQ(runLinear(l, full, x).scalar_type(), torch::kFloat32);
+  // The fallback (weights changed since packing) keeps the declared output type.
+  l->weight.mul_(2);
+  EXPECT_FALSE(half.usable(l->weight, x));
+  const auto fallback = runLinear(l, half, x);
+  EXPECT_EQ(fallback.scalar_type(), torch::kBFloat16);
+  EXPECT_LT(maxRelative(fallback.to(torch::kFloat32), l->forward(x)), 2e-2f);
+}
+
 TEST(PackedLinear, FallsBackWhenWeightsChangeAutogradRecordsOrTheInputDoesNotQualify) {
   torch::manual_seed(5);
   torch::nn::Linear l(64, 32);
@@ -105,6 +132,25 @@ TEST(PackedAttention, EqualsLibtorchOnStridedViews) {
     auto qh = q.narrow(2, h * c.d, c.d), kh = parts[0].narrow(2, h * c.d, c.d), vh = parts[1].narrow(2, h * c.d, c.d);
     auto one = torch::softmax(torch::matmul(qh, kh.transpose(1, 2)) * scale, -1).matmul(vh);
     EXPECT_LT((want.narrow(2, h * c.d, c.d) - one).abs().max().item<float>(), 1e-5f);
+  }
+  // bfloat16 inputs: the products on bfloat16 (probabilities rounded too), float32 sums; the
+  // output bfloat16, within its rounding of the float32 result.
+  {
+    auto q = torch::randn({1, 90, 4 * 32}), kv = torch::randn({1, 182, 2 * 4 * 32});
+    auto parts = kv.chunk(2, -1);
+    const auto want = attentionReference(q, parts[0], parts[1], 4, 1.0 / std::sqrt(32.0));
+    const auto b16 = [](const torch::Tensor& t) { return t.to(torch::kBFloat16); };
+    // Both the separate and the strided (chunked) layouts.
+    for (bool chunked : {false, true}) {
+      auto k = chunked ? b16(kv).chunk(2, -1)[0] : b16(parts[0]), v = chunked ? b16(kv).chunk(2, -1)[1] : b16(parts[1]);
+      EXPECT_EQ(packedAttentionUsable(b16(q), k, v), packedProductsAvailable());
+      const auto got = attention(b16(q), k, v, 4, 1.0 / std::sqrt(32.0));
+      ASSERT_EQ(got.scalar_type(), torch::kBFloat16);
+      const float err = (got.to(torch::kFloat32) - want).abs().max().item<float>() / want.abs().max().item<float>();
+      EXPECT_LT(err, 3e-2f) << "chunked " << chunked;
+      if (packedProductsAvailable()) EXPECT_GT(err, 1e-6f);  // it did round
+    }
+    EXPECT_FALSE(packedAttentionUsable(b16(q), parts[0], parts[1]));  // mixed dtypes: libtorch's
   }
   // Autograd recording: not usable (no backward), the reference is.
   torch::AutoGradMode grad(true);

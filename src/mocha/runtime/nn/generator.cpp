@@ -139,6 +139,9 @@ torch::Tensor AttentionImpl::forward(const torch::Tensor& q_in, const torch::Ten
   const double scale = 1.0 / std::sqrt(double(dim_head));
   auto qp = runLinear(to_q, q_, q_in), kp = runLinear(to_k, k_, k_in), vp = runLinear(to_v, v_, v_in);
   if (!is_training() && packedAttentionUsable(qp, kp, vp)) return runLinear(to_out, out_, nn::attention(qp, kp, vp, heads, scale));
+  // Packed projections may return bfloat16 (ProductOutput::ProductFormat): back to the module's dtype.
+  const auto type = to_q->weight.scalar_type();
+  qp = qp.to(type), kp = kp.to(type), vp = vp.to(type);
   auto q = qp.view({B, N, heads, dim_head}).transpose(1, 2);
   auto k = kp.view({B, M, heads, dim_head}).transpose(1, 2);
   auto v = vp.view({B, M, heads, dim_head}).transpose(1, 2);
@@ -149,9 +152,10 @@ torch::Tensor AttentionImpl::forward(const torch::Tensor& q_in, const torch::Ten
 }
 
 void AttentionImpl::pack(Products p) {
-  q_ = packLinear(to_q, Activation::None, p);
-  k_ = packLinear(to_k, Activation::None, p);
-  v_ = packLinear(to_v, Activation::None, p);
+  // q, k and v only feed the attention's products: kept in the products' format.
+  q_ = packLinear(to_q, Activation::None, p, ProductOutput::ProductFormat);
+  k_ = packLinear(to_k, Activation::None, p, ProductOutput::ProductFormat);
+  v_ = packLinear(to_v, Activation::None, p, ProductOutput::ProductFormat);
   out_ = packLinear(to_out, Activation::None, p);
 }
 

@@ -101,9 +101,11 @@ torch::Tensor MultiheadAttentionImpl::forward(const torch::Tensor& q_in, const t
   const bool packed = q_.usable(in_proj_weight, q_in) && (q_in.is_same(kv_in) || k_.usable(in_proj_weight, kv_in));
   auto q_rows = packed ? q_.run(q_in) : torch::nn::functional::linear(q_in, w[0], b[0]);
   torch::Tensor k, v;
-  if (q_in.is_same(kv_in)) {
-    auto kvw = packed ? kv_.run(kv_in)
-                      : torch::nn::functional::linear(kv_in, in_proj_weight.index({Slice(C, 3 * C)}), in_proj_bias.index({Slice(C, 3 * C)}));
+  if (q_in.is_same(kv_in) && !packed) {
+    // Self-attention through libtorch: k and v as one product (two views of its rows). The packed
+    // path runs them apart: oneDNN's fast attention kernels (AMX included) decline k rows
+    // strided by 2 C and fall back to a generic product, 2.5-8x slower here.
+    auto kvw = torch::nn::functional::linear(kv_in, in_proj_weight.index({Slice(C, 3 * C)}), in_proj_bias.index({Slice(C, 3 * C)}));
     auto parts = kvw.chunk(2, -1);
     k = parts[0], v = parts[1];
   } else {
@@ -112,9 +114,11 @@ torch::Tensor MultiheadAttentionImpl::forward(const torch::Tensor& q_in, const t
   }
   if (!is_training() && packedAttentionUsable(q_rows, k, v))
     return runLinear(out_proj, out_, nn::attention(q_rows, k, v, heads, 1.0 / std::sqrt(double(d))));
-  auto q = q_rows.view({B, Lq, heads, d}).transpose(1, 2);
-  k = k.reshape({B, Lk, heads, d}).transpose(1, 2);
-  v = v.reshape({B, Lk, heads, d}).transpose(1, 2);
+  // Packed projections may return bfloat16 (ProductOutput::ProductFormat): back to the module's dtype.
+  const auto type = in_proj_weight.scalar_type();
+  auto q = q_rows.to(type).view({B, Lq, heads, d}).transpose(1, 2);
+  k = k.to(type).reshape({B, Lk, heads, d}).transpose(1, 2);
+  v = v.to(type).reshape({B, Lk, heads, d}).transpose(1, 2);
   auto attn = torch::matmul(q * (1.0 / std::sqrt(double(d))), k.transpose(-2, -1)).softmax(-1);
   if (dropout > 0 && is_training()) attn = F::dropout(attn, F::DropoutFuncOptions().p(dropout).training(true));
   auto out = torch::matmul(attn, v).transpose(1, 2).reshape({B, Lq, C});
@@ -124,18 +128,17 @@ torch::Tensor MultiheadAttentionImpl::forward(const torch::Tensor& q_in, const t
 void MultiheadAttentionImpl::pack(Products p) {
   out_ = packLinear(out_proj, Activation::None, p);
   if (p == Products::Libtorch) {
-    q_ = k_ = v_ = kv_ = PackedLinear();
+    q_ = k_ = v_ = PackedLinear();
     return;
   }
   const auto precision = productPrecision(p);
-  const int64_t C = in_proj_weight.size(1);
   auto w = in_proj_weight.chunk(3, 0);
   auto b = in_proj_bias.chunk(3, 0);
-  q_ = PackedLinear(w[0], b[0], Activation::None, precision, in_proj_weight);
-  k_ = PackedLinear(w[1], b[1], Activation::None, precision, in_proj_weight);
-  v_ = PackedLinear(w[2], b[2], Activation::None, precision, in_proj_weight);
-  kv_ = PackedLinear(in_proj_weight.index({Slice(C, 3 * C)}), in_proj_bias.index({Slice(C, 3 * C)}), Activation::None, precision,
-                     in_proj_weight);
+  // The projections only feed the attention's products: kept in the products' format.
+  const auto fmt = ProductOutput::ProductFormat;
+  q_ = PackedLinear(w[0], b[0], Activation::None, precision, in_proj_weight, fmt);
+  k_ = PackedLinear(w[1], b[1], Activation::None, precision, in_proj_weight, fmt);
+  v_ = PackedLinear(w[2], b[2], Activation::None, precision, in_proj_weight, fmt);
 }
 
 namespace {

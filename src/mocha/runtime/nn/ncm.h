@@ -54,7 +54,7 @@ class MultiheadAttentionImpl : public torch::nn::Module {
   double dropout;
 
  private:
-  PackedLinear q_, k_, v_, kv_, out_;
+  PackedLinear q_, k_, v_, out_;
 };
 TORCH_MODULE(MultiheadAttention);
 

@@ -78,6 +78,7 @@ struct PackedLinear::Impl {
   int64_t in = 0, out = 0;
   Activation act = Activation::None;
   ProductPrecision precision = ProductPrecision::Float32;
+  bool bf16_out = false;       // ProductOutput::ProductFormat with bfloat16 products
   torch::Tensor weight, bias;  // float32, contiguous: (N, K), (1, N) or undefined
   mutable std::mutex mutex;
   mutable std::deque<Entry> entries;
@@ -91,7 +92,7 @@ struct PackedLinear::Impl {
     const dt product = precision == ProductPrecision::BFloat16 ? dt::bf16 : dt::f32;
     const dnnl::memory::desc src({rows, in}, product, tag::ab);
     const dnnl::memory::desc wany({in, out}, product, tag::any);
-    const dnnl::memory::desc dst({rows, out}, dt::f32, tag::ab);
+    const dnnl::memory::desc dst({rows, out}, bf16_out ? dt::bf16 : dt::f32, tag::ab);
     dnnl::primitive_attr attr;
     if (act != Activation::None) {
       dnnl::post_ops ops;
@@ -114,21 +115,23 @@ struct PackedLinear::Impl {
 };
 
 PackedLinear::PackedLinear(const torch::Tensor& weight, const torch::Tensor& bias, Activation act, ProductPrecision precision,
-                           const torch::Tensor& owner)
-    : weight_(weight), bias_(bias), owner_(owner.defined() ? owner : weight), act_(act), version_(versionOf(owner_)) {
+                           const torch::Tensor& owner, ProductOutput output)
+    : weight_(weight), bias_(bias), owner_(owner.defined() ? owner : weight), act_(act), precision_(precision), version_(versionOf(owner_)) {
   if (!weight.defined() || weight.dim() != 2 || !weight.device().is_cpu() || weight.scalar_type() != torch::kFloat32) return;
   impl_ = std::make_shared<Impl>();
   impl_->out = weight.size(0);
   impl_->in = weight.size(1);
   impl_->act = act;
   impl_->precision = precision;
+  impl_->bf16_out = output == ProductOutput::ProductFormat && precision == ProductPrecision::BFloat16;
+  if (impl_->bf16_out) out_type_ = torch::kBFloat16;
   torch::NoGradGuard no_grad;
   impl_->weight = weight.detach().contiguous();
   if (bias.defined()) impl_->bias = bias.detach().reshape({1, -1}).to(torch::kFloat32).contiguous();
 }
 
 torch::Tensor PackedLinear::run(const torch::Tensor& x) const {
-  if (!impl_ || x.scalar_type() != torch::kFloat32 || !x.device().is_cpu() || x.size(-1) != impl_->in) return reference(x);
+  if (!impl_ || !inputQualifies(x) || x.size(-1) != impl_->in) return reference(x).to(out_type_);
   auto x2 = x.reshape({-1, impl_->in});
   if (impl_->precision == ProductPrecision::BFloat16) x2 = x2.to(torch::kBFloat16);
   x2 = x2.contiguous();
@@ -136,13 +139,13 @@ torch::Tensor PackedLinear::run(const torch::Tensor& x) const {
   const auto& e = impl_->entry(rows);
   std::vector<int64_t> shape(x.sizes().begin(), x.sizes().end());
   shape.back() = impl_->out;
-  auto y = torch::empty(shape, x.options());
+  auto y = torch::empty(shape, x.options().dtype(out_type_));
   using dt = dnnl::memory::data_type;
   using tag = dnnl::memory::format_tag;
   auto& eng = cpuEngine();
   const dt product = impl_->precision == ProductPrecision::BFloat16 ? dt::bf16 : dt::f32;
   dnnl::memory src({{rows, impl_->in}, product, tag::ab}, eng, x2.data_ptr());
-  dnnl::memory dst({{rows, impl_->out}, dt::f32, tag::ab}, eng, y.data_ptr());
+  dnnl::memory dst({{rows, impl_->out}, impl_->bf16_out ? dt::bf16 : dt::f32, tag::ab}, eng, y.data_ptr());
   std::unordered_map<int, dnnl::memory> args{{DNNL_ARG_SRC, src}, {DNNL_ARG_WEIGHTS, e.weights}, {DNNL_ARG_DST, dst}};
   if (impl_->bias.defined())
     args.emplace(DNNL_ARG_BIAS, dnnl::memory({{1, impl_->out}, dt::f32, tag::ab}, eng, impl_->bias.data_ptr()));
@@ -154,11 +157,11 @@ torch::Tensor PackedLinear::run(const torch::Tensor& x) const {
 
 namespace {
 
-// The two products and the softmax for one set of shapes and strides, built once and kept.
+// The two products and the softmax for one set of shapes, strides and dtype, built once and kept.
 struct AttentionPrimitives {
   dnnl::matmul scores, mix;
-  dnnl::softmax_forward softmax;
-  dnnl::memory::desc q, kt, score, v, out;
+  dnnl::softmax_v2_forward softmax;
+  dnnl::memory::desc q, kt, score, prob, v, out;
 };
 
 std::shared_ptr<const AttentionPrimitives> attentionPrimitives(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
@@ -166,24 +169,27 @@ std::shared_ptr<const AttentionPrimitives> attentionPrimitives(const torch::Tens
   using dt = dnnl::memory::data_type;
   using md = dnnl::memory::desc;
   const int64_t B = q.size(0), Lq = q.size(1), Lk = k.size(1), d = q.size(2) / heads;
+  const bool half = q.scalar_type() == torch::kBFloat16;
   const std::vector<int64_t> key = {B, Lq, Lk, heads, d, q.stride(0), q.stride(1), k.stride(0), k.stride(1), v.stride(0), v.stride(1),
-                                    int64_t(std::llround(scale * 1e9))};
+                                    int64_t(std::llround(scale * 1e9)), half};
   static PrimitiveCache<AttentionPrimitives> cache;
   return cache.get(key, [&] {
+    const dt io = half ? dt::bf16 : dt::f32;
     AttentionPrimitives p;
     // (B, H, L, d) views of the (B, L, H d) rows; k read transposed as (B, H, d, Lk).
-    p.q = md({B, heads, Lq, d}, dt::f32, {q.stride(0), d, q.stride(1), 1});
-    p.kt = md({B, heads, d, Lk}, dt::f32, {k.stride(0), d, 1, k.stride(1)});
+    p.q = md({B, heads, Lq, d}, io, {q.stride(0), d, q.stride(1), 1});
+    p.kt = md({B, heads, d, Lk}, io, {k.stride(0), d, 1, k.stride(1)});
     p.score = md({B, heads, Lq, Lk}, dt::f32, dnnl::memory::format_tag::abcd);
-    p.v = md({B, heads, Lk, d}, dt::f32, {v.stride(0), d, v.stride(1), 1});
-    p.out = md({B, heads, Lq, d}, dt::f32, {Lq * heads * d, d, heads * d, 1});
+    p.prob = md({B, heads, Lq, Lk}, io, dnnl::memory::format_tag::abcd);
+    p.v = md({B, heads, Lk, d}, io, {v.stride(0), d, v.stride(1), 1});
+    p.out = md({B, heads, Lq, d}, io, {Lq * heads * d, d, heads * d, 1});
     auto& eng = cpuEngine();
     dnnl::primitive_attr scaled;
     scaled.set_output_scales(0, {float(scale)});
     p.scores = dnnl::matmul(dnnl::matmul::primitive_desc(dnnl::matmul::desc(p.q, p.kt, p.score), scaled, eng));
-    p.softmax = dnnl::softmax_forward(
-        dnnl::softmax_forward::primitive_desc(dnnl::softmax_forward::desc(dnnl::prop_kind::forward_inference, p.score, 3), eng));
-    p.mix = dnnl::matmul(dnnl::matmul::primitive_desc(dnnl::matmul::desc(p.score, p.v, p.out), eng));
+    p.softmax = dnnl::softmax_v2_forward(dnnl::softmax_v2_forward::primitive_desc(
+        dnnl::softmax_v2_forward::desc(dnnl::prop_kind::forward_inference, dnnl::algorithm::softmax_accurate, p.score, p.prob, 3), eng));
+    p.mix = dnnl::matmul(dnnl::matmul::primitive_desc(dnnl::matmul::desc(p.prob, p.v, p.out), eng));
     return p;
   });
 }
@@ -195,15 +201,18 @@ torch::Tensor attention(const torch::Tensor& q, const torch::Tensor& k, const to
   const auto primitives = attentionPrimitives(q, k, v, heads, scale);
   const AttentionPrimitives& p = *primitives;
   const int64_t B = q.size(0), Lq = q.size(1), Lk = k.size(1);
-  auto scores = torch::empty({B, heads, Lq, Lk}, q.options());
+  // float32 inputs: the softmax in place; bfloat16: into a bfloat16 copy for the second product.
+  const bool half = q.scalar_type() == torch::kBFloat16;
+  auto scores = torch::empty({B, heads, Lq, Lk}, q.options().dtype(torch::kFloat32));
+  auto probs = half ? torch::empty({B, heads, Lq, Lk}, q.options()) : scores;
   auto out = torch::empty({B, Lq, q.size(2)}, q.options());
   auto& eng = cpuEngine();
-  dnnl::memory mq(p.q, eng, q.data_ptr()), mk(p.kt, eng, k.data_ptr()), ms(p.score, eng, scores.data_ptr()), mv(p.v, eng, v.data_ptr()),
-      mo(p.out, eng, out.data_ptr());
+  dnnl::memory mq(p.q, eng, q.data_ptr()), mk(p.kt, eng, k.data_ptr()), ms(p.score, eng, scores.data_ptr()), mp(p.prob, eng, probs.data_ptr()),
+      mv(p.v, eng, v.data_ptr()), mo(p.out, eng, out.data_ptr());
   dnnl::stream stream(eng);
   p.scores.execute(stream, {{DNNL_ARG_SRC, mq}, {DNNL_ARG_WEIGHTS, mk}, {DNNL_ARG_DST, ms}});
-  p.softmax.execute(stream, {{DNNL_ARG_SRC, ms}, {DNNL_ARG_DST, ms}});
-  p.mix.execute(stream, {{DNNL_ARG_SRC, ms}, {DNNL_ARG_WEIGHTS, mv}, {DNNL_ARG_DST, mo}});
+  p.softmax.execute(stream, {{DNNL_ARG_SRC, ms}, {DNNL_ARG_DST, mp}});
+  p.mix.execute(stream, {{DNNL_ARG_SRC, mp}, {DNNL_ARG_WEIGHTS, mv}, {DNNL_ARG_DST, mo}});
   stream.wait();
   return out;
 }
@@ -251,9 +260,9 @@ torch::Tensor attention(const torch::Tensor& q, const torch::Tensor& k, const to
   return attentionReference(q, k, v, heads, scale);
 }
 struct PackedLinear::Impl {};
-PackedLinear::PackedLinear(const torch::Tensor& weight, const torch::Tensor& bias, Activation act, ProductPrecision,
-                           const torch::Tensor& owner)
-    : weight_(weight), bias_(bias), owner_(owner.defined() ? owner : weight), act_(act), version_(versionOf(owner_)) {}
+PackedLinear::PackedLinear(const torch::Tensor& weight, const torch::Tensor& bias, Activation act, ProductPrecision precision,
+                           const torch::Tensor& owner, ProductOutput)
+    : weight_(weight), bias_(bias), owner_(owner.defined() ? owner : weight), act_(act), precision_(precision), version_(versionOf(owner_)) {}
 torch::Tensor PackedLinear::run(const torch::Tensor& x) const { return reference(x); }
 
 #endif
@@ -269,8 +278,10 @@ torch::Tensor attentionReference(const torch::Tensor& q, const torch::Tensor& k,
 
 bool packedAttentionUsable(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v) {
   if (!packedProductsAvailable()) return false;
+  const auto type = q.scalar_type();
+  if (type != torch::kFloat32 && type != torch::kBFloat16) return false;
   for (const auto* t : {&q, &k, &v})
-    if (t->dim() != 3 || t->scalar_type() != torch::kFloat32 || !t->device().is_cpu() || t->stride(2) != 1 ||
+    if (t->dim() != 3 || t->scalar_type() != type || !t->device().is_cpu() || t->stride(2) != 1 ||
         (torch::GradMode::is_enabled() && t->requires_grad()))
       return false;
   return q.size(0) == k.size(0) && k.size(0) == v.size(0) && k.size(1) == v.size(1) && q.size(2) == k.size(2) && k.size(2) == v.size(2);
@@ -282,14 +293,19 @@ bool PackedLinear::current(const torch::Tensor& owner) const {
   return impl_ && owner.defined() && owner.unsafeGetTensorImpl() == owner_.unsafeGetTensorImpl() && versionOf(owner) == version_;
 }
 
+bool PackedLinear::inputQualifies(const torch::Tensor& x) const {
+  const auto t = x.scalar_type();
+  return (t == torch::kFloat32 || (t == torch::kBFloat16 && precision_ == ProductPrecision::BFloat16)) && x.device().is_cpu();
+}
+
 bool PackedLinear::usable(const torch::Tensor& owner, const torch::Tensor& x) const {
   if (!current(owner)) return false;
   if (torch::GradMode::is_enabled() && (owner.requires_grad() || x.requires_grad())) return false;
-  return x.scalar_type() == torch::kFloat32 && x.device().is_cpu() && x.dim() >= 1 && x.size(-1) == weight_.size(1);
+  return inputQualifies(x) && x.dim() >= 1 && x.size(-1) == weight_.size(1);
 }
 
 torch::Tensor PackedLinear::reference(const torch::Tensor& x) const {
-  return activate(torch::nn::functional::linear(x, weight_, bias_), act_);
+  return activate(torch::nn::functional::linear(x.to(weight_.scalar_type()), weight_, bias_), act_);
 }
 
 const char* productsName(Products p) {
@@ -305,9 +321,9 @@ ProductPrecision productPrecision(Products p) {
   return p == Products::PackedBFloat16 ? ProductPrecision::BFloat16 : ProductPrecision::Float32;
 }
 
-PackedLinear packLinear(const torch::nn::Linear& l, Activation act, Products products) {
+PackedLinear packLinear(const torch::nn::Linear& l, Activation act, Products products, ProductOutput output) {
   if (!l || products == Products::Libtorch) return {};
-  return PackedLinear(l->weight, l->bias, act, productPrecision(products));
+  return PackedLinear(l->weight, l->bias, act, productPrecision(products), {}, output);
 }
 
 torch::Tensor runLinear(const torch::nn::Linear& l, const PackedLinear& p, const torch::Tensor& x, Activation act) {
@@ -315,7 +331,8 @@ torch::Tensor runLinear(const torch::nn::Linear& l, const PackedLinear& p, const
     assert(p.activation() == act);
     return p.run(x);
   }
-  return activate(l.ptr()->forward(x), act);
+  auto y = activate(l.ptr()->forward(x.to(l->weight.scalar_type())), act);
+  return p.packed() ? y.to(p.outputType()) : y;
 }
 
 }  // namespace mocha::nn

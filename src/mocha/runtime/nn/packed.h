@@ -34,6 +34,11 @@ const char* productsName(Products p);
 
 enum class Activation { None, Relu, Gelu /* erf form, as torch::gelu */ };
 
+// What a packed layer's run() returns: float32, or the products' own format (bfloat16 for
+// bfloat16 products, float32 otherwise) for a layer whose output only goes into another product
+// that would round it anyway (the attention's q, k and v projections): one conversion less.
+enum class ProductOutput { Float32, ProductFormat };
+
 // True when this build has oneDNN (packing does something).
 bool packedProductsAvailable();
 
@@ -46,26 +51,35 @@ class PackedLinear {
   // is assumed to change with it). Inference tensors (c10::InferenceMode) have no version: an
   // in-place change to them under inference mode goes unnoticed, so pack after loading.
   PackedLinear(const torch::Tensor& weight, const torch::Tensor& bias, Activation act = Activation::None,
-               ProductPrecision precision = ProductPrecision::Float32, const torch::Tensor& owner = {});
+               ProductPrecision precision = ProductPrecision::Float32, const torch::Tensor& owner = {},
+               ProductOutput output = ProductOutput::Float32);
   // Whether run(x) takes the packed path: packed, `owner` is the tensor packed and unchanged
-  // since, x is a CPU float32 tensor of the right width, and autograd is not recording (the
-  // packed path has no backward). Callers fall back to their libtorch expression otherwise.
+  // since, x is a CPU float32 tensor (or bfloat16 for bfloat16 products) of the right width, and
+  // autograd is not recording (the packed path has no backward). Callers fall back to their
+  // libtorch expression otherwise.
   bool usable(const torch::Tensor& owner, const torch::Tensor& x) const;
   // Packed, and `owner` is the tensor packed, unchanged since (the first half of usable()).
   bool current(const torch::Tensor& owner) const;
-  // act(x W^T + b) for x (..., K); through libtorch (reference()) where the packed path does
-  // not apply to x.
+  // act(x W^T + b) for x (..., K), as outputType(); through libtorch (reference()) where the
+  // packed path does not apply to x.
   torch::Tensor run(const torch::Tensor& x) const;
-  // The same through libtorch, without autograd through the weights (the check on run()).
+  // The same through libtorch in float32 (x converted), without autograd through the weights
+  // (the check on run()).
   torch::Tensor reference(const torch::Tensor& x) const;
   bool packed() const { return impl_ != nullptr; }
   Activation activation() const { return act_; }
+  // x's dtype and device are ones the packed path takes (float32, or bfloat16 for bfloat16 products).
+  bool inputQualifies(const torch::Tensor& x) const;
+  // The dtype run() returns (whichever path it takes).
+  torch::ScalarType outputType() const { return out_type_; }
 
  private:
   struct Impl;
   std::shared_ptr<Impl> impl_;
   torch::Tensor weight_, bias_, owner_;
   Activation act_ = Activation::None;
+  ProductPrecision precision_ = ProductPrecision::Float32;
+  torch::ScalarType out_type_ = torch::kFloat32;
   int64_t version_ = 0;
 };
 
@@ -73,19 +87,21 @@ class PackedLinear {
 ProductPrecision productPrecision(Products p);
 
 // Packs l for `products` (an empty PackedLinear for Products::Libtorch or a null l).
-PackedLinear packLinear(const torch::nn::Linear& l, Activation act, Products products);
+PackedLinear packLinear(const torch::nn::Linear& l, Activation act, Products products, ProductOutput output = ProductOutput::Float32);
 
-// act(l(x)) through p when p packs l's current weights and autograd is not recording; else
-// through the module.
+// act(l(x)) through p when p packs l's current weights and autograd is not recording (as
+// p.outputType()); else through the module (x converted to the module's dtype).
 torch::Tensor runLinear(const torch::nn::Linear& l, const PackedLinear& p, const torch::Tensor& x,
                         Activation act = Activation::None);
 
 // The attention core softmax(q k^T * scale) v per head, for q (B, Lq, H d) and k, v (B, Lk, H d)
 // whose last dimension is contiguous (any row stride: views of the projections' outputs); returns
-// (B, Lq, H d) contiguous, heads side by side. Through oneDNN where built and the inputs qualify
-// (CPU float32, autograd not recording): the strided views read in place, the scale fused into
-// the first product, the softmax oneDNN's, the second product writing straight into the
-// (B, Lq, H d) layout. libtorch's batched products otherwise (attentionReference()).
+// (B, Lq, H d) contiguous, heads side by side, in the inputs' dtype. Through oneDNN where built
+// and the inputs qualify (CPU, all float32 or all bfloat16, autograd not recording): the strided
+// views read in place, the scale fused into the first product, the softmax oneDNN's, the second
+// product writing straight into the (B, Lq, H d) layout. With bfloat16 inputs the scores and the
+// softmax are float32 and the probabilities are rounded to bfloat16 for the second product
+// (float32 sums). libtorch's batched products otherwise (attentionReference()).
 torch::Tensor attention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, int64_t heads, double scale);
 torch::Tensor attentionReference(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, int64_t heads, double scale);
 bool packedAttentionUsable(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v);
