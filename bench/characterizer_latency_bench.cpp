@@ -5,12 +5,14 @@
 // and after the frames, the higher of the two; for the network as written and for what the
 // runtime executes: the same output through exact equivalent orders, see nn::computedFrameCost),
 // and next to the tail of a loop of constant work of the same median duration (the machine's own
-// p99).
+// p99). Each variant's line is followed by the frames that overlapped a machine stall seen from
+// the other core (StallWatch) and the median and p99 of the others.
 //
 //   build/bench/characterizer_latency_bench [--frames N] [--warmup N] [--config cpu|paper|both]
 //                                           [--method ncm|nn] [--profile mocha24|bandai] [--slowest N]
 //                                           [--precision fp32|bf16-products|bf16|all]
 //                                           [--products packed|libtorch|both] [--ops|--op-shapes]
+//                                           [--no-stall-watch]
 //
 // Several variants (--precision all, --products both) run interleaved frame by frame on the same
 // poses, so their ratios come from the same moments of the machine. --products: the dense layers
@@ -25,6 +27,7 @@
 #include <torch/torch.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -32,6 +35,9 @@
 #include <functional>
 #include <map>
 #include <string>
+#include <thread>
+#include <utility>
+#include <vector>
 
 #include "mocha/runtime/characterizer.h"
 #include "mocha/runtime/nn/character_model.h"
@@ -125,6 +131,48 @@ Percentiles percentiles(std::vector<double> ms) {
   std::sort(ms.begin(), ms.end());
   return {ms[ms.size() / 2], ms[std::min(ms.size() - 1, size_t(std::ceil(0.99 * ms.size())) - 1)], ms.front()};
 }
+
+// Machine stalls seen from the other core: while the frames run, a thread reads the clock in a
+// loop and records every gap longer than `threshold_ms` between two readings (its core was not
+// running it). On this 2-core virtual machine most such gaps stop both cores at once (a probe on
+// each core: 34 of 40 gaps on one overlapped a gap on the other), so a frame that overlaps one
+// was most likely stalled too. It keeps the other core busy (the frames use one thread; a
+// thread that sleeps instead wakes up late too often on this machine to tell stalls apart);
+// --no-stall-watch turns it off. A diagnostic of where the tail comes from, not a correction:
+// the p99 reported is over every frame.
+class StallWatch {
+ public:
+  explicit StallWatch(bool on, double threshold_ms = 1.0) : threshold_(threshold_ms / 1000.0), watching_(on) {
+    if (!on) return;
+    thread_ = std::thread([this] {
+      double t0 = now();
+      while (running_.load(std::memory_order_relaxed)) {
+        const double t1 = now();
+        if (t1 - t0 > threshold_) gaps_.emplace_back(t0, t1);
+        t0 = t1;
+      }
+    });
+  }
+  ~StallWatch() { stop(); }
+  void stop() {
+    running_ = false;
+    if (thread_.joinable()) thread_.join();
+  }
+  // After stop(): whether [t0, t1] (now() seconds) overlaps a recorded stall.
+  bool overlaps(double t0, double t1) const {
+    auto it = std::lower_bound(gaps_.begin(), gaps_.end(), std::make_pair(t1, t1));  // gaps starting at or after t1 do not overlap
+    return it != gaps_.begin() && std::prev(it)->second > t0;
+  }
+  size_t count() const { return gaps_.size(); }
+  bool watching() const { return watching_; }
+
+ private:
+  double threshold_;
+  bool watching_;
+  std::atomic<bool> running_{true};
+  std::vector<std::pair<double, double>> gaps_;  // (start, end), in order; the thread's until stop()
+  std::thread thread_;
+};
 
 // The machine's own tail: a loop of identical work (repeated 256 x 256 matrix products, sized to
 // the frame's median) timed like the frames. Its p99 / median is what a workload of perfectly
@@ -273,7 +321,7 @@ void printDeviation(const ModelBundle& b, const CharacterizerOptions& o, const V
 }
 
 void run(const std::string& config, const std::string& profile, const std::string& method, const std::vector<Variant>& variants, int frames,
-         int warmup, double& peak, int slowest, bool ops) {
+         int warmup, double& peak, int slowest, bool ops, bool watch) {
   ModelBundle b = randomBundle(config, profile, 128);
   CharacterizerOptions o;
   o.character = "bench";
@@ -289,16 +337,22 @@ void run(const std::string& config, const std::string& profile, const std::strin
   const double fps = chars[0].fps();
   // Interleaved: every frame goes through each variant, starting with a different one each time.
   std::vector<std::vector<double>> ms(variants.size());
+  std::vector<std::vector<std::pair<double, double>>> spans(variants.size());
+  StallWatch stalls(watch);
   for (int f = 0; f < warmup + frames; ++f) {
     Pose p = syntheticPose(input, f, fps);
     for (size_t k = 0; k < chars.size(); ++k) {
       const size_t i = (k + size_t(f)) % chars.size();
       const double t0 = now();
       Pose out = chars[i].push(p);
-      const double dt = now() - t0;
-      if (f >= warmup) ms[i].push_back(dt * 1000.0);
+      const double t1 = now();
+      if (f >= warmup) {
+        ms[i].push_back((t1 - t0) * 1000.0);
+        spans[i].emplace_back(t0, t1);
+      }
     }
   }
+  stalls.stop();
   // The peak again right after the frames: a machine slowed by its neighbours for a while would
   // otherwise give a low peak and a flattering ratio. The higher of the two is used.
   const double again = matmulPeak();
@@ -329,6 +383,18 @@ void run(const std::string& config, const std::string& profile, const std::strin
                 method.c_str(), v.label().c_str(), frames, median, p99, 1000.0 / median);
     if (i > 0) std::printf("  %.2fx the first's median", median / first_median);
     std::printf("\n");
+    std::vector<double> calm;
+    for (size_t k = 0; k < ms[i].size() && stalls.watching(); ++k)
+      if (!stalls.overlaps(spans[i][k].first, spans[i][k].second)) calm.push_back(ms[i][k]);
+    const size_t hit = ms[i].size() - calm.size();
+    if (stalls.watching()) std::printf("       %zu frames (%.1f %%) overlapped a machine stall (a 1 ms late wake-up on the other core, %zu in the run)", hit,
+                100.0 * double(hit) / double(ms[i].size()), stalls.count());
+    if (!calm.empty()) {
+      const Percentiles c = percentiles(calm);
+      std::printf("; the others: median %.2f ms  p99 %.2f ms\n", c.median, c.p99);
+    } else if (stalls.watching()) {
+      std::printf("\n");
+    }
     if (v.precision != Precision::Float32 || v.packed) {
       printDeviation(b, o, v, input, fps, frames);
       if (o.method == MatchMethod::Ncm)
@@ -358,7 +424,7 @@ void run(const std::string& config, const std::string& profile, const std::strin
 
 int main(int argc, char** argv) {
   int frames = 1000, warmup = 100, slowest = 0;
-  bool ops = false;
+  bool ops = false, watch = true;
   std::string config = "both", method = "ncm", profile = "bandai", precision = "fp32", products = "packed";
   for (int i = 1; i < argc; ++i) {
     auto next = [&](const char* flag) -> const char* {
@@ -377,9 +443,10 @@ int main(int argc, char** argv) {
     else if (!std::strcmp(argv[i], "--precision")) precision = next("--precision");
     else if (!std::strcmp(argv[i], "--products")) products = next("--products");
     else if (!std::strcmp(argv[i], "--ops")) ops = true;
+    else if (!std::strcmp(argv[i], "--no-stall-watch")) watch = false;
     else if (!std::strcmp(argv[i], "--op-shapes")) ops = OpProfile::shapes() = true;
     else {
-      std::fprintf(stderr, "usage: %s [--frames N] [--warmup N] [--config cpu|paper|both] [--method ncm|nn] [--profile bandai|mocha24] [--slowest N] [--precision fp32|bf16-products|bf16|all] [--products packed|libtorch|both] [--ops|--op-shapes]\n", argv[0]);
+      std::fprintf(stderr, "usage: %s [--frames N] [--warmup N] [--config cpu|paper|both] [--method ncm|nn] [--profile bandai|mocha24] [--slowest N] [--precision fp32|bf16-products|bf16|all] [--products packed|libtorch|both] [--ops|--op-shapes] [--no-stall-watch]\n", argv[0]);
       return 2;
     }
   }
@@ -400,7 +467,7 @@ int main(int argc, char** argv) {
   try {
     double peak = matmulPeak(true);
     for (const char* c : {"cpu", "paper"})
-      if (config == "both" || config == c) run(c, profile, method, variants, frames, warmup, peak, slowest, ops);
+      if (config == "both" || config == c) run(c, profile, method, variants, frames, warmup, peak, slowest, ops, watch);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "error: %s\n", e.what());
     return 1;
