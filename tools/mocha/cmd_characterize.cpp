@@ -73,9 +73,20 @@ Motion loadInput(const std::string& path, const ModelBundle& model, const std::s
   return m;
 }
 
-// Characterizes `input` into `out_path`; returns the output frame count.
-int characterizeFile(const std::string& input, const ModelBundle& model, const CharacterizeArgs& a, const std::string& out_path,
-                     double* seconds) {
+// What characterizeFile did: frames written (at the input's rate), frames characterized (at the
+// model's rate, one push() each) and the time they took.
+struct CharacterizeRun {
+  int frames = 0, pushed = 0;
+  double seconds = 0, model_fps = 0;
+  std::string timing() const {
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "%d frames at the model's %.0f Hz, %.1f ms each", pushed, model_fps, 1000.0 * seconds / std::max(1, pushed));
+    return buf;
+  }
+};
+
+// Characterizes `input` into `out_path`.
+CharacterizeRun characterizeFile(const std::string& input, const ModelBundle& model, const CharacterizeArgs& a, const std::string& out_path) {
   double in_fps;
   int in_frames;
   Motion src = loadInput(input, model, a.units, in_fps, in_frames);
@@ -84,10 +95,14 @@ int characterizeFile(const std::string& input, const ModelBundle& model, const C
   ProgressBar bar(a.character, src.frames, !a.quiet);
   Motion out = ch.run(src, [&bar] { bar.add(); });  // the streaming push(), one frame at a time
   bar.finish();
-  if (seconds) *seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  CharacterizeRun run;
+  run.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  run.pushed = src.frames;
+  run.model_fps = ch.fps();
   Motion back = resampleMotion(out, in_fps, in_frames);
   writeBvh(out_path, back, nullptr);
-  return back.frames;
+  run.frames = back.frames;
+  return run;
 }
 
 void characterize(const CharacterizeArgs& a) {
@@ -99,10 +114,9 @@ void characterize(const CharacterizeArgs& a) {
     const fs::path dir = fs::path(a.output).parent_path();
     if (!dir.empty() && !fs::is_directory(dir)) fail(a.output + ": the output folder does not exist");
   }
-  double seconds = 0;
-  const int frames = characterizeFile(a.input, model, a, a.output, &seconds);
-  std::printf("%s -> %s: %d frames as '%s' (%s), %.1f ms per frame\n", a.input.c_str(), a.output.c_str(), frames, a.character.c_str(),
-              a.method.c_str(), 1000.0 * seconds / std::max(1, frames));
+  const CharacterizeRun run = characterizeFile(a.input, model, a, a.output);
+  std::printf("%s -> %s: %d frames as '%s' (%s); %s\n", a.input.c_str(), a.output.c_str(), run.frames, a.character.c_str(), a.method.c_str(),
+              run.timing().c_str());
 }
 
 void characters(const std::string& model_arg) {
@@ -181,9 +195,8 @@ void demo(const DemoArgs& a) {
     ca.method = a.method;
     ca.quiet = a.quiet;
     const std::string out = a.out + "/" + c.name + ".bvh";
-    double seconds = 0;
-    const int frames = characterizeFile(clip, model, ca, out, &seconds);
-    std::printf("  %-12s %s (%d frames, %.1f ms per frame)\n", c.name.c_str(), out.c_str(), frames, 1000.0 * seconds / std::max(1, frames));
+    const CharacterizeRun run = characterizeFile(clip, model, ca, out);
+    std::printf("  %-12s %s (%d frames; %s)\n", c.name.c_str(), out.c_str(), run.frames, run.timing().c_str());
   }
   std::printf("open the files in Blender (File > Import > Motion Capture (.bvh)) or any BVH viewer\n");
 }
