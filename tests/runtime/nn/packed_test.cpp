@@ -148,7 +148,9 @@ TEST(PackedAttention, EqualsLibtorchOnStridedViews) {
       ASSERT_EQ(got.scalar_type(), torch::kBFloat16);
       const float err = (got.to(torch::kFloat32) - want).abs().max().item<float>() / want.abs().max().item<float>();
       EXPECT_LT(err, 3e-2f) << "chunked " << chunked;
-      if (packedProductsAvailable()) EXPECT_GT(err, 1e-6f);  // it did round
+      if (packedProductsAvailable()) {
+        EXPECT_GT(err, 1e-6f);  // it did round
+      }
     }
     EXPECT_FALSE(packedAttentionUsable(b16(q), parts[0], parts[1]));  // mixed dtypes: libtorch's
   }
