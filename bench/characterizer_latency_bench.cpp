@@ -336,8 +336,7 @@ void run(const std::string& config, const std::string& profile, const std::strin
   const Skeleton input = chars[0].inputSkeleton();
   const double fps = chars[0].fps();
   // Interleaved: every frame goes through each variant, starting with a different one each time.
-  std::vector<std::vector<double>> ms(variants.size());
-  std::vector<std::vector<std::pair<double, double>>> spans(variants.size());
+  std::vector<std::vector<std::pair<double, double>>> spans(variants.size());  // (start, end) of each timed push, now() seconds
   StallWatch stalls(watch);
   for (int f = 0; f < warmup + frames; ++f) {
     Pose p = syntheticPose(input, f, fps);
@@ -346,13 +345,13 @@ void run(const std::string& config, const std::string& profile, const std::strin
       const double t0 = now();
       Pose out = chars[i].push(p);
       const double t1 = now();
-      if (f >= warmup) {
-        ms[i].push_back((t1 - t0) * 1000.0);
-        spans[i].emplace_back(t0, t1);
-      }
+      if (f >= warmup) spans[i].emplace_back(t0, t1);
     }
   }
   stalls.stop();
+  std::vector<std::vector<double>> ms(variants.size());
+  for (size_t i = 0; i < spans.size(); ++i)
+    for (const auto& [t0, t1] : spans[i]) ms[i].push_back((t1 - t0) * 1000.0);
   // The peak again right after the frames: a machine slowed by its neighbours for a while would
   // otherwise give a low peak and a flattering ratio. The higher of the two is used.
   const double again = matmulPeak();
@@ -383,16 +382,17 @@ void run(const std::string& config, const std::string& profile, const std::strin
                 method.c_str(), v.label().c_str(), frames, median, p99, 1000.0 / median);
     if (i > 0) std::printf("  %.2fx the first's median", median / first_median);
     std::printf("\n");
-    std::vector<double> calm;
-    for (size_t k = 0; k < ms[i].size() && stalls.watching(); ++k)
-      if (!stalls.overlaps(spans[i][k].first, spans[i][k].second)) calm.push_back(ms[i][k]);
-    const size_t hit = ms[i].size() - calm.size();
-    if (stalls.watching()) std::printf("       %zu frames (%.1f %%) overlapped a machine stall (a 1 ms late wake-up on the other core, %zu in the run)", hit,
-                100.0 * double(hit) / double(ms[i].size()), stalls.count());
-    if (!calm.empty()) {
-      const Percentiles c = percentiles(calm);
-      std::printf("; the others: median %.2f ms  p99 %.2f ms\n", c.median, c.p99);
-    } else if (stalls.watching()) {
+    if (stalls.watching()) {
+      std::vector<double> calm;
+      for (size_t k = 0; k < ms[i].size(); ++k)
+        if (!stalls.overlaps(spans[i][k].first, spans[i][k].second)) calm.push_back(ms[i][k]);
+      const size_t hit = ms[i].size() - calm.size();
+      std::printf("       %zu frames (%.1f %%) overlapped a machine stall (a clock gap over 1 ms on the other core, %zu in the run)", hit,
+                  100.0 * double(hit) / double(ms[i].size()), stalls.count());
+      if (!calm.empty()) {
+        const Percentiles c = percentiles(calm);
+        std::printf("; the others: median %.2f ms  p99 %.2f ms", c.median, c.p99);
+      }
       std::printf("\n");
     }
     if (v.precision != Precision::Float32 || v.packed) {
