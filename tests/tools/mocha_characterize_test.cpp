@@ -111,6 +111,15 @@ TEST(CliCharacterize, TrainStage2ForSeveralCharactersThenCharacterizeAndEvaluate
   r = run(s2 + " --resume");
   ASSERT_EQ(r.code, 0) << r.output;
   EXPECT_TRUE(contains(r.output, "character normal: already trained")) << r.output;
+  // A one-character run's -o, resumed with more characters: the first is not trained again.
+  const std::string one = "train stage2 -q --data " + dir + "/toy.mdc --model " + dir + "/s1/stage1.mocha -o " + dir +
+                          "/s3 --steps 3 --rollout 4 --batch 2 --sequence-stride 10 --threads 1 --validate-every 0 --database-windows 8 --character ";
+  r = run(one + "normal");
+  ASSERT_EQ(r.code, 0) << r.output;
+  r = run(one + "normal,proud --resume");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, "character normal: already trained")) << r.output;
+  EXPECT_TRUE(contains(r.output, "character 'proud' added to " + dir + "/s3/model.mocha")) << r.output;
   r = run("characters --model " + dir + "/s2/model.mocha");
   EXPECT_TRUE(contains(r.output, "2 character(s)")) << r.output;
   r = run("characterize " + toyInput(dir, 30, 20) + " -q --model " + dir + "/s2/model.mocha --character proud -o " + dir + "/o.bvh");

@@ -208,13 +208,20 @@ void stage2(Stage2Args a) {
   for (const std::string& name : names) {
     o.character = name;
     const std::string dir = names.size() == 1 ? a.out : a.out + "/" + name;
-    if (a.resume && std::filesystem::exists(dir + "/stage2.done") && std::filesystem::exists(target) &&
+    // Finished before: its folder's marker, or the one a one-character run with the same -o left
+    // in OUT itself (that marker names its character, so a recipe can grow from one character to
+    // several without training the first again).
+    const auto finished = [&](const std::string& marker, bool named) {
+      if (!std::filesystem::exists(marker)) return false;
+      return !named || readFile(marker) == "done " + name + "\n";
+    };
+    if (a.resume && (finished(dir + "/stage2.done", false) || finished(a.out + "/stage2.done", true)) && std::filesystem::exists(target) &&
         readModelBundle(target).characters.count(name)) {
       std::printf("stage 2, character %s: already trained and in %s\n", name.c_str(), target.c_str());
       continue;
     }
     if (!stage2One(a, o, cache, stage1, generator, dir, target, shared.get(), data)) return;
-    writeFileAtomic(dir + "/stage2.done", "done\n");
+    writeFileAtomic(dir + "/stage2.done", "done " + name + "\n");
     if (!shared) shared = std::move(data);  // later characters reuse its encoded source set
   }
 }
