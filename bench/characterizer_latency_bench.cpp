@@ -6,7 +6,8 @@
 // runtime executes: the same output through exact equivalent orders, see nn::computedFrameCost),
 // and next to the tail of a loop of constant work of the same median duration (the machine's own
 // p99). Each variant's line is followed by the frames that overlapped a machine stall seen from
-// the other core (StallWatch) and the median and p99 of the others.
+// the other core (StallWatch) and the median and p99 of the others. Each run also prints the
+// time the hypervisor took from this virtual machine during the frames (steal time, /proc/stat).
 //
 //   build/bench/characterizer_latency_bench [--frames N] [--warmup N] [--config cpu|paper|both]
 //                                           [--method ncm|nn] [--profile mocha24|bandai] [--slowest N]
@@ -36,6 +37,7 @@
 #include <map>
 #include <string>
 #include <thread>
+#include <unistd.h>
 #include <utility>
 #include <vector>
 
@@ -173,6 +175,22 @@ class StallWatch {
   std::vector<std::pair<double, double>> gaps_;  // (start, end), in order; the thread's until stop()
   std::thread thread_;
 };
+
+// CPU time the hypervisor gave to other guests while this one's virtual CPUs wanted to run
+// ("steal", the 8th number of /proc/stat's "cpu" line, all CPUs together), in seconds; negative
+// where the kernel does not report it. Its clock ticks are coarse (sysconf(_SC_CLK_TCK), 10 ms
+// here), so it is read over a whole run: what the guest's own kernel says the machine took away.
+double stealSeconds() {
+  std::FILE* f = std::fopen("/proc/stat", "r");
+  if (!f) return -1;
+  char name[16] = {};
+  long long v[8] = {};
+  const int n = std::fscanf(f, "%15s %lld %lld %lld %lld %lld %lld %lld %lld", name, v, v + 1, v + 2, v + 3, v + 4, v + 5, v + 6, v + 7);
+  std::fclose(f);
+  const long hz = sysconf(_SC_CLK_TCK);
+  if (n != 9 || std::strcmp(name, "cpu") != 0 || hz <= 0) return -1;
+  return double(v[7]) / double(hz);
+}
 
 // The machine's own tail: a loop of identical work (repeated 256 x 256 matrix products, sized to
 // the frame's median) timed like the frames. Its p99 / median is what a workload of perfectly
@@ -338,6 +356,7 @@ void run(const std::string& config, const std::string& profile, const std::strin
   // Interleaved: every frame goes through each variant, starting with a different one each time.
   std::vector<std::vector<std::pair<double, double>>> spans(variants.size());  // (start, end) of each timed push, now() seconds
   StallWatch stalls(watch);
+  const double steal0 = stealSeconds(), wall0 = now();
   for (int f = 0; f < warmup + frames; ++f) {
     Pose p = syntheticPose(input, f, fps);
     for (size_t k = 0; k < chars.size(); ++k) {
@@ -349,6 +368,10 @@ void run(const std::string& config, const std::string& profile, const std::strin
     }
   }
   stalls.stop();
+  const double steal1 = stealSeconds(), wall = now() - wall0;
+  if (steal0 >= 0 && steal1 >= 0)
+    std::printf("       steal time over the frames (/proc/stat): %.0f ms of the %ld CPUs' %.1f s (%.1f %%), taken by the hypervisor\n",
+                (steal1 - steal0) * 1000.0, sysconf(_SC_NPROCESSORS_ONLN), wall, 100.0 * (steal1 - steal0) / (wall * double(sysconf(_SC_NPROCESSORS_ONLN))));
   std::vector<std::vector<double>> ms(variants.size());
   for (size_t i = 0; i < spans.size(); ++i)
     for (const auto& [t0, t1] : spans[i]) ms[i].push_back((t1 - t0) * 1000.0);
