@@ -369,9 +369,10 @@ void run(const std::string& config, const std::string& profile, const std::strin
   }
   stalls.stop();
   const double steal1 = stealSeconds(), wall = now() - wall0;
-  if (steal0 >= 0 && steal1 >= 0)
+  const long cpus = sysconf(_SC_NPROCESSORS_ONLN);
+  if (steal0 >= 0 && steal1 >= 0 && cpus > 0)
     std::printf("       steal time over the frames (/proc/stat): %.0f ms of the %ld CPUs' %.1f s (%.1f %%), taken by the hypervisor\n",
-                (steal1 - steal0) * 1000.0, sysconf(_SC_NPROCESSORS_ONLN), wall, 100.0 * (steal1 - steal0) / (wall * double(sysconf(_SC_NPROCESSORS_ONLN))));
+                (steal1 - steal0) * 1000.0, cpus, wall, 100.0 * (steal1 - steal0) / (wall * double(cpus)));
   std::vector<std::vector<double>> ms(variants.size());
   for (size_t i = 0; i < spans.size(); ++i)
     for (const auto& [t0, t1] : spans[i]) ms[i].push_back((t1 - t0) * 1000.0);

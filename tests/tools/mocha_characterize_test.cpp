@@ -120,6 +120,10 @@ TEST(CliCharacterize, TrainStage2ForSeveralCharactersThenCharacterizeAndEvaluate
   ASSERT_EQ(r.code, 0) << r.output;
   EXPECT_TRUE(contains(r.output, "character normal: already trained")) << r.output;
   EXPECT_TRUE(contains(r.output, "character 'proud' added to " + dir + "/s3/model.mocha")) << r.output;
+  // Its folder resumed for another character alone: refused (it would continue the first's checkpoint).
+  r = run(one + "proud --resume");
+  EXPECT_EQ(r.code, 1) << r.output;
+  EXPECT_TRUE(contains(r.output, "holds the finished stage-2 run of character 'normal', not 'proud'")) << r.output;
   r = run("characters --model " + dir + "/s2/model.mocha");
   EXPECT_TRUE(contains(r.output, "2 character(s)")) << r.output;
   r = run("characterize " + toyInput(dir, 30, 20) + " -q --model " + dir + "/s2/model.mocha --character proud -o " + dir + "/o.bvh");

@@ -208,14 +208,22 @@ void stage2(Stage2Args a) {
   for (const std::string& name : names) {
     o.character = name;
     const std::string dir = names.size() == 1 ? a.out : a.out + "/" + name;
-    // Finished before: its folder's marker, or the one a one-character run with the same -o left
-    // in OUT itself (that marker names its character, so a recipe can grow from one character to
-    // several without training the first again).
-    const auto finished = [&](const std::string& marker, bool named) {
+    // Finished before: a marker naming this character in its folder, or in OUT itself where a
+    // one-character run with the same -o left it (so a recipe can grow from one character to
+    // several without training the first again); an unnamed marker (older runs) only in its folder.
+    const auto finished = [&](const std::string& marker, bool unnamed_ok) {
       if (!std::filesystem::exists(marker)) return false;
-      return !named || readFile(marker) == "done " + name + "\n";
+      const std::string m = readFile(marker);
+      return m == "done " + name + "\n" || (unnamed_ok && m == "done\n");
     };
-    if (a.resume && (finished(dir + "/stage2.done", false) || finished(a.out + "/stage2.done", true)) && std::filesystem::exists(target) &&
+    // A folder that holds another character's finished run would resume from its checkpoint.
+    if (a.resume && std::filesystem::exists(dir + "/stage2.done")) {
+      const std::string m = readFile(dir + "/stage2.done");
+      if (m.rfind("done ", 0) == 0 && m != "done " + name + "\n")
+        fail(dir + ": holds the finished stage-2 run of character '" + m.substr(5, m.size() - 6) + "', not '" + name +
+             "'; resume it with that character or give another -o");
+    }
+    if (a.resume && (finished(dir + "/stage2.done", true) || finished(a.out + "/stage2.done", false)) && std::filesystem::exists(target) &&
         readModelBundle(target).characters.count(name)) {
       std::printf("stage 2, character %s: already trained and in %s\n", name.c_str(), target.c_str());
       continue;
