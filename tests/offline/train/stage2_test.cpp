@@ -142,6 +142,32 @@ TEST(Stage2, ResumeInTheMiddleOfARolloutContinuesExactly) {
   for (size_t i = 0; i < ra.size(); ++i) EXPECT_EQ(ra[i], rb[i]) << "row " << i;
 }
 
+TEST(Stage2, ACheckpointResumesOnlyForItsOwnCharacter) {
+  torch::set_num_threads(1);
+  Fixture f;
+  const std::string dir = test::tempDir("s2-other");
+  {
+    const Stage2Options o = test::toyStage2Options("proud");
+    Stage2Data d(f.toy.cache, f.stage1, f.generator, o);
+    Stage2Task task(d, f.generator, o, 8);
+    TrainerOptions t = test::toyTrainerOptions(dir, 8);
+    t.stop_after = 2;  // interrupted: a checkpoint, no finished marker
+    ASSERT_EQ(Trainer(t).run(task).steps_done, 2);
+  }
+  const Stage2Options o = test::toyStage2Options("giant");  // the same matcher shapes
+  Stage2Data d(f.toy.cache, f.stage1, f.generator, o);
+  Stage2Task task(d, f.generator, o, 8);
+  TrainerOptions t = test::toyTrainerOptions(dir, 8);
+  t.resume = true;
+  try {
+    Trainer(t).run(task);
+    FAIL() << "resumed another character's checkpoint";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("checkpoint of stage2, character 'proud', not of stage2, character 'giant'"), std::string::npos)
+        << e.what();
+  }
+}
+
 TEST(Stage2, CharactersAreAddedToABundleWithoutRetrainingStage1) {
   const ModelBundle b = readModelBundle(test::toyCharacterBundle());
   ASSERT_EQ(b.characters.size(), 2u);

@@ -92,6 +92,7 @@ class Stage2Task : public TrainingTask {
  public:
   Stage2Task(const Stage2Data& data, nn::Generator& generator, const Stage2Options& options, int64_t total_steps);
   std::string name() const override { return "stage2"; }
+  std::string identity() const override { return "stage2, character '" + opt_.character + "'"; }
   std::vector<torch::Tensor> parameters() override { return ncm_->parameters(); }
   std::vector<torch::Tensor> clippedParameters() override { return ncm_->parameters(); }
   torch::nn::Module& model() override { return *ncm_; }

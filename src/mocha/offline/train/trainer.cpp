@@ -73,7 +73,7 @@ void saveCheckpoint(const std::string& path, TrainingTask& task, torch::optim::O
   }
   std::ostringstream blob;
   ar.save_to(blob);
-  json h = {{"format", "mocha-checkpoint"}, {"task", task.name()}, {"step", step}, {"rng", rngState(rng)},
+  json h = {{"format", "mocha-checkpoint"}, {"task", task.name()}, {"identity", task.identity()}, {"step", step}, {"rng", rngState(rng)},
             {"steps", opt.steps}, {"seed", opt.seed}};
   writeContainer(path, kCkpMagic, kCheckpointVersion, h.dump(), blob.str());
 }
@@ -90,6 +90,8 @@ int64_t loadCheckpoint(const std::string& path, TrainingTask& task, torch::optim
   }
   if (h.value("task", "") != task.name())
     fail(path + ": checkpoint of task '" + h.value("task", "?") + "', not '" + task.name() + "'");
+  if (h.contains("identity") && h.value("identity", "") != task.identity())
+    fail(path + ": checkpoint of " + h.value("identity", "?") + ", not of " + task.identity());
   try {
     std::istringstream blob(c.body);
     torch::serialize::InputArchive ar;

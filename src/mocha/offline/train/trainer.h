@@ -42,6 +42,9 @@ class TrainingTask {
  public:
   virtual ~TrainingTask() = default;
   virtual std::string name() const = 0;
+  // What a checkpoint must have been written for to be resumed by this task (saved in its
+  // header; e.g. stage 2's character, whose matchers all have the same shapes). Default: name().
+  virtual std::string identity() const { return name(); }
   // Parameters the optimiser updates, and those whose gradient norm is clipped.
   virtual std::vector<torch::Tensor> parameters() = 0;
   virtual std::vector<torch::Tensor> clippedParameters() = 0;
@@ -77,8 +80,8 @@ class Trainer {
   TrainerOptions opt_;
 };
 
-// Checkpoint file: a container (io.h) with magic "MOCHACKP": JSON header (task, step, options,
-// batch RNG state) and the torch archive (modules, EMA, optimiser, task state, torch RNG state).
+// Checkpoint file: a container (io.h) with magic "MOCHACKP": JSON header (task, identity, step,
+// options, batch RNG state; a checkpoint without "identity" is accepted by name alone) and the torch archive (modules, EMA, optimiser, task state, torch RNG state).
 constexpr uint32_t kCheckpointVersion = 1;
 
 // Writes an SVG plot of the CSV columns (log-scale y) next to it. Returns false if no data.
