@@ -1,8 +1,10 @@
 #include <torch/torch.h>
 
+#include <cctype>
 #include <cstdio>
 #include <filesystem>
 #include <memory>
+#include <optional>
 #include <sstream>
 #include <thread>
 
@@ -161,6 +163,17 @@ bool stage2One(const Stage2Args& a, const train::Stage2Options& o, const Dataset
   return true;
 }
 
+// A finished stage-2 run leaves DIR/stage2.done: "done NAME" (its character), or "done" alone
+// from runs before markers named it. The character ("" for an unnamed marker), or none.
+constexpr const char* kStage2Done = "stage2.done";
+std::optional<std::string> finishedCharacter(const std::string& dir) {
+  const std::string path = dir + "/" + kStage2Done;
+  if (!std::filesystem::exists(path)) return std::nullopt;
+  std::string m = readFile(path);
+  while (!m.empty() && std::isspace(static_cast<unsigned char>(m.back()))) m.pop_back();
+  return m.rfind("done ", 0) == 0 ? m.substr(5) : std::string();
+}
+
 void stage2(Stage2Args a) {
   setThreads(a);
   if (a.paper) {
@@ -211,25 +224,19 @@ void stage2(Stage2Args a) {
     // Finished before: a marker naming this character in its folder, or in OUT itself where a
     // one-character run with the same -o left it (so a recipe can grow from one character to
     // several without training the first again); an unnamed marker (older runs) only in its folder.
-    const auto finished = [&](const std::string& marker, bool unnamed_ok) {
-      if (!std::filesystem::exists(marker)) return false;
-      const std::string m = readFile(marker);
-      return m == "done " + name + "\n" || (unnamed_ok && m == "done\n");
-    };
-    // A folder that holds another character's finished run would resume from its checkpoint.
-    if (a.resume && std::filesystem::exists(dir + "/stage2.done")) {
-      const std::string m = readFile(dir + "/stage2.done");
-      if (m.rfind("done ", 0) == 0 && m != "done " + name + "\n")
-        fail(dir + ": holds the finished stage-2 run of character '" + m.substr(5, m.size() - 6) + "', not '" + name +
-             "'; resume it with that character or give another -o");
-    }
-    if (a.resume && (finished(dir + "/stage2.done", true) || finished(a.out + "/stage2.done", false)) && std::filesystem::exists(target) &&
+    const std::optional<std::string> own = finishedCharacter(dir), top = finishedCharacter(a.out);
+    // Refused here, before minutes of encoding (the trainer would refuse its checkpoint too).
+    if (a.resume && own && !own->empty() && *own != name)
+      fail(dir + ": holds the finished stage-2 run of character '" + *own + "', not '" + name +
+           "'; resume it with that character or give another -o");
+    const bool finished = own ? (own->empty() || *own == name) : (top && *top == name);
+    if (a.resume && finished && std::filesystem::exists(target) &&
         readModelBundle(target).characters.count(name)) {
       std::printf("stage 2, character %s: already trained and in %s\n", name.c_str(), target.c_str());
       continue;
     }
     if (!stage2One(a, o, cache, stage1, generator, dir, target, shared.get(), data)) return;
-    writeFileAtomic(dir + "/stage2.done", "done " + name + "\n");
+    writeFileAtomic(dir + "/" + kStage2Done, "done " + name + "\n");
     if (!shared) shared = std::move(data);  // later characters reuse its encoded source set
   }
 }
