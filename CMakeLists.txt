@@ -23,13 +23,12 @@ find_package(nlohmann_json 3.10 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(Torch REQUIRED)
 # oneDNN (Debian: libdnnl-dev, the same library libtorch links): the runtime's packed dense
-# products (src/mocha/runtime/nn/packed.h). Without it they fall back to libtorch's.
+# products (src/mocha/runtime/nn/packed.h). Optional: without it (or when it cannot be used) the
+# configure warns and the runtime falls back to libtorch's products.
 option(MOCHA_WITH_ONEDNN "Packed matrix products through oneDNN in the runtime" ON)
+set(MOCHA_ONEDNN_FOUND OFF)
 if(MOCHA_WITH_ONEDNN)
-  find_package(dnnl CONFIG QUIET)
-  if(NOT dnnl_FOUND)
-    message(WARNING "oneDNN not found (apt-get install libdnnl-dev): the runtime uses libtorch's matrix products")
-  endif()
+  include(cmake/FindOneDNNForMocha.cmake)
 endif()
 include(cmake/CheckBlas.cmake)
 include(cmake/EmbedFiles.cmake)

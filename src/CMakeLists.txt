@@ -40,9 +40,9 @@ add_library(mocha_nn STATIC
 target_compile_options(mocha_nn PRIVATE ${MOCHA_WARNINGS})
 target_link_libraries(mocha_nn PUBLIC mocha_runtime ${TORCH_LIBRARIES} PRIVATE nlohmann_json::nlohmann_json)
 target_precompile_headers(mocha_nn PRIVATE <torch/torch.h>)
-if(dnnl_FOUND)
+if(MOCHA_ONEDNN_FOUND)
   target_compile_definitions(mocha_nn PRIVATE MOCHA_HAVE_ONEDNN)
-  target_link_libraries(mocha_nn PRIVATE DNNL::dnnl)
+  target_link_libraries(mocha_nn PRIVATE mocha::onednn)
 endif()
 
 # Offline library: datasets, training, evaluation. Links the runtime.

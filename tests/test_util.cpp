@@ -1,9 +1,12 @@
 #include "test_util.h"
 
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -120,6 +123,35 @@ std::vector<std::string> csvRows(const std::string& path) {
   std::string line;
   while (std::getline(in, line)) rows.push_back(line);
   return rows;
+}
+
+void expectCsvRowsNear(const std::vector<std::string>& a, const std::vector<std::string>& b, double rel) {
+  ASSERT_EQ(a.size(), b.size());
+  auto split = [](const std::string& row) {
+    std::vector<std::string> v;
+    std::stringstream ss(row);
+    std::string c;
+    while (std::getline(ss, c, ',')) v.push_back(c);
+    return v;
+  };
+  for (size_t i = 0; i < a.size(); ++i) {
+    const auto x = split(a[i]), y = split(b[i]);
+    ASSERT_EQ(x.size(), y.size()) << "row " << i;
+    for (size_t k = 0; k < x.size(); ++k) {
+      if (i == 0 || k == 0) {
+        EXPECT_EQ(x[k], y[k]) << "row " << i << " column " << k;  // the header; the step
+        continue;
+      }
+      char* ex = nullptr;
+      char* ey = nullptr;
+      const double u = std::strtod(x[k].c_str(), &ex), w = std::strtod(y[k].c_str(), &ey);
+      if (*ex || *ey) {
+        EXPECT_EQ(x[k], y[k]) << "row " << i << " column " << k;
+        continue;
+      }
+      EXPECT_NEAR(u, w, rel * std::max(1.0, std::abs(u))) << "row " << i << " column " << k;
+    }
+  }
 }
 
 }  // namespace mocha::test

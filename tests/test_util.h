@@ -27,6 +27,11 @@ Quat randomQuat(std::mt19937& rng);
 // The lines of a text file (e.g. a loss CSV); empty when it does not exist.
 std::vector<std::string> csvRows(const std::string& path);
 
+// Two loss logs (CSV rows) agree: the same header and steps, and every number within `rel` of the
+// other (relative, with an absolute floor of `rel`). Training runs compared this way may differ in
+// the last bits: kernels chosen at run time need not sum in the same order for every allocation.
+void expectCsvRowsNear(const std::vector<std::string>& a, const std::vector<std::string>& b, double rel = 1e-4);
+
 // Runs a shell command; returns its exit code (-1 if it did not exit normally) and its output
 // (stdout and stderr together).
 struct CommandResult {

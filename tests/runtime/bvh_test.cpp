@@ -2,7 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <filesystem>
+#include <limits>
 #include <random>
 
 #include "mocha/runtime/error.h"
@@ -116,6 +118,28 @@ TEST(Bvh, DetectsUnitsFromHeight) {
   EXPECT_TRUE(parseUnits("0.5", u));
   EXPECT_FALSE(parseUnits("furlong", u));
   EXPECT_FALSE(parseUnits("-1", u));
+  EXPECT_FALSE(parseUnits("1e-300", u));  // must be from 1e-6 to 1000 metres per unit
+  EXPECT_FALSE(parseUnits("1e9", u));
+  EXPECT_FALSE(parseUnits("nan", u));
+}
+
+// The writer never writes a number a reader cannot take back: a NaN anywhere refuses the whole
+// motion, naming the frame and joint, and leaves no file.
+TEST(Bvh, WriterRefusesNonFiniteMotion) {
+  Motion m = test::syntheticMotion(test::mochaSkeleton(), 5, 30);
+  const std::string path = test::tempDir("bvh-nan") + "/out.bvh";
+  m.position(3, 2).y = std::nan("");
+  try {
+    writeBvh(path, m, nullptr);
+    ADD_FAILURE() << "wrote a NaN";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find(path + ": frame 4, joint '" + m.skeleton.names[2] + "': the position is not finite"), std::string::npos)
+        << e.what();
+  }
+  EXPECT_FALSE(std::filesystem::exists(path));
+  m.position(3, 2).y = 0;
+  m.rotation(1, 0).x = std::numeric_limits<double>::infinity();
+  EXPECT_THROW(formatBvh(m, nullptr), Error);
 }
 
 TEST(Bvh, MalformedInputsNameFileAndLine) {
@@ -144,9 +168,16 @@ TEST(Bvh, MalformedInputsNameFileAndLine) {
       {replace("}\r\nMOTION", "}\r\n}\r\nMOTION"), "expected 'MOTION'"},
       {replace("Frames: 2", "Frames: 3"), "Frames says 3 but the file has 2"},
       {replace("Frames: 2", "Frames: 1"), "Frames says 1 but the file has 2"},
-      {replace("Frames: 2", "Frames: -2"), "Frames must be"},
-      {replace("Frame Time: 0.0333333", "Frame Time: 0"), "Frame Time must be positive"},
-      {replace("Frame Time: 0.0333333", "Frame Time: -0.1"), "Frame Time must be positive"},
+      {replace("Frames: 2", "Frames: -2"), "Frames must be a whole number from 1 to 100000000"},
+      {replace("Frames: 2", "Frames: 2147483647"), "Frames must be a whole number from 1 to 100000000, found '2147483647'"},
+      {replace("Frame Time: 0.0333333", "Frame Time: 0"), "Frame Time must be from 0.0001 to 10 seconds"},
+      {replace("Frame Time: 0.0333333", "Frame Time: -0.1"), "Frame Time must be from 0.0001 to 10 seconds"},
+      {replace("Frame Time: 0.0333333", "Frame Time: 4.9e-324"), "Frame Time must be from 0.0001 to 10 seconds"},
+      {replace("Frame Time: 0.0333333", "Frame Time: 11"), "Frame Time must be from 0.0001 to 10 seconds"},
+      // Finite but absurd values: refused with the frame, joint and channel, not turned into NaN.
+      {replace("31 6 7", "31 1e38 7"), "bad.bvh:25: frame 2, joint 'Spine', Yrotation: value 1e+38 is out of range (rotations must be within +-1e6 degrees)"},
+      {replace("1.5 91 2.5", "1e30 91 2.5"), "frame 2, joint 'Hips', Xposition: value 1e+30 is out of range (positions must be within +-1e7 file units)"},
+      {replace("OFFSET 0 30 0", "OFFSET 0 3e7 0"), "OFFSET value 3e7 is out of range"},
       {replace("JOINT Head", "JOINT Spine"), "duplicate joint name 'Spine'"},
       {replace("HIERARCHY", "HIERARCHX"), "expected 'HIERARCHY'"},
       {std::string("\x7f" "ELF\x01\x02\x03\0\0garbage", 16), "binary data"},

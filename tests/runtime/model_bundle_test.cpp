@@ -39,8 +39,21 @@ TEST(ModelBundle, RoundTripWithGeneratorWeights) {
   nn::moduleFromBytes(*g2, r.sections.at("generator"), "m");
   g2->eval();
   torch::NoGradGuard ng;
+  // What the bundle promises: the same weights, bit for bit.
+  const auto params = g->named_parameters(), params2 = g2->named_parameters();
+  ASSERT_EQ(params.size(), params2.size());
+  for (const auto& p : params) {
+    ASSERT_TRUE(params2.contains(p.key())) << p.key();
+    EXPECT_TRUE(torch::equal(p.value(), params2[p.key()])) << p.key();
+  }
+  const auto buffers = g->named_buffers(), buffers2 = g2->named_buffers();
+  ASSERT_EQ(buffers.size(), buffers2.size());
+  for (const auto& b : buffers) EXPECT_TRUE(torch::equal(b.value(), buffers2[b.key()])) << b.key();
+  // The same network: kernels chosen at run time (and the tensors' alignment) may change the
+  // summation order, so the outputs agree to rounding, not bit for bit.
   auto x = torch::randn({1, 60, 24, 15});
-  EXPECT_TRUE(torch::equal(g->forward(x, x), g2->forward(x, x)));
+  const auto y = g->forward(x, x), y2 = g2->forward(x, x);
+  EXPECT_LT((y - y2).abs().max().item<float>(), 1e-4f * (1.f + y.abs().max().item<float>()));
 
   // Truncated, flipped and foreign files are refused with the path in the message.
   const std::string bytes = readFile(path);

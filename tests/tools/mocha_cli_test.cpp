@@ -1,9 +1,13 @@
 // The mocha command-line tool as a user runs it: exit codes, messages, files left behind.
 #include <gtest/gtest.h>
 
+#include <sys/stat.h>
+
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <regex>
+#include <sstream>
 
 #include "mocha/runtime/bvh.h"
 #include "mocha/runtime/io.h"
@@ -62,6 +66,91 @@ TEST(Cli, BadInputFailsCleanly) {
   EXPECT_TRUE(contains(r.output, "missing.bvh: cannot open")) << r.output;
 }
 
+// Every command, found from the tool's own help (subcommands inside subcommands too).
+std::vector<std::string> allCommands(const std::string& prefix = "") {
+  std::vector<std::string> out;
+  const std::string help = run(prefix + " --help").output;
+  const size_t at = help.find("Subcommands:");
+  if (at == std::string::npos) return {prefix};
+  std::istringstream lines(help.substr(at));
+  std::string line;
+  std::getline(lines, line);
+  std::smatch m;
+  while (std::getline(lines, line))
+    if (std::regex_match(line, m, std::regex(R"(\s+([a-z0-9-]+)\s.*)"))) {
+      for (const auto& c : allCommands(prefix + (prefix.empty() ? "" : " ") + m[1].str())) out.push_back(c);
+    }
+  return out;
+}
+
+// The numeric-option class: every numeric option of every command states its range in --help and
+// refuses a bad number with a message naming the option and the rule (CLI11's own checks let NaN
+// through and wrap "-1" into an unsigned seed).
+TEST(Cli, EveryNumericOptionRefusesNaNInfinityAndOverflow) {
+  const std::vector<std::string> commands = allCommands();
+  ASSERT_GE(commands.size(), 10u);
+  int options = 0;
+  for (const std::string& command : commands) {
+    const std::string help = run(command + " --help").output;
+    std::istringstream lines(help);
+    std::string line;
+    std::smatch m;
+    while (std::getline(lines, line)) {
+      if (!std::regex_search(line, m, std::regex(R"(^\s+(?:-\w,)?(--[a-z0-9-]+) (FLOAT|INT|UINT)(:\S+)?)"))) continue;
+      const std::string flag = m[1].str();
+      ++options;
+      EXPECT_TRUE(m[3].matched) << command << " " << flag << " has no stated range: " << line;
+      // One bad value each, end to end (tests/tools/options_test.cpp covers every kind of bad
+      // text against the validators themselves).
+      const char* bad = m[2].str() == "FLOAT" ? "nan" : "99999999999999999999999";
+      const test::CommandResult r = run(command + " " + flag + " " + bad);
+      EXPECT_NE(r.code, 0) << command << " " << flag << " " << bad << " was accepted:\n" << r.output;
+      EXPECT_TRUE(contains(r.output, flag + ": must be")) << command << " " << flag << " " << bad << ":\n" << r.output;
+    }
+  }
+  EXPECT_GE(options, 30) << "numeric options found in the help";
+  // The message states the real rule.
+  test::CommandResult r = run("characterize in.bvh --character x -o o.bvh --seed -1");
+  EXPECT_TRUE(contains(r.output, "--seed: must be a whole number from 0 to 18446744073709551615, not '-1'")) << r.output;
+  r = run("characterize in.bvh --character x -o o.bvh --smooth nan");
+  EXPECT_TRUE(contains(r.output, "--smooth: must be a number from 0 to 2, not 'nan'")) << r.output;
+}
+
+// The path classes, end to end: outputs onto devices are written through (the device stays),
+// an output that is the input (also through a link) is refused naming both, and inputs that are
+// not regular files (a device, a FIFO, a folder) are refused at once by name.
+TEST(Cli, PathsAreCheckedForWhatTheyAre) {
+  const std::string dir = test::tempDir("cli-paths");
+  Motion m = test::syntheticMotion(test::mochaSkeleton(), 20, 30);
+  const std::string in = dir + "/in.bvh";
+  writeBvh(in, m, nullptr, {});
+  const std::string original = readFile(in);
+  if (pathKind("/dev/null") == PathKind::CharDevice) {
+    test::CommandResult r = run("bvh convert " + in + " -o /dev/null");
+    EXPECT_EQ(r.code, 0) << r.output;
+    EXPECT_EQ(pathKind("/dev/null"), PathKind::CharDevice);
+  }
+  std::filesystem::create_symlink(in, dir + "/link.bvh");
+  for (const std::string& out : {in, dir + "/link.bvh", dir + "/./in.bvh"}) {
+    test::CommandResult r = run("bvh convert " + in + " -o " + out);
+    EXPECT_EQ(r.code, 1) << r.output;
+    EXPECT_TRUE(contains(r.output, "-o " + out + " is the input " + in)) << r.output;
+  }
+  EXPECT_EQ(readFile(in), original);
+  const std::string fifo = dir + "/fifo";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  for (const std::string& bad : {fifo, dir, std::string("/dev/zero")}) {
+    if (pathKind(bad) == PathKind::Missing) continue;
+    test::CommandResult r = run("bvh info " + bad);
+    EXPECT_EQ(r.code, 1) << r.output;
+    EXPECT_TRUE(contains(r.output, bad + ": is ")) << r.output;
+    EXPECT_TRUE(contains(r.output, "not a")) << r.output;
+  }
+  test::CommandResult r = run("bvh convert " + in + " -o " + dir);
+  EXPECT_EQ(r.code, 1) << r.output;
+  EXPECT_TRUE(contains(r.output, dir + ": is a folder")) << r.output;
+}
+
 TEST(Cli, BvhConvertResamplesAndRescales) {
   const std::string dir = test::tempDir("cli");
   Motion m = test::syntheticMotion(test::mochaSkeleton(), 31, 30);
@@ -75,7 +164,7 @@ TEST(Cli, BvhConvertResamplesAndRescales) {
   // An output path that cannot be written is an error, not a crash.
   r = run("bvh convert " + dir + "/in.bvh -o /nonexistent-dir/out.bvh");
   EXPECT_EQ(r.code, 1);
-  EXPECT_TRUE(contains(r.output, "/nonexistent-dir/out.bvh: cannot write")) << r.output;
+  EXPECT_TRUE(contains(r.output, "/nonexistent-dir/out.bvh: the output folder does not exist")) << r.output;
   r = run("bvh convert " + dir + "/in.bvh -o " + dir + "/o.bvh --fps -3");
   EXPECT_NE(r.code, 0);
 }

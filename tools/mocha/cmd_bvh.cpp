@@ -2,8 +2,10 @@
 #include <memory>
 
 #include "commands.h"
+#include "options.h"
 #include "mocha/runtime/bvh.h"
 #include "mocha/runtime/error.h"
+#include "mocha/runtime/io.h"
 #include "mocha/runtime/motion_ops.h"
 
 namespace mocha::cli {
@@ -66,6 +68,8 @@ void info(const std::string& file, const std::string& units, const std::string& 
 
 void convert(const std::string& file, const std::string& out, double fps, double scale, const std::string& units,
              const std::string& out_units) {
+  refuseOverwritingInput(out, "-o", file);
+  checkWritable(out);
   BvhClip c = readBvh(file, readOptions(units));
   Motion m = c.motion;
   if (fps > 0) m = resampleMotion(m, fps);
@@ -110,8 +114,8 @@ void addBvhCommands(CLI::App& app) {
   auto* conv = bvh->add_subcommand("convert", "Re-export a BVH file, optionally resampled and rescaled");
   conv->add_option("file", ca->file, "BVH file")->required();
   conv->add_option("-o,--output", ca->out, "Output BVH file")->required();
-  conv->add_option("--fps", ca->fps, "Resample to this frame rate (positions linear, rotations slerp)")->check(CLI::PositiveNumber);
-  conv->add_option("--scale", ca->scale, "Multiply every length (bones and root motion) by this factor")->check(CLI::PositiveNumber);
+  conv->add_option("--fps", ca->fps, "Resample to this frame rate (positions linear, rotations slerp)")->check(RealIn(0.1, 10000));
+  conv->add_option("--scale", ca->scale, "Multiply every length (bones and root motion) by this factor")->check(RealIn(1e-6, 1e6));
   conv->add_option("--units", ca->units, "Input units: auto, m, cm, mm, inch, cmu or metres per unit")->capture_default_str();
   conv->add_option("--out-units", ca->out_units, "Output units (default: the input's)");
   conv->callback([ca] { convert(ca->file, ca->out, ca->fps, ca->scale, ca->units, ca->out_units); });

@@ -8,11 +8,13 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.h"
+#include "options.h"
 #include "mocha/offline/dataset.h"
 #include "mocha/offline/progress.h"
 #include "mocha/runtime/bvh.h"
 #include "mocha/runtime/characterizer.h"
 #include "mocha/runtime/error.h"
+#include "mocha/runtime/io.h"
 #include "mocha/runtime/motion_ops.h"
 
 #ifndef MOCHA_MODELS_DIR
@@ -108,12 +110,10 @@ CharacterizeRun characterizeFile(const std::string& input, const ModelBundle& mo
 void characterize(const CharacterizeArgs& a) {
   torch::set_num_threads(std::max(1, a.threads));
   const std::string model_path = a.model.empty() ? defaultModel() : a.model;
+  refuseOverwritingInput(a.output, "-o", a.input);
+  refuseOverwritingInput(a.output, "-o", model_path);
   const ModelBundle model = readModelBundle(model_path);
-  {
-    // Fail on a bad output path before the work, without leaving a file behind.
-    const fs::path dir = fs::path(a.output).parent_path();
-    if (!dir.empty() && !fs::is_directory(dir)) fail(a.output + ": the output folder does not exist");
-  }
+  checkWritable(a.output);  // a bad output path fails before the work, leaving nothing behind
   const CharacterizeRun run = characterizeFile(a.input, model, a, a.output);
   std::printf("%s -> %s: %d frames as '%s' (%s); %s\n", a.input.c_str(), a.output.c_str(), run.frames, a.character.c_str(), a.method.c_str(),
               run.timing().c_str());
@@ -187,6 +187,7 @@ void demo(const DemoArgs& a) {
     double fps;
     int frames;
     Motion src = loadInput(clip, model, "auto", fps, frames);
+    refuseOverwritingInput(a.out + "/source.bvh", "-o", clip);
     writeBvh(a.out + "/source.bvh", resampleMotion(src, fps, frames), nullptr);
   }
   for (const auto& c : list) {
@@ -195,6 +196,7 @@ void demo(const DemoArgs& a) {
     ca.method = a.method;
     ca.quiet = a.quiet;
     const std::string out = a.out + "/" + c.name + ".bvh";
+    refuseOverwritingInput(out, "-o", clip);
     const CharacterizeRun run = characterizeFile(clip, model, ca, out);
     std::printf("  %-12s %s (%d frames; %s)\n", c.name.c_str(), out.c_str(), run.frames, run.timing().c_str());
   }
@@ -211,15 +213,15 @@ void addCharacterizeCommands(CLI::App& app) {
   c->add_option("--character", a->character, "Target character (see 'mocha characters')")->required();
   c->add_option("-o,--out", a->output, "Output BVH")->required();
   c->add_option("--method", a->method, "ncm (Neural Context Matcher) or nn (nearest-neighbour baseline)")->capture_default_str();
-  c->add_option("--seed", a->seed, "Seed of the matcher's sampling")->capture_default_str();
+  c->add_option("--seed", a->seed, "Seed of the matcher's sampling")->capture_default_str()->check(Seed());
   c->add_flag("--deterministic", a->deterministic, "Decode the prior's mean instead of sampling");
   c->add_option("--root", a->root, "Root motion: ratio (paper), clamped (reference) or none")->capture_default_str();
   c->add_flag("--foot-ik", a->foot_ik, "Lock the feet where the source's are in contact (two-bone leg IK)");
-  c->add_option("--smooth", a->smooth, "Output smoothing half-life in seconds (0 = the network output as it is)")->capture_default_str()->check(CLI::Range(0.0, 2.0));
+  c->add_option("--smooth", a->smooth, "Output smoothing half-life in seconds (0 = the network output as it is)")->capture_default_str()->check(RealIn(0, 2));
   c->add_option("--precision", a->precision, "Network number format: fp32 (exact), bf16-products (bfloat16 matrix products, float32 elsewhere) or bf16 (all bfloat16; both faster on CPUs with AMX / AVX512-BF16)")
       ->capture_default_str();
   c->add_option("--units", a->units, "Input units: auto, m, cm, mm, inch, cmu or metres per unit")->capture_default_str();
-  c->add_option("--threads", a->threads, "CPU threads")->capture_default_str()->check(CLI::Range(1, 256));
+  c->add_option("--threads", a->threads, "CPU threads")->capture_default_str()->check(WholeIn(1, 256));
   c->add_flag("-q,--quiet", a->quiet, "No progress bar");
   c->callback([a] { characterize(*a); });
 

@@ -4,8 +4,10 @@
 #include <memory>
 
 #include "commands.h"
+#include "options.h"
 #include "mocha/offline/dataset_cache.h"
 #include "mocha/runtime/error.h"
+#include "mocha/runtime/io.h"
 
 namespace mocha::cli {
 
@@ -40,6 +42,8 @@ void build(const BuildArgs& a) {
   o.dataset.cache_dir = a.cache_dir;
   o.dataset.quiet = a.quiet;
   o.progress = !a.quiet;
+  for (const std::string& s : a.data) refuseOverwritingInput(a.out, "-o", s);
+  checkWritable(a.out);
   std::error_code ec;
   if (!a.force && std::filesystem::exists(a.out, ec)) {
     try {
@@ -151,12 +155,12 @@ void addDatasetCommands(CLI::App& app) {
   b->add_option("-o,--output", a->out, "Cache file to write")->required();
   b->add_option("--profile", a->profile, "Skeleton profile (built-in name or JSON); default: detect");
   b->add_option("--characters", a->characters, "Characters: 'builtin', a folder of JSON files or one file")->capture_default_str();
-  b->add_option("--fps", a->fps, "Feature frame rate (clips are resampled)")->capture_default_str()->check(CLI::Range(1.0, 1000.0));
-  b->add_option("--window", a->window, "Window length T in frames")->capture_default_str()->check(CLI::Range(4, 10000));
+  b->add_option("--fps", a->fps, "Feature frame rate (clips are resampled)")->capture_default_str()->check(RealIn(1, 1000));
+  b->add_option("--window", a->window, "Window length T in frames")->capture_default_str()->check(WholeIn(4, 10000));
   b->add_option("--reference", a->reference, "Reference frame: pelvis (paper) or smoothed (reference code)")->capture_default_str();
-  b->add_option("--stats-stride", a->stride, "Window stride for the normalisation statistics")->capture_default_str()->check(CLI::Range(1, 100000));
+  b->add_option("--stats-stride", a->stride, "Window stride for the normalisation statistics")->capture_default_str()->check(WholeIn(1, 100000));
   b->add_flag("--no-mirror", a->no_mirror, "Do not add mirrored copies (mirror augmentation is on by default, as the reference)");
-  b->add_option("--threads", a->threads, "Worker threads (0 = all cores)")->capture_default_str()->check(CLI::Range(0, 256));
+  b->add_option("--threads", a->threads, "Worker threads (0 = all cores)")->capture_default_str()->check(WholeIn(0, 256));
   b->add_option("--cache-dir", a->cache_dir, "Where archives are unpacked (default ~/.cache/mocha)");
   b->add_flag("--force", a->force, "Rebuild even when the cache is up to date");
   b->add_flag("-q,--quiet", a->quiet, "No progress output");

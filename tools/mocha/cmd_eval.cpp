@@ -7,8 +7,10 @@
 #include <thread>
 
 #include "commands.h"
+#include "options.h"
 #include "mocha/offline/eval/evaluate.h"
 #include "mocha/runtime/error.h"
+#include "mocha/runtime/io.h"
 
 namespace mocha::cli {
 
@@ -44,6 +46,8 @@ void runEval(const EvalArgs& a, const std::string& command) {
   std::error_code ec;
   std::filesystem::create_directories(a.out, ec);
   if (ec) fail(a.out + ": cannot create the output folder (" + ec.message() + ")");
+  for (const char* name : {"report.md", "report.json", "context.svg"})
+    for (const std::string& input : {a.model, a.data, a.style, a.content}) refuseOverwritingInput(a.out + "/" + name, "-o", input);
   const DatasetCache cache = readDatasetCache(a.data);
   eval::Classifier style = eval::readClassifier(a.style), content = eval::readClassifier(a.content);
   const eval::EvalReport r = eval::evaluate(cache, style, content, o);
@@ -69,16 +73,16 @@ void addEvalCommands(CLI::App& app) {
   e->add_option("--characters", a->characters, "Target characters, comma-separated (default: every character of --model); every model must hold them")
       ->delimiter(',');
   e->add_option("--source-style", a->source_style, "Style of the source clips")->capture_default_str();
-  e->add_option("--max-clips", a->max_clips, "Source clips at most")->capture_default_str()->check(CLI::PositiveNumber);
-  e->add_option("--stride", a->stride, "Frames between evaluated windows")->capture_default_str()->check(CLI::PositiveNumber);
+  e->add_option("--max-clips", a->max_clips, "Source clips at most")->capture_default_str()->check(WholeIn(1, 1000000));
+  e->add_option("--stride", a->stride, "Frames between evaluated windows")->capture_default_str()->check(WholeIn(1, 1000000));
   e->add_option("--context-points", a->context_points, "Real windows per character in the context plot (0 = no plot)")
       ->capture_default_str()
-      ->check(CLI::Range(0, 2000));
-  e->add_option("--seed", a->seed, "Seed of the matcher's sampling")->capture_default_str();
-  e->add_option("--threads", a->threads, "CPU threads (0 = all cores)")->capture_default_str()->check(CLI::Range(0, 256));
+      ->check(WholeIn(0, 2000));
+  e->add_option("--seed", a->seed, "Seed of the matcher's sampling")->capture_default_str()->check(Seed());
+  e->add_option("--threads", a->threads, "CPU threads (0 = all cores)")->capture_default_str()->check(WholeIn(0, 256));
   e->add_option("--smooth", a->smooth, "The characterizer's output smoothing half-life in seconds (0 = off)")
       ->capture_default_str()
-      ->check(CLI::Range(0.0, 2.0));
+      ->check(RealIn(0, 2));
   e->add_flag("--no-nn", a->no_nn, "Leave out the nearest-neighbour baseline row");
   e->add_flag("-q,--quiet", a->quiet, "No progress bar");
   e->callback([a, e] {

@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.h"
+#include "options.h"
 #include "mocha/offline/eval/classifier.h"
 #include "mocha/offline/train/stage1.h"
 #include "mocha/offline/train/stage2.h"
@@ -33,16 +34,16 @@ struct TrainArgs {
 
 void addTrainerOptions(CLI::App* s, TrainArgs& a) {
   s->add_option("-o,--out", a.out, "Output folder (checkpoint, loss logs, plot)")->required();
-  s->add_option("--steps", a.steps, "Optimisation steps")->capture_default_str()->check(CLI::PositiveNumber);
-  s->add_option("--batch", a.batch, "Batch size")->capture_default_str()->check(CLI::Range(1, 4096));
-  s->add_option("--lr", a.lr, "AdamW learning rate")->capture_default_str()->check(CLI::PositiveNumber);
-  s->add_option("--seed", a.seed, "Random seed (initial weights, batches, dropout)")->capture_default_str();
+  s->add_option("--steps", a.steps, "Optimisation steps")->capture_default_str()->check(WholeIn(1, 1000000000));
+  s->add_option("--batch", a.batch, "Batch size")->capture_default_str()->check(WholeIn(1, 4096));
+  s->add_option("--lr", a.lr, "AdamW learning rate")->capture_default_str()->check(PositiveReal(1));
+  s->add_option("--seed", a.seed, "Random seed (initial weights, batches, dropout)")->capture_default_str()->check(Seed());
   s->add_option("--device", a.device, "auto, cpu or cuda")->capture_default_str();
-  s->add_option("--threads", a.threads, "CPU threads for libtorch (0 = all cores)")->capture_default_str()->check(CLI::Range(0, 256));
-  s->add_option("--checkpoint-every", a.checkpoint_every, "Steps between checkpoints")->capture_default_str()->check(CLI::PositiveNumber);
-  s->add_option("--validate-every", a.validate_every, "Steps between validations")->capture_default_str()->check(CLI::NonNegativeNumber);
-  s->add_option("--log-every", a.log_every, "Steps per loss-log row")->capture_default_str()->check(CLI::PositiveNumber);
-  s->add_option("--stop-after", a.stop_after, "Stop (with a checkpoint) after this many steps of this run")->check(CLI::NonNegativeNumber);
+  s->add_option("--threads", a.threads, "CPU threads for libtorch (0 = all cores)")->capture_default_str()->check(WholeIn(0, 256));
+  s->add_option("--checkpoint-every", a.checkpoint_every, "Steps between checkpoints")->capture_default_str()->check(WholeIn(1, 1000000000));
+  s->add_option("--validate-every", a.validate_every, "Steps between validations (0 = never)")->capture_default_str()->check(WholeIn(0, 1000000000));
+  s->add_option("--log-every", a.log_every, "Steps per loss-log row")->capture_default_str()->check(WholeIn(1, 1000000000));
+  s->add_option("--stop-after", a.stop_after, "Stop (with a checkpoint) after this many steps of this run")->check(WholeIn(0, 1000000000));
   s->add_flag("--resume", a.resume, "Continue from the checkpoint in the output folder");
   s->add_flag("-q,--quiet", a.quiet, "No progress bar");
 }
@@ -248,6 +249,9 @@ struct ClassifierArgs : TrainArgs {
 };
 
 void classifier(const ClassifierArgs& a) {
+  const std::string path = a.output.empty() ? a.out + "/" + a.label + ".mcl" : a.output;
+  refuseOverwritingInput(path, "--save", a.data);
+  if (!a.output.empty()) checkWritable(path);  // the default is made in OUT, created by the trainer
   setThreads(a);
   eval::ClassifierOptions o;
   if (a.label == "content") o.label = eval::LabelKind::Content;
@@ -260,7 +264,6 @@ void classifier(const ClassifierArgs& a) {
   train::TrainResult r = train::Trainer(trainerOptions(a, a.out)).run(task);
   if (!report(r, a, a.out)) return;
   eval::Classifier c = task.result();
-  const std::string path = a.output.empty() ? a.out + "/" + a.label + ".mcl" : a.output;
   eval::writeClassifier(path, c);
   std::printf("classifier: %s (test split top-1 %.3f, top-5 %.3f)\n", path.c_str(), r.last_validation["top1"], r.last_validation["top5"]);
 }
@@ -292,24 +295,24 @@ void addTrainCommands(CLI::App& app) {
   s2->add_option("--character", b->character, "Character(s) to train: a name, a comma-separated list or 'all' (see 'mocha dataset info'); several go to OUT/<name>/")->required();
   s2->add_option("--add-to", b->add_to, "Model bundle that receives the character (created from --model if absent; default OUT/model.mocha)");
   s2->add_option("--source-style", b->source_style, "Style of the neutral source motions")->capture_default_str();
-  s2->add_option("--rollout", b->rollout, "Features per training sequence (reference 10, paper 9 = s + 1)")->capture_default_str()->check(CLI::Range(2, 1000));
-  s2->add_option("--sequence-stride", b->sequence_stride, "Frames between training sequences")->capture_default_str()->check(CLI::Range(1, 100000));
-  s2->add_option("--lr-decay", b->lr_decay, "Learning-rate factor every --lr-decay-every steps")->capture_default_str();
-  s2->add_option("--lr-decay-every", b->lr_decay_every, "Steps between learning-rate decays")->capture_default_str()->check(CLI::PositiveNumber);
-  s2->add_option("--temporal-weight", b->temporal_weight, "Weight of the newest tokens in distances (reference 3, paper 1)")->capture_default_str();
-  s2->add_option("--noise", b->noise, "Context noise augmentation scale (reference 1, 0 = off)")->capture_default_str();
-  s2->add_option("--condition-dropout", b->condition_dropout, "Dropout on the previous feature in the condition (reference 0.8)")->capture_default_str()->check(CLI::Range(0.0, 0.99));
-  s2->add_option("--lambda-kl", b->lambda_kl, "KL weight (reference 0.01, paper 1)")->capture_default_str();
-  s2->add_option("--kl-warmup", b->kl_warmup, "Fraction of iterations over which the KL weight ramps up")->capture_default_str()->check(CLI::Range(0.0, 1.0));
-  s2->add_option("--lambda-dist", b->lambda_dist, "Distance-preservation loss weight (reference 0.1, paper 0)")->capture_default_str();
-  s2->add_option("--teacher", b->teacher, "Fraction of iterations with teacher forcing")->capture_default_str()->check(CLI::Range(0.0, 1.0));
-  s2->add_option("--ramp", b->ramp, "Fraction of iterations ramping from teacher to student")->capture_default_str()->check(CLI::Range(0.0, 1.0));
+  s2->add_option("--rollout", b->rollout, "Features per training sequence (reference 10, paper 9 = s + 1)")->capture_default_str()->check(WholeIn(2, 1000));
+  s2->add_option("--sequence-stride", b->sequence_stride, "Frames between training sequences")->capture_default_str()->check(WholeIn(1, 100000));
+  s2->add_option("--lr-decay", b->lr_decay, "Learning-rate factor every --lr-decay-every steps")->capture_default_str()->check(RealIn(1e-6, 1));
+  s2->add_option("--lr-decay-every", b->lr_decay_every, "Steps between learning-rate decays")->capture_default_str()->check(WholeIn(1, 1000000000));
+  s2->add_option("--temporal-weight", b->temporal_weight, "Weight of the newest tokens in distances (reference 3, paper 1)")->capture_default_str()->check(RealIn(0, 100));
+  s2->add_option("--noise", b->noise, "Context noise augmentation scale (reference 1, 0 = off)")->capture_default_str()->check(RealIn(0, 100));
+  s2->add_option("--condition-dropout", b->condition_dropout, "Dropout on the previous feature in the condition (reference 0.8)")->capture_default_str()->check(RealIn(0, 0.99));
+  s2->add_option("--lambda-kl", b->lambda_kl, "KL weight (reference 0.01, paper 1)")->capture_default_str()->check(RealIn(0, 1000));
+  s2->add_option("--kl-warmup", b->kl_warmup, "Fraction of iterations over which the KL weight ramps up")->capture_default_str()->check(RealIn(0, 1));
+  s2->add_option("--lambda-dist", b->lambda_dist, "Distance-preservation loss weight (reference 0.1, paper 0)")->capture_default_str()->check(RealIn(0, 1000));
+  s2->add_option("--teacher", b->teacher, "Fraction of iterations with teacher forcing")->capture_default_str()->check(RealIn(0, 1));
+  s2->add_option("--ramp", b->ramp, "Fraction of iterations ramping from teacher to student")->capture_default_str()->check(RealIn(0, 1));
   s2->add_flag("--decode-prior", b->decode_prior, "Decode the prior's sample in training (paper) instead of the posterior's (reference)");
   s2->add_flag("--paper", b->paper, "Algorithm 1 as the paper states it (overrides the reference's extras)");
   s2->add_flag("--no-prior", b->no_prior, "Ablation: without the prior net (s ~ N(0, I))");
   s2->add_flag("--no-autoregression", b->no_autoregression, "Ablation: without the previous character feature");
   s2->add_option("--feature-cache", b->feature_cache, "Folder of the encoded feature sets (default OUT/features; share it between runs)");
-  s2->add_option("--database-windows", b->database_windows, "Character features kept in the bundle (nearest-neighbour baseline)")->capture_default_str()->check(CLI::Range(1, 1000000));
+  s2->add_option("--database-windows", b->database_windows, "Character features kept in the bundle (nearest-neighbour baseline)")->capture_default_str()->check(WholeIn(1, 1000000));
   s2->callback([b] { stage2(*b); });
 
   auto c = std::make_shared<ClassifierArgs>();
@@ -318,7 +321,7 @@ void addTrainCommands(CLI::App& app) {
   addTrainerOptions(cl, *c);
   cl->add_option("--label", c->label, "style or content")->capture_default_str();
   cl->add_option("--save", c->output, "Classifier file (default OUT/<label>.mcl)");
-  cl->add_option("--window-stride", c->window_stride, "Frames between training windows")->capture_default_str()->check(CLI::PositiveNumber);
+  cl->add_option("--window-stride", c->window_stride, "Frames between training windows")->capture_default_str()->check(WholeIn(1, 1000000));
   cl->callback([c] { classifier(*c); });
 }
 

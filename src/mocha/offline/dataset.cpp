@@ -11,6 +11,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <set>
+#include <sstream>
 
 #include "mocha/runtime/error.h"
 #include "mocha/runtime/io.h"
@@ -50,8 +51,7 @@ std::string defaultCacheDir() {
 namespace {
 
 std::vector<std::string> readLabels(const fs::path& file) {
-  std::ifstream in(file);
-  if (!in) fail(file.string() + ": cannot open label file");
+  std::istringstream in(readFile(file.string(), 1 << 20));
   std::vector<std::string> v;
   std::string line;
   while (std::getline(in, line)) {
@@ -107,11 +107,11 @@ DatasetIndex indexBandai(const fs::path& root) {
     ClipInfo c = clipFromFile(bvh, dataset);
     fs::path js = bvh;
     js.replace_extension(".json");
-    std::ifstream in(js);
-    if (!in) fail(js.string() + ": label file missing for " + bvh.filename().string());
+    if (pathKind(js.string()) == PathKind::Missing) fail(js.string() + ": label file missing for " + bvh.filename().string());
+    const std::string text = readFile(js.string(), 1 << 20);
     nlohmann::json j;
     try {
-      in >> j;
+      j = nlohmann::json::parse(text);
     } catch (const std::exception& e) {
       fail(js.string() + ": not valid JSON (" + e.what() + ")");
     }

@@ -62,7 +62,7 @@ bool parseUnits(const std::string& text, BvhUnits& out) {
     if (text == n.name) { out = {n.m, n.name}; return true; }
   double v = 0;
   auto r = std::from_chars(text.data(), text.data() + text.size(), v);
-  if (r.ec != std::errc() || r.ptr != text.data() + text.size() || !(v > 0) || !std::isfinite(v)) return false;
+  if (r.ec != std::errc() || r.ptr != text.data() + text.size() || !(v >= 1e-6 && v <= 1000)) return false;
   out = {v, "custom"};
   return true;
 }
@@ -151,6 +151,12 @@ bool parseNumber(std::string_view t, double& v) {
   return r.ec == std::errc() && r.ptr == e;
 }
 
+std::string shortNumber(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.6g", v);
+  return buf;
+}
+
 double number(const Token& t, const std::string& file, const char* what) {
   double v = 0;
   if (!parseNumber(t.text, v)) fail(file, t.line, std::string("expected a number for ") + what + ", found '" + std::string(t.text.substr(0, 40)) + "'");
@@ -201,7 +207,8 @@ class Parser {
     }
     Token n = lex_.next("the frame count");
     double fv = number(n, file_, "Frames");
-    if (fv < 1 || fv > 1e8 || fv != std::floor(fv)) fail(file_, n.line, "Frames must be a whole number >= 1, found '" + std::string(n.text) + "'");
+    if (fv < 1 || fv > BvhLimits::kMaxFrames || fv != std::floor(fv))
+      fail(file_, n.line, "Frames must be a whole number from 1 to 100000000, found '" + std::string(n.text.substr(0, 40)) + "'");
     frames = int(fv);
     Token a = lex_.next("'Frame Time:'");
     Token b = lex_.next("'Frame Time:'");
@@ -215,7 +222,8 @@ class Parser {
     }
     Token ft = lex_.next("the frame time");
     frame_time = number(ft, file_, "Frame Time");
-    if (!(frame_time > 0) || frame_time > 10) fail(file_, ft.line, "Frame Time must be positive (and at most 10 seconds), found '" + std::string(ft.text) + "'");
+    if (!(frame_time >= BvhLimits::kMinFrameTime && frame_time <= BvhLimits::kMaxFrameTime))
+      fail(file_, ft.line, "Frame Time must be from 0.0001 to 10 seconds (10000 to 0.1 frames per second), found '" + std::string(ft.text.substr(0, 40)) + "'");
     // Data starts on the line after Frame Time.
     size_t p = lex_.pos();
     while (p < text_.size() && text_[p] != '\n') {
@@ -290,7 +298,12 @@ class Parser {
 
   Vec3 readVec3(const char* what) {
     Vec3 v;
-    for (int i = 0; i < 3; ++i) v[i] = number(lex_.next("a number"), file_, what);
+    for (int i = 0; i < 3; ++i) {
+      const Token t = lex_.next("a number");
+      v[i] = number(t, file_, what);
+      if (std::abs(v[i]) > BvhLimits::kMaxLength)
+        fail(file_, t.line, std::string(what) + " value " + std::string(t.text.substr(0, 40)) + " is out of range: lengths must be within +-1e7 file units");
+    }
     return v;
   }
 
@@ -347,6 +360,8 @@ double standingHeight(const Motion& m) {
 
 BvhClip parseBvh(std::string_view text, const std::string& name, const BvhReadOptions& options) {
   if (text.empty()) fail(name + ": empty file");
+  if (options.metres_per_unit != 0 && !(options.metres_per_unit >= 1e-6 && options.metres_per_unit <= 1000))
+    fail(name + ": units of " + shortNumber(options.metres_per_unit) + " metres per unit; they must be from 1e-6 to 1000");
   BvhClip clip;
   clip.path = name;
   Parser parser(text, name);
@@ -409,7 +424,12 @@ BvhClip parseBvh(std::string_view text, const std::string& name, const BvhReadOp
         int r = 0;
         for (int i = 0; i < ch.count; ++i) {
           double v = values[k++];
-          if (ch.kind[i] < 3) pos[ch.kind[i]] = v;
+          const bool position = ch.kind[i] < 3;
+          if (std::abs(v) > (position ? BvhLimits::kMaxLength : BvhLimits::kMaxAngle))
+            fail(name, line, "frame " + std::to_string(f + 1) + ", joint '" + m.skeleton.names[j] + "', " + kChannelNames[ch.kind[i]] + ": value " +
+                                 shortNumber(v) + " is out of range (" +
+                                 (position ? "positions must be within +-1e7 file units)" : "rotations must be within +-1e6 degrees)"));
+          if (position) pos[ch.kind[i]] = v;
           else euler[r++] = degToRad(v);
         }
         m.position(f, j) = pos;
@@ -492,6 +512,17 @@ void writeJoint(std::string& out, const Motion& m, const std::vector<BvhChannels
 
 std::string formatBvh(const Motion& m, const std::vector<BvhChannels>* given, const BvhWriteOptions& options) {
   m.skeleton.validate("BVH writer");
+  // Never write a number a reader cannot take back: refuse the whole motion instead.
+  for (int f = 0; f < m.frames; ++f)
+    for (int j = 0; j < m.joints(); ++j) {
+      const Vec3& p = m.position(f, j);
+      const Quat& q = m.rotation(f, j);
+      if (!std::isfinite(p.x + p.y + p.z))
+        fail("frame " + std::to_string(f + 1) + ", joint '" + m.skeleton.names[j] + "': the position is not finite (NaN or infinite); nothing was written");
+      if (!std::isfinite(q.w + q.x + q.y + q.z))
+        fail("frame " + std::to_string(f + 1) + ", joint '" + m.skeleton.names[j] + "': the rotation is not finite (NaN or infinite); nothing was written");
+    }
+  if (!(m.frame_time > 0) || !std::isfinite(m.frame_time)) fail("the frame time is " + shortNumber(m.frame_time) + "; nothing was written");
   const int J = m.joints();
   if (!(options.metres_per_unit > 0)) fail("BVH writer: units must be positive");
   const double upm = 1.0 / options.metres_per_unit;
@@ -542,7 +573,13 @@ std::string formatBvh(const Motion& m, const std::vector<BvhChannels>* given, co
 }
 
 void writeBvh(const std::string& path, const Motion& m, const std::vector<BvhChannels>* layout, const BvhWriteOptions& options) {
-  writeFileAtomic(path, formatBvh(m, layout, options));
+  std::string text;
+  try {
+    text = formatBvh(m, layout, options);
+  } catch (const Error& e) {
+    fail(path + ": " + e.what());
+  }
+  writeFileAtomic(path, text);
 }
 
 }  // namespace mocha

@@ -37,7 +37,18 @@ struct BvhUnits {
 };
 // Parses "m", "cm", "mm", "inch", "cmu", "auto" or a number (metres per file unit).
 // Returns false on anything else. "auto" gives metres_per_unit = 0.
+// A number must be from 1e-6 to 1000 metres per unit.
 bool parseUnits(const std::string& text, BvhUnits& out);
+
+// What the reader accepts. Values outside are refused, naming the frame, joint and channel: finite
+// but absurd numbers would overflow the networks' float32 arithmetic into NaN.
+struct BvhLimits {
+  static constexpr double kMaxLength = 1e7;        // |OFFSET| and |position| in file units (10 km in mm)
+  static constexpr double kMaxAngle = 1e6;         // |rotation| in degrees
+  static constexpr double kMinFrameTime = 1e-4;    // seconds: at most 10,000 frames per second
+  static constexpr double kMaxFrameTime = 10.0;    // seconds: at least one frame per 10 s
+  static constexpr int kMaxFrames = 100000000;     // `Frames:`
+};
 
 struct BvhReadOptions {
   // Metres per file unit; 0 detects it from the skeleton's height in the first frames

@@ -42,11 +42,14 @@ TEST(Ncm, SeededSamplingIsReproducible) {
   torch::NoGradGuard ng;
   auto c = torch::randn({1, 12, o.channels});
   auto g1 = torch::make_generator<torch::CPUGeneratorImpl>(5), g2 = torch::make_generator<torch::CPUGeneratorImpl>(5);
+  // The same noise gives the same sample, up to the rounding of run-time-chosen kernels; other
+  // noise gives a clearly different one.
+  auto near = [](const torch::Tensor& x, const torch::Tensor& y) { return (x - y).abs().max().item<float>() < 1e-5f; };
   auto a = m->sample(c, false, &g1), b = m->sample(c, false, &g2);
-  EXPECT_TRUE(torch::equal(a, b));
+  EXPECT_TRUE(near(a, b));
   auto d = m->sample(c, false, &g1);  // the generator moved on
-  EXPECT_FALSE(torch::equal(a, d));
-  EXPECT_TRUE(torch::equal(m->sample(c, true), m->sample(c, true)));
+  EXPECT_GT((a - d).abs().max().item<float>(), 1e-2f);
+  EXPECT_TRUE(near(m->sample(c, true), m->sample(c, true)));
 }
 
 TEST(Ncm, FrozenDecoderAndReadOutOnlyLayerGiveTheSameValues) {
