@@ -475,13 +475,22 @@ int main(int argc, char** argv) {
     }
   }
   std::vector<Variant> variants;
+  const nn::BFloat16Capability& bf16 = nn::bfloat16Capability();
+  bool skipped = false;
   for (Precision p : {Precision::Float32, Precision::BFloat16Products, Precision::BFloat16}) {
     if (precision != "all" && precision != precisionName(p)) continue;
+    if (p != Precision::Float32 && bf16.support == nn::BFloat16Support::None) {
+      std::printf("%s: skipped, this CPU has no bfloat16 matrix products (oneDNN's instruction set: %s)\n", precisionName(p), bf16.isa.c_str());
+      skipped = true;
+      continue;
+    }
+    if (const std::string note = precisionNote(p); !note.empty()) std::printf("note: %s\n", note.c_str());
     // libtorch's products only for float32 networks: bf16-products are the packed ones, and bf16
     // networks run libtorch's anyway (its weights are not float32).
     if (p == Precision::Float32 && products != "packed") variants.push_back({p, false});
     if (p != Precision::Float32 || products != "libtorch") variants.push_back({p, true});
   }
+  if (variants.empty() && skipped) return 0;
   if (variants.empty() || (products != "packed" && products != "libtorch" && products != "both")) {
     std::fprintf(stderr, "--precision must be fp32, bf16-products, bf16 or all and --products packed, libtorch or both\n");
     return 2;

@@ -7,6 +7,7 @@
 #include "mocha/runtime/bvh.h"
 #include "mocha/runtime/io.h"
 #include "mocha/runtime/motion_ops.h"
+#include "mocha/runtime/nn/packed.h"
 #include "offline_fixtures.h"
 #include "test_util.h"
 
@@ -78,6 +79,37 @@ TEST(CliCharacterize, BadInputFailsCleanlyWithoutOutput) {
         one.substr(one.find('\n', one.find("Frame Time:")) + 1).substr(0, one.substr(one.find('\n', one.find("Frame Time:")) + 1).find('\n') + 1);
   writeFileAtomic(dir + "/one.bvh", one);
   expectFailure("characterize " + dir + "/one.bvh --model " + model + " --character proud -o " + out, "at least 2");
+}
+
+// The bfloat16 precisions on CPUs without bfloat16 units, as oneDNN sees them when told to use
+// less of this CPU (ONEDNN_MAX_CPU_ISA): without AVX-512 a clear refusal naming the instruction
+// set; with AVX-512 but no AVX512-BF16 or AMX, they run (emulated) and say they are slower.
+TEST(CliCharacterize, BFloat16PrecisionsOnCpusWithoutBFloat16Units) {
+  const std::string dir = test::tempDir("chzbf16");
+  const std::string& model = test::toyCharacterBundle();
+  const std::string in = toyInput(dir, 30, 30), out = dir + "/out.bvh";
+  const std::string tool = std::string(MOCHA_TOOL_PATH);
+  for (const char* precision : {"bf16-products", "bf16"}) {
+    const test::CommandResult r = test::runCommand("ONEDNN_MAX_CPU_ISA=AVX2 " + tool + " characterize " + in + " --model " + model +
+                                                   " --character proud -q --precision " + precision + " -o " + out);
+    EXPECT_EQ(r.code, 1) << r.output;
+    EXPECT_TRUE(contains(r.output, std::string("precision ") + precision + ": this CPU cannot run bfloat16 matrix products (oneDNN's instruction set here: AVX2"))
+        << r.output;
+    EXPECT_TRUE(contains(r.output, "use fp32")) << r.output;
+    EXPECT_FALSE(std::filesystem::exists(out));
+  }
+  const test::CommandResult fp32 = test::runCommand("ONEDNN_MAX_CPU_ISA=AVX2 " + tool + " characterize " + in + " --model " + model +
+                                                    " --character proud -q -o " + out);
+  EXPECT_EQ(fp32.code, 0) << fp32.output;
+  const std::string isa = nn::bfloat16Capability().isa;
+  if (isa.rfind("AVX512_CORE", 0) != 0) {
+    GTEST_SKIP() << "this CPU has no AVX-512 (oneDNN: " << isa << "): the emulated bfloat16 case was not run";
+  }
+  const test::CommandResult r = test::runCommand("ONEDNN_MAX_CPU_ISA=AVX512_CORE " + tool + " characterize " + in + " --model " + model +
+                                                 " --character proud --precision bf16-products -o " + dir + "/emulated.bvh");
+  EXPECT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, "no bfloat16 units (oneDNN's instruction set here: AVX512_CORE)")) << r.output;
+  EXPECT_TRUE(contains(r.output, "slower than fp32")) << r.output;
 }
 
 TEST(CliCharacterize, DemoWritesEveryCharacterOrSaysWhereToGetAClip) {

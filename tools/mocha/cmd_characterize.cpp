@@ -59,6 +59,7 @@ CharacterizerOptions characterizerOptions(const CharacterizeArgs& a) {
   o.smoothing_halflife = a.smooth;
   if (!parsePrecision(a.precision, o.precision))
     fail("--precision must be 'fp32', 'bf16-products' or 'bf16', not '" + a.precision + "'");
+  if (const std::string note = precisionNote(o.precision); !note.empty()) std::fprintf(stderr, "mocha: note: --precision %s\n", note.c_str());
   return o;
 }
 

@@ -58,6 +58,10 @@ enum class Precision {
 };
 const char* precisionName(Precision p);  // "fp32", "bf16-products", "bf16"
 bool parsePrecision(const std::string& name, Precision& out);
+// How this CPU runs `p`: "" for fp32 and where bfloat16 products are native (AMX, AVX512-BF16);
+// a sentence where they are emulated (AVX-512 without them: slower than fp32). A CPU without
+// AVX-512 cannot run them: the Characterizer refuses both bfloat16 precisions there, saying why.
+std::string precisionNote(Precision p);
 
 struct CharacterizerOptions {
   std::string character;            // must be in the bundle

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cstdio>
 
 #include "mocha/runtime/error.h"
 #include "mocha/runtime/nn/packed.h"
@@ -136,7 +137,10 @@ TEST(Characterizer, BFloat16StaysCloseToFloat32) {
   const Motion src = toySource(b, 30);
   const Motion full = Characterizer(b, o).run(src);
   struct Case { Precision precision; bool packed; };
+  const bool bf16 = nn::bfloat16Capability().support != nn::BFloat16Support::None;
+  if (!bf16) std::printf("note: no bfloat16 products on this CPU (oneDNN: %s): only float32 is compared\n", nn::bfloat16Capability().isa.c_str());
   for (Case c : {Case{Precision::BFloat16, true}, Case{Precision::BFloat16Products, true}, Case{Precision::Float32, false}}) {
+    if (c.precision != Precision::Float32 && !bf16) continue;
     CharacterizerOptions oc = o;
     oc.precision = c.precision;
     oc.packed_products = c.packed;

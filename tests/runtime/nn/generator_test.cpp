@@ -2,7 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <cstdio>
+
 #include "mocha/runtime/error.h"
+#include "mocha/runtime/nn/packed.h"
 #include "mocha/runtime/nn/reference_names.h"
 #include "parity_data.h"
 #include "test_util.h"
@@ -215,6 +218,10 @@ TEST(Generator, PackedProductsEqualLibtorchs) {
     EXPECT_LT((g->encode(x) - z).abs().max().item<float>(), 1e-4f) << what;
     EXPECT_LT((g->decode(z, zc) - d).abs().max().item<float>(), 1e-4f) << what;
     EXPECT_LT((g->newestFrame(z, zc).newest - newest).abs().max().item<float>(), 1e-4f) << what;
+    if (bfloat16Capability().support == BFloat16Support::None) {
+      std::printf("note: no bfloat16 products on this CPU (oneDNN: %s): their check was skipped\n", bfloat16Capability().isa.c_str());
+      continue;
+    }
     g->freeze(Products::PackedBFloat16);
     const float err = (g->decode(z, zc) - d).abs().max().item<float>() / d.abs().max().item<float>();
     EXPECT_LT(err, 5e-2f) << what;

@@ -9,6 +9,12 @@
 namespace mocha::nn {
 namespace {
 
+// Skips a test of bfloat16 products where this CPU has none, naming what is missing.
+#define SKIP_WITHOUT_BFLOAT16()                                                                                       \
+  if (bfloat16Capability().support == BFloat16Support::None)                                                          \
+  GTEST_SKIP() << "needs bfloat16 matrix products (AVX-512 through oneDNN); this CPU's oneDNN instruction set is " \
+               << bfloat16Capability().isa
+
 float maxRelative(const torch::Tensor& a, const torch::Tensor& b) {
   return (a - b).abs().max().item<float>() / (1e-6f + b.abs().max().item<float>());
 }
@@ -39,6 +45,7 @@ TEST(PackedLinear, Float32EqualsLibtorchForEveryRowCountActivationAndBias) {
 }
 
 TEST(PackedLinear, BFloat16ProductsStayWithinBFloat16Rounding) {
+  SKIP_WITHOUT_BFLOAT16();
   torch::manual_seed(4);
   torch::NoGradGuard ng;
   torch::nn::Linear l(256, 512);
@@ -56,6 +63,7 @@ TEST(PackedLinear, BFloat16ProductsStayWithinBFloat16Rounding) {
 // ProductOutput::ProductFormat: bfloat16 out of bfloat16 products (whichever path runs), float32
 // out of float32 ones; a bfloat16 input goes straight in.
 TEST(PackedLinear, ProductFormatOutputIsBFloat16ForBFloat16Products) {
+  SKIP_WITHOUT_BFLOAT16();
   torch::manual_seed(8);
   torch::NoGradGuard ng;
   torch::nn::Linear l(128, 64);
@@ -110,6 +118,23 @@ TEST(PackedLinear, FallsBackWhenWeightsChangeAutogradRecordsOrTheInputDoesNotQua
   EXPECT_STREQ(productsName(Products::PackedBFloat16), "packed-bf16");
 }
 
+// The probe of bfloat16 support agrees with the instruction set it names, and a layer packed for
+// bfloat16 products where there are none is left to libtorch's float32 path.
+TEST(PackedLinear, BFloat16SupportIsProbedNotAssumed) {
+  const BFloat16Capability& c = bfloat16Capability();
+  EXPECT_FALSE(c.isa.empty());
+  std::printf("note: oneDNN instruction set %s, bfloat16 products %s\n", c.isa.c_str(),
+              c.support == BFloat16Support::Native ? "native" : c.support == BFloat16Support::Emulated ? "emulated" : "unavailable");
+  if (c.isa == "AVX512_CORE_AMX" || c.isa == "AVX512_CORE_BF16") EXPECT_EQ(c.support, BFloat16Support::Native);
+  if (c.isa == "AVX512_CORE" || c.isa == "AVX512_CORE_VNNI") EXPECT_EQ(c.support, BFloat16Support::Emulated);
+  torch::NoGradGuard ng;
+  torch::nn::Linear l(32, 16);
+  const PackedLinear p = packLinear(l, Activation::None, Products::PackedBFloat16);
+  EXPECT_EQ(p.packed(), c.support != BFloat16Support::None);
+  auto x = torch::randn({4, 32});
+  EXPECT_LT(maxRelative(runLinear(l, p, x), l->forward(x)), 2e-2f);
+}
+
 // The attention core on strided views (k and v halves of one projection, as the matcher's
 // self-attention makes them), for several shapes, against libtorch's batched products.
 TEST(PackedAttention, EqualsLibtorchOnStridedViews) {
@@ -135,7 +160,9 @@ TEST(PackedAttention, EqualsLibtorchOnStridedViews) {
   }
   // bfloat16 inputs: the products on bfloat16 (probabilities rounded too), float32 sums; the
   // output bfloat16, within its rounding of the float32 result.
-  {
+  if (bfloat16Capability().support == BFloat16Support::None) {
+    std::printf("note: no bfloat16 products on this CPU (oneDNN: %s): the bfloat16 attention was not checked\n", bfloat16Capability().isa.c_str());
+  } else {
     auto q = torch::randn({1, 90, 4 * 32}), kv = torch::randn({1, 182, 2 * 4 * 32});
     auto parts = kv.chunk(2, -1);
     const auto want = attentionReference(q, parts[0], parts[1], 4, 1.0 / std::sqrt(32.0));

@@ -14,6 +14,7 @@
 #include "mocha/runtime/json_io.h"
 #include "mocha/runtime/nn/character_model.h"
 #include "mocha/runtime/nn/generator.h"
+#include "mocha/runtime/nn/packed.h"
 
 namespace mocha {
 
@@ -35,6 +36,28 @@ bool parsePrecision(const std::string& name, Precision& out) {
       return true;
     }
   return false;
+}
+
+namespace {
+
+// Both bfloat16 precisions need oneDNN's bfloat16 products (the whole-network form for its
+// attention): refuse them by name where this CPU has none.
+void requirePrecision(Precision p) {
+  if (p == Precision::Float32) return;
+  const nn::BFloat16Capability& cap = nn::bfloat16Capability();
+  if (cap.support == nn::BFloat16Support::None)
+    fail(std::string("precision ") + precisionName(p) + ": this CPU cannot run bfloat16 matrix products (oneDNN's instruction set here: " +
+         cap.isa + "; they need AVX-512, and are faster than fp32 only with AVX512-BF16 or AMX); use fp32");
+}
+
+}  // namespace
+
+std::string precisionNote(Precision p) {
+  if (p == Precision::Float32) return "";
+  const nn::BFloat16Capability& cap = nn::bfloat16Capability();
+  if (cap.support != nn::BFloat16Support::Emulated) return "";
+  return std::string(precisionName(p)) + ": this CPU has no bfloat16 units (oneDNN's instruction set here: " + cap.isa +
+         "), so its bfloat16 products are emulated and slower than fp32";
 }
 
 std::vector<CharacterInfo> listCharacters(const ModelBundle& bundle) {
@@ -88,6 +111,7 @@ struct Characterizer::Impl {
   Motion fk_scratch;
 
   Impl(const ModelBundle& b, const CharacterizerOptions& o) : opt(o) {
+    requirePrecision(o.precision);
     auto it = b.characters.find(o.character);
     if (it == b.characters.end()) {
       std::string names;

@@ -42,6 +42,49 @@ dnnl::engine& cpuEngine() {
   return engine;
 }
 
+const char* isaName(dnnl::cpu_isa isa) {
+  switch (isa) {
+    case dnnl::cpu_isa::sse41: return "SSE41";
+    case dnnl::cpu_isa::avx: return "AVX";
+    case dnnl::cpu_isa::avx2: return "AVX2";
+    case dnnl::cpu_isa::avx2_vnni: return "AVX2_VNNI";
+    case dnnl::cpu_isa::avx512_mic: return "AVX512_MIC";
+    case dnnl::cpu_isa::avx512_mic_4ops: return "AVX512_MIC_4OPS";
+    case dnnl::cpu_isa::avx512_core: return "AVX512_CORE";
+    case dnnl::cpu_isa::avx512_core_vnni: return "AVX512_CORE_VNNI";
+    case dnnl::cpu_isa::avx512_core_bf16: return "AVX512_CORE_BF16";
+    case dnnl::cpu_isa::avx512_core_amx: return "AVX512_CORE_AMX";
+    default: break;
+  }
+  return "unknown";
+}
+
+}  // namespace
+
+const BFloat16Capability& bfloat16Capability() {
+  static const BFloat16Capability capability = [] {
+    BFloat16Capability c;
+    const dnnl::cpu_isa isa = dnnl::get_effective_cpu_isa();
+    c.isa = isaName(isa);
+    // The enum's values are bit sets: a later instruction set contains the earlier ones' bits.
+    auto has = [isa](dnnl::cpu_isa want) { return (int(isa) & int(want)) == int(want); };
+    try {
+      using dt = dnnl::memory::data_type;
+      using tag = dnnl::memory::format_tag;
+      const dnnl::memory::desc a({8, 16}, dt::bf16, tag::ab), b({16, 8}, dt::bf16, tag::ab), y({8, 8}, dt::f32, tag::ab);
+      const dnnl::matmul::primitive_desc pd(dnnl::matmul::desc(a, b, y), cpuEngine());
+      c.support = has(dnnl::cpu_isa::avx512_core_bf16) || has(dnnl::cpu_isa::avx512_core_amx) ? BFloat16Support::Native
+                                                                                               : BFloat16Support::Emulated;
+    } catch (const dnnl::error&) {
+      c.support = BFloat16Support::None;
+    }
+    return c;
+  }();
+  return capability;
+}
+
+namespace {
+
 // Primitives built once per shape key and kept (a process-wide cache for one kind). Shared
 // pointers: a caller keeps its primitive even if the cache is cleared meanwhile; it is cleared
 // past 256 entries (shapes come from a few layers: only a misuse grows it).
@@ -118,6 +161,9 @@ PackedLinear::PackedLinear(const torch::Tensor& weight, const torch::Tensor& bia
                            const torch::Tensor& owner, ProductOutput output)
     : weight_(weight), bias_(bias), owner_(owner.defined() ? owner : weight), act_(act), precision_(precision), version_(versionOf(owner_)) {
   if (!weight.defined() || weight.dim() != 2 || !weight.device().is_cpu() || weight.scalar_type() != torch::kFloat32) return;
+  // No bfloat16 products on this CPU: left unpacked, run() takes libtorch's float32 path (the
+  // Characterizer refuses bfloat16 precisions here before it comes to this).
+  if (precision == ProductPrecision::BFloat16 && bfloat16Capability().support == BFloat16Support::None) return;
   impl_ = std::make_shared<Impl>();
   impl_->out = weight.size(0);
   impl_->in = weight.size(1);
@@ -255,6 +301,10 @@ torch::Tensor mixNodes(const torch::Tensor& M, const torch::Tensor& y) {
 #else
 
 bool packedProductsAvailable() { return false; }
+const BFloat16Capability& bfloat16Capability() {
+  static const BFloat16Capability none{BFloat16Support::None, "no oneDNN in this build"};
+  return none;
+}
 torch::Tensor mixNodes(const torch::Tensor& M, const torch::Tensor& y) { return torch::matmul(M, y); }
 torch::Tensor attention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, int64_t heads, double scale) {
   return attentionReference(q, k, v, heads, scale);
@@ -280,6 +330,7 @@ bool packedAttentionUsable(const torch::Tensor& q, const torch::Tensor& k, const
   if (!packedProductsAvailable()) return false;
   const auto type = q.scalar_type();
   if (type != torch::kFloat32 && type != torch::kBFloat16) return false;
+  if (type == torch::kBFloat16 && bfloat16Capability().support == BFloat16Support::None) return false;
   for (const auto* t : {&q, &k, &v})
     if (t->dim() != 3 || t->scalar_type() != type || !t->device().is_cpu() || t->stride(2) != 1 ||
         (torch::GradMode::is_enabled() && t->requires_grad()))

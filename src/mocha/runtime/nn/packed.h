@@ -16,6 +16,7 @@
 #include <torch/torch.h>
 
 #include <memory>
+#include <string>
 
 namespace mocha::nn {
 
@@ -41,6 +42,20 @@ enum class ProductOutput { Float32, ProductFormat };
 
 // True when this build has oneDNN (packing does something).
 bool packedProductsAvailable();
+
+// What this CPU does with bfloat16 matrix products through oneDNN, read from oneDNN's effective
+// instruction set (which the environment variable ONEDNN_MAX_CPU_ISA can lower) and checked by
+// building one small bfloat16 product.
+enum class BFloat16Support {
+  Native,    // AMX or AVX512-BF16 units: faster than float32
+  Emulated,  // AVX-512 without them: oneDNN converts in software, slower than float32
+  None,      // no AVX-512 (or no oneDNN in this build): oneDNN has no bfloat16 product here
+};
+struct BFloat16Capability {
+  BFloat16Support support = BFloat16Support::None;
+  std::string isa;  // oneDNN's name for the instruction set in use, e.g. "AVX512_CORE_AMX", "AVX2"
+};
+const BFloat16Capability& bfloat16Capability();  // probed once per process
 
 class PackedLinear {
  public:
