@@ -18,8 +18,22 @@ if(MOCHA_WERROR)
   list(APPEND MOCHA_WARNINGS -Werror)
 endif()
 
+# The fuzz build (scripts/fuzz.sh): clang with libFuzzer and sanitizers, the libraries that read
+# outside bytes and the targets under fuzz/ only; no libtorch.
+option(MOCHA_FUZZ "Build only the fuzz targets (clang, libFuzzer, ASan and UBSan)" OFF)
+
 find_package(Threads REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
+include(cmake/EmbedFiles.cmake)
+# Where ../shared/datasets lives for the real-data tests, the benchmarks and the fuzz corpus.
+get_filename_component(MOCHA_DEFAULT_SHARED "${CMAKE_SOURCE_DIR}/../shared" ABSOLUTE)
+set(MOCHA_SHARED_DIR "${MOCHA_DEFAULT_SHARED}" CACHE PATH "Folder holding datasets/ and reference/")
+if(MOCHA_FUZZ)
+  add_subdirectory(src)
+  add_subdirectory(fuzz)
+  return()
+endif()
+
 find_package(CLI11 REQUIRED)
 find_package(Torch REQUIRED)
 # oneDNN (Debian: libdnnl-dev, the same library libtorch links): the runtime's packed dense
@@ -31,11 +45,6 @@ if(MOCHA_WITH_ONEDNN)
   include(cmake/FindOneDNNForMocha.cmake)
 endif()
 include(cmake/CheckBlas.cmake)
-include(cmake/EmbedFiles.cmake)
-
-# Where ../shared/datasets lives for the real-data tests and the benchmarks.
-get_filename_component(MOCHA_DEFAULT_SHARED "${CMAKE_SOURCE_DIR}/../shared" ABSOLUTE)
-set(MOCHA_SHARED_DIR "${MOCHA_DEFAULT_SHARED}" CACHE PATH "Folder holding datasets/ and reference/")
 
 add_subdirectory(src)
 add_subdirectory(tools)

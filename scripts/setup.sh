@@ -12,7 +12,8 @@ packages=(
   build-essential cmake ninja-build pkg-config
   libtorch-dev            # neural networks (PyTorch 1.13 C++ API)
   libopenblas0-openmp     # fast BLAS for libtorch: the reference BLAS is ~18x slower
-  libdnnl-dev             # oneDNN: the runtime's packed matrix products (1.4-3x libtorch's here)
+  libdnnl-dev             # oneDNN: the runtime's packed matrix products (1.4-3x libtorch's here);
+                          # optional: without it the configure warns and uses libtorch's
   libgtest-dev            # unit tests
   nlohmann-json3-dev      # profiles, characters, dataset metadata
   libcli11-dev            # command-line parsing
@@ -20,16 +21,7 @@ packages=(
 )
 
 if [ "${MOCHA_SKIP_APT:-0}" != 1 ]; then
-  missing=()
-  for p in "${packages[@]}"; do
-    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")
-  done
-  if [ ${#missing[@]} -gt 0 ]; then
-    sudo=""; [ "$(id -u)" -ne 0 ] && sudo=sudo
-    echo "setup: installing ${missing[*]}"
-    $sudo apt-get update -q
-    DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -q --no-install-recommends "${missing[@]}"
-  fi
+  "$here/scripts/install-packages.sh" "${packages[@]}"
   # Make sure libblas.so.3 points at OpenBLAS (it does by priority once installed).
   if command -v update-alternatives >/dev/null; then
     alt=/usr/lib/x86_64-linux-gnu/openblas-openmp/libblas.so.3

@@ -26,6 +26,23 @@ file(GLOB MOCHA_CHARACTER_FILES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/data/chara
 mocha_embed_files(OUT ${CMAKE_CURRENT_BINARY_DIR}/builtin_characters.cpp FUNCTION builtinCharacterFiles
   FILES ${MOCHA_CHARACTER_FILES})
 
+# Offline formats without libtorch: datasets, characters, dataset caches, checkpoint headers.
+# The fuzz build (MOCHA_FUZZ) stops here: it needs no libtorch.
+add_library(mocha_data STATIC
+  ${CMAKE_CURRENT_BINARY_DIR}/builtin_characters.cpp
+  mocha/offline/character.cpp
+  mocha/offline/dataset.cpp
+  mocha/offline/dataset_cache.cpp
+  mocha/offline/progress.cpp
+  mocha/offline/train/checkpoint.cpp
+)
+target_compile_definitions(mocha_data PRIVATE MOCHA_SHARED_DIR="${MOCHA_SHARED_DIR}")
+target_compile_options(mocha_data PRIVATE ${MOCHA_WARNINGS})
+target_link_libraries(mocha_data PUBLIC mocha_runtime PRIVATE nlohmann_json::nlohmann_json)
+if(MOCHA_FUZZ)
+  return()
+endif()
+
 # Network inference (libtorch): graphs, the generator. Part of the runtime layer; a library of its
 # own so that only these files pay for torch's headers (precompiled).
 add_library(mocha_nn STATIC
@@ -45,13 +62,8 @@ if(MOCHA_ONEDNN_FOUND)
   target_link_libraries(mocha_nn PRIVATE mocha::onednn)
 endif()
 
-# Offline library: datasets, training, evaluation. Links the runtime.
+# Offline library: training and evaluation. Links the runtime, its networks and the data library.
 add_library(mocha_offline STATIC
-  ${CMAKE_CURRENT_BINARY_DIR}/builtin_characters.cpp
-  mocha/offline/character.cpp
-  mocha/offline/dataset.cpp
-  mocha/offline/dataset_cache.cpp
-  mocha/offline/progress.cpp
   mocha/offline/train/losses.cpp
   mocha/offline/train/stage1.cpp
   mocha/offline/train/stage2.cpp
@@ -62,6 +74,5 @@ add_library(mocha_offline STATIC
   mocha/offline/train/trainer.cpp
 )
 target_precompile_headers(mocha_offline PRIVATE <torch/torch.h>)
-target_compile_definitions(mocha_offline PRIVATE MOCHA_SHARED_DIR="${MOCHA_SHARED_DIR}")
 target_compile_options(mocha_offline PRIVATE ${MOCHA_WARNINGS})
-target_link_libraries(mocha_offline PUBLIC mocha_runtime mocha_nn PRIVATE nlohmann_json::nlohmann_json)
+target_link_libraries(mocha_offline PUBLIC mocha_runtime mocha_data mocha_nn PRIVATE nlohmann_json::nlohmann_json)

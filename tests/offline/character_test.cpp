@@ -56,6 +56,8 @@ TEST(Character, JsonRoundTripAndSelection) {
 TEST(Character, BadJsonNamesTheField) {
   EXPECT_NE(errorOf("{").find("c.json: not valid JSON"), std::string::npos);
   EXPECT_NE(errorOf(R"({"format": "x"})").find("'format'"), std::string::npos);
+  // Numbers beyond a double (fuzz/character_json_fuzz.cpp found them escaping as another exception).
+  EXPECT_NE(errorOf(R"({"format": "mocha-character", "version": 1e400})").find("c.json: not valid JSON"), std::string::npos);
   const std::string base = R"({"format": "mocha-character", "version": 1, "name": "a", "clips": {"dataset": "d", "style": "s"})";
   EXPECT_EQ(errorOf(base + "}"), "no error");
   EXPECT_NE(errorOf(R"({"format": "mocha-character", "version": 2, "name": "a"})").find("'version'"), std::string::npos);

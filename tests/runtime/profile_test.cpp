@@ -95,6 +95,9 @@ TEST(Profile, BadJsonNamesTheField) {
   };
   EXPECT_NE(err("{").find("not valid JSON"), std::string::npos);
   EXPECT_NE(err("[]").find("JSON object"), std::string::npos);
+  // A number too large for a double is nlohmann's out_of_range, not a parse_error (found by
+  // fuzz/profile_json_fuzz.cpp): refused like any invalid JSON.
+  EXPECT_NE(err(R"({"format": "mocha-skeleton-profile", "version": 7E7777})").find("p.json: not valid JSON"), std::string::npos);
   std::string good = findProfile("mocha24").toJson();
   EXPECT_EQ(SkeletonProfile::fromJson(good, "rt").namedJoints().size(), 24u);
   auto edit = [&](const std::string& a, const std::string& b) {

@@ -19,7 +19,7 @@ Character Character::fromJson(const std::string& text, const std::string& src) {
   json j;
   try {
     j = json::parse(text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, and out_of_range for numbers too large for a double
     fail(src + ": not valid JSON (" + e.what() + ")");
   }
   auto str = [&](const json& o, const char* key, bool required, const std::string& where) -> std::string {

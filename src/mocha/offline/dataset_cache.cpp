@@ -313,7 +313,10 @@ void writeDatasetCache(const std::string& path, const DatasetCache& c) {
 }
 
 DatasetCache readDatasetCache(const std::string& path, const CacheReadOptions& options) {
-  const std::string data = readFile(path);
+  return parseDatasetCache(readFile(path), path, options);
+}
+
+DatasetCache parseDatasetCache(const std::string& data, const std::string& path, const CacheReadOptions& options) {
   if (data.size() < 24 || std::memcmp(data.data(), kMagic, 8) != 0)
     fail(path + ": not a mocha dataset cache (build one with 'mocha dataset build')");
   Reader r(data, path);
@@ -342,8 +345,10 @@ DatasetCache readDatasetCache(const std::string& path, const CacheReadOptions& o
   try {
     json h = json::parse(header);
     if (h.at("format") != "mocha-dataset-cache") fail(path + ": not a mocha dataset cache");
-    const size_t payload_bytes = h.at("payload_bytes");
-    if (payload_start + payload_bytes + 16 != data.size()) fail(path + ": truncated or corrupt (payload size disagrees with the file size)");
+    const json& jp = h.at("payload_bytes");
+    if (!jp.is_number_unsigned()) fail(path + ": corrupt header (payload_bytes)");
+    const uint64_t payload_bytes = jp;
+    if (payload_bytes != data.size() - 16 - payload_start) fail(path + ": truncated or corrupt (payload size disagrees with the file size)");
     c.fingerprint = std::stoull(h.at("fingerprint").get<std::string>());
     SkeletonProfile profile = SkeletonProfile::fromJson(h.at("profile").dump(), path + " (profile)");
     Skeleton sk = skeletonFromJson(h.at("skeleton"));
@@ -376,8 +381,13 @@ DatasetCache readDatasetCache(const std::string& path, const CacheReadOptions& o
       e.source_size = cj.at("source_size");
       e.source_mtime = cj.at("source_mtime");
       const int frames = cj.at("frames");
-      const size_t off = cj.at("offset"), bytes = cj.at("bytes");
-      if (frames < 1 || off + bytes > payload_bytes) fail(path + ": corrupt (clip '" + e.clip.name + "' lies outside the data)");
+      const json &jo = cj.at("offset"), &jb = cj.at("bytes");
+      if (!jo.is_number_unsigned() || !jb.is_number_unsigned()) fail(path + ": corrupt (clip '" + e.clip.name + "' has no offset or size)");
+      const uint64_t off = jo, bytes = jb;
+      if (frames < 1 || off > payload_bytes || bytes > payload_bytes - off) fail(path + ": corrupt (clip '" + e.clip.name + "' lies outside the data)");
+      // Its rotations and contacts alone take this much: checked before anything is allocated.
+      if (uint64_t(frames) * uint64_t(bones) * sizeof(Quatf) + uint64_t(frames) * 2 > bytes)
+        fail(path + ": corrupt (clip '" + e.clip.name + "' is shorter than its " + std::to_string(frames) + " frames)");
       ClipFrames& f = e.frames;
       f.frames = frames;
       f.bones = bones;
@@ -402,14 +412,17 @@ DatasetCache readDatasetCache(const std::string& path, const CacheReadOptions& o
       if (cr.pos() != bytes) fail(path + ": corrupt (clip '" + e.clip.name + "' has extra bytes)");
       c.entries.push_back(std::move(e));
     }
-    const size_t stats_offset = h.at("stats").at("offset");
+    const json& js = h.at("stats").at("offset");
+    if (!js.is_number_unsigned()) fail(path + ": corrupt header (stats offset)");
+    const uint64_t stats_offset = js;
     const int J = c.map.joints();
     const size_t need = (size_t(4) * J * kJointChannels + 2 * kRootChannels) * sizeof(float);
-    if (stats_offset + need != payload_bytes) fail(path + ": corrupt (statistics block has the wrong size)");
-    const float* s = reinterpret_cast<const float*>(payload + stats_offset);
+    if (stats_offset > payload_bytes || payload_bytes - stats_offset != need) fail(path + ": corrupt (statistics block has the wrong size)");
+    const char* s = payload + stats_offset;  // not aligned for float: copied, not cast
     auto take = [&](std::vector<float>& v, size_t n) {
-      v.assign(s, s + n);
-      s += n;
+      v.resize(n);
+      std::memcpy(v.data(), s, n * sizeof(float));
+      s += n * sizeof(float);
     };
     take(c.stats.x_mean, size_t(J) * kJointChannels);
     take(c.stats.x_std, size_t(J) * kJointChannels);

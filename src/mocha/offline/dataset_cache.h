@@ -79,6 +79,8 @@ struct CacheReadOptions {
   bool allow_stale = false;  // false: a cache whose source files changed since the build is an error
 };
 DatasetCache readDatasetCache(const std::string& path, const CacheReadOptions& options = {});
+// The same on bytes already read; `path` names them in messages.
+DatasetCache parseDatasetCache(const std::string& bytes, const std::string& path, const CacheReadOptions& options = {});
 // Number of source files that changed or vanished since the cache was built.
 int staleSources(const DatasetCache& cache);
 

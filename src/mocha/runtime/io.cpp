@@ -258,7 +258,10 @@ void writeContainer(const std::string& path, const char (&magic)[8], uint32_t ve
 }
 
 Container readContainer(const std::string& path, const char (&magic)[8], uint32_t expected, const std::string& kind) {
-  const std::string d = readFile(path);
+  return parseContainer(readFile(path), path, magic, expected, kind);
+}
+
+Container parseContainer(std::string_view d, const std::string& path, const char (&magic)[8], uint32_t expected, const std::string& kind) {
   if (d.size() < 36 || std::memcmp(d.data(), magic, 8) != 0) fail(path + ": not a mocha " + kind);
   uint32_t version;
   uint64_t hl, bl;
@@ -266,15 +269,15 @@ Container readContainer(const std::string& path, const char (&magic)[8], uint32_
   if (version != expected)
     fail(path + ": " + kind + " format version " + std::to_string(version) + ", this mocha reads " + std::to_string(expected));
   std::memcpy(&hl, d.data() + 12, 8);
-  if (hl > d.size() || 20 + hl + 8 > d.size()) fail(path + ": truncated " + kind);
+  if (hl > d.size() - 36) fail(path + ": truncated " + kind);
   std::memcpy(&bl, d.data() + 20 + hl, 8);
   const size_t body_at = 28 + hl;
-  if (bl > d.size() || body_at + bl + 16 != d.size() || std::memcmp(d.data() + d.size() - 8, kContainerEnd, 8) != 0)
+  if (bl > d.size() - 36 - hl || body_at + bl + 16 != d.size() || std::memcmp(d.data() + d.size() - 8, kContainerEnd, 8) != 0)
     fail(path + ": truncated or corrupt " + kind);
   uint64_t stored;
   std::memcpy(&stored, d.data() + body_at + bl, 8);
   if (fnv1a(d.data() + body_at, bl, fnv1a(d.data(), body_at)) != stored) fail(path + ": corrupt " + kind + " (checksum mismatch)");
-  return {d.substr(20, hl), d.substr(body_at, bl)};
+  return {std::string(d.substr(20, hl)), std::string(d.substr(body_at, bl))};
 }
 
 }  // namespace mocha

@@ -74,5 +74,7 @@ struct Container {
 };
 // Validates magic, version, sizes and checksum; errors name the path and `kind` ("checkpoint").
 Container readContainer(const std::string& path, const char (&magic)[8], uint32_t version, const std::string& kind);
+// The same on bytes already read; `path` names them in messages.
+Container parseContainer(std::string_view bytes, const std::string& path, const char (&magic)[8], uint32_t version, const std::string& kind);
 
 }  // namespace mocha

@@ -66,8 +66,9 @@ void writeModelBundle(const std::string& path, const ModelBundle& b) {
   f.commit();
 }
 
-ModelBundle readModelBundle(const std::string& path) {
-  const std::string d = readFile(path);
+ModelBundle readModelBundle(const std::string& path) { return parseModelBundle(readFile(path), path); }
+
+ModelBundle parseModelBundle(const std::string& d, const std::string& path) {
   if (d.size() < 36 || std::memcmp(d.data(), kMagic, 8) != 0) fail(path + ": not a mocha model file");
   uint32_t version;
   uint64_t hl;
@@ -75,7 +76,7 @@ ModelBundle readModelBundle(const std::string& path) {
   if (version != kModelBundleVersion)
     fail(path + ": model format version " + std::to_string(version) + ", but this mocha reads version " + std::to_string(kModelBundleVersion));
   std::memcpy(&hl, d.data() + 12, 8);
-  if (20 + hl + 16 > d.size()) fail(path + ": truncated model file");
+  if (hl > d.size() - 36) fail(path + ": truncated model file");
   if (std::memcmp(d.data() + d.size() - 8, kEnd, 8) != 0) fail(path + ": truncated or corrupt model file (end marker missing)");
   uint64_t stored;
   std::memcpy(&stored, d.data() + d.size() - 16, 8);
@@ -104,8 +105,10 @@ ModelBundle readModelBundle(const std::string& path) {
     b.metadata_json = h.at("metadata").dump();
     const size_t data_bytes = d.size() - 16 - head_bytes;
     for (const auto& sec : h.at("sections")) {
-      const size_t off = sec.at("offset"), n = sec.at("bytes");
-      if (off + n > data_bytes) fail(path + ": corrupt model file (section '" + sec.at("name").get<std::string>() + "' out of range)");
+      const json &jo = sec.at("offset"), &jn = sec.at("bytes");
+      if (!jo.is_number_unsigned() || !jn.is_number_unsigned()) fail(path + ": corrupt model file (a section's offset or size is not a whole number)");
+      const uint64_t off = jo, n = jn;
+      if (off > data_bytes || n > data_bytes - off) fail(path + ": corrupt model file (section '" + sec.at("name").get<std::string>() + "' out of range)");
       b.sections[sec.at("name")] = d.substr(head_bytes + off, n);
     }
     if (h.contains("characters"))

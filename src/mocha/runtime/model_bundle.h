@@ -45,5 +45,7 @@ struct ModelBundle {
 
 void writeModelBundle(const std::string& path, const ModelBundle& bundle);
 ModelBundle readModelBundle(const std::string& path);
+// The same on bytes already read; `path` names them in messages.
+ModelBundle parseModelBundle(const std::string& bytes, const std::string& path);
 
 }  // namespace mocha

@@ -48,7 +48,7 @@ SkeletonProfile SkeletonProfile::fromJson(const std::string& text, const std::st
   json j;
   try {
     j = json::parse(text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, and out_of_range for numbers too large for a double
     fail(src + ": not valid JSON (" + e.what() + ")");
   }
   if (!j.is_object()) fail(src + ": a profile must be a JSON object");

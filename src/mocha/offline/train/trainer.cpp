@@ -38,14 +38,6 @@ struct SigintScope {
   ~SigintScope() { sigaction(SIGINT, &old, nullptr); }
 };
 
-const char kCkpMagic[8] = {'M', 'O', 'C', 'H', 'A', 'C', 'K', 'P'};
-
-std::string rngState(const std::mt19937_64& rng) {
-  std::ostringstream s;
-  s << rng;
-  return s.str();
-}
-
 void saveCheckpoint(const std::string& path, TrainingTask& task, torch::optim::Optimizer& optim, int64_t step,
                     const std::mt19937_64& rng, const TrainerOptions& opt) {
   torch::serialize::OutputArchive ar;
@@ -73,25 +65,24 @@ void saveCheckpoint(const std::string& path, TrainingTask& task, torch::optim::O
   }
   std::ostringstream blob;
   ar.save_to(blob);
-  json h = {{"format", "mocha-checkpoint"}, {"task", task.name()}, {"identity", task.identity()}, {"step", step}, {"rng", rngState(rng)},
-            {"steps", opt.steps}, {"seed", opt.seed}};
-  writeContainer(path, kCkpMagic, kCheckpointVersion, h.dump(), blob.str());
+  CheckpointHeader h;
+  h.task = task.name();
+  h.identity = task.identity();
+  h.step = step;
+  h.rng = rng;
+  h.steps = opt.steps;
+  h.seed = opt.seed;
+  writeContainer(path, kCheckpointMagic, kCheckpointVersion, h.toJson(), blob.str());
 }
 
 // Returns the step stored; restores everything else in place.
 int64_t loadCheckpoint(const std::string& path, TrainingTask& task, torch::optim::Optimizer& optim, std::mt19937_64& rng,
                        const torch::Device& device) {
-  const Container c = readContainer(path, kCkpMagic, kCheckpointVersion, "checkpoint");
-  json h;
-  try {
-    h = json::parse(c.header);
-  } catch (const std::exception& e) {
-    fail(path + ": corrupt checkpoint header (" + e.what() + ")");
-  }
-  if (h.value("task", "") != task.name())
-    fail(path + ": checkpoint of task '" + h.value("task", "?") + "', not '" + task.name() + "'");
-  if (h.contains("identity") && h.value("identity", "") != task.identity())
-    fail(path + ": checkpoint of " + h.value("identity", "?") + ", not of " + task.identity());
+  const Container c = readContainer(path, kCheckpointMagic, kCheckpointVersion, "checkpoint");
+  // The header is validated whole before the body touches the task.
+  const CheckpointHeader h = parseCheckpointHeader(c.header, path);
+  if (h.task != task.name()) fail(path + ": checkpoint of task '" + h.task + "', not '" + task.name() + "'");
+  if (!h.identity.empty() && h.identity != task.identity()) fail(path + ": checkpoint of " + h.identity + ", not of " + task.identity());
   try {
     std::istringstream blob(c.body);
     torch::serialize::InputArchive ar;
@@ -120,9 +111,8 @@ int64_t loadCheckpoint(const std::string& path, TrainingTask& task, torch::optim
   } catch (const c10::Error& e) {
     fail(path + ": checkpoint does not fit this model (" + std::string(e.what_without_backtrace()).substr(0, 300) + ")");
   }
-  std::istringstream rs(h.at("rng").get<std::string>());
-  rs >> rng;
-  return h.at("step").get<int64_t>();
+  rng = h.rng;
+  return h.step;
 }
 
 // Keeps the header and the rows with step <= `step` (after a resume).

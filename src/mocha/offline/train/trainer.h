@@ -13,6 +13,8 @@
 #include <string>
 #include <vector>
 
+#include "mocha/offline/train/checkpoint.h"
+
 namespace mocha::train {
 
 struct TrainerOptions {
@@ -80,9 +82,9 @@ class Trainer {
   TrainerOptions opt_;
 };
 
-// Checkpoint file: a container (io.h) with magic "MOCHACKP": JSON header (task, identity, step,
-// options, batch RNG state; a checkpoint without "identity" is accepted by name alone) and the torch archive (modules, EMA, optimiser, task state, torch RNG state).
-constexpr uint32_t kCheckpointVersion = 1;
+// Checkpoint file: checkpoint.h's container and header (a checkpoint without "identity" is
+// accepted by name alone), then the torch archive (modules, EMA, optimiser, task state, torch RNG
+// state).
 
 // Writes an SVG plot of the CSV columns (log-scale y) next to it. Returns false if no data.
 bool writeLossPlot(const std::string& csv_path, const std::string& svg_path, const std::string& title);

@@ -1,0 +1,15 @@
+// Model bundles: "MOCHAMDL", u32 version, u64 header bytes, header JSON, sections, checksum, end.
+#include "fuzz_util.h"
+#include "mocha/runtime/model_bundle.h"
+
+extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
+  using namespace mocha;
+  const std::string bytes = fuzz::bytesOf(data, size);
+  auto parse = [](const std::string& b) {
+    const ModelBundle m = parseModelBundle(b, "fuzz.mocha");
+    (void)m.skeletonMap();
+  };
+  fuzz::expectParsedOrRefused(bytes, parse);
+  fuzz::expectParsedOrRefused(fuzz::withChecksum(bytes, 20 + fuzz::u64At(bytes, 12)), parse);
+  return 0;
+}
