@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <fcntl.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -117,13 +118,18 @@ TEST(Io, WritesNeverReplaceWhatIsNotARegularFile) {
     std::ifstream in(fifo);  // blocks until the writer opens
     std::getline(in, got);
   });
-  for (int i = 0; i < 200; ++i) {
+  bool written = false;
+  for (int i = 0; i < 500 && !written; ++i) {
     try {
       writeFileAtomic(fifo, "through the pipe\n");
-      break;
+      written = true;
     } catch (const Error&) {
       std::this_thread::sleep_for(std::chrono::milliseconds(10));  // the reader has not opened yet
     }
+  }
+  if (!written) {
+    ADD_FAILURE() << "never written through the FIFO";
+    ::close(::open(fifo.c_str(), O_WRONLY));  // release the reader
   }
   reader.join();
   EXPECT_EQ(got, "through the pipe");

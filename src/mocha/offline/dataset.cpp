@@ -241,6 +241,8 @@ DatasetIndex indexDataset(const std::string& path_in, const DatasetOptions& opt)
     if (n.size() < 7 || (n.compare(n.size() - 7, 7, ".tar.xz") != 0 && n.compare(n.size() - 4, 4, ".txz") != 0))
       fail(path.string() + ": expected a dataset folder or a .tar.xz archive");
     path = unpackArchive(path, opt);
+  } else if (!fs::is_directory(path, ec)) {
+    fail(path_in + ": is " + std::string(pathKindName(pathKind(path.string()))) + "; expected a dataset folder or a .tar.xz archive");
   }
   DatasetIndex idx;
   if (fs::is_regular_file(path / "cfg" / "content_label.txt", ec) && fs::is_directory(path / "data", ec)) {
