@@ -6,8 +6,8 @@
 #   scripts/fresh-check.sh                 a new root under /var/tmp, removed afterwards
 #   scripts/fresh-check.sh --keep          keep the root (its path is printed) for a look inside
 #   MOCHA_FRESH_MIRROR=URL scripts/fresh-check.sh   another Debian mirror (default deb.debian.org)
-# Needs root (or sudo) for mmdebstrap and chroot, about 6 GB of disk and, on 2 cores, about 30 min
-# (most of it the build). Installs mmdebstrap on this machine if it is missing.
+# Needs root (or sudo) for mmdebstrap and chroot and about 6 GB of disk; on 2 cores it took 9 min
+# (the packages, the build, the tests). Installs mmdebstrap on this machine if it is missing.
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 keep=0

@@ -4,7 +4,7 @@
 # built-in JSON files. Fails on any finding (a crash, a sanitizer report, an exception other than
 # mocha::Error, a hang over 10 s, more than 2 GB of memory); the input that found it is kept in
 # build-fuzz/findings/<target>/ and the command to replay it is printed.
-#   scripts/fuzz.sh                      100,000 inputs per target (what CI runs, about 3 min)
+#   scripts/fuzz.sh                      100,000 inputs per target (what CI runs, about 2 min)
 #   MOCHA_FUZZ_RUNS=1000000 scripts/fuzz.sh      longer
 #   MOCHA_FUZZ_SECONDS=600 scripts/fuzz.sh       by time instead (per target; runs is then unlimited)
 #   MOCHA_FUZZ_TARGETS="bvh checkpoint" scripts/fuzz.sh

@@ -10,10 +10,13 @@ namespace mocha::nn {
 namespace {
 
 // Skips a test of bfloat16 products where this CPU has none, naming what is missing.
-#define SKIP_WITHOUT_BFLOAT16()                                                                                       \
-  if (bfloat16Capability().support == BFloat16Support::None)                                                          \
-  GTEST_SKIP() << "needs bfloat16 matrix products (AVX-512 through oneDNN); this CPU's oneDNN instruction set is " \
-               << bfloat16Capability().isa
+#define SKIP_WITHOUT_BFLOAT16()                                                                                         \
+  do {                                                                                                                  \
+    if (bfloat16Capability().support == BFloat16Support::None) {                                                        \
+      GTEST_SKIP() << "needs bfloat16 matrix products (AVX-512 through oneDNN); this CPU's oneDNN instruction set is " \
+                   << bfloat16Capability().isa;                                                                         \
+    }                                                                                                                   \
+  } while (0)
 
 float maxRelative(const torch::Tensor& a, const torch::Tensor& b) {
   return (a - b).abs().max().item<float>() / (1e-6f + b.abs().max().item<float>());
@@ -125,8 +128,12 @@ TEST(PackedLinear, BFloat16SupportIsProbedNotAssumed) {
   EXPECT_FALSE(c.isa.empty());
   std::printf("note: oneDNN instruction set %s, bfloat16 products %s\n", c.isa.c_str(),
               c.support == BFloat16Support::Native ? "native" : c.support == BFloat16Support::Emulated ? "emulated" : "unavailable");
-  if (c.isa == "AVX512_CORE_AMX" || c.isa == "AVX512_CORE_BF16") EXPECT_EQ(c.support, BFloat16Support::Native);
-  if (c.isa == "AVX512_CORE" || c.isa == "AVX512_CORE_VNNI") EXPECT_EQ(c.support, BFloat16Support::Emulated);
+  if (c.isa == "AVX512_CORE_AMX" || c.isa == "AVX512_CORE_BF16") {
+    EXPECT_EQ(c.support, BFloat16Support::Native);
+  }
+  if (c.isa == "AVX512_CORE" || c.isa == "AVX512_CORE_VNNI") {
+    EXPECT_EQ(c.support, BFloat16Support::Emulated);
+  }
   torch::NoGradGuard ng;
   torch::nn::Linear l(32, 16);
   const PackedLinear p = packLinear(l, Activation::None, Products::PackedBFloat16);
