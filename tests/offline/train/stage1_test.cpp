@@ -117,5 +117,31 @@ TEST(Stage1, BadCheckpointsAreRejected) {
   expectResumeFails(data, t.opt, dir, "checkpoint.mck: truncated");
 }
 
+// A diverging run (a learning rate far too high) stops at the first non-finite weights or loss with
+// the step in the message, and no checkpoint holds them.
+TEST(Stage1, ANonFiniteLossStopsTrainingBeforeTheCheckpoint) {
+  Toy t = makeToy();
+  Stage1Data data(t.cache, t.opt);
+  const std::string dir = test::tempDir("s1nan");
+  Stage1Task task(data, t.opt);
+  TrainerOptions o = trainerOptions(dir, 20);
+  o.lr = 1e30;
+  o.checkpoint_every = 1;
+  try {
+    Trainer(o).run(task);
+    ADD_FAILURE() << "a learning rate of 1e30 trained 20 steps without a non-finite loss";
+  } catch (const Error& e) {
+    const std::string m = e.what();
+    EXPECT_TRUE(m.find("weights not finite after step") != std::string::npos || m.find("the loss is not finite at step") != std::string::npos) << m;
+  }
+  // The checkpoint left behind (after step 1 here) loads, and its weights are finite.
+  ASSERT_TRUE(std::filesystem::exists(dir + "/checkpoint.mck"));
+  Stage1Task again(data, t.opt);
+  TrainerOptions r = trainerOptions(dir, 1);
+  r.resume = true;
+  EXPECT_EQ(Trainer(r).run(again).steps_done, 1);
+  for (const auto& p : again.model().parameters()) EXPECT_TRUE(torch::isfinite(p).all().item<bool>());
+}
+
 }  // namespace
 }  // namespace mocha::train

@@ -40,6 +40,12 @@ struct SigintScope {
 
 void saveCheckpoint(const std::string& path, TrainingTask& task, torch::optim::Optimizer& optim, int64_t step,
                     const std::mt19937_64& rng, const TrainerOptions& opt) {
+  // Never a checkpoint with NaN or infinite weights: the previous one stays.
+  for (torch::nn::Module* m : {&task.model(), &task.emaModel()})
+    for (const auto& p : m->named_parameters())
+      if (!torch::isfinite(p.value()).all().item<bool>())
+        fail(path + ": weights not finite after step " + std::to_string(step) + " ('" + p.key() +
+             "'); training stopped, the last checkpoint is unchanged (try a lower --lr)");
   torch::serialize::OutputArchive ar;
   torch::serialize::OutputArchive model_ar, ema_ar, optim_ar;
   task.model().save(model_ar);
@@ -209,6 +215,12 @@ TrainResult Trainer::run(TrainingTask& task) {
     for (auto& g : optim.param_groups()) static_cast<torch::optim::AdamWOptions&>(g.options()).lr(lr);
     task.model().train();
     auto losses = task.step(rng, step);
+    // A diverged loss would carry NaN into the weights, the checkpoint and any bundle made from
+    // it: stop before the step, keeping the last checkpoint as it was.
+    const double total = losses.at("total").item<double>();
+    if (!std::isfinite(total))
+      fail(opt_.out_dir + ": the loss is not finite at step " + std::to_string(step + 1) + " (" + std::to_string(total) +
+           "); training stopped, the last checkpoint is unchanged (try a lower --lr)");
     optim.zero_grad();
     losses.at("total").backward();
     if (opt_.grad_clip > 0) torch::nn::utils::clip_grad_norm_(clipped, opt_.grad_clip);
