@@ -37,6 +37,10 @@ namespace mocha {
 enum class MatchMethod {
   Ncm,               // the Neural Context Matcher (MOCHA)
   NearestNeighbour,  // the paper's nearest-neighbour baseline (search in the character's database)
+  Oracle,            // no matching: the character feature of frame t is encoded from the window of
+                     // CharacterizerOptions::oracle ending at frame t (cycled when it is shorter);
+                     // a real motion of the character there gives the characterizer's ceiling
+                     // (the evaluation's ladder)
 };
 
 enum class RootScaling {
@@ -76,6 +80,9 @@ struct CharacterizerOptions {
   // blend with this half-life, in seconds; 0 = off (the network's output as it is).
   double smoothing_halflife = 0;
   Precision precision = Precision::Float32;
+  // MatchMethod::Oracle: a motion of the character on the model's network joints (the character's
+  // skeleton) at the model's frame rate.
+  std::shared_ptr<const Motion> oracle;
   // The dense layers' products packed for oneDNN (nn/packed.h; 1.4-3x libtorch's on this
   // CPU) where built with it; false: libtorch's float32 ones (the bench's side-by-side
   // comparison; BFloat16Products then runs as Float32).

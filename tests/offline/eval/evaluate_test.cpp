@@ -42,9 +42,14 @@ TEST(Evaluate, RunsTheProtocolAndWritesTheReport) {
   o.window_stride = 8;
   o.progress = false;
   const EvalReport r = evaluate(t.cache, style, content, o);
-  ASSERT_EQ(r.rows.size(), 3u);
-  EXPECT_EQ(r.rows[1].method, "MOCHA");
-  EXPECT_EQ(r.rows[2].method, "Nearest neighbour");
+  // The ladder: real windows, reconstruction, oracle, nearest neighbour, matcher.
+  ASSERT_EQ(r.rows.size(), 5u);
+  EXPECT_EQ(r.rows[0].method.rfind("Ground truth", 0), 0u);
+  EXPECT_EQ(r.rows[1].method.rfind("Reconstruction", 0), 0u);
+  EXPECT_EQ(r.rows[2].method.rfind("Oracle", 0), 0u);
+  EXPECT_EQ(r.rows[3].method, "Nearest neighbour");
+  EXPECT_EQ(r.rows[4].method, "MOCHA");
+  const EvalRow& mocha = r.rows[4];
   EXPECT_EQ(r.characters, (std::vector<std::string>{"giant", "proud"}));
   EXPECT_EQ(r.source_clips.size(), 2u);  // one test take per (content, normal) group
   for (const EvalRow& row : r.rows) {
@@ -52,24 +57,33 @@ TEST(Evaluate, RunsTheProtocolAndWritesTheReport) {
     EXPECT_GE(row.sra1, 0.0);
     EXPECT_LE(row.sra1, row.sra5);
     EXPECT_LE(row.cra1, row.cra5);
+    EXPECT_TRUE(std::isfinite(row.amplitude)) << row.method;
+    EXPECT_GT(row.amplitude, 0.0) << row.method;
+    // Per target: the evaluated targets only (the ground truth too: no other character of the cache).
+    for (const TargetScore& t : row.per_target)
+      EXPECT_NE(std::find(r.characters.begin(), r.characters.end(), t.target), r.characters.end()) << row.method << " " << t.target;
   }
-  EXPECT_TRUE(std::isfinite(r.rows[1].fmd));
+  // The real clips' amplitude is 1 by definition: each clip's spread over the mean spread.
+  EXPECT_NEAR(r.rows[0].amplitude, 1.0, 1e-9);
+  // Reconstruction: each target's own test clips, each once.
+  EXPECT_EQ(r.rows[1].outputs, r.rows[0].outputs);
+  EXPECT_TRUE(std::isfinite(mocha.fmd));
   // Per target: one score per target character, shares and accuracies in [0, 1].
-  ASSERT_EQ(r.rows[1].per_target.size(), 2u);
+  ASSERT_EQ(mocha.per_target.size(), 2u);
   long long per_target_windows = 0;
-  for (const TargetScore& t : r.rows[1].per_target) {
+  for (const TargetScore& t : mocha.per_target) {
     EXPECT_NE(std::find(r.characters.begin(), r.characters.end(), t.target), r.characters.end()) << t.target;
     EXPECT_GE(t.read_as_share, t.sra1);  // one style per target here: the most-read style holds at least the correct one's share
     EXPECT_LE(t.read_as_share, 1.0);
     EXPECT_NE(std::find(style.classes.begin(), style.classes.end(), t.read_as), style.classes.end());
     per_target_windows += t.windows;
   }
-  EXPECT_EQ(per_target_windows, r.rows[1].windows);
+  EXPECT_EQ(per_target_windows, mocha.windows);
   ASSERT_EQ(r.model_training.size(), 1u);  // how the model was trained, from its metadata
   EXPECT_NE(r.model_training[0].find("steps at batch"), std::string::npos) << r.model_training[0];
   EXPECT_NE(r.model_training[0].find("giant"), std::string::npos) << r.model_training[0];
-  EXPECT_EQ(r.rows[1].outputs, 4);  // 2 sources x 2 targets
-  EXPECT_LT(r.rows[1].bone_cm, 0.5);  // outputs keep the character's bone lengths
+  EXPECT_EQ(mocha.outputs, 4);  // 2 sources x 2 targets
+  EXPECT_LT(mocha.bone_cm, 0.5);  // outputs keep the character's bone lengths
   const std::string dir = test::tempDir("eval-report");
   writeReport(dir, r, o, "mocha eval ...");
   EXPECT_TRUE(std::filesystem::exists(dir + "/report.md"));
@@ -91,7 +105,7 @@ TEST(Evaluate, RunsTheProtocolAndWritesTheReport) {
   o.characters = {"proud"};
   const EvalReport one = evaluate(t.cache, style, content, o);
   EXPECT_EQ(one.characters, (std::vector<std::string>{"proud"}));
-  EXPECT_EQ(one.rows[1].outputs, 2);
+  EXPECT_EQ(one.rows.back().outputs, 2);
   ModelBundle partial = readModelBundle(test::toyCharacterBundle());
   partial.characters.erase("proud");
   partial.sections.erase("character/proud");
@@ -105,7 +119,7 @@ TEST(Evaluate, RunsTheProtocolAndWritesTheReport) {
     EXPECT_NE(std::string(e.what()).find("has no character 'proud'"), std::string::npos) << e.what();
   }
   o.characters = {"giant"};
-  EXPECT_EQ(evaluate(t.cache, style, content, o).rows.size(), 4u);  // ground truth, MOCHA, its baseline, the other model
+  EXPECT_EQ(evaluate(t.cache, style, content, o).rows.size(), 6u);  // the ladder's five, the other model
   o.characters = {"nobody"};
   EXPECT_THROW(evaluate(t.cache, style, content, o), Error);
   o.characters.clear();

@@ -77,6 +77,7 @@ struct RowSums {
   Labelled content;
   std::map<std::string, Labelled> style_by_target;
   std::map<std::string, std::vector<torch::Tensor>> features;  // per target character
+  std::map<std::string, std::pair<double, long long>> amplitude;  // per target: sum of ratios, count
   double skate = 0, jerk = 0, bone = 0, root = 0;
   long long outputs = 0;
   void add(const torch::Tensor& sl, int style, const torch::Tensor& cl, int content_label, const torch::Tensor& feat,
@@ -177,8 +178,9 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
   };
   std::vector<Run> runs;
   for (const EvalModel& m : opt.models) {
-    runs.push_back({m.name, m.path, MatchMethod::Ncm});
+    // The ladder's order: the baseline, then the matcher.
     if (m.nearest_neighbour_row) runs.push_back({"Nearest neighbour" + (opt.models.size() > 1 ? " (" + m.name + ")" : std::string()), m.path, MatchMethod::NearestNeighbour});
+    runs.push_back({m.name, m.path, MatchMethod::Ncm});
   }
   long long total_frames = 0;
   for (int e : sources) total_frames += cache.entries[e].frames.frames;
@@ -207,7 +209,6 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
       if (!b->characters.count(name))
         fail("evaluate: model '" + r.name + "' (" + r.path + ") has no character '" + name +
              "'; evaluate the characters every model has (--characters)");
-  const long long work = total_frames * (long long)(rep.characters.size() * loaded.size());
 
   // The context plot's encoder and, per character, every how many real windows one is kept.
   std::unique_ptr<ContextEncoder> context;
@@ -225,10 +226,15 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
     }
   }
 
-  // Real test-split windows per character: the ground-truth row and the FMD references.
+  // Real test-split windows per character: the FMD references, the amplitude references and the
+  // ground-truth row (each target's own clips; a clip two targets use counts for both).
+  const std::set<std::string> targets(rep.characters.begin(), rep.characters.end());
   std::map<std::string, torch::Tensor> real_features;
+  std::map<std::string, std::vector<int>> target_clips;  // test entries of each target, one per clip
+  std::map<std::string, std::pair<double, long long>> real_spread;
   RowSums truth;
-  for (const CacheEntry& en : cache.entries) {
+  for (int e = 0; e < int(cache.entries.size()); ++e) {
+    const CacheEntry& en = cache.entries[e];
     if (en.mirrored || en.clip.split != Split::Test || en.frames.frames < T) continue;
     const Motion m = motionFromClipFrames(en.frames, cache.map.skeleton);
     auto x = windowsOf(m, cache.map, cache.features, opt.window_stride);
@@ -243,7 +249,11 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
         if (!keep.empty()) context_real[en.character].push_back((*context)(x.index_select(0, torch::tensor(keep))));
       }
     }
-    if (!seen.insert(en.clip.path + "#gt").second) continue;  // one copy per clip in the ground-truth row
+    if (!targets.count(en.character) || !seen.insert(en.clip.path + "#" + en.character).second) continue;
+    target_clips[en.character].push_back(e);
+    auto& spread = real_spread[en.character];
+    spread.first += rotationSpread(m, T, opt.window_stride);
+    ++spread.second;
     truth.add(style.model->head->forward(sf), classIndex(style, en.clip.style), content.logits(x), classIndex(content, en.clip.content), sf,
               en.character);
     const Plausibility p = plausibility(m, cache.map, opt.plausibility);
@@ -251,6 +261,16 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
     truth.jerk += p.jerk;
     ++truth.outputs;
   }
+  // The amplitude of an output: its rotation spread over its target's real clips' mean spread.
+  auto addAmplitude = [&](RowSums& s, const std::string& target, const Motion& m) {
+    const auto it = real_spread.find(target);
+    if (it == real_spread.end() || it->second.second == 0 || it->second.first <= 0) return;
+    auto& a = s.amplitude[target];
+    a.first += rotationSpread(m, T, opt.window_stride) / (it->second.first / double(it->second.second));
+    ++a.second;
+  };
+  for (const auto& [target, clips] : target_clips)
+    for (int e : clips) addAmplitude(truth, target, motionFromClipFrames(cache.entries[e].frames, cache.map.skeleton));
 
   auto finish = [&](const std::string& name, RowSums& s, bool with_fmd_against_real, bool plaus) {
     EvalRow row;
@@ -271,8 +291,17 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
       t.sra1 = pred.eq(labels).to(torch::kDouble).mean().item<double>();
       t.read_as = style.classes[size_t(mode)];
       t.read_as_share = counts[mode].item<double>() / double(t.windows);
+      const auto a = s.amplitude.find(target);
+      t.amplitude = a != s.amplitude.end() && a->second.second ? a->second.first / double(a->second.second) : std::nan("");
       row.per_target.push_back(t);
     }
+    double amplitude_sum = 0;
+    long long amplitude_count = 0;
+    for (const auto& [target, a] : s.amplitude) {
+      amplitude_sum += a.first;
+      amplitude_count += a.second;
+    }
+    row.amplitude = amplitude_count ? amplitude_sum / double(amplitude_count) : std::nan("");
     if (!all_logits.empty()) {
       const auto logits = torch::cat(all_logits), labels = torch::cat(all_labels);
       row.sra1 = topKAccuracy(logits, labels, 1);
@@ -324,37 +353,82 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
     context_window = x.size(0) / 2;
     context_source = (*context)(x.narrow(0, context_window, 1));
   }
+  // The ladder's rungs (b) and (c) on the first model: which real clip of each target plays the
+  // character for each source.
+  struct OracleRun {
+    int source, character;  // cache entries
+  };
+  std::map<std::string, std::vector<OracleRun>> reconstruction, oracle;
+  long long work = total_frames * (long long)(rep.characters.size() * loaded.size());
+  for (const std::string& name : rep.characters) {
+    const std::vector<int>& own = target_clips[name];
+    const size_t n = std::min(own.size(), size_t(opt.max_clips));
+    for (size_t i = 0; i < n; ++i) {
+      const int e = own[i * own.size() / n];
+      reconstruction[name].push_back({e, e});
+      work += cache.entries[e].frames.frames;
+    }
+    for (int e : sources)
+      for (int c : own)
+        if (cache.entries[c].clip.content == cache.entries[e].clip.content) {
+          oracle[name].push_back({e, c});
+          work += cache.entries[e].frames.frames;
+          break;
+        }
+  }
   ProgressBar bar("evaluate", work, opt.progress);
+  // One source characterized into one target: its windows classified, its plausibility and
+  // amplitude measured, into `sums`.
+  auto score = [&](RowSums& sums, Characterizer& ch, const Motion& src, const std::string& target, const std::string& source_content) {
+    SkeletonMap out_map = cache.map;
+    out_map.skeleton = ch.outputSkeleton();
+    const Motion out = ch.run(src, [&bar] { bar.add(); });
+    auto x = windowsOf(out, out_map, cache.features, opt.window_stride);
+    auto sf = style.features(x);
+    sums.add(style.model->head->forward(sf), classIndex(style, char_style[target]), content.logits(x), classIndex(content, source_content), sf, target);
+    const Plausibility p = plausibility(out, out_map, opt.plausibility, &ch.outputSkeleton(), &src);
+    sums.skate += p.skate_ratio;
+    sums.jerk += p.jerk;
+    sums.bone += p.bone_length_cm;
+    sums.root += p.root_deviation_cm;
+    ++sums.outputs;
+    addAmplitude(sums, target, out);
+    return x;
+  };
+  auto characterizerOptions = [&](const std::string& target, MatchMethod method) {
+    CharacterizerOptions co;
+    co.character = target;
+    co.method = method;
+    co.seed = opt.seed;
+    co.smoothing_halflife = opt.smoothing_halflife;
+    return co;
+  };
+  if (!loaded.empty()) {
+    const ModelBundle& first = *loaded[0].second;
+    for (const auto& [rung, runs_of] : {std::make_pair(std::string("Reconstruction (the target's own clip as source and character)"), &reconstruction),
+                                        std::make_pair(std::string("Oracle (a real same-content clip of the target as the character)"), &oracle)}) {
+      RowSums sums;
+      for (const auto& [target, list] : *runs_of)
+        for (const OracleRun& o : list) {
+          CharacterizerOptions co = characterizerOptions(target, MatchMethod::Oracle);
+          co.oracle = std::make_shared<const Motion>(motionFromClipFrames(cache.entries[o.character].frames, cache.map.skeleton));
+          Characterizer ch(first, co);
+          const CacheEntry& src = cache.entries[o.source];
+          score(sums, ch, motionFromClipFrames(src.frames, cache.map.skeleton), target, src.clip.content);
+        }
+      finish(rung, sums, true, true);
+    }
+  }
   for (auto& [r, bundle] : loaded) {
-    const bool first_run = &r == &loaded[0].first;
+    const bool first_ncm = r.method == MatchMethod::Ncm && r.path == opt.models[0].path;  // MOCHA: its output in the plot
     RowSums sums;
     for (const std::string& name : rep.characters) {
-      CharacterizerOptions co;
-      co.character = name;
-      co.method = r.method;
-      co.seed = opt.seed;
-      co.smoothing_halflife = opt.smoothing_halflife;
-      Characterizer ch(*bundle, co);
-      const SkeletonMap out_map = [&] {
-        SkeletonMap m = cache.map;
-        m.skeleton = ch.outputSkeleton();
-        return m;
-      }();
+      Characterizer ch(*bundle, characterizerOptions(name, r.method));
       for (int e : sources) {
         const CacheEntry& en = cache.entries[e];
-        const Motion src = motionFromClipFrames(en.frames, cache.map.skeleton);
-        const Motion out = ch.run(src, [&bar] { bar.add(); });
-        auto x = windowsOf(out, out_map, cache.features, opt.window_stride);
-        if (first_run && name == context_target && e == sources[0] && context_window < x.size(0))
+        const auto x = score(sums, ch, motionFromClipFrames(en.frames, cache.map.skeleton), name, en.clip.content);
+        if (first_ncm && !context_output.defined() && name == context_target && e == sources[0] && context_window < x.size(0))
           context_output = (*context)(x.narrow(0, context_window, 1));
-        auto sf = style.features(x);
-        sums.add(style.model->head->forward(sf), classIndex(style, char_style[name]), content.logits(x), classIndex(content, en.clip.content), sf, name);
-        const Plausibility p = plausibility(out, out_map, opt.plausibility, &ch.outputSkeleton(), &src);
-        sums.skate += p.skate_ratio;
-        sums.jerk += p.jerk;
-        sums.bone += p.bone_length_cm;
-        sums.root += p.root_deviation_cm;
-        ++sums.outputs;
       }
     }
     finish(r.name, sums, true, true);
@@ -409,11 +483,11 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
   };
   md << "# Evaluation report\n\n";
   md << "Command: `" << command << "` (" << num(rep.seconds / 60.0, 1) << " min)\n\n";
-  md << "| method | FMD | SRA top-1 | SRA top-5 | CRA top-1 | CRA top-5 | skate | jerk (m/s^3) | bone error (cm) | root deviation (cm) | windows |\n";
-  md << "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
+  md << "| method | FMD | SRA top-1 | SRA top-5 | CRA top-1 | CRA top-5 | amplitude | skate | jerk (m/s^3) | bone error (cm) | root deviation (cm) | windows |\n";
+  md << "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
   for (const EvalRow& r : rep.rows)
     md << "| " << r.method << " | " << num(r.fmd, 2) << " | " << num(100 * r.sra1, 1) << " | " << num(100 * r.sra5, 1) << " | "
-       << num(100 * r.cra1, 1) << " | " << num(100 * r.cra5, 1) << " | " << num(r.skate, 3) << " | " << num(r.jerk, 0) << " | "
+       << num(100 * r.cra1, 1) << " | " << num(100 * r.cra5, 1) << " | " << num(r.amplitude, 2) << " | " << num(r.skate, 3) << " | " << num(r.jerk, 0) << " | "
        << (r.plausibility ? num(r.bone_cm, 2) : "-") << " | " << (r.plausibility ? num(r.root_cm, 1) : "-") << " | " << r.windows << " |\n";
   // Per target: each method's style recognition and what its output is read as.
   std::vector<std::string> targets;
@@ -421,7 +495,7 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
     for (const TargetScore& t : r.per_target)
       if (std::find(targets.begin(), targets.end(), t.target) == targets.end()) targets.push_back(t.target);
   if (!targets.empty()) {
-    md << "\nStyle recognition per target: SRA top-1 % (the style the classifier reads most often, its share %)\n\n| target |";
+    md << "\nStyle recognition per target: SRA top-1 % (the style the classifier reads most often, its share %; amplitude)\n\n| target |";
     for (const EvalRow& r : rep.rows) md << " " << r.method << " |";
     md << "\n| --- |";
     for (size_t i = 0; i < rep.rows.size(); ++i) md << " --- |";
@@ -431,7 +505,7 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
       for (const EvalRow& r : rep.rows) {
         auto it = std::find_if(r.per_target.begin(), r.per_target.end(), [&](const TargetScore& t) { return t.target == target; });
         if (it == r.per_target.end()) md << " - |";
-        else md << " " << num(100 * it->sra1, 1) << " (" << it->read_as << " " << num(100 * it->read_as_share, 0) << ") |";
+        else md << " " << num(100 * it->sra1, 1) << " (" << it->read_as << " " << num(100 * it->read_as_share, 0) << "; " << num(it->amplitude, 2) << ") |";
       }
       md << "\n";
     }
@@ -450,7 +524,13 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
      << (opt.smoothing_halflife > 0 ? "; output smoothing half-life " + num(opt.smoothing_halflife, 3) + " s" : std::string()) << ". SRA: style classifier against the target's style; CRA: content classifier "
      << "against the source's content; FMD: Frechet distance of the style classifier's features to the target character's real "
      << "test-split windows, averaged over targets. Skate: share of frames with a toe below " << num(100 * opt.plausibility.contact_height, 0)
-     << " cm (above the clip's lowest) moving faster than " << num(opt.plausibility.skate_speed, 2) << " m/s.\n";
+     << " cm (above the clip's lowest) moving faster than " << num(opt.plausibility.skate_speed, 2) << " m/s. Amplitude: the output's "
+     << "mean per-joint RMS rotation about each window's mean over that of the target's real test clips (1.00 = as lively as the target).\n\n"
+     << "The ladder (where the style is lost): Ground truth = the targets' real test clips; Reconstruction = each target's own test "
+     << "clips (at most " << opt.max_clips << ") through the stage-1 networks with themselves as the character, the decoder's ceiling; "
+     << "Oracle = every source into every target with a real test clip of the target of the same content as the character, "
+     << "the characterizer's ceiling without matching; then the nearest-neighbour baseline and the Neural Context Matcher. Every row "
+     << "runs through the streaming characterizer: each output frame is the newest frame of its window, as a user gets it.\n";
   json j;
   j["command"] = command;
   j["seconds"] = rep.seconds;
@@ -460,13 +540,14 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
   if (!rep.context.xy.empty()) j["context_plot"] = "context.svg";
   for (const EvalRow& r : rep.rows)
     j["rows"].push_back({{"method", r.method}, {"fmd", std::isnan(r.fmd) ? json(nullptr) : json(r.fmd)}, {"sra_top1", r.sra1},
-                         {"sra_top5", r.sra5}, {"cra_top1", r.cra1}, {"cra_top5", r.cra5}, {"skate", r.skate}, {"jerk", r.jerk},
+                         {"sra_top5", r.sra5}, {"cra_top1", r.cra1}, {"cra_top5", r.cra5},
+                         {"amplitude", std::isnan(r.amplitude) ? json(nullptr) : json(r.amplitude)}, {"skate", r.skate}, {"jerk", r.jerk},
                          {"bone_cm", r.bone_cm}, {"root_cm", r.root_cm}, {"windows", r.windows}, {"outputs", r.outputs},
                          {"per_target", [&] {
                             json t = json::array();
                             for (const TargetScore& s : r.per_target)
-                              t.push_back({{"target", s.target}, {"sra_top1", s.sra1}, {"read_as", s.read_as},
-                                           {"read_as_share", s.read_as_share}, {"windows", s.windows}});
+                              t.push_back({{"target", s.target}, {"sra_top1", s.sra1}, {"read_as", s.read_as}, {"read_as_share", s.read_as_share},
+                                           {"amplitude", std::isnan(s.amplitude) ? json(nullptr) : json(s.amplitude)}, {"windows", s.windows}});
                             return t;
                           }()}});
   if (!rep.context.xy.empty()) {

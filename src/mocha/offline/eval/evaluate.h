@@ -12,7 +12,16 @@
 //        the target character's real test-split windows, averaged over targets
 //   skate, jerk, bone-length error (against the character's skeleton), root deviation (from the
 //   source's root path), averaged over outputs.
-// The "Ground truth" row applies the classifiers to the real test-split windows.
+// The rows form a ladder that says where a target's style is lost, on the same targets:
+//   (a) Ground truth: the classifiers on the targets' real test-split windows;
+//   (b) Reconstruction: each target's own test clips (at most `max_clips`) through the stage-1
+//       networks with themselves as the character (MatchMethod::Oracle): the decoder's ceiling;
+//   (c) Oracle: every source into every target with a real test clip of the target of the same
+//       content as the character (MatchMethod::Oracle): the characterizer's ceiling without matching;
+//   (d) the nearest-neighbour baseline, (e) the Neural Context Matcher (then the ablation models).
+// Every rung runs through the streaming characterizer (the newest frame of each window, as a user
+// gets it). Amplitude: the output's rotationSpread (metrics.h) over its target's real test clips'
+// (1.0 = as lively as the target), averaged over outputs.
 // The context plot: the first model's context features f(E(x)) of real test windows of every
 // character, of one source window, of its nearest real window of the first target character (the
 // match), and of MOCHA's output window for that source and target, by t-SNE.
@@ -57,6 +66,7 @@ struct EvalOptions {
 struct TargetScore {
   std::string target, read_as;
   double sra1 = 0, read_as_share = 0;
+  double amplitude = 0;  // mean over this target's outputs (NaN without a reference)
   long long windows = 0;
 };
 
@@ -65,6 +75,7 @@ struct EvalRow {
   std::string method;
   double fmd = 0, sra1 = 0, sra5 = 0, cra1 = 0, cra5 = 0;
   double skate = 0, jerk = 0, bone_cm = 0, root_cm = 0;
+  double amplitude = 0;  // mean over outputs
   long long windows = 0, outputs = 0;
   bool plausibility = true;  // false for the ground-truth row's bone/root columns
 };

@@ -97,4 +97,35 @@ Plausibility plausibility(const Motion& m, const SkeletonMap& map, const Plausib
   return out;
 }
 
+double rotationSpread(const Motion& m, int window, int stride) {
+  if (m.frames < 1 || m.joints() < 2) return 0;
+  const int T = std::min(window, m.frames);
+  double sum = 0;
+  int count = 0;
+  for (int start = 0; start + T <= m.frames; start += std::max(1, stride)) {
+    double windows_sum = 0;
+    for (int j = 1; j < m.joints(); ++j) {
+      // Mean rotation: sign-aligned quaternions averaged and normalised (close to the Karcher mean
+      // for the spreads of a second of motion).
+      const Quat first = m.rotation(start, j);
+      Quat mean{0, 0, 0, 0};
+      for (int f = start; f < start + T; ++f) {
+        Quat q = m.rotation(f, j);
+        if (dot(q, first) < 0) q = Quat{-q.w, -q.x, -q.y, -q.z};
+        mean = Quat{mean.w + q.w, mean.x + q.x, mean.y + q.y, mean.z + q.z};
+      }
+      mean = normalize(mean);
+      double sq = 0;
+      for (int f = start; f < start + T; ++f) {
+        const double a = angleBetween(m.rotation(f, j), mean);
+        sq += a * a;
+      }
+      windows_sum += std::sqrt(sq / T);
+    }
+    sum += windows_sum / (m.joints() - 1);
+    ++count;
+  }
+  return count ? sum / count : 0;
+}
+
 }  // namespace mocha::eval

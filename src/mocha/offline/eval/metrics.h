@@ -34,4 +34,10 @@ struct Plausibility {
 Plausibility plausibility(const Motion& m, const SkeletonMap& map, const PlausibilityOptions& options = {},
                           const Skeleton* target = nullptr, const Motion* reference = nullptr);
 
+// How much the joints move: for windows of `window` frames every `stride` frames (at least one),
+// each joint's (hips excluded) RMS angle, in radians, between its local rotation and the window's
+// mean rotation, averaged over the joints and the windows. The evaluation's amplitude is an
+// output's value over its target character's real motion's: 1.0 is as lively as the target.
+double rotationSpread(const Motion& m, int window, int stride);
+
 }  // namespace mocha::eval

@@ -109,6 +109,9 @@ struct Characterizer::Impl {
   std::vector<Quat> smooth_rot;  // smoothed local rotations (hips: relative to the reference frame)
   Vec3 smooth_hips;
   Motion fk_scratch;
+  ClipFrames oracle_clip;       // MatchMethod::Oracle: the character's motion
+  WindowFeatures oracle_window;
+  int64_t pushed = 0;           // frames since reset()
 
   Impl(const ModelBundle& b, const CharacterizerOptions& o) : opt(o) {
     requirePrecision(o.precision);
@@ -149,6 +152,11 @@ struct Characterizer::Impl {
       generator->freeze(products);
       character.ncm->freeze(products);
     }
+    if (opt.method == MatchMethod::Oracle) {
+      if (!opt.oracle || opt.oracle->joints() != J || opt.oracle->frames < 1)
+        fail("characterize: the oracle method needs a motion of " + std::to_string(J) + " joints (CharacterizerOptions::oracle)");
+      oracle_clip = buildClipFrames(*opt.oracle, map, features);
+    }
     reference = std::make_unique<CausalReferenceFrame>(map, features.reference, features.fps);
     if (opt.foot_ik) foot_ik = std::make_unique<FootIk>(map, FootIkOptions{}, features.fps);
     fk_scratch.skeleton = map.skeleton;
@@ -166,6 +174,7 @@ struct Characterizer::Impl {
     reference->reset();
     if (foot_ik) foot_ik->reset();
     started = false;
+    pushed = 0;
     z_prev = torch::Tensor();
     gen = at::make_generator<at::CPUGeneratorImpl>(opt.seed);
   }
@@ -232,7 +241,11 @@ struct Characterizer::Impl {
     // 3. The character feature.
     torch::Tensor z_cha;
     const bool ar = character.ncm_options.autoregressive;
-    if (opt.method == MatchMethod::NearestNeighbour || (!started && ar)) {
+    if (opt.method == MatchMethod::Oracle) {
+      computeWindow(oracle_clip, int(pushed % oracle_clip.frames), T, oracle_window);
+      auto xo = torch::from_blob(oracle_window.X.data(), {1, T, J, kJointChannels}, torch::kFloat32);
+      z_cha = generator->encode(net((xo - x_mean) / x_std)).to(torch::kFloat32);
+    } else if (opt.method == MatchMethod::NearestNeighbour || (!started && ar)) {
       const int64_t k = nn::nearestRows(search_keys, character.norm.normSearch(cnt).reshape({1, -1}))[0].item<int64_t>();
       z_cha = character.database_z.index({Slice(k, k + 1)});
     } else {
@@ -311,6 +324,7 @@ struct Characterizer::Impl {
       foot_ik->apply(out.rotations, out.positions, contacts);
     }
     started = true;
+    ++pushed;
     return out;
   }
 };
