@@ -245,6 +245,7 @@ void stage2(Stage2Args a) {
 struct ClassifierArgs : TrainArgs {
   std::string label = "style", output;
   int window_stride = 20;
+  bool every_copy = false;
   ClassifierArgs() { steps = 3000, batch = 32, lr = 3e-4, checkpoint_every = 500, validate_every = 500, log_every = 20; }
 };
 
@@ -259,6 +260,7 @@ void classifier(const ClassifierArgs& a) {
   const DatasetCache cache = readDatasetCache(a.data);
   o.net.window = cache.features.window;
   torch::manual_seed(a.seed);
+  o.every_copy = a.every_copy;
   eval::ClassifierTask task(cache, o, a.batch, a.window_stride);
   std::printf("%s classifier: %zu classes, batch %d, %lld steps\n", a.label.c_str(), task.classes().size(), a.batch, (long long)a.steps);
   train::TrainResult r = train::Trainer(trainerOptions(a, a.out)).run(task);
@@ -322,6 +324,7 @@ void addTrainCommands(CLI::App& app) {
   cl->add_option("--label", c->label, "style or content")->capture_default_str();
   cl->add_option("--save", c->output, "Classifier file (default OUT/<label>.mcl)");
   cl->add_option("--window-stride", c->window_stride, "Frames between training windows")->capture_default_str()->check(WholeIn(1, 1000000));
+  cl->add_flag("--every-copy", c->every_copy, "Train on every character's copy of a clip (each with its proportions), not one copy per clip");
   cl->callback([c] { classifier(*c); });
 }
 

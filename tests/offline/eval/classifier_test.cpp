@@ -2,6 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <map>
+#include <set>
+
 #include "mocha/runtime/error.h"
 #include "mocha/runtime/io.h"
 #include "offline_fixtures.h"
@@ -50,6 +53,24 @@ TEST(Classifier, LearnsSeparableStylesAndRoundTripsThroughItsFile) {
   const std::string bytes = readFile(path);
   writeFileAtomic(path + ".cut", bytes.substr(0, bytes.size() - 20));
   EXPECT_THROW(readClassifier(path + ".cut"), Error);
+}
+
+// every_copy: each character's copy of a clip is a training window of its own (the toy's `proud`
+// clips are used by `proud` and by `giant`, 1.3x larger), so style is seen on both bodies.
+TEST(Classifier, EveryCopyTrainsOnEachCharactersProportions) {
+  test::ToySetup t = separableStyles();
+  ClassifierOptions o;
+  o.net.window = 16;
+  const ClassifierTask one(t.cache, o, 16, 4);
+  o.every_copy = true;
+  const ClassifierTask every(t.cache, o, 16, 4);
+  EXPECT_GT(every.trainingWindows(), one.trainingWindows());
+  EXPECT_GT(every.testWindows(), one.testWindows());
+  size_t shared = 0;  // windows of clips two characters use: counted once more with every copy
+  std::map<std::pair<std::string, bool>, std::set<std::string>> users;
+  for (const CacheEntry& e : t.cache.entries) users[{e.clip.path, e.mirrored}].insert(e.character);
+  for (const auto& [clip, characters] : users) shared += characters.size() - 1;
+  EXPECT_GT(shared, 0u);
 }
 
 TEST(Classifier, TopKAccuracy) {

@@ -4,6 +4,7 @@
 #include <map>
 #include <nlohmann/json.hpp>
 #include <set>
+#include <tuple>
 #include <sstream>
 
 #include "mocha/runtime/error.h"
@@ -115,10 +116,10 @@ ClassifierTask::ClassifierTask(const DatasetCache& cache, const ClassifierOption
   for (size_t i = 0; i < classes_.size(); ++i) index[classes_[i]] = int(i);
   const int T = opt.net.window;
   if (T != cache.features.window) fail("classifier: the window must equal the cache's (" + std::to_string(cache.features.window) + ")");
-  std::set<std::pair<std::string, bool>> seen;  // one copy of each clip (characters share clips)
+  std::set<std::tuple<std::string, bool, std::string>> seen;  // one copy of each clip, or of each (clip, character)
   for (int e = 0; e < int(cache.entries.size()); ++e) {
     const CacheEntry& en = cache.entries[e];
-    if (!seen.insert({en.clip.path, en.mirrored}).second) continue;
+    if (!seen.insert({en.clip.path, en.mirrored, opt.every_copy ? en.character : std::string()}).second) continue;
     const int label = index.at(opt.label == LabelKind::Style ? en.clip.style : en.clip.content);
     for (int s : windowStarts(en.frames.frames, T, stride)) {
       if (en.clip.split == Split::Train) train_.push_back({e, s + T - 1, label});

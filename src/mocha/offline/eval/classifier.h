@@ -29,6 +29,11 @@ const char* labelKindName(LabelKind k);
 struct ClassifierOptions {
   nn::GeneratorOptions net = smallNet();  // only the embedding and encoder settings are used
   LabelKind label = LabelKind::Style;
+  // Windows of every character's copy of a clip (each with its proportions), not one copy per
+  // clip: a classifier that bone lengths do not sway. With one copy, whichever character comes
+  // first in the cache decides the body a style is seen on (docs/eval/README.md: the shipped
+  // classifiers read real `ogre` and `youthful` clips as `normal`).
+  bool every_copy = false;
   static nn::GeneratorOptions smallNet();  // C = 64, 2 layers, 4 heads, head size 32, MLP 128
 };
 
@@ -76,6 +81,8 @@ class ClassifierTask : public train::TrainingTask {
   std::map<std::string, double> validate() override;
   Classifier result();  // the EMA model with its class names and statistics (on the CPU)
   const std::vector<std::string>& classes() const { return classes_; }
+  size_t trainingWindows() const { return train_.size(); }
+  size_t testWindows() const { return test_.size(); }
 
  private:
   struct Ref {
