@@ -30,9 +30,10 @@ struct ClassifierOptions {
   nn::GeneratorOptions net = smallNet();  // only the embedding and encoder settings are used
   LabelKind label = LabelKind::Style;
   // Windows of every character's copy of a clip (each with its proportions), not one copy per
-  // clip: a classifier that bone lengths do not sway. With one copy, whichever character comes
-  // first in the cache decides the body a style is seen on (docs/eval/README.md: the shipped
-  // classifiers read real `ogre` and `youthful` clips as `normal`).
+  // clip. With one copy, whichever character comes first in the cache decides the body a style is
+  // seen on (the shipped classifiers read real `ogre` and `youthful` clips as `normal`); with every
+  // copy, a body only one style has becomes a cue for it (`ogre`'s reads as `masculine` whatever
+  // the motion). docs/eval/README.md has both measured.
   bool every_copy = false;
   static nn::GeneratorOptions smallNet();  // C = 64, 2 layers, 4 heads, head size 32, MLP 128
 };
