@@ -3,6 +3,9 @@
 // not depend on the data). Also prints the time split between batch building and the step.
 //
 //   build/bench/stage1_train_bench [--steps N] [--batch B] [--config cpu|paper|both] [--threads N]
+//                                  [--window T --fps F]   (default 60 frames at 60 fps; the data's
+//                                  own 30 fps is --window 32 --fps 30: about the same second of
+//                                  motion, the window a multiple of the temporal patch, 4)
 //
 // The authors' Python code did 0.9 windows/s at paper size and batch 16 on the 2-core machine.
 #include <torch/torch.h>
@@ -34,8 +37,9 @@ SkeletonMap mocha24() {
 }
 
 // The same step as train::Stage1Task::step, on random tensors.
-double benchConfig(const std::string& name, int batch, int steps) {
+double benchConfig(const std::string& name, int batch, int steps, int window, double fps) {
   nn::GeneratorOptions o = nn::GeneratorOptions::preset(name);
+  o.window = window;
   const SkeletonMap map = mocha24();
   nn::Generator G(o, map);
   train::Projector P(o.channels, 1024, 1024);
@@ -53,7 +57,7 @@ double benchConfig(const std::string& name, int batch, int steps) {
   double t_total = 0;
   for (int s = 0; s < steps + 1; ++s) {
     const double t0 = now();
-    auto rec = [&](const torch::Tensor& y, const torch::Tensor& gt) { return train::reconstructionLoss(y, gt, par, 60); };
+    auto rec = [&](const torch::Tensor& y, const torch::Tensor& gt) { return train::reconstructionLoss(y, gt, par, fps); };
     auto z_s = G->encode(xs), z_c = G->encode(xc);
     auto y_tra = G->head(G->decode(z_s, z_c));
     auto l_id = 0.5 * (rec(G->head(G->decode(z_s, z_s)), ys) + rec(G->head(G->decode(z_c, z_c)), yc));
@@ -80,22 +84,35 @@ double benchConfig(const std::string& name, int batch, int steps) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  int steps = 5, batch = 16, threads = 0;
+  int steps = 5, batch = 16, threads = 0, window = 60;
+  double fps = 60;
   std::string config = "both";
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--steps") && i + 1 < argc) steps = std::atoi(argv[++i]);
     else if (!std::strcmp(argv[i], "--batch") && i + 1 < argc) batch = std::atoi(argv[++i]);
     else if (!std::strcmp(argv[i], "--config") && i + 1 < argc) config = argv[++i];
     else if (!std::strcmp(argv[i], "--threads") && i + 1 < argc) threads = std::atoi(argv[++i]);
+    else if (!std::strcmp(argv[i], "--window") && i + 1 < argc) window = std::atoi(argv[++i]);
+    else if (!std::strcmp(argv[i], "--fps") && i + 1 < argc) fps = std::atof(argv[++i]);
     else {
-      std::fprintf(stderr, "usage: %s [--steps N] [--batch B] [--config cpu|paper|both] [--threads N]\n", argv[0]);
+      std::fprintf(stderr, "usage: %s [--steps N] [--batch B] [--config cpu|paper|both] [--threads N] [--window T --fps F]\n", argv[0]);
       return 2;
     }
   }
   torch::set_num_threads(threads > 0 ? threads : int(std::max(1u, std::thread::hardware_concurrency())));
   torch::manual_seed(1);
   std::printf("libtorch threads: %d\n", torch::get_num_threads());
-  if (config == "both" || config == "cpu") benchConfig("cpu", batch, steps);
-  if (config == "both" || config == "paper") benchConfig("paper", batch, steps);
+  if (window < 16 || window > 1000 || !(fps >= 1 && fps <= 1000)) {
+    std::fprintf(stderr, "--window must be 16 to 1000 frames and --fps 1 to 1000\n");
+    return 2;
+  }
+  std::printf("windows of %d frames at %g fps\n", window, fps);
+  try {
+    if (config == "both" || config == "cpu") benchConfig("cpu", batch, steps, window, fps);
+    if (config == "both" || config == "paper") benchConfig("paper", batch, steps, window, fps);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "error: %s\n", e.what());
+    return 1;
+  }
   return 0;
 }
