@@ -26,13 +26,14 @@ file(GLOB MOCHA_CHARACTER_FILES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/data/chara
 mocha_embed_files(OUT ${CMAKE_CURRENT_BINARY_DIR}/builtin_characters.cpp FUNCTION builtinCharacterFiles
   FILES ${MOCHA_CHARACTER_FILES})
 
-# Offline formats without libtorch: datasets, characters, dataset caches, checkpoint headers.
+# Offline formats without libtorch: datasets, characters, dataset caches, checkpoint headers, plots.
 # The fuzz build (MOCHA_FUZZ) stops here: it needs no libtorch.
 add_library(mocha_data STATIC
   ${CMAKE_CURRENT_BINARY_DIR}/builtin_characters.cpp
   mocha/offline/character.cpp
   mocha/offline/dataset.cpp
   mocha/offline/dataset_cache.cpp
+  mocha/offline/plot.cpp
   mocha/offline/progress.cpp
   mocha/offline/train/checkpoint.cpp
 )

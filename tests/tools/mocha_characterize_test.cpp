@@ -170,6 +170,36 @@ TEST(CliCharacterize, TrainStage2ForSeveralCharactersThenCharacterizeAndEvaluate
   ASSERT_EQ(r.code, 0) << r.output;
   EXPECT_TRUE(contains(r.output, "Nearest neighbour")) << r.output;
   EXPECT_TRUE(contains(readFile(dir + "/eval/report.md"), "| MOCHA |"));
+  // A stage-1 run with snapshots, measured while it trains: the reconstruction rung into a
+  // quality curve, plotted against the hours trained.
+  r = run("train stage1 -q --data " + dir + "/toy.mdc -o " + dir + "/s1snap --steps 2 --batch 2 --threads 1 --validate-every 1 --snapshots --lr-warmup 1");
+  ASSERT_EQ(r.code, 0) << r.output;
+  for (const char* snap : {"/s1snap/snapshots/stage1-00000001.mocha", "/s1snap/snapshots/stage1-00000002.mocha"}) {
+    ASSERT_TRUE(std::filesystem::exists(dir + snap)) << snap;
+    r = run("eval -q --model " + dir + snap + " --data " + dir + "/toy.mdc --rungs reconstruction --style-classifier " + dir +
+            "/cls/style.mcl --content-classifier " + dir + "/cls/content.mcl -o " + dir + "/eval-snap --stride 8 --threads 1 --curve " + dir +
+            "/quality.csv");
+    ASSERT_EQ(r.code, 0) << r.output;
+  }
+  const std::string curve = readFile(dir + "/quality.csv");
+  EXPECT_EQ(curve.rfind("step,hours,truth_sra1,", 0), 0u) << curve;
+  EXPECT_TRUE(contains(curve, "\n1,")) << curve;
+  EXPECT_TRUE(contains(curve, "\n2,")) << curve;
+  r = run("plot -o " + dir + "/q.svg --y reconstruction_sra1 run=" + dir + "/quality.csv val=" + dir + "/s1snap/validation.csv");
+  EXPECT_EQ(r.code, 1) << r.output;  // validation.csv has no such column: named
+  EXPECT_TRUE(contains(r.output, "validation.csv: no column 'reconstruction_sra1'")) << r.output;
+  EXPECT_FALSE(std::filesystem::exists(dir + "/q.svg"));
+  r = run("plot -o " + dir + "/q.svg --y reconstruction_sra1 --y-scale 100 run=" + dir + "/quality.csv");
+  EXPECT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(readFile(dir + "/q.svg"), ">run<"));
+  r = run("eval -q --model " + dir + "/s1snap/stage1.mocha --data " + dir + "/toy.mdc --rungs reconstruction,matching --style-classifier " + dir +
+          "/cls/style.mcl --content-classifier " + dir + "/cls/content.mcl -o " + dir + "/eval-s1");
+  EXPECT_EQ(r.code, 1) << r.output;  // the matching rungs need characters
+  EXPECT_TRUE(contains(r.output, "has no character")) << r.output;
+  r = run("eval -q --model " + dir + "/s1snap/stage1.mocha --data " + dir + "/toy.mdc --rungs recon --style-classifier " + dir +
+          "/cls/style.mcl --content-classifier " + dir + "/cls/content.mcl -o " + dir + "/eval-s1");
+  EXPECT_EQ(r.code, 1) << r.output;
+  EXPECT_TRUE(contains(r.output, "--rungs: 'recon' is not a rung")) << r.output;
   r = run("eval -q --model " + dir + "/s2/model.mocha --data " + dir + "/toy.mdc --style-classifier " + dir + "/cls/content.mcl --content-classifier " +
           dir + "/cls/content.mcl -o " + dir + "/eval2");
   EXPECT_EQ(r.code, 1);

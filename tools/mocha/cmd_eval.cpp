@@ -17,9 +17,10 @@ namespace mocha::cli {
 namespace {
 
 struct EvalArgs {
-  std::string model, data, out, style, content, source_style = "normal";
+  std::string model, data, out, style, content, source_style = "normal", curve;
   std::vector<std::string> ablations;  // NAME=BUNDLE
   std::vector<std::string> characters;
+  std::vector<std::string> rungs = {"reconstruction", "oracle", "matching"};
   int max_clips = 12, stride = 30, threads = 0, context_points = 150;
   uint64_t seed = 1777;
   double smooth = 0;
@@ -36,6 +37,14 @@ void runEval(const EvalArgs& a, const std::string& command) {
     o.models.push_back({s.substr(0, eq), s.substr(eq + 1), false});
   }
   o.characters = a.characters;
+  o.reconstruction_rung = o.oracle_rung = o.matching_rungs = false;
+  for (const std::string& r : a.rungs) {
+    if (r == "reconstruction") o.reconstruction_rung = true;
+    else if (r == "oracle") o.oracle_rung = true;
+    else if (r == "matching") o.matching_rungs = true;
+    else fail("--rungs: '" + r + "' is not a rung (reconstruction, oracle, matching)");
+  }
+  if (!o.matching_rungs && !a.ablations.empty()) fail("--ablation: ablation models are matching rungs; add 'matching' to --rungs");
   o.source_style = a.source_style;
   o.max_clips = a.max_clips;
   o.window_stride = a.stride;
@@ -48,10 +57,13 @@ void runEval(const EvalArgs& a, const std::string& command) {
   if (ec) fail(a.out + ": cannot create the output folder (" + ec.message() + ")");
   for (const char* name : {"report.md", "report.json", "context.svg"})
     for (const std::string& input : {a.model, a.data, a.style, a.content}) refuseOverwritingInput(a.out + "/" + name, "-o", input);
+  if (!a.curve.empty())
+    for (const std::string& input : {a.model, a.data, a.style, a.content}) refuseOverwritingInput(a.curve, "--curve", input);
   const DatasetCache cache = readDatasetCache(a.data);
   eval::Classifier style = eval::readClassifier(a.style), content = eval::readClassifier(a.content);
   const eval::EvalReport r = eval::evaluate(cache, style, content, o);
   eval::writeReport(a.out, r, o, command);
+  if (!a.curve.empty()) eval::appendQualityCurve(a.curve, r);
   std::printf("%-40s %8s %8s %8s %8s %8s\n", "method", "FMD", "SRA@1", "CRA@1", "skate", "jerk");
   for (const auto& row : r.rows)
     std::printf("%-40s %8.2f %8.3f %8.3f %8.3f %8.0f\n", row.method.c_str(), row.fmd, row.sra1, row.cra1, row.skate, row.jerk);
@@ -64,7 +76,7 @@ void runEval(const EvalArgs& a, const std::string& command) {
 void addEvalCommands(CLI::App& app) {
   auto a = std::make_shared<EvalArgs>();
   auto* e = app.add_subcommand("eval", "Evaluate a model: FMD, style and content recognition, plausibility (paper Table 1)");
-  e->add_option("--model", a->model, "Model bundle with characters")->required();
+  e->add_option("--model", a->model, "Model bundle (with characters, unless --rungs leaves out matching: then a stage-1 model will do)")->required();
   e->add_option("--data", a->data, "Dataset cache (its test split gives sources and real windows)")->required();
   e->add_option("--style-classifier", a->style, "Style classifier ('mocha train classifier --label style')")->required();
   e->add_option("--content-classifier", a->content, "Content classifier ('mocha train classifier --label content')")->required();
@@ -83,6 +95,14 @@ void addEvalCommands(CLI::App& app) {
   e->add_option("--smooth", a->smooth, "The characterizer's output smoothing half-life in seconds (0 = off)")
       ->capture_default_str()
       ->check(RealIn(0, 2));
+  e->add_option("--rungs", a->rungs,
+                "The ladder's rungs besides the ground truth, comma-separated: reconstruction, oracle, matching (the nearest "
+                "neighbour, the matcher, the ablations); without matching the model need hold no character (a stage-1 model)")
+      ->delimiter(',')
+      ->capture_default_str();
+  e->add_option("--curve", a->curve,
+                "Append this evaluation as a row (step, hours trained, each rung's figures) to a quality-curve CSV "
+                "(for 'mocha plot'); step and hours come from a training snapshot ('mocha train stage1 --snapshots')");
   e->add_flag("--no-nn", a->no_nn, "Leave out the nearest-neighbour baseline row");
   e->add_flag("-q,--quiet", a->quiet, "No progress bar");
   e->callback([a, e] {

@@ -25,7 +25,7 @@ namespace {
 // What every training command shares: data, output, the trainer loop's settings.
 struct TrainArgs {
   std::string data, out, device = "auto";
-  int64_t steps = 0, stop_after = 0;
+  int64_t steps = 0, stop_after = 0, lr_warmup = 0;
   int batch = 16, threads = 0, checkpoint_every = 250, validate_every = 1000, log_every = 10;
   double lr = 1e-4;
   uint64_t seed = 1777;
@@ -37,6 +37,7 @@ void addTrainerOptions(CLI::App* s, TrainArgs& a) {
   s->add_option("--steps", a.steps, "Optimisation steps")->capture_default_str()->check(WholeIn(1, 1000000000));
   s->add_option("--batch", a.batch, "Batch size")->capture_default_str()->check(WholeIn(1, 4096));
   s->add_option("--lr", a.lr, "AdamW learning rate")->capture_default_str()->check(PositiveReal(1));
+  s->add_option("--lr-warmup", a.lr_warmup, "Steps of linear learning-rate warm-up (0 = none)")->capture_default_str()->check(WholeIn(0, 1000000000));
   s->add_option("--seed", a.seed, "Random seed (initial weights, batches, dropout)")->capture_default_str()->check(Seed());
   s->add_option("--device", a.device, "auto, cpu or cuda")->capture_default_str();
   s->add_option("--threads", a.threads, "CPU threads for libtorch (0 = all cores)")->capture_default_str()->check(WholeIn(0, 256));
@@ -58,6 +59,7 @@ train::TrainerOptions trainerOptions(const TrainArgs& a, const std::string& dir)
   t.out_dir = dir;
   t.steps = a.steps;
   t.lr = a.lr;
+  t.lr_warmup = a.lr_warmup;
   t.seed = a.seed;
   t.device = a.device;
   t.resume = a.resume;
@@ -80,7 +82,7 @@ bool report(const train::TrainResult& r, const TrainArgs& a, const std::string& 
 
 struct Stage1Args : TrainArgs {
   std::string config = "cpu", context = "code", negatives = "minibatch", pairs = "different";
-  bool normalize_6d = false, no_adain = false, no_contrastive = false, sum_pairs = false;
+  bool normalize_6d = false, no_adain = false, no_contrastive = false, sum_pairs = false, snapshots = false;
   Stage1Args() { steps = 6000; }
 };
 
@@ -106,15 +108,32 @@ void stage1(const Stage1Args& a) {
   train::Stage1Data data(cache, o);
   torch::manual_seed(a.seed);  // the initial weights follow --seed
   train::Stage1Task task(data, o);
-  const train::TrainerOptions t = trainerOptions(a, a.out);
+  train::TrainerOptions t = trainerOptions(a, a.out);
+  auto metadata = [&](const std::map<std::string, double>& validation) {
+    return nlohmann::json{{"stage1", {{"data", a.data}, {"config", a.config}, {"steps", a.steps}, {"batch", a.batch}, {"lr", a.lr},
+                                      {"lr_warmup", a.lr_warmup}, {"seed", a.seed}, {"context", a.context}, {"pairs", a.pairs},
+                                      {"negatives", a.negatives}, {"adain", !a.no_adain}, {"normalize_6d", a.normalize_6d},
+                                      {"contrastive", !a.no_contrastive}, {"validation", validation}}}};
+  };
+  if (a.snapshots) {
+    // The EMA generator at each validation, as a model bundle: `mocha eval --rungs` measures it
+    // while the run goes on (the time-to-quality curves).
+    t.on_validated = [&](int64_t step, double hours) {
+      const std::string dir = a.out + "/snapshots";
+      std::filesystem::create_directories(dir);
+      char name[64];
+      std::snprintf(name, sizeof name, "/stage1-%08lld.mocha", (long long)step);
+      nlohmann::json meta = metadata({});
+      meta["stage1"]["snapshot"] = {{"step", step}, {"hours", hours}};
+      train::exportStage1Bundle(dir + name, task, cache, o, meta.dump());
+    };
+  }
   std::printf("stage 1: %zu training windows, %zu validation windows, %lld generator parameters, config %s, batch %d, %lld steps\n",
               data.train().size(), data.validation().size(), nn::countParameters(*task.generator()).total(), a.config.c_str(),
               a.batch, (long long)a.steps);
   train::TrainResult r = train::Trainer(t).run(task);
   if (report(r, a, a.out)) {
-    nlohmann::json meta = {{"stage1", {{"data", a.data}, {"config", a.config}, {"steps", a.steps}, {"batch", a.batch}, {"lr", a.lr},
-                                       {"seed", a.seed}, {"context", a.context}, {"pairs", a.pairs}, {"negatives", a.negatives},
-                                       {"adain", !a.no_adain}, {"normalize_6d", a.normalize_6d}, {"contrastive", !a.no_contrastive}, {"validation", r.last_validation}}}};
+    const nlohmann::json meta = metadata(r.last_validation);
     const std::string model = a.out + "/stage1.mocha";
     train::exportStage1Bundle(model, task, cache, o, meta.dump());
     std::printf("model: %s\n", model.c_str());
@@ -286,6 +305,7 @@ void addTrainCommands(CLI::App& app) {
   s->add_flag("--normalize-6d", a->normalize_6d, "Normalise the predicted 6D's first column in the losses' FK (the reference does not)");
   s->add_flag("--no-adain", a->no_adain, "Ablation: without AdaIN");
   s->add_flag("--no-contrastive", a->no_contrastive, "Ablation: without the contrastive loss");
+  s->add_flag("--snapshots", a->snapshots, "At each validation, write the EMA model to OUT/snapshots/stage1-<step>.mocha");
   s->add_flag("--sum-pairs", a->sum_pairs, "Sum the two identity (and cycle) terms as the paper, instead of averaging as the reference");
   s->callback([a] { stage1(*a); });
 

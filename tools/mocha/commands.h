@@ -13,5 +13,6 @@ void addModelCommands(CLI::App& app);
 void addTrainCommands(CLI::App& app);
 void addCharacterizeCommands(CLI::App& app);
 void addEvalCommands(CLI::App& app);
+void addPlotCommands(CLI::App& app);
 
 }  // namespace mocha::cli

@@ -18,6 +18,7 @@ int main(int argc, char** argv) {
   mocha::cli::addTrainCommands(app);
   mocha::cli::addCharacterizeCommands(app);
   mocha::cli::addEvalCommands(app);
+  mocha::cli::addPlotCommands(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

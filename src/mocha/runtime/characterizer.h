@@ -81,7 +81,8 @@ struct CharacterizerOptions {
   double smoothing_halflife = 0;
   Precision precision = Precision::Float32;
   // MatchMethod::Oracle: a motion of the character on the model's network joints (the character's
-  // skeleton) at the model's frame rate.
+  // skeleton) at the model's frame rate. The model need not hold `character` then (a stage-1
+  // model): the output takes this motion's skeleton.
   std::shared_ptr<const Motion> oracle;
   // The dense layers' products packed for oneDNN (nn/packed.h; 1.4-3x libtorch's on this
   // CPU) where built with it; false: libtorch's float32 ones (the bench's side-by-side

@@ -127,5 +127,59 @@ TEST(Evaluate, RunsTheProtocolAndWritesTheReport) {
   EXPECT_THROW(evaluate(t.cache, style, content, o), Error);
 }
 
+TEST(Evaluate, AStage1ModelGetsTheReconstructionAndOracleRungsAtItsOwnRate) {
+  torch::set_num_threads(1);
+  test::ToySetup t = test::makeToySetup();
+  Classifier style = trainToy(t, LabelKind::Style), content = trainToy(t, LabelKind::Content);
+  EvalOptions o;
+  o.models = {{"stage 1", test::toyStage1Bundle(), true}};
+  o.window_stride = 8;
+  o.context_points = 0;
+  o.progress = false;
+  o.matching_rungs = false;  // a stage-1 model: no characters, no matcher
+  EvalReport r = evaluate(t.cache, style, content, o);
+  ASSERT_EQ(r.rows.size(), 3u);
+  EXPECT_EQ(r.rows[1].method.rfind("Reconstruction", 0), 0u);
+  EXPECT_EQ(r.rows[2].method.rfind("Oracle", 0), 0u);
+  EXPECT_EQ(r.characters, (std::vector<std::string>{"giant", "normal", "proud"}));  // every character of the cache
+  EXPECT_EQ(r.rows[1].outputs, r.rows[0].outputs);
+  EXPECT_LT(r.rows[1].bone_cm, 0.5);  // the output takes the oracle clip's skeleton (giant's too)
+  EXPECT_TRUE(std::isnan(r.model_step));  // not a snapshot
+  o.oracle_rung = false;
+  EXPECT_EQ(evaluate(t.cache, style, content, o).rows.size(), 2u);
+
+  // A model of another frame rate than the cache's: its input is resampled to its rate and its
+  // output back, so the figures stay comparable (the same windows and frames are scored).
+  ModelBundle half = readModelBundle(test::toyStage1Bundle());
+  half.features.fps = 15;
+  half.metadata_json = R"({"stage1": {"snapshot": {"step": 1000, "hours": 0.5}}})";
+  const std::string dir = test::tempDir("eval-rate"), half_path = dir + "/half.mocha";
+  writeModelBundle(half_path, half);
+  o.models = {{"stage 1 at 15 fps", half_path, false}};
+  const EvalReport h = evaluate(t.cache, style, content, o);
+  ASSERT_EQ(h.rows.size(), 2u);
+  EXPECT_EQ(h.rows[1].windows, r.rows[1].windows);
+  EXPECT_TRUE(std::isfinite(h.rows[1].amplitude));
+  EXPECT_LT(h.rows[1].bone_cm, 0.5);
+  EXPECT_DOUBLE_EQ(h.model_step, 1000);
+  EXPECT_DOUBLE_EQ(h.model_hours, 0.5);
+
+  // The quality curve: a header, one row per evaluation; other rungs go to another file.
+  const std::string curve = dir + "/quality.csv";
+  appendQualityCurve(curve, h);
+  appendQualityCurve(curve, h);
+  const std::string text = readFile(curve);
+  EXPECT_EQ(text.rfind("step,hours,truth_sra1,", 0), 0u) << text;
+  EXPECT_NE(text.find(",reconstruction_sra1,"), std::string::npos) << text;
+  EXPECT_EQ(std::count(text.begin(), text.end(), '\n'), 3) << text;
+  EXPECT_EQ(text.substr(text.find('\n') + 1, 9), "1000,0.5,");
+  try {  // r has the oracle rung too: other columns
+    appendQualityCurve(curve, r);
+    ADD_FAILURE() << "a row with other columns was appended";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("other columns"), std::string::npos) << e.what();
+  }
+}
+
 }  // namespace
 }  // namespace mocha::eval

@@ -24,6 +24,7 @@ TEST(CheckpointHeader, RoundTripsAndValidatesEveryField) {
   h.steps = 100;
   h.seed = 18446744073709551615ull;
   h.rng.discard(12345);
+  h.seconds = 5025.25;
   const CheckpointHeader back = parseCheckpointHeader(h.toJson(), "c.mck");
   EXPECT_EQ(back.task, h.task);
   EXPECT_EQ(back.identity, h.identity);
@@ -31,6 +32,7 @@ TEST(CheckpointHeader, RoundTripsAndValidatesEveryField) {
   EXPECT_EQ(back.steps, 100);
   EXPECT_EQ(back.seed, h.seed);
   EXPECT_TRUE(back.rng == h.rng);
+  EXPECT_DOUBLE_EQ(back.seconds, 5025.25);
   // Each field is checked before anything is restored, and the message names it.
   const std::string good = h.toJson();
   auto edit = [&](const std::string& from, const std::string& to) {
@@ -46,8 +48,11 @@ TEST(CheckpointHeader, RoundTripsAndValidatesEveryField) {
   EXPECT_NE(errorOf(edit("\"task\":\"stage2\"", "\"task\":7")).find("'task' must be a string"), std::string::npos);
   EXPECT_NE(errorOf(edit("\"rng\":\"", "\"rng\":\"x")).find("'rng' is not a random generator's state"), std::string::npos);
   EXPECT_NE(errorOf(edit("mocha-checkpoint", "mocha-model")).find("'format'"), std::string::npos);
-  // A header without "identity" (written before it existed) is accepted.
+  EXPECT_NE(errorOf(edit("\"seconds\":5025.25", "\"seconds\":-3")).find("'seconds' must be a number of seconds"), std::string::npos);
+  EXPECT_NE(errorOf(edit("\"seconds\":5025.25", "\"seconds\":\"1\"")).find("'seconds'"), std::string::npos);
+  // A header without "identity" or "seconds" (written before they existed) is accepted.
   EXPECT_EQ(parseCheckpointHeader(edit(",\"identity\":\"stage2, character 'proud'\"", ""), "old.mck").identity, "");
+  EXPECT_EQ(parseCheckpointHeader(edit(",\"seconds\":5025.25", ""), "old.mck").seconds, 0);
 }
 
 }  // namespace

@@ -54,8 +54,14 @@ TEST(Stage1, ResumeContinuesExactlyWhereItStopped) {
     Stage1Task task(data, t.opt);
     TrainerOptions o = trainerOptions(a, 6);
     o.lr = 3e-3;
+    std::vector<int64_t> validated;
+    o.on_validated = [&](int64_t step, double hours) {
+      validated.push_back(step);
+      EXPECT_GT(hours, 0.0);
+    };
     TrainResult r = Trainer(o).run(task);
     EXPECT_EQ(r.steps_done, 6);
+    EXPECT_EQ(validated, std::vector<int64_t>{6});
     EXPECT_TRUE(r.last_validation.count("identity_mpjpe_cm"));
   }
   {
@@ -79,7 +85,31 @@ TEST(Stage1, ResumeContinuesExactlyWhereItStopped) {
   ASSERT_EQ(rb.size(), 7u);
   test::expectCsvRowsNear(ra, rb);
   EXPECT_TRUE(std::filesystem::exists(a + "/losses.svg"));
-  EXPECT_TRUE(std::filesystem::exists(a + "/validation.csv"));
+  // validation.csv: the step, then the hours trained over both runs, then the figures.
+  const auto va = test::csvRows(b + "/validation.csv");
+  ASSERT_EQ(va.size(), 2u);
+  EXPECT_EQ(va[0].rfind("step,hours,", 0), 0u) << va[0];
+  EXPECT_EQ(va[1].rfind("6,", 0), 0u) << va[1];
+  EXPECT_GT(std::atof(va[1].c_str() + 2), 0.0) << va[1];
+}
+
+TEST(Trainer, LearningRateWarmsUpThenFollowsItsSchedule) {
+  TrainerOptions o;
+  o.lr = 1e-3;
+  o.steps = 100;
+  o.lr_drop_at = 0.8;
+  o.lr_gamma = 0.1;
+  EXPECT_DOUBLE_EQ(learningRate(o, 0), 1e-3);  // no warm-up: the reference
+  EXPECT_DOUBLE_EQ(learningRate(o, 80), 1e-4);
+  o.lr_warmup = 10;
+  EXPECT_DOUBLE_EQ(learningRate(o, 0), 1e-4);
+  EXPECT_DOUBLE_EQ(learningRate(o, 4), 5e-4);
+  EXPECT_DOUBLE_EQ(learningRate(o, 9), 1e-3);
+  EXPECT_DOUBLE_EQ(learningRate(o, 50), 1e-3);
+  EXPECT_DOUBLE_EQ(learningRate(o, 99), 1e-4);
+  o.lr_decay_every = 20;
+  o.lr_decay_gamma = 0.5;
+  EXPECT_DOUBLE_EQ(learningRate(o, 45), 2.5e-4);
 }
 
 // Resuming from `dir` with `options` must fail with a message containing `needle`.

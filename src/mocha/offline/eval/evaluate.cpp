@@ -1,6 +1,7 @@
 #include "mocha/offline/eval/evaluate.h"
 
 #include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <cmath>
 #include <cstring>
@@ -12,6 +13,7 @@
 #include "mocha/offline/progress.h"
 #include "mocha/runtime/error.h"
 #include "mocha/runtime/io.h"
+#include "mocha/runtime/motion_ops.h"
 #include "mocha/runtime/nn/generator.h"
 
 namespace mocha::eval {
@@ -179,6 +181,10 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
   std::vector<Run> runs;
   for (const EvalModel& m : opt.models) {
     // The ladder's order: the baseline, then the matcher.
+    if (!opt.matching_rungs) {
+      runs.push_back({m.name, m.path, MatchMethod::Oracle});  // read for the ladder's rungs (b) and (c) only
+      break;
+    }
     if (m.nearest_neighbour_row) runs.push_back({"Nearest neighbour" + (opt.models.size() > 1 ? " (" + m.name + ")" : std::string()), m.path, MatchMethod::NearestNeighbour});
     runs.push_back({m.name, m.path, MatchMethod::Ncm});
   }
@@ -189,7 +195,17 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
   for (const Run& r : runs) {
     if (!bundles.count(r.path)) bundles.emplace(r.path, readModelBundle(r.path));
     const ModelBundle& b = bundles.at(r.path);
-    if (r.method == MatchMethod::Ncm) rep.model_training.push_back(trainingSummary(r.name, r.path, b));
+    if (r.method != MatchMethod::NearestNeighbour) rep.model_training.push_back(trainingSummary(r.name, r.path, b));
+    if (loaded.empty()) {
+      try {
+        const json m = json::parse(b.metadata_json);
+        const json& snap = m.at("stage1").at("snapshot");
+        rep.model_step = snap.at("step").get<double>();
+        rep.model_hours = snap.at("hours").get<double>();
+      } catch (const json::exception&) {
+        // not a training snapshot
+      }
+    }
     loaded.emplace_back(r, &b);
   }
   // Targets: the ones asked for, else every character of the first model the cache knows; every
@@ -199,14 +215,20 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
       if (!char_style.count(name)) fail("evaluate: character '" + name + "' is not in the dataset cache");
       if (std::find(rep.characters.begin(), rep.characters.end(), name) == rep.characters.end()) rep.characters.push_back(name);
     }
+  } else if (!opt.matching_rungs) {
+    for (const Character& c : cache.characters) rep.characters.push_back(c.name);
   } else if (!loaded.empty()) {
+    if (loaded[0].second->characters.empty())
+      fail("evaluate: model '" + loaded[0].first.name + "' (" + loaded[0].first.path +
+           ") has no character; the matching rungs need one ('mocha train stage2'), or evaluate its reconstruction and oracle "
+           "rungs alone (--rungs reconstruction,oracle)");
     for (const auto& [name, meta] : loaded[0].second->characters)
       if (char_style.count(name)) rep.characters.push_back(name);
   }
   if (rep.characters.empty()) fail("evaluate: no target character (the model's characters are not in the dataset cache)");
   for (const auto& [r, b] : loaded)
     for (const std::string& name : rep.characters)
-      if (!b->characters.count(name))
+      if (opt.matching_rungs && !b->characters.count(name))
         fail("evaluate: model '" + r.name + "' (" + r.path + ") has no character '" + name +
              "'; evaluate the characters every model has (--characters)");
 
@@ -359,10 +381,10 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
     int source, character;  // cache entries
   };
   std::map<std::string, std::vector<OracleRun>> reconstruction, oracle;
-  long long work = total_frames * (long long)(rep.characters.size() * loaded.size());
+  long long work = opt.matching_rungs ? total_frames * (long long)(rep.characters.size() * loaded.size()) : 0;
   for (const std::string& name : rep.characters) {
     const std::vector<int>& own = target_clips[name];
-    const size_t n = std::min(own.size(), size_t(opt.max_clips));
+    const size_t n = opt.reconstruction_rung ? std::min(own.size(), size_t(opt.max_clips)) : 0;
     for (size_t i = 0; i < n; ++i) {
       const int e = own[i * own.size() / n];
       reconstruction[name].push_back({e, e});
@@ -370,7 +392,7 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
     }
     for (int e : sources)
       for (int c : own)
-        if (cache.entries[c].clip.content == cache.entries[e].clip.content) {
+        if (opt.oracle_rung && cache.entries[c].clip.content == cache.entries[e].clip.content) {
           oracle[name].push_back({e, c});
           work += cache.entries[e].frames.frames;
           break;
@@ -379,10 +401,21 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
   ProgressBar bar("evaluate", work, opt.progress);
   // One source characterized into one target: its windows classified, its plausibility and
   // amplitude measured, into `sums`.
+  // A motion at the cache's rate, at a model's (the same motion when the rates agree).
+  const double cache_fps = cache.features.fps;
+  auto atRate = [](const Motion& m, double fps) { return std::abs(m.fps() - fps) < 1e-6 * fps ? m : resampleMotion(m, fps); };
   auto score = [&](RowSums& sums, Characterizer& ch, const Motion& src, const std::string& target, const std::string& source_content) {
     SkeletonMap out_map = cache.map;
     out_map.skeleton = ch.outputSkeleton();
-    const Motion out = ch.run(src, [&bar] { bar.add(); });
+    // The progress bar counts the cache's frames, whatever the model's rate.
+    const double per_frame = cache_fps / ch.fps();
+    double counted = 0;
+    Motion out = ch.run(atRate(src, ch.fps()), [&] {
+      const long long before = (long long)counted;
+      counted += per_frame;
+      bar.add((long long)counted - before);
+    });
+    if (std::abs(out.fps() - cache_fps) >= 1e-6 * cache_fps) out = resampleMotion(out, cache_fps, src.frames);
     auto x = windowsOf(out, out_map, cache.features, opt.window_stride);
     auto sf = style.features(x);
     sums.add(style.model->head->forward(sf), classIndex(style, char_style[target]), content.logits(x), classIndex(content, source_content), sf, target);
@@ -407,11 +440,12 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
     const ModelBundle& first = *loaded[0].second;
     for (const auto& [rung, runs_of] : {std::make_pair(std::string("Reconstruction (the target's own clip as source and character)"), &reconstruction),
                                         std::make_pair(std::string("Oracle (a real same-content clip of the target as the character)"), &oracle)}) {
+      if (runs_of->empty()) continue;
       RowSums sums;
       for (const auto& [target, list] : *runs_of)
         for (const OracleRun& o : list) {
           CharacterizerOptions co = characterizerOptions(target, MatchMethod::Oracle);
-          co.oracle = std::make_shared<const Motion>(motionFromClipFrames(cache.entries[o.character].frames, cache.map.skeleton));
+          co.oracle = std::make_shared<const Motion>(atRate(motionFromClipFrames(cache.entries[o.character].frames, cache.map.skeleton), first.features.fps));
           Characterizer ch(first, co);
           const CacheEntry& src = cache.entries[o.source];
           score(sums, ch, motionFromClipFrames(src.frames, cache.map.skeleton), target, src.clip.content);
@@ -420,6 +454,7 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
     }
   }
   for (auto& [r, bundle] : loaded) {
+    if (!opt.matching_rungs) break;
     const bool first_ncm = r.method == MatchMethod::Ncm && r.path == opt.models[0].path;  // MOCHA: its output in the plot
     RowSums sums;
     for (const std::string& name : rep.characters) {
@@ -562,6 +597,39 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
   }
   writeFileAtomic(dir + "/report.md", md.str());
   writeFileAtomic(dir + "/report.json", j.dump(2) + "\n");
+}
+
+void appendQualityCurve(const std::string& csv_path, const EvalReport& rep) {
+  auto key = [](const std::string& method) -> std::string {
+    if (method.rfind("Ground truth", 0) == 0) return "truth";
+    if (method.rfind("Reconstruction", 0) == 0) return "reconstruction";
+    if (method.rfind("Oracle", 0) == 0) return "oracle";
+    if (method == "Nearest neighbour") return "nn";
+    if (method == "MOCHA") return "mocha";
+    std::string k;
+    for (char c : method) k += std::isalnum(static_cast<unsigned char>(c)) ? char(std::tolower(static_cast<unsigned char>(c))) : '_';
+    return k;
+  };
+  std::ostringstream header, row;
+  header << "step,hours";
+  row << rep.model_step << "," << rep.model_hours;
+  for (const EvalRow& r : rep.rows) {
+    const std::string k = key(r.method);
+    for (const char* m : {"sra1", "cra1", "amplitude", "skate", "jerk", "fmd"}) header << "," << k << "_" << m;
+    row << "," << r.sra1 << "," << r.cra1 << "," << r.amplitude << "," << r.skate << "," << r.jerk << "," << r.fmd;
+  }
+  std::string text;
+  if (pathKind(csv_path) != PathKind::Missing) {
+    text = readFile(csv_path);
+    const std::string first = text.substr(0, text.find('\n'));
+    if (first != header.str())
+      fail(csv_path + ": this quality curve has other columns (" + first.substr(0, 200) + "); write this evaluation's rows (" +
+           header.str().substr(0, 200) + ") to another file");
+    if (!text.empty() && text.back() != '\n') text += '\n';
+  } else {
+    text = header.str() + "\n";
+  }
+  writeFileAtomic(csv_path, text + row.str() + "\n");
 }
 
 }  // namespace mocha::eval

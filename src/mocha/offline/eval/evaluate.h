@@ -20,13 +20,15 @@
 //       content as the character (MatchMethod::Oracle): the characterizer's ceiling without matching;
 //   (d) the nearest-neighbour baseline, (e) the Neural Context Matcher (then the ablation models).
 // Every rung runs through the streaming characterizer (the newest frame of each window, as a user
-// gets it). Amplitude: the output's rotationSpread (metrics.h) over its target's real test clips'
+// gets it). A model of another frame rate than the cache's gets its input resampled to its rate
+// and its output resampled back, as `mocha characterize` does with a file. Amplitude: the output's rotationSpread (metrics.h) over its target's real test clips'
 // (1.0 = as lively as the target), averaged over outputs.
 // The context plot: the first model's context features f(E(x)) of real test windows of every
 // character, of one source window, of its nearest real window of the first target character (the
 // match), and of MOCHA's output window for that source and target, by t-SNE.
 #pragma once
 
+#include <cmath>
 #include <string>
 #include <vector>
 
@@ -58,6 +60,11 @@ struct EvalOptions {
   // Context-space plot (paper Figure 8 b): at most this many real test windows per character
   // (every window_stride frames, thinned evenly), projected by t-SNE; 0 = no plot.
   int context_points = 150;
+  // Which rungs run (the ground truth always does). Without the matching rungs (NN, the matcher,
+  // the ablations) the first model need hold no character: a stage-1 model's reconstruction and
+  // oracle rungs, while it trains; its targets are then EvalOptions::characters, by default every
+  // character of the cache.
+  bool reconstruction_rung = true, oracle_rung = true, matching_rungs = true;
   bool progress = true;
 };
 
@@ -95,6 +102,9 @@ struct EvalReport {
   std::vector<std::string> characters, source_clips;
   ContextPlot context;  // empty without a plot
   double seconds = 0;
+  // The first model's stage-1 step and hours trained, from a training snapshot's metadata
+  // (`mocha train stage1 --snapshots`); NaN for other models.
+  double model_step = std::nan(""), model_hours = std::nan("");
 };
 
 // A cache entry as a motion on the network joints (hips in world space).
@@ -104,5 +114,11 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
 
 // report.md (a table and the protocol), report.json and, with a context plot, context.svg.
 void writeReport(const std::string& dir, const EvalReport& report, const EvalOptions& options, const std::string& command);
+
+// Appends one row to a quality-curve CSV (written with a header when new): step, hours, then per
+// row of the ladder <rung>_sra1, _cra1, _amplitude, _skate, _jerk, _fmd, rungs named truth,
+// reconstruction, oracle, nn, mocha (other rows by their method). The rows must be the ones the
+// file's header has; throws mocha::Error naming the file otherwise.
+void appendQualityCurve(const std::string& csv_path, const EvalReport& report);
 
 }  // namespace mocha::eval

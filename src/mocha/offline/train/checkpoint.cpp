@@ -15,7 +15,7 @@ std::string CheckpointHeader::toJson() const {
   std::ostringstream r;
   r << rng;
   const json h = {{"format", "mocha-checkpoint"}, {"task", task}, {"identity", identity}, {"step", step},
-                  {"rng", r.str()},              {"steps", steps}, {"seed", seed}};
+                  {"rng", r.str()},              {"steps", steps}, {"seed", seed}, {"seconds", seconds}};
   return h.dump();
 }
 
@@ -46,6 +46,11 @@ CheckpointHeader parseCheckpointHeader(std::string_view text, const std::string&
   c.steps = h["steps"].get<int64_t>();
   if (!h.contains("seed") || !h["seed"].is_number_unsigned()) bad("seed", "must be a whole number >= 0");
   c.seed = h["seed"].get<uint64_t>();
+  if (h.contains("seconds")) {
+    if (!h["seconds"].is_number() || !(h["seconds"].get<double>() >= 0) || !(h["seconds"].get<double>() < 1e9))
+      bad("seconds", "must be a number of seconds between 0 and 1e9");
+    c.seconds = h["seconds"].get<double>();
+  }
   std::istringstream r(text_field("rng", true));
   r >> c.rng;
   if (r.fail()) bad("rng", "is not a random generator's state");

@@ -21,6 +21,9 @@ struct CheckpointHeader {
   std::mt19937_64 rng;   // the batch sampler's state after `step` steps
   int64_t steps = 0;     // the run's planned steps
   uint64_t seed = 0;
+  // Wall-clock seconds the run has trained for up to `step`, over every resume (0 in checkpoints
+  // written before it was kept): the time axis of the time-to-quality curves.
+  double seconds = 0;
 
   std::string toJson() const;
 };

@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "mocha/offline/plot.h"
 #include "mocha/offline/progress.h"
 #include "mocha/runtime/error.h"
 #include "mocha/runtime/io.h"
@@ -39,7 +40,7 @@ struct SigintScope {
 };
 
 void saveCheckpoint(const std::string& path, TrainingTask& task, torch::optim::Optimizer& optim, int64_t step,
-                    const std::mt19937_64& rng, const TrainerOptions& opt) {
+                    const std::mt19937_64& rng, const TrainerOptions& opt, double seconds) {
   // Never a checkpoint with NaN or infinite weights: the previous one stays.
   for (torch::nn::Module* m : {&task.model(), &task.emaModel()})
     for (const auto& p : m->named_parameters())
@@ -78,12 +79,13 @@ void saveCheckpoint(const std::string& path, TrainingTask& task, torch::optim::O
   h.rng = rng;
   h.steps = opt.steps;
   h.seed = opt.seed;
+  h.seconds = seconds;
   writeContainer(path, kCheckpointMagic, kCheckpointVersion, h.toJson(), blob.str());
 }
 
-// Returns the step stored; restores everything else in place.
+// Returns the step stored; restores everything else in place (`seconds`: the time trained).
 int64_t loadCheckpoint(const std::string& path, TrainingTask& task, torch::optim::Optimizer& optim, std::mt19937_64& rng,
-                       const torch::Device& device) {
+                       const torch::Device& device, double& seconds) {
   const Container c = readContainer(path, kCheckpointMagic, kCheckpointVersion, "checkpoint");
   // The header is validated whole before the body touches the task.
   const CheckpointHeader h = parseCheckpointHeader(c.header, path);
@@ -118,6 +120,7 @@ int64_t loadCheckpoint(const std::string& path, TrainingTask& task, torch::optim
     fail(path + ": checkpoint does not fit this model (" + std::string(e.what_without_backtrace()).substr(0, 300) + ")");
   }
   rng = h.rng;
+  seconds = h.seconds;
   return h.step;
 }
 
@@ -146,6 +149,14 @@ torch::Device Trainer::pickDevice(const std::string& name) {
   fail("--device must be auto, cpu or cuda, not '" + name + "'");
 }
 
+double learningRate(const TrainerOptions& o, int64_t step) {
+  const int64_t drop_step = int64_t(std::llround(o.lr_drop_at * o.steps));
+  double lr = o.lr_decay_every > 0 ? o.lr * std::pow(o.lr_decay_gamma, double(step / o.lr_decay_every))
+                                   : o.lr * (step >= drop_step ? o.lr_gamma : 1.0);
+  if (o.lr_warmup > 0 && step < o.lr_warmup) lr *= double(step + 1) / double(o.lr_warmup);
+  return lr;
+}
+
 Trainer::Trainer(TrainerOptions options) : opt_(std::move(options)) {}
 
 TrainResult Trainer::run(TrainingTask& task) {
@@ -169,16 +180,16 @@ TrainResult Trainer::run(TrainingTask& task) {
     for (auto& kv : src) dst[kv.key()].copy_(kv.value());
   }
   int64_t start = 0;
+  double seconds_before = 0;  // trained in earlier runs of this output folder
   if (opt_.resume) {
     if (!fs::exists(ckpt)) fail(ckpt + ": no checkpoint to resume from");
-    start = loadCheckpoint(ckpt, task, optim, rng, device);
+    start = loadCheckpoint(ckpt, task, optim, rng, device, seconds_before);
     truncateCsv(csv, start);
     truncateCsv(vcsv, start);
   } else {
     fs::remove(csv, ec);
     fs::remove(vcsv, ec);
   }
-  const int64_t drop_step = int64_t(std::llround(opt_.lr_drop_at * opt_.steps));
   const int64_t end = opt_.stop_after > 0 ? std::min(opt_.steps, start + opt_.stop_after) : opt_.steps;
 
   TrainResult result;
@@ -191,6 +202,7 @@ TrainResult Trainer::run(TrainingTask& task) {
   auto ema_params = task.emaModel().named_parameters();
   auto model_params = task.model().named_parameters();
   auto clipped = task.clippedParameters();
+  const auto trained = [&] { return seconds_before + std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
 
   auto validate = [&](int64_t step) {
     task.emaModel().eval();
@@ -199,19 +211,21 @@ TrainResult Trainer::run(TrainingTask& task) {
     const bool fresh = !fs::exists(vcsv);
     std::ofstream out(vcsv, std::ios::app);
     if (fresh) {
-      out << "step";
+      out << "step,hours";
       for (const auto& [k, x] : v) out << "," << k;
       out << "\n";
     }
-    out << step;
+    const double hours = trained() / 3600.0;
+    out << step << "," << hours;
     for (const auto& [k, x] : v) out << "," << x;
     out << "\n";
+    out.close();
+    if (opt_.on_validated) opt_.on_validated(step, hours);
   };
 
   int64_t step = start;
   for (; step < end; ++step) {
-    const double lr = opt_.lr_decay_every > 0 ? opt_.lr * std::pow(opt_.lr_decay_gamma, double(step / opt_.lr_decay_every))
-                                              : opt_.lr * (step >= drop_step ? opt_.lr_gamma : 1.0);
+    const double lr = learningRate(opt_, step);
     for (auto& g : optim.param_groups()) static_cast<torch::optim::AdamWOptions&>(g.options()).lr(lr);
     task.model().train();
     auto losses = task.step(rng, step);
@@ -262,7 +276,7 @@ TrainResult Trainer::run(TrainingTask& task) {
     }
     const bool last = step + 1 == end;
     if (g_interrupted || last || (opt_.checkpoint_every > 0 && (step + 1) % opt_.checkpoint_every == 0)) {
-      saveCheckpoint(ckpt, task, optim, step + 1, rng, opt_);
+      saveCheckpoint(ckpt, task, optim, step + 1, rng, opt_, trained());
       writeLossPlot(csv, opt_.out_dir + "/losses.svg", task.name() + " losses");  // curves while it runs
     }
     if (!last && opt_.validate_every > 0 && (step + 1) % opt_.validate_every == 0) validate(step + 1);
@@ -281,56 +295,22 @@ TrainResult Trainer::run(TrainingTask& task) {
 }
 
 bool writeLossPlot(const std::string& csv_path, const std::string& svg_path, const std::string& title) {
-  std::ifstream in(csv_path);
-  std::string line;
-  if (!std::getline(in, line)) return false;
-  std::vector<std::string> names;
-  {
-    std::stringstream ss(line);
-    std::string c;
-    while (std::getline(ss, c, ',')) names.push_back(c);
+  CsvTable t;
+  try {
+    t = readCsvTable(csv_path);
+  } catch (const Error&) {
+    return false;
   }
-  std::vector<std::vector<double>> cols(names.size());
-  while (std::getline(in, line)) {
-    std::stringstream ss(line);
-    std::string c;
-    for (size_t i = 0; i < names.size() && std::getline(ss, c, ','); ++i) cols[i].push_back(std::atof(c.c_str()));
-  }
-  if (cols.empty() || cols[0].empty()) return false;
-  const double W = 900, H = 500, L = 70, R = 170, T = 40, B = 50;
-  const double x0 = cols[0].front(), x1 = std::max(cols[0].back(), x0 + 1);
-  double lo = 1e300, hi = -1e300;
-  for (size_t i = 1; i < names.size(); ++i)
-    for (double v : cols[i])
-      if (v > 0 && names[i] != "lr") { lo = std::min(lo, std::log10(v)); hi = std::max(hi, std::log10(v)); }
-  if (lo > hi) return false;
-  lo = std::floor(lo);
-  hi = std::max(std::ceil(hi), lo + 1);
-  static const char* colours[] = {"#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"};
-  std::ostringstream s;
-  s << "<svg xmlns='http://www.w3.org/2000/svg' width='" << W << "' height='" << H << "' font-family='sans-serif' font-size='12'>\n"
-    << "<rect width='100%' height='100%' fill='white'/>\n<text x='" << L << "' y='24' font-size='15'>" << title << "</text>\n";
-  auto px = [&](double x) { return L + (x - x0) / (x1 - x0) * (W - L - R); };
-  auto py = [&](double v) { return T + (hi - std::log10(v)) / (hi - lo) * (H - T - B); };
-  for (double e = lo; e <= hi; e += 1) {
-    s << "<line x1='" << L << "' x2='" << W - R << "' y1='" << py(std::pow(10, e)) << "' y2='" << py(std::pow(10, e))
-      << "' stroke='#ddd'/><text x='" << L - 8 << "' y='" << py(std::pow(10, e)) + 4 << "' text-anchor='end'>1e" << int(e) << "</text>\n";
-  }
-  s << "<text x='" << (L + W - R) / 2 << "' y='" << H - 12 << "' text-anchor='middle'>step (" << int64_t(x0) << " to " << int64_t(x1)
-    << ")</text>\n";
-  int c = 0;
-  for (size_t i = 1; i < names.size(); ++i) {
-    if (names[i] == "lr") continue;
-    const char* col = colours[c % 10];
-    s << "<polyline fill='none' stroke='" << col << "' stroke-width='1.5' points='";
-    for (size_t k = 0; k < cols[i].size(); ++k)
-      if (cols[i][k] > 0) s << px(cols[0][k]) << "," << py(cols[i][k]) << " ";
-    s << "'/>\n<text x='" << W - R + 10 << "' y='" << T + 16 * c << "' fill='" << col << "'>" << names[i] << "</text>\n";
-    ++c;
-  }
-  s << "</svg>\n";
-  writeFileAtomic(svg_path, s.str());
-  return true;
+  if (t.names.empty() || t.rows() == 0) return false;
+  const std::vector<double>& steps = t.columns[t.names[0]];
+  std::vector<Curve> curves;
+  for (size_t i = 1; i < t.names.size(); ++i)
+    if (t.names[i] != "lr") curves.push_back({t.names[i], steps, t.columns[t.names[i]]});
+  LinePlotOptions o;
+  o.title = title;
+  o.x_label = "step";
+  o.log_y = true;
+  return writeLinePlot(svg_path, curves, o);
 }
 
 }  // namespace mocha::train

@@ -8,6 +8,7 @@
 #include <torch/torch.h>
 
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <random>
 #include <string>
@@ -26,6 +27,9 @@ struct TrainerOptions {
   double ema_decay = 0.999;     // 0 = no averaging: the "EMA" model is a copy of the model
   double lr_drop_at = 0.8;      // fraction of `steps` after which lr *= lr_gamma (reference: epoch 100 of 125)
   double lr_gamma = 0.1;
+  // Linear learning-rate warm-up over the first lr_warmup steps (from lr / lr_warmup to lr);
+  // 0 = none (the reference).
+  int64_t lr_warmup = 0;
   // Exponential decay instead (stage 2's reference): lr *= lr_decay_gamma every lr_decay_every
   // steps; 0 = the step drop above.
   int64_t lr_decay_every = 0;
@@ -38,7 +42,14 @@ struct TrainerOptions {
   bool resume = false;          // continue from out_dir/checkpoint.mck
   bool progress = true;
   int64_t stop_after = 0;       // stop (with a checkpoint) after this many steps in this run; 0 = run to the end
+  // Called after each validation with the step and the hours trained (e.g. to write a snapshot
+  // of the EMA model).
+  std::function<void(int64_t step, double hours)> on_validated;
 };
+
+// The learning rate of step `step` (from 0) under `o`'s schedule: warm-up, then the step drop or
+// the exponential decay.
+double learningRate(const TrainerOptions& o, int64_t step);
 
 class TrainingTask {
  public:
@@ -82,6 +93,8 @@ class Trainer {
   TrainerOptions opt_;
 };
 
+// validation.csv: step, hours (wall-clock hours trained up to that step, over every resume,
+// validation included), then the task's figures.
 // Checkpoint file: checkpoint.h's container and header (a checkpoint without "identity" is
 // accepted by name alone), then the torch archive (modules, EMA, optimiser, task state, torch RNG
 // state).

@@ -116,7 +116,10 @@ struct Characterizer::Impl {
   Impl(const ModelBundle& b, const CharacterizerOptions& o) : opt(o) {
     requirePrecision(o.precision);
     auto it = b.characters.find(o.character);
-    if (it == b.characters.end()) {
+    // The oracle needs no matcher: with a model that has no such character (a stage-1 model), the
+    // oracle motion's skeleton is the output's.
+    const bool oracle_only = o.method == MatchMethod::Oracle && it == b.characters.end();
+    if (it == b.characters.end() && !oracle_only) {
       std::string names;
       for (const auto& [n, m] : b.characters) names += (names.empty() ? "" : ", ") + n;
       fail("unknown character '" + o.character + "'; this model has " + (names.empty() ? "no characters (train one with 'mocha train stage2')" : names));
@@ -127,15 +130,25 @@ struct Characterizer::Impl {
     J = map.joints();
     generator = nn::loadGenerator(b, "model");
     const nn::GeneratorOptions& gopt = generator->options;
-    character = nn::CharacterModel::fromBundle(o.character, it->second, b.sections.at("character/" + o.character), "model");
-    if (character.ncm_options.channels != gopt.channels || character.ncm_options.tokens != gopt.tokens())
-      fail("model: character '" + o.character + "' was trained for another network size");
-    if (character.skeleton.size() != J) fail("model: character '" + o.character + "' has a skeleton of another size");
+    if (opt.method == MatchMethod::Oracle) {
+      if (!opt.oracle || opt.oracle->joints() != J || opt.oracle->frames < 1)
+        fail("characterize: the oracle method needs a motion of " + std::to_string(J) + " joints (CharacterizerOptions::oracle)");
+      oracle_clip = buildClipFrames(*opt.oracle, map, features);
+    }
+    if (oracle_only) {
+      character.name = o.character;
+      character.skeleton = opt.oracle->skeleton;
+    } else {
+      character = nn::CharacterModel::fromBundle(o.character, it->second, b.sections.at("character/" + o.character), "model");
+      if (character.ncm_options.channels != gopt.channels || character.ncm_options.tokens != gopt.tokens())
+        fail("model: character '" + o.character + "' was trained for another network size");
+      if (character.skeleton.size() != J) fail("model: character '" + o.character + "' has a skeleton of another size");
+    }
     x_mean = nn::jointStats(b.stats.x_mean, J);
     x_std = nn::jointStats(b.stats.x_std, J);
     y_mean = nn::jointStats(b.stats.y_mean, J);
     y_std = nn::jointStats(b.stats.y_std, J);
-    {
+    if (!oracle_only) {
       torch::NoGradGuard ng;
       search_keys = character.norm.normSearch(generator->context(character.database_z)).reshape({character.database_z.size(0), -1});
     }
@@ -144,18 +157,15 @@ struct Characterizer::Impl {
       // are not packed: libtorch's bfloat16 products).
       generator->to(torch::kBFloat16);
       generator->freeze();
-      character.ncm->to(torch::kBFloat16);
-      character.ncm->freeze();
+      if (character.ncm) {
+        character.ncm->to(torch::kBFloat16);
+        character.ncm->freeze();
+      }
     } else if (opt.precision == Precision::BFloat16Products || !opt.packed_products) {
       // Loaded with packed float32 products; packed again for bfloat16, or dropped.
       const auto products = !opt.packed_products ? nn::Products::Libtorch : nn::Products::PackedBFloat16;
       generator->freeze(products);
-      character.ncm->freeze(products);
-    }
-    if (opt.method == MatchMethod::Oracle) {
-      if (!opt.oracle || opt.oracle->joints() != J || opt.oracle->frames < 1)
-        fail("characterize: the oracle method needs a motion of " + std::to_string(J) + " joints (CharacterizerOptions::oracle)");
-      oracle_clip = buildClipFrames(*opt.oracle, map, features);
+      if (character.ncm) character.ncm->freeze(products);
     }
     reference = std::make_unique<CausalReferenceFrame>(map, features.reference, features.fps);
     if (opt.foot_ik) foot_ik = std::make_unique<FootIk>(map, FootIkOptions{}, features.fps);

@@ -1,0 +1,112 @@
+#!/usr/bin/env bash
+# The shipped model's recipe, every step resumable: run it again after any interruption (a
+# reboot, Ctrl-C, a killed session) and it continues where it stopped.
+#
+#   scripts/train-recipe.sh [OUT]            run (or resume) the recipe into OUT (default runs/recipe)
+#   nohup scripts/train-recipe.sh OUT > OUT.log 2>&1 &     ... in the background
+#   scripts/train-recipe.sh --status [OUT]   where it stands: step, hours, latest validation
+#   scripts/train-recipe.sh --curve [OUT]    measure the stage-1 snapshots written so far (step 3
+#                                            alone; beside a running stage 1, e.g. under nice)
+#
+# The binary is copied to OUT/bin/mocha on the first run, so rebuilding the checkout never
+# changes a run in progress (MOCHA_REFRESH_BINARY=1 copies it again). Steps:
+#   1. dataset caches: the training cache at the data's own 30 fps (32-frame windows), and the
+#      60 fps cache the evaluation's classifiers read;
+#   2. stage 1 (snapshots of the EMA model at every validation, for the time-to-quality curve);
+#   3. the quality curve: `mocha eval --rungs reconstruction` on each snapshot not yet measured;
+#   4. stage 2 for every character, into OUT/model.mocha;
+#   5. the full evaluation ladder into OUT/eval.
+# Settings (environment, defaults in brackets): MOCHA_THREADS [0 = all cores],
+# STAGE1_STEPS [40000], STAGE1_LR [1e-3], STAGE1_WARMUP [500], STAGE1_BATCH [16],
+# STAGE2_STEPS [1800], STAGE2_DB [4096], CURVE_CLIPS [4], STOP_AFTER_STAGE1 [0],
+# CHARACTERS [the shipped eight: ogre,elderly,feminine,masculine,active,exhausted,youthful,normal].
+set -euo pipefail
+here=$(cd "$(dirname "$0")/.." && pwd)
+
+status=0 curve_only=0
+if [ "${1:-}" = --status ]; then status=1; shift; fi
+if [ "${1:-}" = --curve ]; then curve_only=1; shift; fi
+out=${1:-$here/runs/recipe}
+mkdir -p "$out"
+out=$(cd "$out" && pwd)
+
+if [ $status = 1 ]; then
+  for s in stage1 stage2; do
+    [ -d "$out/$s" ] || continue
+    echo "== $s"
+    find "$out/$s" -name validation.csv | sort | while read -r v; do
+      echo "$v:"; head -1 "$v"; tail -3 "$v"
+    done
+  done
+  [ -f "$out/stage1/quality.csv" ] && { echo "== quality curve"; cat "$out/stage1/quality.csv"; }
+  [ -f "$out/eval/report.md" ] && { echo "== evaluation"; sed -n 1,12p "$out/eval/report.md"; }
+  exit 0
+fi
+
+threads=${MOCHA_THREADS:-0}
+data=${MOCHA_DATA:-bandai-namco-2}
+classifiers=${MOCHA_CLASSIFIERS:-$here/models/classifiers}
+characters=${CHARACTERS:-ogre,elderly,feminine,masculine,active,exhausted,youthful,normal}
+mkdir -p "$out/bin"
+if [ ! -x "$out/bin/mocha" ] || [ "${MOCHA_REFRESH_BINARY:-0}" = 1 ]; then
+  [ -x "$here/build/mocha" ] || { echo "train-recipe: build/mocha is missing; run scripts/setup.sh first" >&2; exit 1; }
+  cp "$here/build/mocha" "$out/bin/mocha.tmp" && mv "$out/bin/mocha.tmp" "$out/bin/mocha"
+fi
+mocha="$out/bin/mocha"
+say() { echo "[$(date -u '+%F %T')] $*"; }
+
+# 1. Caches (each built to a temporary name, then renamed: an interrupted build starts again).
+[ -f "$out/bandai2-30.mdc" ] || { say "dataset cache, 30 fps"; "$mocha" dataset build -q --data "$data" --fps 30 --window 32 -o "$out/bandai2-30.mdc"; }
+[ -f "$out/bandai2-60.mdc" ] || { say "dataset cache, 60 fps (evaluation)"; "$mocha" dataset build -q --data "$data" -o "$out/bandai2-60.mdc"; }
+
+# 3 (defined here, run after stage 1, or alone with --curve): the quality curve over the
+# snapshots (the reconstruction rung, through the streaming path).
+curve() {
+  for snap in "$out"/stage1/snapshots/stage1-*.mocha; do
+    [ -f "$snap" ] || continue
+    step=$(basename "$snap" .mocha); step=$((10#${step#stage1-}))
+    if [ -f "$out/stage1/quality.csv" ] && cut -d, -f1 "$out/stage1/quality.csv" | grep -qx "$step"; then continue; fi
+    say "quality curve: step $step"
+    "$mocha" eval --model "$snap" --data "$out/bandai2-60.mdc" --rungs reconstruction --context-points 0 \
+      --characters "$characters" --max-clips "${CURVE_CLIPS:-4}" --style-classifier "$classifiers/style.mcl" --content-classifier "$classifiers/content.mcl" \
+      -o "$out/stage1/quality/$step" --curve "$out/stage1/quality.csv" --threads "$threads" -q > /dev/null
+  done
+  if [ -f "$out/stage1/quality.csv" ]; then
+    "$mocha" plot -o "$out/stage1/quality-sra.svg" --y reconstruction_sra1 --y-scale 100 --y-label "reconstruction SRA top-1 %" \
+      "stage 1=$out/stage1/quality.csv" > /dev/null
+  fi
+}
+if [ $curve_only = 1 ]; then curve; exit 0; fi
+
+# 2. Stage 1.
+s1=(train stage1 --data "$out/bandai2-30.mdc" -o "$out/stage1" --config cpu --batch "${STAGE1_BATCH:-16}"
+    --steps "${STAGE1_STEPS:-40000}" --lr "${STAGE1_LR:-1e-3}" --lr-warmup "${STAGE1_WARMUP:-500}"
+    --checkpoint-every 250 --validate-every 1000 --snapshots --threads "$threads" -q)
+if [ ! -f "$out/stage1/stage1.mocha" ]; then
+  resume=(); [ -f "$out/stage1/checkpoint.mck" ] && resume=(--resume)
+  say "stage 1: ${s1[*]} ${resume[*]}"
+  "$mocha" "${s1[@]}" "${resume[@]}"
+fi
+
+# 3.
+curve
+[ "${STOP_AFTER_STAGE1:-0}" = 1 ] && { say "stopped after stage 1 (STOP_AFTER_STAGE1=1)"; exit 0; }
+
+# 4. Stage 2, every character (a finished character is skipped on --resume).
+if [ ! -f "$out/stage2/done" ]; then
+  resume=(); [ -d "$out/stage2" ] && resume=(--resume)
+  s2=(train stage2 --data "$out/bandai2-30.mdc" --model "$out/stage1/stage1.mocha" --character "$characters" -o "$out/stage2"
+      --add-to "$out/model.mocha" --steps "${STAGE2_STEPS:-1800}" --batch 16 --database-windows "${STAGE2_DB:-4096}"
+      --threads "$threads" -q)
+  say "stage 2: ${s2[*]} ${resume[*]}"
+  "$mocha" "${s2[@]}" "${resume[@]}"
+  touch "$out/stage2/done"
+fi
+
+# 5. The evaluation ladder.
+if [ ! -f "$out/eval/report.md" ]; then
+  say "evaluation"
+  "$mocha" eval --model "$out/model.mocha" --data "$out/bandai2-60.mdc" --context-points 0 \
+    --style-classifier "$classifiers/style.mcl" --content-classifier "$classifiers/content.mcl" -o "$out/eval" --threads "$threads" -q
+fi
+say "recipe done: $out/model.mocha, $out/eval/report.md"
