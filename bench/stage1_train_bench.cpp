@@ -6,6 +6,8 @@
 //                                  [--window T --fps F]   (default 60 frames at 60 fps; the data's
 //                                  own 30 fps is --window 32 --fps 30: about the same second of
 //                                  motion, the window a multiple of the temporal patch, 4)
+//                                  [--autocast]   (also with bfloat16 autocast, float32 master
+//                                                  weights: both in one run, and their ratio)
 //
 // The authors' Python code did 0.9 windows/s at paper size and batch 16 on the 2-core machine.
 #include <torch/torch.h>
@@ -15,6 +17,7 @@
 #include <cstring>
 #include <thread>
 
+#include "mocha/offline/train/autocast.h"
 #include "mocha/offline/train/losses.h"
 #include "mocha/runtime/nn/generator.h"
 
@@ -37,7 +40,7 @@ SkeletonMap mocha24() {
 }
 
 // The same step as train::Stage1Task::step, on random tensors.
-double benchConfig(const std::string& name, int batch, int steps, int window, double fps) {
+double benchConfig(const std::string& name, int batch, int steps, int window, double fps, bool autocast) {
   nn::GeneratorOptions o = nn::GeneratorOptions::preset(name);
   o.window = window;
   const SkeletonMap map = mocha24();
@@ -57,17 +60,24 @@ double benchConfig(const std::string& name, int batch, int steps, int window, do
   double t_total = 0;
   for (int s = 0; s < steps + 1; ++s) {
     const double t0 = now();
-    auto rec = [&](const torch::Tensor& y, const torch::Tensor& gt) { return train::reconstructionLoss(y, gt, par, fps); };
-    auto z_s = G->encode(xs), z_c = G->encode(xc);
-    auto y_tra = G->head(G->decode(z_s, z_c));
-    auto l_id = 0.5 * (rec(G->head(G->decode(z_s, z_s)), ys) + rec(G->head(G->decode(z_c, z_c)), yc));
-    auto x_tra = train::xFromY(torch::cat({ys.narrow(2, 0, 1), y_tra}, 2), par).narrow(2, 1, 24);
-    auto z_t = G->encode(x_tra);
-    auto l_cyc = 0.5 * (rec(G->head(G->decode(z_t, z_s)), ys) + rec(G->head(G->decode(z_c, z_t)), yc));
-    auto ids = torch::arange(z_s.size(1));
-    auto l_nce = train::patchNceLoss(P->forward(G->context(z_s), ids), P->forward(G->context(z_t), ids), 0.07,
-                                     train::NceNegatives::Minibatch, int(z_s.size(1)));
-    auto total = l_id + l_cyc + 0.1 * l_nce;
+    // As Stage1Task::step: the networks under autocast, the losses' kinematics in float32.
+    auto rec = [&](const torch::Tensor& y, const torch::Tensor& gt) {
+      return train::withoutAutocast([&] { return train::reconstructionLoss(y.to(torch::kFloat32), gt, par, fps); });
+    };
+    torch::Tensor total;
+    {
+      train::AutocastScope ac(autocast, torch::kCPU);
+      auto z_s = G->encode(xs), z_c = G->encode(xc);
+      auto y_tra = G->head(G->decode(z_s, z_c)).to(torch::kFloat32);
+      auto l_id = 0.5 * (rec(G->head(G->decode(z_s, z_s)), ys) + rec(G->head(G->decode(z_c, z_c)), yc));
+      auto x_tra = train::withoutAutocast([&] { return train::xFromY(torch::cat({ys.narrow(2, 0, 1), y_tra}, 2), par).narrow(2, 1, 24); });
+      auto z_t = G->encode(x_tra);
+      auto l_cyc = 0.5 * (rec(G->head(G->decode(z_t, z_s)), ys) + rec(G->head(G->decode(z_c, z_t)), yc));
+      auto ids = torch::arange(z_s.size(1));
+      auto q = P->forward(G->context(z_s), ids).to(torch::kFloat32), k = P->forward(G->context(z_t), ids).to(torch::kFloat32);
+      auto l_nce = train::withoutAutocast([&] { return train::patchNceLoss(q, k, 0.07, train::NceNegatives::Minibatch, int(z_s.size(1))); });
+      total = l_id + l_cyc + 0.1 * l_nce;
+    }
     opt.zero_grad();
     total.backward();
     torch::nn::utils::clip_grad_norm_(G->parameters(), 1.0);
@@ -76,8 +86,8 @@ double benchConfig(const std::string& name, int batch, int steps, int window, do
   }
   const double wps = batch * steps / t_total;
   const auto cost = nn::runtimeFrameCost(o, 24);
-  std::printf("%-6s C=%3d  batch %d: %.2f s/step, %.2f windows/s  (%.1fx the authors' 0.9 windows/s; forward of one encode+decode %.2f GFLOP)\n",
-              name.c_str(), o.channels, batch, t_total / steps, wps, wps / 0.9, 2.0 * cost.total() / 1e9);
+  std::printf("%-6s C=%3d %-9s batch %d: %.2f s/step, %.2f windows/s  (%.1fx the authors' 0.9 windows/s; forward of one encode+decode %.2f GFLOP)\n",
+              name.c_str(), o.channels, autocast ? "bf16-auto" : "fp32", batch, t_total / steps, wps, wps / 0.9, 2.0 * cost.total() / 1e9);
   return wps;
 }
 
@@ -87,6 +97,7 @@ int main(int argc, char** argv) {
   int steps = 5, batch = 16, threads = 0, window = 60;
   double fps = 60;
   std::string config = "both";
+  bool autocast = false;
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--steps") && i + 1 < argc) steps = std::atoi(argv[++i]);
     else if (!std::strcmp(argv[i], "--batch") && i + 1 < argc) batch = std::atoi(argv[++i]);
@@ -94,8 +105,9 @@ int main(int argc, char** argv) {
     else if (!std::strcmp(argv[i], "--threads") && i + 1 < argc) threads = std::atoi(argv[++i]);
     else if (!std::strcmp(argv[i], "--window") && i + 1 < argc) window = std::atoi(argv[++i]);
     else if (!std::strcmp(argv[i], "--fps") && i + 1 < argc) fps = std::atof(argv[++i]);
+    else if (!std::strcmp(argv[i], "--autocast")) autocast = true;
     else {
-      std::fprintf(stderr, "usage: %s [--steps N] [--batch B] [--config cpu|paper|both] [--threads N] [--window T --fps F]\n", argv[0]);
+      std::fprintf(stderr, "usage: %s [--steps N] [--batch B] [--config cpu|paper|both] [--threads N] [--window T --fps F] [--autocast]\n", argv[0]);
       return 2;
     }
   }
@@ -108,8 +120,14 @@ int main(int argc, char** argv) {
   }
   std::printf("windows of %d frames at %g fps\n", window, fps);
   try {
-    if (config == "both" || config == "cpu") benchConfig("cpu", batch, steps, window, fps);
-    if (config == "both" || config == "paper") benchConfig("paper", batch, steps, window, fps);
+    for (const char* name : {"cpu", "paper"}) {
+      if (config != "both" && config != name) continue;
+      const double fp32 = benchConfig(name, batch, steps, window, fps, false);
+      if (autocast) {
+        const double bf16 = benchConfig(name, batch, steps, window, fps, true);
+        std::printf("%-6s bfloat16 autocast / float32: %.2fx the windows per second\n", name, bf16 / fp32);
+      }
+    }
   } catch (const std::exception& e) {
     std::fprintf(stderr, "error: %s\n", e.what());
     return 1;

@@ -18,6 +18,8 @@
 #   5. the full evaluation ladder into OUT/eval.
 # Settings (environment, defaults in brackets): MOCHA_THREADS [0 = all cores],
 # STAGE1_STEPS [40000], STAGE1_LR [1e-3], STAGE1_WARMUP [500], STAGE1_BATCH [16],
+# STAGE1_AUTOCAST [0; 1: bfloat16 autocast, auto: on where the CPU has bfloat16 units; measured
+#   1.6x the steps per second but a worse loss per step at this learning rate: docs/training/],
 # STAGE2_STEPS [1800], STAGE2_DB [4096], CURVE_CLIPS [4], STOP_AFTER_STAGE1 [0],
 # CHARACTERS [the shipped eight: ogre,elderly,feminine,masculine,active,exhausted,youthful,normal].
 set -euo pipefail
@@ -79,9 +81,14 @@ curve() {
 if [ $curve_only = 1 ]; then curve; exit 0; fi
 
 # 2. Stage 1.
+autocast=()
+case "${STAGE1_AUTOCAST:-0}" in
+  1) autocast=(--autocast) ;;
+  auto) grep -qw -e avx512_bf16 -e amx_bf16 /proc/cpuinfo 2>/dev/null && autocast=(--autocast) ;;
+esac
 s1=(train stage1 --data "$out/bandai2-30.mdc" -o "$out/stage1" --config cpu --batch "${STAGE1_BATCH:-16}"
-    --steps "${STAGE1_STEPS:-40000}" --lr "${STAGE1_LR:-1e-3}" --lr-warmup "${STAGE1_WARMUP:-500}"
-    --checkpoint-every 250 --validate-every 1000 --snapshots --threads "$threads" -q)
+    --steps "${STAGE1_STEPS:-40000}" --lr "${STAGE1_LR:-1e-3}" --lr-warmup "${STAGE1_WARMUP:-500}" --ema-warmup
+    --checkpoint-every 250 --validate-every 1000 --snapshots --threads "$threads" -q "${autocast[@]}")
 if [ ! -f "$out/stage1/stage1.mocha" ]; then
   resume=(); [ -f "$out/stage1/checkpoint.mck" ] && resume=(--resume)
   say "stage 1: ${s1[*]} ${resume[*]}"

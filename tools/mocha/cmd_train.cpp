@@ -17,6 +17,7 @@
 #include "mocha/offline/train/stage2.h"
 #include "mocha/runtime/error.h"
 #include "mocha/runtime/io.h"
+#include "mocha/runtime/nn/packed.h"
 
 namespace mocha::cli {
 
@@ -29,7 +30,7 @@ struct TrainArgs {
   int batch = 16, threads = 0, checkpoint_every = 250, validate_every = 1000, log_every = 10;
   double lr = 1e-4;
   uint64_t seed = 1777;
-  bool resume = false, quiet = false;
+  bool resume = false, quiet = false, ema_warmup = false;
 };
 
 void addTrainerOptions(CLI::App* s, TrainArgs& a) {
@@ -45,6 +46,7 @@ void addTrainerOptions(CLI::App* s, TrainArgs& a) {
   s->add_option("--validate-every", a.validate_every, "Steps between validations (0 = never)")->capture_default_str()->check(WholeIn(0, 1000000000));
   s->add_option("--log-every", a.log_every, "Steps per loss-log row")->capture_default_str()->check(WholeIn(1, 1000000000));
   s->add_option("--stop-after", a.stop_after, "Stop (with a checkpoint) after this many steps of this run")->check(WholeIn(0, 1000000000));
+  s->add_flag("--ema-warmup", a.ema_warmup, "Warm the weights' moving average up (decay (1 + step) / (10 + step) until it reaches 0.999)");
   s->add_flag("--resume", a.resume, "Continue from the checkpoint in the output folder");
   s->add_flag("-q,--quiet", a.quiet, "No progress bar");
 }
@@ -60,6 +62,7 @@ train::TrainerOptions trainerOptions(const TrainArgs& a, const std::string& dir)
   t.steps = a.steps;
   t.lr = a.lr;
   t.lr_warmup = a.lr_warmup;
+  t.ema_warmup = a.ema_warmup;
   t.seed = a.seed;
   t.device = a.device;
   t.resume = a.resume;
@@ -82,7 +85,7 @@ bool report(const train::TrainResult& r, const TrainArgs& a, const std::string& 
 
 struct Stage1Args : TrainArgs {
   std::string config = "cpu", context = "code", negatives = "minibatch", pairs = "different";
-  bool normalize_6d = false, no_adain = false, no_contrastive = false, sum_pairs = false, snapshots = false;
+  bool normalize_6d = false, no_adain = false, no_contrastive = false, sum_pairs = false, snapshots = false, autocast = false;
   Stage1Args() { steps = 6000; }
 };
 
@@ -102,6 +105,14 @@ void stage1(const Stage1Args& a) {
   else if (a.pairs != "different") fail("--pairs must be 'different' (paper) or 'independent' (reference)");
   o.average_pairs = !a.sum_pairs;
   o.batch = a.batch;
+  o.autocast = a.autocast;
+  if (a.autocast && train::Trainer::pickDevice(a.device).is_cpu()) {
+    const nn::BFloat16Capability& bf = nn::bfloat16Capability();
+    if (bf.support == nn::BFloat16Support::None)
+      fail("--autocast: this CPU cannot run bfloat16 matrix products (oneDNN's instruction set here: " + bf.isa + "); train in float32");
+    if (bf.support == nn::BFloat16Support::Emulated)
+      std::printf("note: --autocast on a CPU without bfloat16 units (%s): emulated, likely slower than float32\n", bf.isa.c_str());
+  }
   o.projector_dim = o.projector_hidden = 1024;
   const DatasetCache cache = readDatasetCache(a.data);
   o.generator.window = cache.features.window;
@@ -111,9 +122,9 @@ void stage1(const Stage1Args& a) {
   train::TrainerOptions t = trainerOptions(a, a.out);
   auto metadata = [&](const std::map<std::string, double>& validation) {
     return nlohmann::json{{"stage1", {{"data", a.data}, {"config", a.config}, {"steps", a.steps}, {"batch", a.batch}, {"lr", a.lr},
-                                      {"lr_warmup", a.lr_warmup}, {"seed", a.seed}, {"context", a.context}, {"pairs", a.pairs},
+                                      {"lr_warmup", a.lr_warmup}, {"ema_warmup", a.ema_warmup}, {"seed", a.seed}, {"context", a.context}, {"pairs", a.pairs},
                                       {"negatives", a.negatives}, {"adain", !a.no_adain}, {"normalize_6d", a.normalize_6d},
-                                      {"contrastive", !a.no_contrastive}, {"validation", validation}}}};
+                                      {"contrastive", !a.no_contrastive}, {"autocast", a.autocast}, {"validation", validation}}}};
   };
   if (a.snapshots) {
     // The EMA generator at each validation, as a model bundle: `mocha eval --rungs` measures it
@@ -305,6 +316,9 @@ void addTrainCommands(CLI::App& app) {
   s->add_flag("--normalize-6d", a->normalize_6d, "Normalise the predicted 6D's first column in the losses' FK (the reference does not)");
   s->add_flag("--no-adain", a->no_adain, "Ablation: without AdaIN");
   s->add_flag("--no-contrastive", a->no_contrastive, "Ablation: without the contrastive loss");
+  s->add_flag("--autocast", a->autocast,
+              "bfloat16 autocast of the networks (float32 master weights and losses): 1.6x the steps per second on 2 cores "
+              "with AVX512-BF16 (bench/stage1_train_bench --autocast), but a worse loss per step at lr 1e-3 (docs/training/)");
   s->add_flag("--snapshots", a->snapshots, "At each validation, write the EMA model to OUT/snapshots/stage1-<step>.mocha");
   s->add_flag("--sum-pairs", a->sum_pairs, "Sum the two identity (and cycle) terms as the paper, instead of averaging as the reference");
   s->callback([a] { stage1(*a); });

@@ -93,6 +93,16 @@ TEST(Stage1, ResumeContinuesExactlyWhereItStopped) {
   EXPECT_GT(std::atof(va[1].c_str() + 2), 0.0) << va[1];
 }
 
+TEST(Trainer, EmaWarmsUpToItsDecay) {
+  TrainerOptions o;
+  o.ema_decay = 0.999;
+  EXPECT_DOUBLE_EQ(emaDecay(o, 0), 0.999);  // the reference: constant
+  o.ema_warmup = true;
+  EXPECT_DOUBLE_EQ(emaDecay(o, 0), 0.1);
+  EXPECT_DOUBLE_EQ(emaDecay(o, 90), 0.91);
+  EXPECT_DOUBLE_EQ(emaDecay(o, 100000), 0.999);
+}
+
 TEST(Trainer, LearningRateWarmsUpThenFollowsItsSchedule) {
   TrainerOptions o;
   o.lr = 1e-3;

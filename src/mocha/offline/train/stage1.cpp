@@ -2,6 +2,7 @@
 
 #include <map>
 
+#include "mocha/offline/train/autocast.h"
 #include "mocha/runtime/error.h"
 
 namespace mocha::train {
@@ -135,22 +136,27 @@ std::map<std::string, torch::Tensor> Stage1Task::step(std::mt19937_64& rng, int6
   data_.batch(cha, xc, yc, device_);
   auto& G = generator_;
   const double fps = data_.cache().features.fps;
-  auto rec = [&](const torch::Tensor& y_norm, const torch::Tensor& y25) { return reconstructionLoss(denormY(y_norm), y25, data_.parents25, fps, {}, opt_.normalize_6d); };
+  // With autocast the networks run in bfloat16; the losses and their kinematics in float32.
+  AutocastScope autocast(opt_.autocast, device_);
+  auto f32 = [](const torch::Tensor& t) { return t.scalar_type() == torch::kFloat32 ? t : t.to(torch::kFloat32); };
+  auto rec = [&](const torch::Tensor& y_norm, const torch::Tensor& y25) {
+    return withoutAutocast([&] { return reconstructionLoss(denormY(f32(y_norm)), y25, data_.parents25, fps, {}, opt_.normalize_6d); });
+  };
   const double pair = opt_.average_pairs ? 0.5 : 1.0;
 
   auto z_s = G->encode(xs), z_c = G->encode(xc);
-  auto y_tra = G->head(G->decode(z_s, z_c));
+  auto y_tra = f32(G->head(G->decode(z_s, z_c)));
   auto l_id = pair * (rec(G->head(G->decode(z_s, z_s)), ys) + rec(G->head(G->decode(z_c, z_c)), yc));
-  auto x_tra = toX(denormY(y_tra), ys);
+  auto x_tra = withoutAutocast([&] { return toX(denormY(y_tra), ys); });
   auto z_t = G->encode(x_tra);
   auto l_cyc = pair * (rec(G->head(G->decode(z_t, z_s)), ys) + rec(G->head(G->decode(z_c, z_t)), yc));
   std::map<std::string, torch::Tensor> out;
   auto total = opt_.lambda_id * l_id + opt_.lambda_cyc * l_cyc;
   if (opt_.lambda_ctr > 0) {
     auto ids = torch::arange(z_s.size(1), torch::TensorOptions().dtype(torch::kLong).device(device_));
-    auto q = projector_->forward(G->context(z_s), ids);
-    auto k = projector_->forward(G->context(z_t), ids);
-    auto l_nce = patchNceLoss(q, k, opt_.temperature, opt_.negatives, int(z_s.size(1)));
+    auto q = f32(projector_->forward(G->context(z_s), ids));
+    auto k = f32(projector_->forward(G->context(z_t), ids));
+    auto l_nce = withoutAutocast([&] { return patchNceLoss(q, k, opt_.temperature, opt_.negatives, int(z_s.size(1))); });
     total = total + opt_.lambda_ctr * l_nce;
     out["nce"] = l_nce.detach();
   }

@@ -39,6 +39,9 @@ struct Stage1Options {
   int window_stride = 20;          // training window starts (reference: 20)
   int validation_windows = 256;    // test-split windows for the validation figures
   bool normalize_6d = false;       // normalise predicted 6D's first column in the FK (reference: no)
+  // bfloat16 autocast of the networks in training steps (train/autocast.h; validation stays
+  // float32). Off: the reference's float32.
+  bool autocast = false;
 };
 
 struct WindowRef {

@@ -2,6 +2,7 @@
 
 #include <ATen/CPUGeneratorImpl.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <csignal>
@@ -157,6 +158,10 @@ double learningRate(const TrainerOptions& o, int64_t step) {
   return lr;
 }
 
+double emaDecay(const TrainerOptions& o, int64_t step) {
+  return o.ema_warmup ? std::min(o.ema_decay, (1.0 + double(step)) / (10.0 + double(step))) : o.ema_decay;
+}
+
 Trainer::Trainer(TrainerOptions options) : opt_(std::move(options)) {}
 
 TrainResult Trainer::run(TrainingTask& task) {
@@ -241,7 +246,8 @@ TrainResult Trainer::run(TrainingTask& task) {
     optim.step();
     {
       torch::NoGradGuard ng;
-      for (auto& kv : model_params) ema_params[kv.key()].mul_(opt_.ema_decay).add_(kv.value(), 1.0 - opt_.ema_decay);
+      const double decay = emaDecay(opt_, step);
+      for (auto& kv : model_params) ema_params[kv.key()].mul_(decay).add_(kv.value(), 1.0 - decay);
     }
     for (const auto& [k, v] : losses) sums[k] += v.item<double>();
     sums["lr"] += lr;

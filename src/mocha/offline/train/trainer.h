@@ -25,6 +25,10 @@ struct TrainerOptions {
   double weight_decay = 1e-4;
   double grad_clip = 1.0;       // max L2 norm of the clipped parameters' gradients (0 = off)
   double ema_decay = 0.999;     // 0 = no averaging: the "EMA" model is a copy of the model
+  // Warm the EMA up: decay min(ema_decay, (1 + step) / (10 + step)), so that early validations
+  // and snapshots are of recent weights, not mostly of the initial ones (at step 1,000 a plain
+  // 0.999 average still holds 37 % of them). false: the reference's constant decay.
+  bool ema_warmup = false;
   double lr_drop_at = 0.8;      // fraction of `steps` after which lr *= lr_gamma (reference: epoch 100 of 125)
   double lr_gamma = 0.1;
   // Linear learning-rate warm-up over the first lr_warmup steps (from lr / lr_warmup to lr);
@@ -50,6 +54,8 @@ struct TrainerOptions {
 // The learning rate of step `step` (from 0) under `o`'s schedule: warm-up, then the step drop or
 // the exponential decay.
 double learningRate(const TrainerOptions& o, int64_t step);
+// The EMA decay of step `step` (from 0) under `o`.
+double emaDecay(const TrainerOptions& o, int64_t step);
 
 class TrainingTask {
  public:

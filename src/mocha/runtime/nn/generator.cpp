@@ -1,5 +1,7 @@
 #include "mocha/runtime/nn/generator.h"
 
+#include <ATen/autocast_mode.h>
+
 #include <algorithm>
 
 #include "mocha/runtime/error.h"
@@ -37,12 +39,19 @@ void GeneratorOptions::validate() const {
   need(joint_kernel / 2 < window && body_kernel / 2 < window / temporal_patch, "a temporal kernel must be shorter than twice what it pads (window frames, window / temporal_patch tokens)");
 }
 
-torch::Tensor tokenInstanceNorm(const torch::Tensor& x, double eps) {
+torch::Tensor tokenInstanceNorm(const torch::Tensor& x_in, double eps) {
+  // Under training's bfloat16 autocast the statistics are float32, and the variance is kept off
+  // zero: a channel whose tokens agree to bfloat16's 8 bits has none, and the square root's
+  // gradient there is infinite (the loss turned NaN within 40 steps). In float32 the reference's
+  // function, unchanged.
+  const bool autocast = at::autocast::is_cpu_enabled() || at::autocast::is_enabled();
+  const torch::Tensor x = autocast ? x_in.to(torch::kFloat32) : x_in;
   // Two passes (mean, then the centred squares): the same statistics as torch::std_mean, which
   // reduces a non-last axis 6x slower on one thread (measured on (1, 90, 128)).
   auto d = x - x.mean({1}, /*keepdim=*/true);
-  auto std = (d.square().sum({1}, /*keepdim=*/true) / double(x.size(1) - 1)).sqrt();
-  return d / (std + eps);
+  auto var = d.square().sum({1}, /*keepdim=*/true) / double(x.size(1) - 1);
+  if (autocast) var = var.clamp_min(1e-12);
+  return d / (var.sqrt() + eps);
 }
 
 namespace {
