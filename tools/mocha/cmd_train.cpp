@@ -46,7 +46,7 @@ void addTrainerOptions(CLI::App* s, TrainArgs& a) {
   s->add_option("--validate-every", a.validate_every, "Steps between validations (0 = never)")->capture_default_str()->check(WholeIn(0, 1000000000));
   s->add_option("--log-every", a.log_every, "Steps per loss-log row")->capture_default_str()->check(WholeIn(1, 1000000000));
   s->add_option("--stop-after", a.stop_after, "Stop (with a checkpoint) after this many steps of this run")->check(WholeIn(0, 1000000000));
-  s->add_flag("--ema-warmup", a.ema_warmup, "Warm the weights' moving average up (decay (1 + step) / (10 + step) until it reaches 0.999)");
+  s->add_flag("--ema-warmup", a.ema_warmup, "Warm the weights' moving average up: decay (1 + step) / (10 + step) until it reaches the average's own");
   s->add_flag("--resume", a.resume, "Continue from the checkpoint in the output folder");
   s->add_flag("-q,--quiet", a.quiet, "No progress bar");
 }

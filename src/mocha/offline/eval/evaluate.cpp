@@ -399,11 +399,11 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
         }
   }
   ProgressBar bar("evaluate", work, opt.progress);
-  // One source characterized into one target: its windows classified, its plausibility and
-  // amplitude measured, into `sums`.
   // A motion at the cache's rate, at a model's (the same motion when the rates agree).
   const double cache_fps = cache.features.fps;
   auto atRate = [](const Motion& m, double fps) { return std::abs(m.fps() - fps) < 1e-6 * fps ? m : resampleMotion(m, fps); };
+  // One source characterized into one target: its windows classified, its plausibility and
+  // amplitude measured, into `sums`.
   auto score = [&](RowSums& sums, Characterizer& ch, const Motion& src, const std::string& target, const std::string& source_content) {
     SkeletonMap out_map = cache.map;
     out_map.skeleton = ch.outputSkeleton();
