@@ -93,6 +93,7 @@ if [ ! -f "$out/stage1/stage1.mocha" ]; then
   resume=(); [ -f "$out/stage1/checkpoint.mck" ] && resume=(--resume)
   say "stage 1: ${s1[*]} ${resume[*]}"
   "$mocha" "${s1[@]}" "${resume[@]}"
+  [ -f "$out/stage1/stage1.mocha" ] || { say "stage 1 stopped before its last step (checkpoint kept); run this again to continue"; exit 1; }
 fi
 
 # 3.

@@ -97,7 +97,12 @@ bool writeLinePlot(const std::string& svg_path, const std::vector<Curve>& curves
     const double pad = 0.05 * (hi - lo);
     lo -= pad, hi += pad;
   }
-  const double W = o.width, H = o.height, L = 70, R = 230, T = 40, B = 50;
+  // The legend's column is as wide as its longest label (about 6.5 px a character at 12 px);
+  // the plot area keeps its width.
+  size_t longest = 0;
+  for (const Curve& c : curves) longest = std::max(longest, c.label.size());
+  const double L = 70, R = std::max(170.0, 6.5 * double(longest) + 20), T = 40, B = 50;
+  const double W = o.width - 230 + R, H = o.height;
   auto px = [&](double x) { return L + (x - x0) / (x1 - x0) * (W - L - R); };
   auto py = [&](double y) { return T + (hi - (o.log_y ? std::log10(y) : y)) / (hi - lo) * (H - T - B); };
   static const char* colours[] = {"#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"};

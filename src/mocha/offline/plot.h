@@ -27,7 +27,7 @@ struct Curve {
 struct LinePlotOptions {
   std::string title, x_label, y_label;
   bool log_y = false;  // decades on the y axis (values <= 0 left out)
-  double width = 900, height = 500;
+  double width = 900, height = 500;  // the legend's column widens the image for long labels
 };
 
 // Writes `curves` (NaN points left out) to `svg_path` atomically. Returns false (writing
