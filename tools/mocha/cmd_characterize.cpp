@@ -63,48 +63,43 @@ CharacterizerOptions characterizerOptions(const CharacterizeArgs& a) {
   return o;
 }
 
-// Reads the input on the model's network joints at the model's rate; returns the input's own
-// rate and frame count for writing the result back at them.
-Motion loadInput(const std::string& path, const ModelBundle& model, const std::string& units, double& fps, int& frames) {
+// Reads the input on the model's network joints at its own rate (the characterizer adapts to
+// it, as to a live stream's).
+Motion loadInput(const std::string& path, const ModelBundle& model, const std::string& units) {
   BvhUnits u;
   if (!parseUnits(units, u)) fail("--units: '" + units + "' is not one of auto, m, cm, mm, inch, cmu or a number of metres per unit");
   SkeletonMap map;
-  SourceTiming timing;
-  Motion m = loadNetworkMotion(path, model.profile, model.features.fps, map, u.metres_per_unit, &timing);
-  fps = timing.fps;
-  frames = timing.frames;
-  return m;
+  return loadNetworkMotion(path, model.profile, 0, map, u.metres_per_unit);
 }
 
-// What characterizeFile did: frames written (at the input's rate), frames characterized (at the
-// model's rate, one push() each) and the time they took.
+// What characterizeFile did: frames characterized (one push() each, at the input's rate) and
+// the time they took.
 struct CharacterizeRun {
-  int frames = 0, pushed = 0;
-  double seconds = 0, model_fps = 0;
+  int frames = 0;
+  double seconds = 0, fps = 0, model_fps = 0;
   std::string timing() const {
-    char buf[160];
-    std::snprintf(buf, sizeof buf, "%d frames at the model's %.0f Hz, %.1f ms each", pushed, model_fps, 1000.0 * seconds / std::max(1, pushed));
+    char buf[200];
+    std::snprintf(buf, sizeof buf, "%.3g Hz into the model's %.3g fps, %.1f ms a frame", fps, model_fps, 1000.0 * seconds / std::max(1, frames));
     return buf;
   }
 };
 
 // Characterizes `input` into `out_path`.
 CharacterizeRun characterizeFile(const std::string& input, const ModelBundle& model, const CharacterizeArgs& a, const std::string& out_path) {
-  double in_fps;
-  int in_frames;
-  Motion src = loadInput(input, model, a.units, in_fps, in_frames);
-  Characterizer ch(model, characterizerOptions(a));
+  Motion src = loadInput(input, model, a.units);
+  CharacterizerOptions o = characterizerOptions(a);
+  o.stream_fps = src.fps();
+  Characterizer ch(model, o);
   const auto t0 = std::chrono::steady_clock::now();
   ProgressBar bar(a.character, src.frames, !a.quiet);
   Motion out = ch.run(src, [&bar] { bar.add(); });  // the streaming push(), one frame at a time
   bar.finish();
   CharacterizeRun run;
   run.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  run.pushed = src.frames;
+  run.frames = out.frames;
+  run.fps = ch.streamFps();
   run.model_fps = ch.fps();
-  Motion back = resampleMotion(out, in_fps, in_frames);
-  writeBvh(out_path, back, nullptr);
-  run.frames = back.frames;
+  writeBvh(out_path, out, nullptr);
   return run;
 }
 
@@ -185,11 +180,9 @@ void demo(const DemoArgs& a) {
   std::printf("demo: %s into %zu character(s) of %s, BVH files in %s/\n", clip.c_str(), list.size(), model_path.c_str(), a.out.c_str());
   {
     // The source itself on the model's skeleton, for side-by-side viewing.
-    double fps;
-    int frames;
-    Motion src = loadInput(clip, model, "auto", fps, frames);
+    Motion src = loadInput(clip, model, "auto");
     refuseOverwritingInput(a.out + "/source.bvh", "-o", clip);
-    writeBvh(a.out + "/source.bvh", resampleMotion(src, fps, frames), nullptr);
+    writeBvh(a.out + "/source.bvh", src, nullptr);
   }
   for (const auto& c : list) {
     CharacterizeArgs ca;

@@ -25,11 +25,16 @@ struct EvalArgs {
   uint64_t seed = 1777;
   double smooth = 0;
   bool quiet = false, no_nn = false;
+  std::string nn_database;  // "" = the library's default
+  eval::EvalOptions lib;    // options bound to flags directly (their defaults are the library's)
 };
 
 void runEval(const EvalArgs& a, const std::string& command) {
   torch::set_num_threads(a.threads > 0 ? a.threads : int(std::max(1u, std::thread::hardware_concurrency())));
-  eval::EvalOptions o;
+  eval::EvalOptions o = a.lib;
+  if (a.nn_database == "training") o.nn_training_set = true;
+  else if (a.nn_database == "bundle") o.nn_training_set = false;
+  else if (!a.nn_database.empty()) fail("--nn-database must be 'training' or 'bundle', not '" + a.nn_database + "'");
   o.models.push_back({"MOCHA", a.model, !a.no_nn});
   for (const std::string& s : a.ablations) {
     const size_t eq = s.find('=');
@@ -104,6 +109,13 @@ void addEvalCommands(CLI::App& app) {
                 "Append this evaluation as a row (step, hours trained, each rung's figures) to a quality-curve CSV "
                 "(for 'mocha plot'); step and hours come from a training snapshot ('mocha train stage1 --snapshots')");
   e->add_flag("--no-nn", a->no_nn, "Leave out the nearest-neighbour baseline row");
+  e->add_option("--nn-database", a->nn_database,
+                std::string("What the nearest-neighbour baseline searches: 'training' (each target's whole training split, as the paper's) or "
+                            "'bundle' (the model's small database, as 'mocha characterize --method nn'); default: ") +
+                    (a->lib.nn_training_set ? "training" : "bundle"));
+  e->add_option("--nn-stride", a->lib.nn_database_stride, "Frames between the training-split windows the nearest-neighbour baseline searches")
+      ->capture_default_str()
+      ->check(WholeIn(1, 1000));
   e->add_flag("-q,--quiet", a->quiet, "No progress bar");
   e->callback([a, e] {
     std::string command = "mocha eval";

@@ -20,6 +20,14 @@
 // world position and rotation. Output poses use the character's skeleton (its bone lengths);
 // their joint-0 translation is the world hips position, the others are the skeleton's offsets.
 //
+// A stream at another rate than the model's (CharacterizerOptions::stream_fps: a 60 Hz suit into
+// a 30 fps model) still gets one output pose per pushed pose, computed for that pose's instant:
+// the window's T frames are taken at the model's spacing back from the newest pose (interpolated
+// between the stream's poses where they fall between them), so the networks see the rate they
+// were trained at; the character feature advances once per model frame (step 3 runs at the
+// model's rate, the others at the stream's), and the root, the smoothing and the foot IK run on
+// the stream's own frames. At the model's rate this is the plain per-frame path above.
+//
 // A whole clip goes through the same push() (run()), so offline and streaming output are equal.
 // The implementation uses libtorch (library mocha_nn); this header does not.
 #pragma once
@@ -88,6 +96,16 @@ struct CharacterizerOptions {
   // CPU) where built with it; false: libtorch's float32 ones (the bench's side-by-side
   // comparison; BFloat16Products then runs as Float32).
   bool packed_products = true;
+  // The rate poses are pushed at, in Hz (1 to 1000); 0 = the model's (Characterizer::fps()).
+  double stream_fps = 0;
+  // The nearest-neighbour search (MatchMethod::NearestNeighbour and the matcher's first frame)
+  // goes over the bundle's database, a few hundred of the character's training windows, unless
+  // motions are given here: the character's own motion (network joints, the character's
+  // skeleton, the model's rate), whose windows ending every `database_stride` frames are encoded
+  // when the characterizer is made (the evaluation's baseline searches the character's whole
+  // training set this way, as the paper's does).
+  std::vector<std::shared_ptr<const Motion>> database;
+  int database_stride = 5;
 };
 
 struct Pose {
@@ -113,15 +131,17 @@ class Characterizer {
 
   const Skeleton& inputSkeleton() const;   // the model's network joints (names, parents)
   const Skeleton& outputSkeleton() const;  // the character's proportions
-  double fps() const;                      // poses are expected at this rate
+  double fps() const;                      // the model's rate (its networks' frame spacing)
+  double streamFps() const;                // poses are pushed and returned at this rate
   int window() const;                      // T
 
   void reset();                            // forget the stream (next push is a first frame)
   // Throws mocha::Error when the pose has the wrong number of joints or non-finite values.
   Pose push(const Pose& source);
-  // Every frame of `source` (network joints at fps(), e.g. from loadNetworkMotion) through push();
-  // the result is on outputSkeleton() with as many frames. Calls reset() first; `on_frame` (if
-  // given) is called after each frame (progress).
+  // Every frame of `source` (network joints at streamFps(), e.g. from loadNetworkMotion) through
+  // push(); the result is on outputSkeleton() with as many frames, at the same rate. Throws
+  // mocha::Error for a motion at another rate. Calls reset() first; `on_frame` (if given) is
+  // called after each frame (progress).
   Motion run(const Motion& source, const std::function<void()>& on_frame = {});
 
  private:

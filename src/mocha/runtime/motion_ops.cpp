@@ -445,7 +445,8 @@ Motion loadNetworkMotion(const std::string& path, const SkeletonProfile& profile
     fail(path + ": frame rate " + std::to_string(bvh.motion.fps()) + " fps cannot be resampled (1 to 1000 fps supported)");
   map = mapSkeleton(profile, bvh.motion.skeleton, path);
   if (source) *source = {bvh.motion.fps(), bvh.motion.frames};
-  return resampleMotion(extractMotion(bvh.motion, map), fps);
+  Motion net = extractMotion(bvh.motion, map);
+  return fps > 0 ? resampleMotion(net, fps) : net;
 }
 
 }  // namespace mocha

@@ -120,7 +120,8 @@ struct BoneScale {
 };
 Motion scaleBones(const Motion& m, const SkeletonMap& map, const BoneScale& scale);
 
-// A BVH file on the profile's network joints, resampled to `fps`; `map` receives the mapping.
+// A BVH file on the profile's network joints, resampled to `fps` (0: at the file's own rate);
+// `map` receives the mapping.
 // Units: `metres_per_unit` when non-zero, else the profile's if it names them, else detected.
 // `source`, when given, receives the file's own frame rate and frame count. Throws mocha::Error
 // naming the file (unreadable BVH, a skeleton the profile does not fit, fewer than 2 frames, a

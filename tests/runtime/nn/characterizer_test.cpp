@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 
 #include "mocha/runtime/error.h"
@@ -169,6 +170,118 @@ TEST(Characterizer, BFloat16StaysCloseToFloat32) {
   EXPECT_TRUE(parsePrecision("bf16-products", p));
   EXPECT_EQ(p, Precision::BFloat16Products);
   EXPECT_FALSE(parsePrecision("fp16", p));
+}
+
+// Every `step`-th frame of m, at 1/step its rate.
+Motion everyNth(const Motion& m, int step) {
+  Motion out;
+  out.skeleton = m.skeleton;
+  out.frame_time = m.frame_time * step;
+  out.resize((m.frames + step - 1) / step);
+  for (int f = 0; f < out.frames; ++f)
+    for (int j = 0; j < m.joints(); ++j) {
+      out.rotation(f, j) = m.rotation(f * step, j);
+      out.position(f, j) = m.position(f * step, j);
+    }
+  return out;
+}
+
+// A stream at twice the model's rate: one output per pushed pose; the poses at the model's
+// instants are the model-rate run's (the window's frames are the stream's every other frame and
+// the character feature advances once per model frame), and the poses between them are
+// computed, not held.
+TEST(Characterizer, AStreamAtTwiceTheModelsRateGetsAnOutputPerPose) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  for (MatchMethod method : {MatchMethod::Ncm, MatchMethod::NearestNeighbour}) {
+    CharacterizerOptions o;
+    o.character = "proud";
+    o.method = method;
+    o.root = RootScaling::None;  // the hip-speed ratio is measured over each pose's own window
+    const Motion fast = test::syntheticMotion(test::mochaSkeleton(), 61, 2 * b.features.fps, 9);
+    const Motion slow = everyNth(fast, 2);
+    const Motion at_model = Characterizer(b, o).run(slow);
+    CharacterizerOptions of = o;
+    of.stream_fps = 2 * b.features.fps;
+    Characterizer c(b, of);
+    EXPECT_DOUBLE_EQ(c.streamFps(), 2 * b.features.fps);
+    EXPECT_DOUBLE_EQ(c.fps(), b.features.fps);
+    const Motion out = c.run(fast);
+    ASSERT_EQ(out.frames, fast.frames);
+    EXPECT_NEAR(out.fps(), fast.fps(), 1e-9);
+    double at_instants = 0, between = 0;
+    for (int f = 0; f < out.frames; ++f)
+      for (int j = 0; j < out.joints(); ++j) {
+        if (f % 2 == 0) {
+          at_instants = std::max(at_instants, angleBetween(out.rotation(f, j), at_model.rotation(f / 2, j)));
+          at_instants = std::max(at_instants, length(out.position(f, j) - at_model.position(f / 2, j)));
+        } else {
+          between = std::max(between, angleBetween(out.rotation(f, j), out.rotation(f - 1, j)));
+        }
+      }
+    EXPECT_LT(at_instants, 1e-4);
+    EXPECT_GT(between, 1e-4);
+    // The same rate given explicitly is the default path, exactly.
+    CharacterizerOptions oe = o;
+    oe.stream_fps = b.features.fps;
+    EXPECT_EQ(maxDifference(Characterizer(b, oe).run(slow), at_model), 0.0);
+  }
+}
+
+// Rates that do not divide (50 Hz into 30 fps, 24 Hz into 30 fps): every pose answered, smooth
+// and finite, the root following the source's (unscaled).
+TEST(Characterizer, StreamsAtOtherRatesAreResampled) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "proud";
+  o.root = RootScaling::None;
+  for (double ratio : {5.0 / 3.0, 0.8}) {
+    const double fps = b.features.fps * ratio;
+    const Motion src = test::syntheticMotion(test::mochaSkeleton(), 50, fps, 5);
+    CharacterizerOptions of = o;
+    of.stream_fps = fps;
+    const Motion out = Characterizer(b, of).run(src);
+    ASSERT_EQ(out.frames, src.frames);
+    for (int f = 0; f < out.frames; ++f)
+      for (int j = 0; j < out.joints(); ++j) {
+        const Quat& q = out.rotation(f, j);
+        ASSERT_TRUE(std::isfinite(q.w + q.x + q.y + q.z)) << ratio << " frame " << f;
+      }
+    const Vec3 src_path = src.position(src.frames - 1, 0) - src.position(0, 0), out_path = out.position(out.frames - 1, 0) - out.position(0, 0);
+    EXPECT_LT(length(Vec3{src_path.x - out_path.x, 0, src_path.z - out_path.z}), 0.5 * length(src_path) + 0.1) << ratio;
+  }
+  // A motion at another rate than the stream's, and a rate out of range, are refused.
+  try {
+    Characterizer(b, o).run(test::syntheticMotion(test::mochaSkeleton(), 10, 2 * b.features.fps, 5));
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("stream_fps"), std::string::npos) << e.what();
+  }
+  o.stream_fps = 5000;
+  EXPECT_THROW(Characterizer(b, o), Error);
+}
+
+// The nearest-neighbour search over given motions instead of the bundle's database: every
+// window of them is a candidate, so the output changes; motions that do not fit are refused.
+TEST(Characterizer, ADatabaseOfMotionsReplacesTheBundles) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "proud";
+  o.method = MatchMethod::NearestNeighbour;
+  const Motion src = toySource(b, 30);
+  const Motion from_bundle = Characterizer(b, o).run(src);
+  CharacterizerOptions od = o;
+  od.database = {std::make_shared<const Motion>(toySource(b, 50, 11)), std::make_shared<const Motion>(toySource(b, 8, 12))};
+  od.database_stride = 3;
+  const Motion from_motions = Characterizer(b, od).run(src);
+  EXPECT_GT(maxDifference(from_bundle, from_motions), 0.0);  // (the toy's decoder barely reads the character feature)
+  EXPECT_EQ(maxDifference(from_motions, Characterizer(b, od).run(src)), 0.0);
+  od.database.push_back(std::make_shared<const Motion>(test::syntheticMotion(test::mochaSkeleton(), 20, 2 * b.features.fps, 3)));
+  try {
+    Characterizer c(b, od);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("database motion 2"), std::string::npos) << e.what();
+  }
 }
 
 TEST(Characterizer, BadRequestsAreClearErrors) {

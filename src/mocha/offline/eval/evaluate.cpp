@@ -399,7 +399,8 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
         }
   }
   ProgressBar bar("evaluate", work, opt.progress);
-  // A motion at the cache's rate, at a model's (the same motion when the rates agree).
+  // Sources are streamed at the cache's rate, whatever the model's (the characterizer adapts, as
+  // for a live stream); an oracle motion is given at the model's.
   const double cache_fps = cache.features.fps;
   auto atRate = [](const Motion& m, double fps) { return std::abs(m.fps() - fps) < 1e-6 * fps ? m : resampleMotion(m, fps); };
   // One source characterized into one target: its windows classified, its plausibility and
@@ -407,15 +408,7 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
   auto score = [&](RowSums& sums, Characterizer& ch, const Motion& src, const std::string& target, const std::string& source_content) {
     SkeletonMap out_map = cache.map;
     out_map.skeleton = ch.outputSkeleton();
-    // The progress bar counts the cache's frames, whatever the model's rate.
-    const double per_frame = cache_fps / ch.fps();
-    double counted = 0;
-    Motion out = ch.run(atRate(src, ch.fps()), [&] {
-      const long long before = (long long)counted;
-      counted += per_frame;
-      bar.add((long long)counted - before);
-    });
-    if (std::abs(out.fps() - cache_fps) >= 1e-6 * cache_fps) out = resampleMotion(out, cache_fps, src.frames);
+    Motion out = ch.run(src, [&] { bar.add(1); });
     auto x = windowsOf(out, out_map, cache.features, opt.window_stride);
     auto sf = style.features(x);
     sums.add(style.model->head->forward(sf), classIndex(style, char_style[target]), content.logits(x), classIndex(content, source_content), sf, target);
@@ -434,6 +427,7 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
     co.method = method;
     co.seed = opt.seed;
     co.smoothing_halflife = opt.smoothing_halflife;
+    co.stream_fps = cache_fps;
     return co;
   };
   if (!loaded.empty()) {
@@ -458,7 +452,15 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
     const bool first_ncm = r.method == MatchMethod::Ncm && r.path == opt.models[0].path;  // MOCHA: its output in the plot
     RowSums sums;
     for (const std::string& name : rep.characters) {
-      Characterizer ch(*bundle, characterizerOptions(name, r.method));
+      CharacterizerOptions co = characterizerOptions(name, r.method);
+      if (r.method == MatchMethod::NearestNeighbour && opt.nn_training_set) {
+        for (const CacheEntry& en : cache.entries)
+          if (!en.mirrored && en.clip.split == Split::Train && en.character == name)
+            co.database.push_back(std::make_shared<const Motion>(atRate(motionFromClipFrames(en.frames, cache.map.skeleton), bundle->features.fps)));
+        if (co.database.empty()) fail("evaluate: the cache has no training clips of '" + name + "' for the nearest-neighbour baseline's database");
+        co.database_stride = opt.nn_database_stride;
+      }
+      Characterizer ch(*bundle, co);
       for (int e : sources) {
         const CacheEntry& en = cache.entries[e];
         const auto x = score(sums, ch, motionFromClipFrames(en.frames, cache.map.skeleton), name, en.clip.content);
@@ -564,8 +566,11 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
      << "The ladder (where the style is lost): Ground truth = the targets' real test clips; Reconstruction = each target's own test "
      << "clips (at most " << opt.max_clips << ") through the stage-1 networks with themselves as the character, the decoder's ceiling; "
      << "Oracle = every source into every target with a real test clip of the target of the same content as the character, "
-     << "the characterizer's ceiling without matching; then the nearest-neighbour baseline and the Neural Context Matcher. Every row "
-     << "runs through the streaming characterizer: each output frame is the newest frame of its window, as a user gets it.\n";
+     << "the characterizer's ceiling without matching; then the nearest-neighbour baseline (searching "
+     << (opt.nn_training_set ? "each target's whole training split, windows every " + std::to_string(opt.nn_database_stride) + " frames, as the paper's"
+                             : std::string("the bundle's database of each target, as `mocha characterize --method nn`"))
+     << ") and the Neural Context Matcher (its first frame from the bundle's database). Every row "
+     << "runs through the streaming characterizer at the dataset's rate: each output frame is the newest frame of its window, as a user gets it.\n";
   json j;
   j["command"] = command;
   j["seconds"] = rep.seconds;

@@ -65,6 +65,12 @@ struct EvalOptions {
   // oracle rungs, while it trains; its targets are then EvalOptions::characters, by default every
   // character of the cache.
   bool reconstruction_rung = true, oracle_rung = true, matching_rungs = true;
+  // The nearest-neighbour rung searches each target's whole training split (its unmirrored
+  // training clips in the cache, windows ending every `nn_database_stride` frames), as the
+  // paper's baseline; false: the bundle's small database, what `mocha characterize --method nn`
+  // searches. The matcher's first frame always searches the bundle's, as a user's does.
+  bool nn_training_set = true;
+  int nn_database_stride = 10;
   bool progress = true;
 };
 

@@ -4,6 +4,7 @@
 
 #include <ATen/CPUGeneratorImpl.h>
 
+#include <algorithm>
 #include <cmath>
 #include <deque>
 #include <nlohmann/json.hpp>
@@ -89,6 +90,8 @@ struct Characterizer::Impl {
   torch::Tensor search_keys;                   // (K, N * C)
   at::Generator gen;
   int T = 60, J = 0;
+  double stream_fps = 60;  // poses arrive at this rate
+  double spacing = 1;      // stream frames per model frame (stream_fps / the model's fps)
   std::unique_ptr<CausalReferenceFrame> reference;
   std::unique_ptr<FootIk> foot_ik;
 
@@ -97,10 +100,11 @@ struct Characterizer::Impl {
     std::vector<Vec3f> pos;  // bones = J + 1 (bone 0 the reference frame, bone 1 the hips relative to it)
     std::vector<Quatf> rot;
   };
-  std::deque<Frame> history;  // at most T + 3 frames, newest last
-  ClipFrames clip;
+  std::deque<Frame> stream;   // the stream's newest frames (the window's span), newest last
+  ClipFrames clip;            // the window's frames at the model's rate, ending at the newest pose
   WindowFeatures window;
-  torch::Tensor z_prev;       // (1, N, C) previous character feature
+  torch::Tensor z_cha;        // (1, N, C) the character feature of the newest model frame
+  int64_t ticks = 0;          // model frames the character feature has advanced since reset()
   bool started = false;
   Vec3 out_root_pos, last_src_root_pos;
   Quat out_root_rot;
@@ -127,6 +131,11 @@ struct Characterizer::Impl {
     features = b.features;
     map = b.skeletonMap();
     T = features.window;
+    if (o.stream_fps != 0 && !(o.stream_fps >= 1 && o.stream_fps <= 1000))
+      fail("characterize: stream rate " + std::to_string(o.stream_fps) + " Hz is out of range (1 to 1000 Hz, or 0 for the model's " +
+           std::to_string(features.fps) + ")");
+    stream_fps = o.stream_fps > 0 ? o.stream_fps : features.fps;
+    spacing = stream_fps / features.fps;
     J = map.joints();
     generator = nn::loadGenerator(b, "model");
     const nn::GeneratorOptions& gopt = generator->options;
@@ -150,6 +159,10 @@ struct Characterizer::Impl {
     y_std = nn::jointStats(b.stats.y_std, J);
     if (!oracle_only) {
       torch::NoGradGuard ng;
+      if (!opt.database.empty()) {
+        character.database_z = encodeDatabase();
+        character.database_action = torch::full({character.database_z.size(0)}, -1, torch::kInt64);
+      }
       search_keys = character.norm.normSearch(generator->context(character.database_z)).reshape({character.database_z.size(0), -1});
     }
     if (opt.precision == Precision::BFloat16) {
@@ -167,8 +180,8 @@ struct Characterizer::Impl {
       generator->freeze(products);
       if (character.ncm) character.ncm->freeze(products);
     }
-    reference = std::make_unique<CausalReferenceFrame>(map, features.reference, features.fps);
-    if (opt.foot_ik) foot_ik = std::make_unique<FootIk>(map, FootIkOptions{}, features.fps);
+    reference = std::make_unique<CausalReferenceFrame>(map, features.reference, stream_fps);
+    if (opt.foot_ik) foot_ik = std::make_unique<FootIk>(map, FootIkOptions{}, stream_fps);
     fk_scratch.skeleton = map.skeleton;
     fk_scratch.resize(1);
     clip.bones = J + 1;
@@ -179,13 +192,47 @@ struct Characterizer::Impl {
     reset();
   }
 
+  // CharacterizerOptions::database's windows, encoded: (K, N, C).
+  torch::Tensor encodeDatabase() {
+    if (opt.database_stride < 1) fail("characterize: database_stride must be at least 1");
+    std::vector<torch::Tensor> parts;
+    std::vector<float> batch;
+    int64_t in_batch = 0;
+    const size_t per_window = size_t(T) * J * kJointChannels;
+    auto flush = [&] {
+      if (!in_batch) return;
+      auto x = torch::from_blob(batch.data(), {in_batch, T, J, kJointChannels}, torch::kFloat32);
+      parts.push_back(generator->encode((x - x_mean) / x_std).clone());
+      batch.clear();
+      in_batch = 0;
+    };
+    WindowFeatures w;
+    for (size_t i = 0; i < opt.database.size(); ++i) {
+      const Motion& m = *opt.database[i];
+      if (m.joints() != J || m.frames < 1) fail("characterize: database motion " + std::to_string(i) + " does not have " + std::to_string(J) + " joints");
+      if (std::abs(m.fps() - features.fps) > 1e-4 * features.fps)
+        fail("characterize: database motion " + std::to_string(i) + " is at " + std::to_string(m.fps()) + " fps, the model's rate is " +
+             std::to_string(features.fps));
+      const ClipFrames c = buildClipFrames(m, map, features);
+      // Windows ending every `stride` frames; a motion shorter than T gives one, padded.
+      for (int end = std::min(T, m.frames) - 1; end < m.frames; end += opt.database_stride) {
+        computeWindow(c, end, T, w);
+        batch.insert(batch.end(), w.X.begin(), w.X.begin() + std::ptrdiff_t(per_window));
+        if (++in_batch == 256) flush();
+      }
+    }
+    flush();
+    return torch::cat(parts);
+  }
+
   void reset() {
-    history.clear();
+    stream.clear();
     reference->reset();
     if (foot_ik) foot_ik->reset();
     started = false;
     pushed = 0;
-    z_prev = torch::Tensor();
+    ticks = 0;
+    z_cha = torch::Tensor();
     gen = at::make_generator<at::CPUGeneratorImpl>(opt.seed);
   }
 
@@ -220,18 +267,36 @@ struct Characterizer::Impl {
       fr.pos[j + 1] = Vec3f(fk_scratch.position(0, j));
       fr.rot[j + 1] = Quatf(fk_scratch.rotation(0, j));
     }
-    history.push_back(std::move(fr));
-    while (int(history.size()) > T + 3) history.pop_front();
+    stream.push_back(std::move(fr));
+    // The window reaches T + 2 model frames back (T + 3 frames: velocities need one more).
+    while (double(stream.size()) > std::ceil((T + 2) * spacing) + 2) stream.pop_front();
 
-    // 2. Window features of the history (as a short clip ending at the newest frame).
-    clip.frames = int(history.size());
+    // 2. Window features of the newest frames at the model's rate (a short clip ending at the
+    // newest pose), back to the stream's first pose.
+    const int64_t n = pushed, first = n + 1 - int64_t(stream.size());  // stream.front() is frame `first`
+    const int64_t model_frames = int64_t(std::floor(double(n) / spacing + 1e-9)) + 1;  // model instants since the first pose
+    clip.frames = int(std::min<int64_t>(T + 3, model_frames));
     clip.pos.resize(size_t(clip.frames) * clip.bones);
     clip.rot.resize(size_t(clip.frames) * clip.bones);
-    for (int f = 0; f < clip.frames; ++f)
-      for (int b = 0; b < clip.bones; ++b) {
-        clip.pos[clip.at(f, b)] = history[f].pos[b];
-        clip.rot[clip.at(f, b)] = history[f].rot[b];
+    for (int f = 0; f < clip.frames; ++f) {
+      // Model frame f is (clip.frames - 1 - f) model frames before the newest pose: stream frame u.
+      const double u = double(n) - double(clip.frames - 1 - f) * spacing;
+      const int64_t lo = std::clamp<int64_t>(int64_t(std::floor(u + 1e-9)), first, n);
+      const double w = lo < n ? u - double(lo) : 0.0;
+      const Frame& a = stream[size_t(lo - first)];
+      if (w < 1e-6) {
+        for (int b = 0; b < clip.bones; ++b) {
+          clip.pos[clip.at(f, b)] = a.pos[b];
+          clip.rot[clip.at(f, b)] = a.rot[b];
+        }
+      } else {
+        const Frame& c = stream[size_t(lo + 1 - first)];
+        for (int b = 0; b < clip.bones; ++b) {
+          clip.pos[clip.at(f, b)] = lerp(a.pos[b], c.pos[b], float(w));
+          clip.rot[clip.at(f, b)] = Quatf(slerp(Quat(a.rot[b]), Quat(c.rot[b]), w));
+        }
       }
+    }
     if (clip.frames >= 2) {
       computeClipVelocities(clip);
     } else {
@@ -248,22 +313,23 @@ struct Characterizer::Impl {
     auto z_src = generator->encode(net((x - x_mean) / x_std));
     auto cnt = generator->context(z_src);
 
-    // 3. The character feature.
-    torch::Tensor z_cha;
+    // 3. The character feature, advanced once per model frame that has begun since the last
+    // push (at the model's rate: once per push; from a faster stream, not at every push).
     const bool ar = character.ncm_options.autoregressive;
-    if (opt.method == MatchMethod::Oracle) {
-      computeWindow(oracle_clip, int(pushed % oracle_clip.frames), T, oracle_window);
-      auto xo = torch::from_blob(oracle_window.X.data(), {1, T, J, kJointChannels}, torch::kFloat32);
-      z_cha = generator->encode(net((xo - x_mean) / x_std)).to(torch::kFloat32);
-    } else if (opt.method == MatchMethod::NearestNeighbour || (!started && ar)) {
-      const int64_t k = nn::nearestRows(search_keys, character.norm.normSearch(cnt).reshape({1, -1}))[0].item<int64_t>();
-      z_cha = character.database_z.index({Slice(k, k + 1)});
-    } else {
-      auto c = character.norm.normSource(cnt.to(torch::kFloat32));
-      if (ar) c = torch::cat({c, character.norm.normZ(z_prev)}, 1);
-      z_cha = character.norm.denormZ(character.ncm->sample(net(c), opt.deterministic, &gen).to(torch::kFloat32));
+    for (; ticks < model_frames; ++ticks) {
+      if (opt.method == MatchMethod::Oracle) {
+        computeWindow(oracle_clip, int(ticks % oracle_clip.frames), T, oracle_window);
+        auto xo = torch::from_blob(oracle_window.X.data(), {1, T, J, kJointChannels}, torch::kFloat32);
+        z_cha = generator->encode(net((xo - x_mean) / x_std)).to(torch::kFloat32);
+      } else if (opt.method == MatchMethod::NearestNeighbour || (ticks == 0 && ar)) {
+        const int64_t k = nn::nearestRows(search_keys, character.norm.normSearch(cnt).reshape({1, -1}))[0].item<int64_t>();
+        z_cha = character.database_z.index({Slice(k, k + 1)});
+      } else {
+        auto c = character.norm.normSource(cnt.to(torch::kFloat32));
+        if (ar) c = torch::cat({c, character.norm.normZ(z_cha)}, 1);  // conditioned on the previous model frame's
+        z_cha = character.norm.denormZ(character.ncm->sample(net(c), opt.deterministic, &gen).to(torch::kFloat32));
+      }
     }
-    z_prev = z_cha;
 
     // 4. Characterize.
     // Only the newest frame of the output window is kept, and only it is computed, with the hips
@@ -285,7 +351,7 @@ struct Characterizer::Impl {
     Vec3 hips_local{hv[0], hv[1], hv[2]};
     if (opt.smoothing_halflife > 0) {
       if (started) {
-        const double a = 1.0 - std::pow(0.5, 1.0 / (features.fps * opt.smoothing_halflife));  // share of the new prediction
+        const double a = 1.0 - std::pow(0.5, 1.0 / (stream_fps * opt.smoothing_halflife));  // share of the new prediction
         for (int j = 0; j < J; ++j) smooth_rot[j] = slerp(smooth_rot[j], out.rotations[j], a);
         smooth_hips = smooth_hips + (hips_local - smooth_hips) * a;
       } else {
@@ -353,6 +419,7 @@ Characterizer& Characterizer::operator=(Characterizer&&) noexcept = default;
 const Skeleton& Characterizer::inputSkeleton() const { return impl_->map.skeleton; }
 const Skeleton& Characterizer::outputSkeleton() const { return impl_->character.skeleton; }
 double Characterizer::fps() const { return impl_->features.fps; }
+double Characterizer::streamFps() const { return impl_->stream_fps; }
 int Characterizer::window() const { return impl_->T; }
 void Characterizer::reset() { impl_->reset(); }
 
@@ -367,10 +434,13 @@ Pose Characterizer::push(const Pose& source) {
 Motion Characterizer::run(const Motion& source, const std::function<void()>& on_frame) {
   if (source.joints() != impl_->J)
     fail("characterize: the motion has " + std::to_string(source.joints()) + " joints, the model expects " + std::to_string(impl_->J));
+  if (std::abs(source.fps() - streamFps()) > 1e-4 * streamFps())
+    fail("characterize: the motion is at " + std::to_string(source.fps()) + " fps, this characterizer's stream at " + std::to_string(streamFps()) +
+         " (CharacterizerOptions::stream_fps)");
   reset();
   Motion out;
   out.skeleton = outputSkeleton();
-  out.frame_time = 1.0 / fps();
+  out.frame_time = 1.0 / streamFps();
   out.resize(source.frames);
   Pose p;
   p.rotations.resize(source.joints());
