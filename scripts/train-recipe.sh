@@ -6,7 +6,8 @@
 #   nohup scripts/train-recipe.sh OUT > OUT.log 2>&1 &     ... in the background
 #   scripts/train-recipe.sh --status [OUT]   where it stands: step, hours, latest validation
 #   scripts/train-recipe.sh --curve [OUT]    measure the stage-1 snapshots written so far (step 3
-#                                            alone; beside a running stage 1, e.g. under nice)
+#                                            alone; beside a running stage 1 on a 2-core machine,
+#                                            give each one thread: MOCHA_THREADS=1, for both)
 #
 # The binary is copied to OUT/bin/mocha on the first run, so rebuilding the checkout never
 # changes a run in progress (MOCHA_REFRESH_BINARY=1 copies it again). Steps:
@@ -16,7 +17,8 @@
 #   3. the quality curve: `mocha eval --rungs reconstruction` on each snapshot not yet measured;
 #   4. stage 2 for every character, into OUT/model.mocha;
 #   5. the full evaluation ladder into OUT/eval.
-# Settings (environment, defaults in brackets): MOCHA_THREADS [0 = all cores],
+# Settings (environment, defaults in brackets): MOCHA_THREADS [0 = all cores; on 2 cores, 1
+#   trains at 86 % of 2's speed and keeps it beside other work: docs/training/],
 # STAGE1_STEPS [40000], STAGE1_LR [1e-3], STAGE1_WARMUP [500], STAGE1_BATCH [16],
 # STAGE1_AUTOCAST [0; 1: bfloat16 autocast, auto: on where the CPU has bfloat16 units; measured
 #   1.6x the steps per second but a worse loss per step at this learning rate: docs/training/],

@@ -105,7 +105,7 @@ struct CharacterizerOptions {
   // when the characterizer is made (the evaluation's baseline searches the character's whole
   // training set this way, as the paper's does).
   std::vector<std::shared_ptr<const Motion>> database;
-  int database_stride = 5;
+  int database_stride = 10;
 };
 
 struct Pose {

@@ -70,7 +70,7 @@ struct EvalOptions {
   // paper's baseline; false: the bundle's small database, what `mocha characterize --method nn`
   // searches. The matcher's first frame always searches the bundle's, as a user's does.
   bool nn_training_set = true;
-  int nn_database_stride = 10;
+  int nn_database_stride = CharacterizerOptions{}.database_stride;
   bool progress = true;
 };
 
