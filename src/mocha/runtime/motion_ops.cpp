@@ -434,7 +434,7 @@ Motion scaleBones(const Motion& m, const SkeletonMap& map, const BoneScale& scal
 }
 
 Motion loadNetworkMotion(const std::string& path, const SkeletonProfile& profile, double fps, SkeletonMap& map,
-                         double metres_per_unit, SourceTiming* source) {
+                         double metres_per_unit) {
   BvhReadOptions ro;
   BvhUnits units;
   ro.metres_per_unit = metres_per_unit;
@@ -444,7 +444,6 @@ Motion loadNetworkMotion(const std::string& path, const SkeletonProfile& profile
   if (!(bvh.motion.fps() >= 1.0 && bvh.motion.fps() <= 1000.0))
     fail(path + ": frame rate " + std::to_string(bvh.motion.fps()) + " fps cannot be resampled (1 to 1000 fps supported)");
   map = mapSkeleton(profile, bvh.motion.skeleton, path);
-  if (source) *source = {bvh.motion.fps(), bvh.motion.frames};
   Motion net = extractMotion(bvh.motion, map);
   return fps > 0 ? resampleMotion(net, fps) : net;
 }

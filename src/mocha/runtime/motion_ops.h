@@ -123,15 +123,10 @@ Motion scaleBones(const Motion& m, const SkeletonMap& map, const BoneScale& scal
 // A BVH file on the profile's network joints, resampled to `fps` (0: at the file's own rate);
 // `map` receives the mapping.
 // Units: `metres_per_unit` when non-zero, else the profile's if it names them, else detected.
-// `source`, when given, receives the file's own frame rate and frame count. Throws mocha::Error
-// naming the file (unreadable BVH, a skeleton the profile does not fit, fewer than 2 frames, a
-// frame rate outside 1-1000 fps).
-struct SourceTiming {
-  double fps = 0;
-  int frames = 0;
-};
+// Throws mocha::Error naming the file (unreadable BVH, a skeleton the profile does not fit, fewer
+// than 2 frames, a frame rate outside 1-1000 fps).
 Motion loadNetworkMotion(const std::string& path, const SkeletonProfile& profile, double fps, SkeletonMap& map,
-                         double metres_per_unit = 0, SourceTiming* source = nullptr);
+                         double metres_per_unit = 0);
 
 // Rest-pose height of the hips above the lowest toe/foot joint (metres), from the offsets.
 double legLength(const Skeleton& sk, const SkeletonMap& map);
