@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 
@@ -133,6 +134,20 @@ TEST(DatasetCache, CorruptTruncatedAndStaleFilesAreRejected) {
   std::string version = good;
   version[8] = 9;
   expectError(version, "version 9");
+  // A header whose checksum is right but whose fingerprint is not a number (found by fuzzing).
+  for (const std::string bad : {"x", "", "99999999999999999999999"}) {
+    const size_t at = good.find("\"fingerprint\":\"") + 15;
+    const size_t end = good.find('"', at);
+    std::string edited = good.substr(0, at) + bad + good.substr(end);
+    uint64_t header_bytes;
+    std::memcpy(&header_bytes, edited.data() + 16, 8);
+    header_bytes += bad.size() - (end - at);
+    std::memcpy(edited.data() + 16, &header_bytes, 8);
+    const size_t head = 24 + size_t(header_bytes), tail = edited.size() - 16;
+    const uint64_t sum = fnv1a(edited.data() + head, tail - head, fnv1a(edited.data(), head));
+    std::memcpy(edited.data() + tail, &sum, 8);
+    expectError(edited, "fingerprint");
+  }
   EXPECT_EQ(staleSources(readDatasetCache(b.cache)), 0);
   // Touch a source: the cache is stale, and the fingerprint changes.
   const std::string src = c.entries[0].clip.path;

@@ -4,6 +4,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cerrno>
+#include <cstdlib>
 #include <cstring>
 #include <nlohmann/json.hpp>
 
@@ -349,7 +351,16 @@ DatasetCache parseDatasetCache(const std::string& data, const std::string& path,
     if (!jp.is_number_unsigned()) fail(path + ": corrupt header (payload_bytes)");
     const uint64_t payload_bytes = jp;
     if (payload_bytes != data.size() - 16 - payload_start) fail(path + ": truncated or corrupt (payload size disagrees with the file size)");
-    c.fingerprint = std::stoull(h.at("fingerprint").get<std::string>());
+    {
+      // Written as decimal digits (a JSON number would lose the top bits of a 64-bit value).
+      const std::string f = h.at("fingerprint").get<std::string>();
+      errno = 0;
+      char* end = nullptr;
+      const unsigned long long v = f.empty() || f.find_first_not_of("0123456789") != std::string::npos
+                                       ? 0 : std::strtoull(f.c_str(), &end, 10);
+      if (end == nullptr || *end != '\0' || errno == ERANGE) fail(path + ": corrupt header (fingerprint '" + f.substr(0, 40) + "' is not a 64-bit decimal number)");
+      c.fingerprint = v;
+    }
     SkeletonProfile profile = SkeletonProfile::fromJson(h.at("profile").dump(), path + " (profile)");
     Skeleton sk = skeletonFromJson(h.at("skeleton"));
     sk.validate(path);
