@@ -12,3 +12,7 @@ add_executable(characterizer_latency_bench characterizer_latency_bench.cpp)
 target_compile_options(characterizer_latency_bench PRIVATE ${MOCHA_WARNINGS})
 target_link_libraries(characterizer_latency_bench PRIVATE mocha_nn)
 target_precompile_headers(characterizer_latency_bench PRIVATE <torch/torch.h>)
+
+add_executable(stream_jitter_bench stream_jitter_bench.cpp)
+target_compile_options(stream_jitter_bench PRIVATE ${MOCHA_WARNINGS})
+target_link_libraries(stream_jitter_bench PRIVATE mocha_offline)

@@ -66,14 +66,15 @@ say() { echo "[$(date -u '+%F %T')] $*"; }
 [ -f "$out/bandai2-60.mdc" ] || { say "dataset cache, 60 fps (evaluation)"; "$mocha" dataset build -q --data "$data" -o "$out/bandai2-60.mdc"; }
 
 # 3 (defined here, run after stage 1, or alone with --curve): the quality curve over the
-# snapshots (the reconstruction rung, through the streaming path).
+# snapshots (the reconstruction rung, through the streaming path, without output smoothing: the
+# network's own output, comparable across the whole curve).
 curve() {
   for snap in "$out"/stage1/snapshots/stage1-*.mocha; do
     [ -f "$snap" ] || continue
     step=$(basename "$snap" .mocha); step=$((10#${step#stage1-}))
     if [ -f "$out/stage1/quality.csv" ] && cut -d, -f1 "$out/stage1/quality.csv" | grep -qx "$step"; then continue; fi
     say "quality curve: step $step"
-    "$mocha" eval --model "$snap" --data "$out/bandai2-60.mdc" --rungs reconstruction --context-points 0 \
+    "$mocha" eval --model "$snap" --data "$out/bandai2-60.mdc" --rungs reconstruction --context-points 0 --smooth 0 \
       --characters "$characters" --max-clips "${CURVE_CLIPS:-4}" --style-classifier "$classifiers/style.mcl" --content-classifier "$classifiers/content.mcl" \
       -o "$out/stage1/quality/$step" --curve "$out/stage1/quality.csv" --threads "$threads" -q > /dev/null
   done

@@ -17,6 +17,7 @@ add_library(mocha_runtime STATIC
   mocha/runtime/model_bundle.cpp
   mocha/runtime/json_io.cpp
   mocha/runtime/foot_ik.cpp
+  mocha/runtime/pose_filter.cpp
 )
 target_include_directories(mocha_runtime PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_options(mocha_runtime PRIVATE ${MOCHA_WARNINGS})

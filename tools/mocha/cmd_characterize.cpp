@@ -33,7 +33,7 @@ struct CharacterizeArgs {
   std::string input, model, character, output, method = "ncm", root = "ratio", units = "auto", precision = "fp32";
   uint64_t seed = 1777;
   bool foot_ik = false, deterministic = false, quiet = false;
-  double smooth = 0.05;  // measured: see docs/eval (the library default is 0)
+  PoseFilterOptions smoothing;  // the library's defaults
   int threads = 1;
 };
 
@@ -56,7 +56,7 @@ CharacterizerOptions characterizerOptions(const CharacterizeArgs& a) {
   o.seed = a.seed;
   o.deterministic = a.deterministic;
   o.foot_ik = a.foot_ik;
-  o.smoothing_halflife = a.smooth;
+  o.smoothing = a.smoothing;
   if (!parsePrecision(a.precision, o.precision))
     fail("--precision must be 'fp32', 'bf16-products' or 'bf16', not '" + a.precision + "'");
   if (const std::string note = precisionNote(o.precision); !note.empty()) std::fprintf(stderr, "mocha: note: --precision %s\n", note.c_str());
@@ -211,7 +211,7 @@ void addCharacterizeCommands(CLI::App& app) {
   c->add_flag("--deterministic", a->deterministic, "Decode the prior's mean instead of sampling");
   c->add_option("--root", a->root, "Root motion: ratio (paper), clamped (reference) or none")->capture_default_str();
   c->add_flag("--foot-ik", a->foot_ik, "Lock the feet where the source's are in contact (two-bone leg IK)");
-  c->add_option("--smooth", a->smooth, "Output smoothing half-life in seconds (0 = the network output as it is)")->capture_default_str()->check(RealIn(0, 2));
+  c->add_option("--smooth", a->smoothing.halflife, "Output smoothing half-life in seconds (0 = the network output as it is)")->capture_default_str()->check(RealIn(0, 2));
   c->add_option("--precision", a->precision, "Network number format: fp32 (exact), bf16-products (bfloat16 matrix products, float32 elsewhere) or bf16 (all bfloat16; both faster on CPUs with AMX / AVX512-BF16)")
       ->capture_default_str();
   c->add_option("--units", a->units, "Input units: auto, m, cm, mm, inch, cmu or metres per unit")->capture_default_str();

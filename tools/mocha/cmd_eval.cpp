@@ -23,7 +23,6 @@ struct EvalArgs {
   std::vector<std::string> rungs = {"reconstruction", "oracle", "matching"};
   int max_clips = 12, stride = 30, threads = 0, context_points = 150;
   uint64_t seed = 1777;
-  double smooth = 0;
   bool quiet = false, no_nn = false;
   std::string nn_database;  // "" = the library's default
   eval::EvalOptions lib;    // options bound to flags directly (their defaults are the library's)
@@ -55,7 +54,6 @@ void runEval(const EvalArgs& a, const std::string& command) {
   o.window_stride = a.stride;
   o.context_points = a.context_points;
   o.seed = a.seed;
-  o.smoothing_halflife = a.smooth;
   o.progress = !a.quiet;
   std::error_code ec;
   std::filesystem::create_directories(a.out, ec);
@@ -97,7 +95,7 @@ void addEvalCommands(CLI::App& app) {
       ->check(WholeIn(0, 2000));
   e->add_option("--seed", a->seed, "Seed of the matcher's sampling")->capture_default_str()->check(Seed());
   e->add_option("--threads", a->threads, "CPU threads (0 = all cores)")->capture_default_str()->check(WholeIn(0, 256));
-  e->add_option("--smooth", a->smooth, "The characterizer's output smoothing half-life in seconds (0 = off)")
+  e->add_option("--smooth", a->lib.smoothing.halflife, "The characterizer's output smoothing half-life in seconds (0 = off)")
       ->capture_default_str()
       ->check(RealIn(0, 2));
   e->add_option("--rungs", a->rungs,

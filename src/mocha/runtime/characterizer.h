@@ -12,6 +12,8 @@
 //   4. characterizer D_c(z_src, z_cha) -> output head -> Y~ (T frames); frame T-1 is the pose
 //   5. root motion: the source root's rotation is kept and its per-frame displacement is scaled by
 //      the ratio of the mean hip speeds of Y~ and the source's Y over the window
+//   6. smoothing (CharacterizerOptions::smoothing, a complementary filter with the
+//      network's velocity outputs) and foot IK (CharacterizerOptions::foot_ik)
 // Velocities of the newest frame are extrapolated (central differences need frame i+1); every
 // earlier frame of the window has the same features as in training.
 //
@@ -39,6 +41,7 @@
 #include <vector>
 
 #include "mocha/runtime/model_bundle.h"
+#include "mocha/runtime/pose_filter.h"
 
 namespace mocha {
 
@@ -83,10 +86,11 @@ struct CharacterizerOptions {
   RootScaling root = RootScaling::Ratio;
   bool foot_ik = false;             // lock feet the source has in contact (two-bone leg IK)
   double min_hip_speed = 0.05;      // m/s: below this mean source hip speed the ratio is 1
-  // Output smoothing (not in the paper or the reference, which smooths only local positions):
-  // each frame's joint rotations and hips offset move toward the prediction by the exponential
-  // blend with this half-life, in seconds; 0 = off (the network's output as it is).
-  double smoothing_halflife = 0;
+  // Output smoothing (runtime/pose_filter.h; not in the paper or the reference): each frame is
+  // predicted from the previous output moved by the network's own velocities for it, then blended
+  // toward the network's pose; it damps the jitter between consecutive windows' newest frames
+  // without delaying the motion. halflife = 0: the network's output as it is (the paper).
+  PoseFilterOptions smoothing;
   Precision precision = Precision::Float32;
   // MatchMethod::Oracle: a motion of the character on the model's network joints (the character's
   // skeleton) at the model's frame rate. The model need not hold `character` then (a stage-1

@@ -108,23 +108,26 @@ TEST(Characterizer, FootIkChangesOnlyTheLegs) {
     }
 }
 
-TEST(Characterizer, SmoothingDampsFrameToFrameChangeAndStartsOnThePrediction) {
+// The filter itself is tested in runtime/pose_filter_test.cpp (an untrained model's velocity
+// outputs are noise, so its damping is not asserted here): the first frame is the network's, the
+// later ones move, and a half-life of 0 is the network's output as it is.
+TEST(Characterizer, SmoothingStartsOnThePredictionAndZeroIsOff) {
   const ModelBundle b = readModelBundle(test::toyCharacterBundle());
   CharacterizerOptions o;
   o.character = "proud";
   const Motion src = toySource(b, 40);
+  o.smoothing.halflife = 0;
   const Motion plain = Characterizer(b, o).run(src);
-  o.smoothing_halflife = 0.1;
+  o.smoothing.halflife = 0.1;
   const Motion smooth = Characterizer(b, o).run(src);
-  // Mean angle between consecutive frames' joint rotations (all joints but the hips).
-  auto change = [](const Motion& m) {
-    double sum = 0;
-    for (int f = 1; f < m.frames; ++f)
-      for (int j = 1; j < m.joints(); ++j) sum += angleBetween(m.rotation(f - 1, j), m.rotation(f, j));
-    return sum / ((m.frames - 1) * (m.joints() - 1));
-  };
-  EXPECT_LT(change(smooth), 0.8 * change(plain));
-  for (int j = 0; j < plain.joints(); ++j) EXPECT_NEAR(angleBetween(plain.rotation(0, j), smooth.rotation(0, j)), 0.0, 1e-9);
+  double later = 0;
+  for (int j = 0; j < plain.joints(); ++j) {
+    EXPECT_NEAR(angleBetween(plain.rotation(0, j), smooth.rotation(0, j)), 0.0, 1e-9);
+    later += angleBetween(plain.rotation(20, j), smooth.rotation(20, j));
+  }
+  EXPECT_GT(later, 1e-4);
+  o.smoothing.halflife = -1;
+  EXPECT_THROW(Characterizer(b, o), Error);
 }
 
 // bfloat16 networks and bfloat16 products: the same kind of output, close to float32's
@@ -197,6 +200,7 @@ TEST(Characterizer, AStreamAtTwiceTheModelsRateGetsAnOutputPerPose) {
     o.character = "proud";
     o.method = method;
     o.root = RootScaling::None;  // the hip-speed ratio is measured over each pose's own window
+    o.smoothing.halflife = 0;    // the filter runs on the stream's frames
     const Motion fast = test::syntheticMotion(test::mochaSkeleton(), 61, 2 * b.features.fps, 9);
     const Motion slow = everyNth(fast, 2);
     const Motion at_model = Characterizer(b, o).run(slow);

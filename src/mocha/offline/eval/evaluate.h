@@ -55,7 +55,7 @@ struct EvalOptions {
   int max_clips = 12;
   int window_stride = 30;
   uint64_t seed = 1777;
-  double smoothing_halflife = 0;  // the characterizer's output smoothing (CharacterizerOptions)
+  PoseFilterOptions smoothing;    // the characterizer's output smoothing (CharacterizerOptions)
   PlausibilityOptions plausibility;
   // Context-space plot (paper Figure 8 b): at most this many real test windows per character
   // (every window_stride frames, thinned evenly), projected by t-SNE; 0 = no plot.

@@ -16,6 +16,7 @@
 #include "mocha/runtime/nn/character_model.h"
 #include "mocha/runtime/nn/generator.h"
 #include "mocha/runtime/nn/packed.h"
+#include "mocha/runtime/pose_filter.h"
 
 namespace mocha {
 
@@ -94,6 +95,7 @@ struct Characterizer::Impl {
   double spacing = 1;      // stream frames per model frame (stream_fps / the model's fps)
   std::unique_ptr<CausalReferenceFrame> reference;
   std::unique_ptr<FootIk> foot_ik;
+  std::unique_ptr<PoseFilter> smoother;
 
   // Stream state.
   struct Frame {
@@ -110,8 +112,7 @@ struct Characterizer::Impl {
   Quat out_root_rot;
   std::vector<Vec3> gpos;
   std::vector<Quat> grot;
-  std::vector<Quat> smooth_rot;  // smoothed local rotations (hips: relative to the reference frame)
-  Vec3 smooth_hips;
+  std::vector<Vec3> velocities;  // the newest frame's angular velocities (smoothing)
   Motion fk_scratch;
   ClipFrames oracle_clip;       // MatchMethod::Oracle: the character's motion
   WindowFeatures oracle_window;
@@ -182,6 +183,7 @@ struct Characterizer::Impl {
     }
     reference = std::make_unique<CausalReferenceFrame>(map, features.reference, stream_fps);
     if (opt.foot_ik) foot_ik = std::make_unique<FootIk>(map, FootIkOptions{}, stream_fps);
+    smoother = std::make_unique<PoseFilter>(opt.smoothing, stream_fps);
     fk_scratch.skeleton = map.skeleton;
     fk_scratch.resize(1);
     clip.bones = J + 1;
@@ -229,6 +231,7 @@ struct Characterizer::Impl {
     stream.clear();
     reference->reset();
     if (foot_ik) foot_ik->reset();
+    smoother->reset();
     started = false;
     pushed = 0;
     ticks = 0;
@@ -348,19 +351,7 @@ struct Characterizer::Impl {
       out.rotations[j] = quatFromMatrix(matrixFrom6D(six));
     }
     const float* hv = last;
-    Vec3 hips_local{hv[0], hv[1], hv[2]};
-    if (opt.smoothing_halflife > 0) {
-      if (started) {
-        const double a = 1.0 - std::pow(0.5, 1.0 / (stream_fps * opt.smoothing_halflife));  // share of the new prediction
-        for (int j = 0; j < J; ++j) smooth_rot[j] = slerp(smooth_rot[j], out.rotations[j], a);
-        smooth_hips = smooth_hips + (hips_local - smooth_hips) * a;
-      } else {
-        smooth_rot = out.rotations;
-        smooth_hips = hips_local;
-      }
-      out.rotations = smooth_rot;
-      hips_local = smooth_hips;
-    }
+    const Vec3 hips_local{hv[0], hv[1], hv[2]};
 
     // 5. Root motion: scaled source displacement, the source's rotation.
     double ratio = 1.0;
@@ -389,6 +380,17 @@ struct Characterizer::Impl {
     last_src_root_pos = rp;
     out.positions[0] = out_root_pos + out_root_rot.rotate(hips_local);
     out.rotations[0] = normalize(out_root_rot * out.rotations[0]);
+    if (smoother->enabled()) {
+      // The network's own velocities of this frame: the joints' local angular ones, the hips'
+      // in the reference frame (rotated into the world).
+      velocities.resize(size_t(J));
+      for (int j = 0; j < J; ++j) {
+        const float* v = last + size_t(j) * kJointChannels + 12;
+        velocities[j] = Vec3{v[0], v[1], v[2]};
+      }
+      velocities[0] = out_root_rot.rotate(velocities[0]);
+      smoother->apply(out.rotations, out.positions[0], velocities, out_root_rot.rotate(Vec3{hv[9], hv[10], hv[11]}));
+    }
     if (foot_ik) {
       // Contacts from the source: its toes' speed at the newest frame (no look-ahead filter).
       bool contacts[2];
