@@ -17,9 +17,15 @@ torch::Tensor temporalWeight(int tokens, int parts, double max_weight) {
   return w.repeat_interleave(parts).unsqueeze(1).to(torch::kFloat32);
 }
 
-torch::Tensor nearestRows(const torch::Tensor& keys, const torch::Tensor& queries) {
+torch::Tensor squaredRowNorms(const torch::Tensor& keys) { return (keys * keys).sum(1); }
+
+torch::Tensor nearestRows(const torch::Tensor& keys, const torch::Tensor& key_norms, const torch::Tensor& queries) {
   // |k - q|^2 = |k|^2 - 2 k.q (+ |q|^2, the same for every key of a query).
-  return (keys.pow(2).sum(1).unsqueeze(0) - 2 * torch::matmul(queries, keys.t())).argmin(1);
+  return (key_norms.unsqueeze(0) - 2 * torch::matmul(queries, keys.t())).argmin(1);
+}
+
+torch::Tensor nearestRows(const torch::Tensor& keys, const torch::Tensor& queries) {
+  return nearestRows(keys, squaredRowNorms(keys), queries);
 }
 
 FeatureNorm FeatureNorm::to(const torch::Device& d) const {

@@ -27,6 +27,10 @@ torch::Tensor temporalWeight(int tokens, int parts, double max_weight);  // (N, 
 
 // Row index of the nearest key (Euclidean) for each query: keys (K, D), queries (B, D) -> (B).
 torch::Tensor nearestRows(const torch::Tensor& keys, const torch::Tensor& queries);
+// The same with the keys' squared norms (K) computed once (squaredRowNorms), for a search
+// repeated over fixed keys: the norms cost as much as the search itself.
+torch::Tensor squaredRowNorms(const torch::Tensor& keys);
+torch::Tensor nearestRows(const torch::Tensor& keys, const torch::Tensor& key_norms, const torch::Tensor& queries);
 
 // The normalisations above, in one place (stage 2 trains with them, the runtime applies them).
 struct FeatureNorm {

@@ -89,6 +89,7 @@ struct Characterizer::Impl {
   nn::CharacterModel character;
   torch::Tensor x_mean, x_std, y_mean, y_std;  // (J, 15)
   torch::Tensor search_keys;                   // (K, N * C)
+  torch::Tensor search_norms;                  // (K): their squared norms
   at::Generator gen;
   int T = 60, J = 0;
   double stream_fps = 60;  // poses arrive at this rate
@@ -165,6 +166,7 @@ struct Characterizer::Impl {
         character.database_action = torch::full({character.database_z.size(0)}, -1, torch::kInt64);
       }
       search_keys = character.norm.normSearch(generator->context(character.database_z)).reshape({character.database_z.size(0), -1});
+      search_norms = nn::squaredRowNorms(search_keys);
     }
     if (opt.precision == Precision::BFloat16) {
       // Converted after loading; frozen constants recomputed in the new format (bfloat16 weights
@@ -325,7 +327,7 @@ struct Characterizer::Impl {
         auto xo = torch::from_blob(oracle_window.X.data(), {1, T, J, kJointChannels}, torch::kFloat32);
         z_cha = generator->encode(net((xo - x_mean) / x_std)).to(torch::kFloat32);
       } else if (opt.method == MatchMethod::NearestNeighbour || (ticks == 0 && ar)) {
-        const int64_t k = nn::nearestRows(search_keys, character.norm.normSearch(cnt).reshape({1, -1}))[0].item<int64_t>();
+        const int64_t k = nn::nearestRows(search_keys, search_norms, character.norm.normSearch(cnt).reshape({1, -1}))[0].item<int64_t>();
         z_cha = character.database_z.index({Slice(k, k + 1)});
       } else {
         auto c = character.norm.normSource(cnt.to(torch::kFloat32));
