@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <functional>
 #include <fstream>
 
 #include "mocha/runtime/error.h"
@@ -172,7 +173,9 @@ TEST(Stage1, ANonFiniteLossStopsTrainingBeforeTheCheckpoint) {
     ADD_FAILURE() << "a learning rate of 1e30 trained 20 steps without a non-finite loss";
   } catch (const Error& e) {
     const std::string m = e.what();
-    EXPECT_TRUE(m.find("weights not finite after step") != std::string::npos || m.find("the loss is not finite at step") != std::string::npos) << m;
+    EXPECT_TRUE(m.find("weights not finite after step") != std::string::npos || m.find("the loss is not finite at step") != std::string::npos ||
+                m.find("the gradient is not finite at 5 steps in a row") != std::string::npos)
+        << m;
   }
   // The checkpoint left behind (after step 1 here) loads, and its weights are finite.
   ASSERT_TRUE(std::filesystem::exists(dir + "/checkpoint.mck"));
@@ -181,6 +184,65 @@ TEST(Stage1, ANonFiniteLossStopsTrainingBeforeTheCheckpoint) {
   r.resume = true;
   EXPECT_EQ(Trainer(r).run(again).steps_done, 1);
   for (const auto& p : again.model().parameters()) EXPECT_TRUE(torch::isfinite(p).all().item<bool>());
+}
+
+// Stage 1 whose loss, at the chosen steps, gains a term that is 0 but whose gradient is NaN (a
+// square root at zero): a finite loss with a gradient that is not.
+class PoisonedTask : public TrainingTask {
+ public:
+  PoisonedTask(Stage1Task& inner, std::function<bool(int64_t)> poisoned) : inner_(inner), poisoned_(std::move(poisoned)) {}
+  std::string name() const override { return inner_.name(); }
+  std::vector<torch::Tensor> parameters() override { return inner_.parameters(); }
+  std::vector<torch::Tensor> clippedParameters() override { return inner_.clippedParameters(); }
+  torch::nn::Module& model() override { return inner_.model(); }
+  torch::nn::Module& emaModel() override { return inner_.emaModel(); }
+  std::vector<std::pair<std::string, torch::nn::Module*>> extraModules() override { return inner_.extraModules(); }
+  void to(const torch::Device& d) override { inner_.to(d); }
+  std::map<std::string, torch::Tensor> step(std::mt19937_64& rng, int64_t step) override {
+    auto losses = inner_.step(rng, step);
+    if (poisoned_(step)) {
+      const torch::Tensor p = inner_.parameters()[0];
+      losses["total"] = losses["total"] + torch::sqrt((p - p.detach()).pow(2).sum());
+    }
+    return losses;
+  }
+  std::map<std::string, double> validate() override { return inner_.validate(); }
+
+ private:
+  Stage1Task& inner_;
+  std::function<bool(int64_t)> poisoned_;
+};
+
+TEST(Trainer, AStepWhoseGradientIsNotFiniteIsSkipped) {
+  Toy t = makeToy();
+  Stage1Data data(t.cache, t.opt);
+  {
+    Stage1Task inner(data, t.opt);
+    PoisonedTask task(inner, [](int64_t s) { return s == 3; });
+    const TrainResult r = Trainer(trainerOptions(test::tempDir("s1skip"), 8)).run(task);
+    EXPECT_EQ(r.steps_done, 8);
+    EXPECT_EQ(r.skipped_steps, 1);
+    for (const auto& p : inner.model().parameters()) EXPECT_TRUE(torch::isfinite(p).all().item<bool>());
+  }
+  // Without the check, that step would have put NaN into the weights.
+  {
+    Stage1Task inner(data, t.opt);
+    PoisonedTask task(inner, [](int64_t s) { return s == 0; });
+    std::mt19937_64 rng(1);
+    auto losses = task.step(rng, 0);
+    EXPECT_TRUE(std::isfinite(losses.at("total").item<double>()));
+    losses.at("total").backward();
+    EXPECT_FALSE(gradientsFinite(inner.model().named_parameters()));
+  }
+  // Every step from the third on: the run stops after five in a row, naming them.
+  Stage1Task inner(data, t.opt);
+  PoisonedTask task(inner, [](int64_t s) { return s >= 2; });
+  try {
+    Trainer(trainerOptions(test::tempDir("s1skip5"), 20)).run(task);
+    ADD_FAILURE() << "trained through 18 steps with a gradient that is not finite";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("the gradient is not finite at 5 steps in a row (up to step 7)"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace

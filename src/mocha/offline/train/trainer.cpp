@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <csignal>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -229,6 +230,7 @@ TrainResult Trainer::run(TrainingTask& task) {
   };
 
   int64_t step = start;
+  int skipped_in_a_row = 0;
   for (; step < end; ++step) {
     const double lr = learningRate(opt_, step);
     for (auto& g : optim.param_groups()) static_cast<torch::optim::AdamWOptions&>(g.options()).lr(lr);
@@ -242,9 +244,21 @@ TrainResult Trainer::run(TrainingTask& task) {
            "); training stopped, the last checkpoint is unchanged (try a lower --lr)");
     optim.zero_grad();
     losses.at("total").backward();
-    if (opt_.grad_clip > 0) torch::nn::utils::clip_grad_norm_(clipped, opt_.grad_clip);
-    optim.step();
-    {
+    // A finite loss can still give a gradient that is not (one batch's numerical accident, such as
+    // a square root at zero): that step would put NaN into every weight, so it is skipped, and
+    // kMaxSkippedInARow such steps in a row stop the run.
+    if (!gradientsFinite(model_params)) {
+      ++result.skipped_steps;
+      std::fprintf(stderr, "\n%s: step %lld skipped: its gradient is not finite (loss %.6g; %lld skipped so far)\n", opt_.out_dir.c_str(),
+                   (long long)(step + 1), total, (long long)result.skipped_steps);
+      if (++skipped_in_a_row >= kMaxSkippedInARow)
+        fail(opt_.out_dir + ": the gradient is not finite at " + std::to_string(kMaxSkippedInARow) + " steps in a row (up to step " +
+             std::to_string(step + 1) + "); training stopped, the last checkpoint is unchanged (try a lower --lr)");
+      optim.zero_grad();
+    } else {
+      skipped_in_a_row = 0;
+      if (opt_.grad_clip > 0) torch::nn::utils::clip_grad_norm_(clipped, opt_.grad_clip);
+      optim.step();
       torch::NoGradGuard ng;
       const double decay = emaDecay(opt_, step);
       for (auto& kv : model_params) ema_params[kv.key()].mul_(decay).add_(kv.value(), 1.0 - decay);
@@ -298,6 +312,16 @@ TrainResult Trainer::run(TrainingTask& task) {
   result.steps_done = step;
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return result;
+}
+
+bool gradientsFinite(const torch::OrderedDict<std::string, torch::Tensor>& params) {
+  // One sum over every gradient: finite exactly when each of them is (a NaN or an infinity
+  // carries through), at the cost of one read of the gradients.
+  torch::NoGradGuard ng;
+  double sum = 0;
+  for (const auto& kv : params)
+    if (kv.value().grad().defined()) sum += kv.value().grad().sum().item<double>();
+  return std::isfinite(sum);
 }
 
 bool writeLossPlot(const std::string& csv_path, const std::string& svg_path, const std::string& title) {

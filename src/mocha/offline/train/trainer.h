@@ -82,12 +82,19 @@ class TrainingTask {
   virtual std::map<std::string, double> validate() = 0;
 };
 
+// Steps whose gradient is not finite are skipped (Trainer::run); this many in a row stop the run.
+constexpr int kMaxSkippedInARow = 5;
+
 struct TrainResult {
   int64_t steps_done = 0;
+  int64_t skipped_steps = 0;  // steps of this run whose gradient was not finite (not applied)
   bool interrupted = false;
   std::map<std::string, double> last_losses, last_validation;
   double seconds = 0;
 };
+
+// True when every parameter's gradient is finite (or undefined).
+bool gradientsFinite(const torch::OrderedDict<std::string, torch::Tensor>& params);
 
 class Trainer {
  public:
