@@ -18,6 +18,7 @@ packages=(
   nlohmann-json3-dev      # profiles, characters, dataset metadata
   libcli11-dev            # command-line parsing
   xz-utils tar            # unpacking Bandai dataset 2
+  npm                     # three.js for the viewer page (viewer/package-lock.json)
 )
 
 if [ "${MOCHA_SKIP_APT:-0}" != 1 ]; then
@@ -30,6 +31,12 @@ if [ "${MOCHA_SKIP_APT:-0}" != 1 ]; then
       $sudo update-alternatives --set libblas.so.3-x86_64-linux-gnu "$alt"
     fi
   fi
+fi
+
+# three.js at the version viewer/package-lock.json pins (compiled into the binary by the build).
+if [ ! -f "$here/viewer/node_modules/.package-lock.json" ] || ! cmp -s "$here/viewer/package-lock.json" "$here/viewer/.installed-lock.json"; then
+  (cd "$here/viewer" && npm ci --no-audit --no-fund --loglevel=error)
+  cp "$here/viewer/package-lock.json" "$here/viewer/.installed-lock.json"
 fi
 
 werror=OFF; [ "${CI:-}" = true ] && werror=ON

@@ -45,6 +45,25 @@ if(MOCHA_FUZZ)
   return()
 endif()
 
+# The viewer page (mocha view): viewer/page.html, viewer/viewer.js and three.js from the npm
+# package pinned in viewer/package-lock.json (scripts/setup.sh runs `npm ci` there), compiled in.
+set(MOCHA_THREE_DIR ${CMAKE_SOURCE_DIR}/viewer/node_modules/three)
+set(MOCHA_VIEWER_FILES
+  ${CMAKE_SOURCE_DIR}/viewer/page.html
+  ${CMAKE_SOURCE_DIR}/viewer/viewer.js
+  ${MOCHA_THREE_DIR}/build/three.module.min.js
+  ${MOCHA_THREE_DIR}/examples/jsm/loaders/BVHLoader.js
+  ${MOCHA_THREE_DIR}/examples/jsm/controls/OrbitControls.js)
+foreach(f ${MOCHA_VIEWER_FILES})
+  if(NOT EXISTS ${f})
+    message(FATAL_ERROR "${f} is missing: the viewer needs three.js from npm; run scripts/setup.sh (or `npm ci` in viewer/)")
+  endif()
+endforeach()
+mocha_embed_files(OUT ${CMAKE_CURRENT_BINARY_DIR}/builtin_viewer.cpp FUNCTION builtinViewerFiles FILES ${MOCHA_VIEWER_FILES})
+add_library(mocha_view STATIC ${CMAKE_CURRENT_BINARY_DIR}/builtin_viewer.cpp mocha/view/page.cpp)
+target_compile_options(mocha_view PRIVATE ${MOCHA_WARNINGS})
+target_link_libraries(mocha_view PUBLIC mocha_runtime PRIVATE nlohmann_json::nlohmann_json)
+
 # Network inference (libtorch): graphs, the generator. Part of the runtime layer; a library of its
 # own so that only these files pay for torch's headers (precompiled).
 add_library(mocha_nn STATIC

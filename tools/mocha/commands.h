@@ -14,5 +14,6 @@ void addTrainCommands(CLI::App& app);
 void addCharacterizeCommands(CLI::App& app);
 void addEvalCommands(CLI::App& app);
 void addPlotCommands(CLI::App& app);
+void addViewCommands(CLI::App& app);
 
 }  // namespace mocha::cli

@@ -19,6 +19,7 @@ int main(int argc, char** argv) {
   mocha::cli::addCharacterizeCommands(app);
   mocha::cli::addEvalCommands(app);
   mocha::cli::addPlotCommands(app);
+  mocha::cli::addViewCommands(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

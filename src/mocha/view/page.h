@@ -1,0 +1,43 @@
+// The viewer page (`mocha view`, `characterize --view`, `demo`): one self-contained HTML file that
+// shows BVH motions side by side or overlaid on one timeline, opened offline by double-click.
+// Built from viewer/page.html and viewer/viewer.js with three.js (the npm package pinned in
+// viewer/package-lock.json: its module build, BVHLoader and OrbitControls), all compiled into the
+// binary and inlined into the page as ES modules (an import map of data: URLs).
+//
+// Each file is read here first (runtime/bvh.h: a malformed file is refused naming its line), so
+// the page only ever gets files mocha itself reads; their text goes into the page as it is, and the
+// page draws them with three.js's own BVH reader (tests/view/page_test.cpp checks the two agree).
+#pragma once
+
+#include <string>
+#include <vector>
+
+namespace mocha {
+
+struct ViewerMotion {
+  std::string name;              // shown above the motion
+  std::string bvh;               // the file's text
+  double metres_per_unit = 0.01; // the file's units (detected by the BVH reader)
+  double frame_time = 1.0 / 30;  // seconds
+  int frames = 0;
+  std::vector<std::string> toes;  // left and right toe joint names (contact marks), or empty
+  std::vector<std::string> loose; // joints below the root whose translation moves: drawn without a bone to their parent
+};
+
+struct ViewerOptions {
+  std::string title = "mocha";
+  bool overlay = false;   // all motions in one place instead of side by side
+  bool contacts = false;  // foot-contact marks shown from the start (a checkbox either way)
+};
+
+// Reads `path` (any BVH mocha reads; units detected unless metres_per_unit > 0); `name` defaults
+// to the file's stem. Throws mocha::Error naming the file.
+ViewerMotion loadViewerMotion(const std::string& path, const std::string& name = "", double metres_per_unit = 0);
+
+// The page's HTML. Throws mocha::Error when there is no motion or more than kMaxViewerMotions.
+constexpr int kMaxViewerMotions = 12;
+std::string viewerPage(const std::vector<ViewerMotion>& motions, const ViewerOptions& options);
+// viewerPage written atomically to `path`.
+void writeViewerPage(const std::string& path, const std::vector<ViewerMotion>& motions, const ViewerOptions& options);
+
+}  // namespace mocha
