@@ -39,6 +39,9 @@ mkdir -p "$root/work/main" "$root/work/shared"
   tar -xf - -C "$root/work/main"
 if [ -d "$here/../shared" ]; then cp -a "$here/../shared/." "$root/work/shared/"; fi
 cp /etc/resolv.conf "$root/etc/resolv.conf" 2>/dev/null || true
+# The network's own trust: certificates this machine adds locally (a proxy that re-signs TLS)
+# are trusted inside too, for npm (a user's machine already trusts its network).
+cat /usr/local/share/ca-certificates/*.crt >"$root/etc/fresh-check-extra-ca.crt" 2>/dev/null || true
 for m in proc sys dev dev/pts; do
   mkdir -p "$root/$m"
   mount --bind "/$m" "$root/$m"
@@ -47,6 +50,7 @@ done
 
 run_inside() {
   chroot "$root" /usr/bin/env -i HOME=/root PATH=/usr/sbin:/usr/bin:/sbin:/bin LANG=C.UTF-8 TERM=dumb \
+    NODE_EXTRA_CA_CERTS=/etc/fresh-check-extra-ca.crt \
     bash -c "cd /work/main && $1"
 }
 status=0

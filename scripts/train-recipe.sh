@@ -22,7 +22,9 @@
 # STAGE1_STEPS [40000], STAGE1_LR [1e-3], STAGE1_WARMUP [500], STAGE1_BATCH [16],
 # STAGE1_AUTOCAST [0; 1: bfloat16 autocast, auto: on where the CPU has bfloat16 units; measured
 #   1.6x the steps per second but a worse loss per step at this learning rate: docs/training/],
-# STAGE2_STEPS [1800], STAGE2_DB [256 windows per character in the bundle, 3 MB each: the
+# STAGE2_STEPS [9000: on the step-8,000 stage 1, feminine's matcher at 9,000 steps against 1,800
+#   reads 50 % of its outputs as feminine against 43 %, FMD 138 against 206; about 30 min a
+#   character on one thread], STAGE2_DB [256 windows per character in the bundle, 3 MB each: the
 #   matcher's first frame and --method nn; the evaluation's baseline searches the whole training
 #   set], CURVE_CLIPS [4], STOP_AFTER_STAGE1 [0],
 # CHARACTERS [the shipped eight: ogre,elderly,feminine,masculine,active,exhausted,youthful,normal].
@@ -109,7 +111,7 @@ curve
 if [ ! -f "$out/stage2/done" ]; then
   resume=(); [ -d "$out/stage2" ] && resume=(--resume)
   s2=(train stage2 --data "$out/bandai2-30.mdc" --model "$out/stage1/stage1.mocha" --character "$characters" -o "$out/stage2"
-      --add-to "$out/model.mocha" --steps "${STAGE2_STEPS:-1800}" --batch 16 --database-windows "${STAGE2_DB:-256}"
+      --add-to "$out/model.mocha" --steps "${STAGE2_STEPS:-9000}" --batch 16 --database-windows "${STAGE2_DB:-256}"
       --threads "$threads" -q)
   say "stage 2: ${s2[*]} ${resume[*]}"
   "$mocha" "${s2[@]}" "${resume[@]}"
