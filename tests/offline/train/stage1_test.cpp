@@ -232,7 +232,7 @@ TEST(Trainer, AStepWhoseGradientIsNotFiniteIsSkipped) {
     auto losses = task.step(rng, 0);
     EXPECT_TRUE(std::isfinite(losses.at("total").item<double>()));
     losses.at("total").backward();
-    EXPECT_FALSE(gradientsFinite(inner.model().named_parameters()));
+    EXPECT_FALSE(gradientsFinite(inner.parameters()));
   }
   // Every step from the third on: the run stops after five in a row, naming them.
   Stage1Task inner(data, t.opt);

@@ -247,7 +247,7 @@ TrainResult Trainer::run(TrainingTask& task) {
     // A finite loss can still give a gradient that is not (one batch's numerical accident, such as
     // a square root at zero): that step would put NaN into every weight, so it is skipped, and
     // kMaxSkippedInARow such steps in a row stop the run.
-    if (!gradientsFinite(model_params)) {
+    if (!gradientsFinite(params)) {
       ++result.skipped_steps;
       std::fprintf(stderr, "\n%s: step %lld skipped: its gradient is not finite (loss %.6g; %lld skipped so far)\n", opt_.out_dir.c_str(),
                    (long long)(step + 1), total, (long long)result.skipped_steps);
@@ -314,13 +314,13 @@ TrainResult Trainer::run(TrainingTask& task) {
   return result;
 }
 
-bool gradientsFinite(const torch::OrderedDict<std::string, torch::Tensor>& params) {
+bool gradientsFinite(const std::vector<torch::Tensor>& params) {
   // One sum over every gradient: finite exactly when each of them is (a NaN or an infinity
   // carries through), at the cost of one read of the gradients.
   torch::NoGradGuard ng;
   double sum = 0;
-  for (const auto& kv : params)
-    if (kv.value().grad().defined()) sum += kv.value().grad().sum().item<double>();
+  for (const auto& p : params)
+    if (p.grad().defined()) sum += p.grad().sum().item<double>();
   return std::isfinite(sum);
 }
 

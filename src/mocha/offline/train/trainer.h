@@ -93,8 +93,8 @@ struct TrainResult {
   double seconds = 0;
 };
 
-// True when every parameter's gradient is finite (or undefined).
-bool gradientsFinite(const torch::OrderedDict<std::string, torch::Tensor>& params);
+// True when every parameter's gradient is finite (or undefined): all the optimiser updates.
+bool gradientsFinite(const std::vector<torch::Tensor>& params);
 
 class Trainer {
  public:
