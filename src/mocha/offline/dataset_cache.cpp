@@ -354,12 +354,10 @@ DatasetCache parseDatasetCache(const std::string& data, const std::string& path,
     {
       // Written as decimal digits (a JSON number would lose the top bits of a 64-bit value).
       const std::string f = h.at("fingerprint").get<std::string>();
+      const bool digits = !f.empty() && f.size() <= 20 && f.find_first_not_of("0123456789") == std::string::npos;
       errno = 0;
-      char* end = nullptr;
-      const unsigned long long v = f.empty() || f.find_first_not_of("0123456789") != std::string::npos
-                                       ? 0 : std::strtoull(f.c_str(), &end, 10);
-      if (end == nullptr || *end != '\0' || errno == ERANGE) fail(path + ": corrupt header (fingerprint '" + f.substr(0, 40) + "' is not a 64-bit decimal number)");
-      c.fingerprint = v;
+      c.fingerprint = digits ? std::strtoull(f.c_str(), nullptr, 10) : 0;
+      if (!digits || errno == ERANGE) fail(path + ": corrupt header (fingerprint '" + f.substr(0, 40) + "' is not a 64-bit decimal number)");
     }
     SkeletonProfile profile = SkeletonProfile::fromJson(h.at("profile").dump(), path + " (profile)");
     Skeleton sk = skeletonFromJson(h.at("skeleton"));
