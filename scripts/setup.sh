@@ -18,8 +18,10 @@ packages=(
   nlohmann-json3-dev      # profiles, characters, dataset metadata
   libcli11-dev            # command-line parsing
   xz-utils tar            # unpacking Bandai dataset 2
-  npm                     # three.js for the viewer page (viewer/package-lock.json)
 )
+# npm fetches three.js for the viewer page (viewer/package-lock.json). A machine whose Node.js
+# already brings npm (NodeSource's nodejs conflicts with Debian's npm package) keeps its own.
+command -v npm >/dev/null || packages+=(npm)
 
 if [ "${MOCHA_SKIP_APT:-0}" != 1 ]; then
   "$here/scripts/install-packages.sh" "${packages[@]}"
