@@ -18,6 +18,9 @@ packages=(
   nlohmann-json3-dev      # profiles, characters, dataset metadata
   libcli11-dev            # command-line parsing
   xz-utils tar            # unpacking Bandai dataset 2
+  chromium                # mocha render and the viewer's browser tests (headless; optional at run time)
+  ffmpeg                  # mocha render's GIF and MP4
+  fonts-dejavu-core       # the labels in its pictures
 )
 # npm fetches three.js for the viewer page (viewer/package-lock.json). A machine whose Node.js
 # already brings npm (NodeSource's nodejs conflicts with Debian's npm package) keeps its own.

@@ -60,7 +60,7 @@ foreach(f ${MOCHA_VIEWER_FILES})
   endif()
 endforeach()
 mocha_embed_files(OUT ${CMAKE_CURRENT_BINARY_DIR}/builtin_viewer.cpp FUNCTION builtinViewerFiles FILES ${MOCHA_VIEWER_FILES})
-add_library(mocha_view STATIC ${CMAKE_CURRENT_BINARY_DIR}/builtin_viewer.cpp mocha/view/page.cpp)
+add_library(mocha_view STATIC ${CMAKE_CURRENT_BINARY_DIR}/builtin_viewer.cpp mocha/view/page.cpp mocha/view/render.cpp)
 target_compile_options(mocha_view PRIVATE ${MOCHA_WARNINGS})
 target_link_libraries(mocha_view PUBLIC mocha_runtime PRIVATE nlohmann_json::nlohmann_json)
 

@@ -5,7 +5,11 @@
 // src/mocha/view/page.cpp) holds the files' text and what the C++ reader found in them.
 //
 // Test hook: window.mochaViewer (motions loaded, their frame counts, and for a frame the world
-// and screen positions of every joint, as drawn) for tests/tools/view_test.cpp.
+// and screen positions of every joint, as drawn). Headless capture (data.capture, written for
+// `mocha render` and tests/view/browser_test.cpp by src/mocha/view/browser.cpp): once loaded the
+// page draws the frames asked for itself, labels included, and leaves them in the document as PNG
+// data URLs (pre#mocha-capture, one a line, after a line of JSON: what was loaded, the camera,
+// the joints at the probe times, how much of each frame is not background).
 import * as THREE from 'three';
 import { BVHLoader } from 'three/addons/loaders/BVHLoader.js';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
@@ -47,10 +51,18 @@ function loadMotion(spec, index) {
   const byName = new Map(bones.filter((b) => b.name !== 'ENDSITE').map((b) => [b.name, b]));
   const tracks = [];
   let frames = 1;
+  const positioned = new Set(spec.positioned || []);
   for (const track of result.clip.tracks) {
     const t = parseTrackName(track.name);
     if (!t || !byName.has(t.bone)) continue;
-    tracks.push({ bone: byName.get(t.bone), property: t.property, values: track.values, size: track.getValueSize() });
+    const bone = byName.get(t.bone);
+    let values = track.values;
+    if (t.property === 'position' && positioned.has(t.bone)) {
+      // Position channels are the joint's translation (mocha's and Blender's reading), not an
+      // addition to its OFFSET (BVHLoader's): take the OFFSET (the bone's rest position) out.
+      values = Float32Array.from(values, (v, k) => v - bone.position.getComponent(k % 3));
+    }
+    tracks.push({ bone, property: t.property, values, size: track.getValueSize() });
     frames = Math.max(frames, track.times.length);
   }
   const group = new THREE.Group();
@@ -94,7 +106,7 @@ function loadMotion(spec, index) {
   document.getElementById('labels').appendChild(label);
   return {
     name: spec.name, frames, frameTime: spec.frame_time, bones, tracks, group, joints, links, label, shown,
-    toes: spec.toes || [], contactMarks, world: bones.map(() => new THREE.Vector3()), lastToe: [null, null],
+    toes: (spec.toes || []).map((n) => bones.findIndex((b) => b.name === n)), contactMarks, toeCache: new Map(), world: bones.map(() => new THREE.Vector3()),
   };
 }
 
@@ -138,17 +150,34 @@ const starts = motions.map((m) => {
   c.divideScalar(Math.max(1, n));
   return new THREE.Vector3(c.x, 0, c.z);
 });
-motions.forEach((m, i) => m.group.position.set(lanes[i] - starts[i].x, 0, -starts[i].z));
+motions.forEach((m, i) => {
+  m.base = new THREE.Vector3(lanes[i] - starts[i].x, 0, -starts[i].z);
+  m.group.position.copy(m.base);
+  // In place: the horizontal travel of the topmost joint with position channels (the hips of most
+  // files; else the root) since the first frame is taken out, so each motion walks on the spot.
+  const positioned = new Set(data.motions[i].positioned || []);
+  m.mover = Math.max(0, m.bones.findIndex((b) => positioned.has(b.name)));
+  setFrame(m, 0);
+  m.group.updateMatrixWorld(true);
+  m.moverStart = m.bones[m.mover].getWorldPosition(new THREE.Vector3());
+});
 
 function frameAt(m, t) {
   return Math.min(m.frames - 1, Math.max(0, Math.round(t / m.frameTime)));
 }
 
+const moved = new THREE.Vector3();
 function pose(t) {
   for (const m of motions) {
     const f = frameAt(m, t);
     setFrame(m, f);
+    m.group.position.copy(m.base);
     m.group.updateMatrixWorld(true);
+    if (ui.inPlace.checked) {
+      m.bones[m.mover].getWorldPosition(moved).sub(m.moverStart);
+      m.group.position.set(m.base.x - moved.x, 0, m.base.z - moved.z);
+      m.group.updateMatrixWorld(true);
+    }
     m.bones.forEach((b, i) => b.getWorldPosition(m.world[i]));
     m.joints.forEach((mesh, i) => mesh.position.copy(m.world[i]));
     for (const l of m.links) {
@@ -161,23 +190,42 @@ function pose(t) {
       l.mesh.scale.set(0.018, len, 0.018);
       l.mesh.quaternion.setFromUnitVectors(new THREE.Vector3(0, 1, 0), d.divideScalar(len));
     }
-    // Foot contacts: a toe within 5 cm of the ground and slower than 0.3 m/s.
-    m.toes.forEach((toe, s) => {
-      const mark = m.contactMarks[s];
-      if (!ui.contacts.checked || toe < 0 || toe >= m.world.length) { mark.visible = false; return; }
-      const p = m.world[toe];
-      const prev = m.lastToe[s];
-      const speed = prev && prev.f === f - 1 ? Math.hypot(p.x - prev.p.x, p.z - prev.p.z) / m.frameTime : Infinity;
-      mark.visible = p.y < 0.05 && speed < 0.3;
-      mark.position.set(p.x, 0.002, p.z);
-      m.lastToe[s] = { f, p: p.clone() };
-    });
+    // Foot contacts: a toe within 5 cm of the ground and slower than 0.3 m/s between the frame
+    // before and this one (its travel included when shown in place).
+    if (ui.contacts.checked && m.toes.length === 2 && m.toes[0] >= 0 && m.toes[1] >= 0) {
+      const now = toesAt(m, f), before = f > 0 ? toesAt(m, f - 1) : null;
+      m.toes.forEach((toe, s) => {
+        const p = now[s], mark = m.contactMarks[s];
+        const speed = before ? Math.hypot(p.x - before[s].x, p.z - before[s].z) / m.frameTime : 0;
+        mark.visible = p.y < 0.05 && speed < 0.3;
+        mark.position.set(m.world[toe].x, 0.002, m.world[toe].z);
+      });
+    } else {
+      m.contactMarks.forEach((mark) => { mark.visible = false; });
+    }
   }
+}
+
+// The toes' world positions at frame f without the in-place shift (cached per frame: a frame's
+// contact needs the frame before too).
+function toesAt(m, f) {
+  let hit = m.toeCache.get(f);
+  if (hit) return hit;
+  const shift = m.group.position.clone();
+  setFrame(m, f);
+  m.group.position.copy(m.base);
+  m.group.updateMatrixWorld(true);
+  hit = m.toes.map((t) => m.bones[t].getWorldPosition(new THREE.Vector3()));
+  m.toeCache.set(f, hit);
+  m.group.position.copy(shift);
+  m.group.updateMatrixWorld(true);  // the bones now hold frame f; pose() sets its own before reading them
+  return hit;
 }
 
 // ---- ground, camera ------------------------------------------------------------------------
 const spread = data.overlay ? 4 : Math.max(4, Math.abs(lanes[0] - lanes[lanes.length - 1]) + 4);
-const grid = new THREE.GridHelper(Math.ceil(spread * 3), Math.ceil(spread * 3) * 2, 0xb0b0b0, 0xd8d8d8);
+const gridSize = Math.max(60, Math.ceil(spread * 3));  // metres: walks stay on it
+const grid = new THREE.GridHelper(gridSize, gridSize * 2, 0xb0b0b0, 0xd8d8d8);
 scene.add(grid);
 
 function centre() {
@@ -187,21 +235,33 @@ function centre() {
   return c.divideScalar(Math.max(1, n));
 }
 
+// The camera looks at every motion from the front and a little above, as close as
+// their joints (and the labels above them) allow.
 function frameCamera() {
   pose(ui.time);
-  const c = centre();
-  controls.target.set(c.x, 0.9, c.z);
-  camera.position.set(c.x, 1.6, c.z + 1.2 * spread + 1.5);
+  const box = new THREE.Box3();
+  for (const m of motions) m.world.forEach((p, i) => { if (m.shown[i]) box.expandByPoint(p); });
+  if (box.isEmpty()) box.set(new THREE.Vector3(-0.5, 0, -0.5), new THREE.Vector3(0.5, 1.8, 0.5));
+  const c = box.getCenter(new THREE.Vector3()), size = box.getSize(new THREE.Vector3());
+  const height = Math.max(size.y, 1.0) + 0.6, width = Math.max(size.x, 1.0) + 0.8;
+  const t = Math.tan(THREE.MathUtils.degToRad(camera.fov / 2));
+  const distance = Math.max(height / 2 / t, width / 2 / (t * camera.aspect)) + size.z / 2;
+  controls.target.set(c.x, c.y + 0.1, c.z);
+  camera.position.copy(controls.target).addScaledVector(new THREE.Vector3(0, 0.22, 1).normalize(), distance);
   controls.update();
+  followFrom = centre();
 }
+let followFrom = null;  // the centre the follow camera last moved to
 
 // ---- timeline ------------------------------------------------------------------------------
 const ui = {
   play: document.getElementById('play'), scrub: document.getElementById('scrub'), speed: document.getElementById('speed'),
   loop: document.getElementById('loop'), follow: document.getElementById('follow'), contacts: document.getElementById('contacts'),
+  inPlace: document.getElementById('in-place'),
   readout: document.getElementById('readout'), time: 0, playing: true,
 };
 ui.contacts.checked = !!data.contacts;
+ui.inPlace.checked = !!data.in_place;
 ui.scrub.max = String(Math.max(1, Math.round(duration / frameTime)));
 ui.play.addEventListener('click', () => setPlaying(!ui.playing));
 ui.scrub.addEventListener('input', () => { setPlaying(false); ui.time = Number(ui.scrub.value) * frameTime; });
@@ -231,8 +291,19 @@ function resize() {
   }
 }
 
-let last = performance.now();
+// The follow camera: moves as the motions' centre moves, horizontally.
 const followed = new THREE.Vector3();
+function follow() {
+  const c = centre();
+  if (followFrom) {
+    followed.set(c.x - followFrom.x, 0, c.z - followFrom.z);
+    controls.target.add(followed);
+    camera.position.add(followed);
+  }
+  followFrom = c;
+}
+
+let last = performance.now();
 function tick(now) {
   const dt = Math.min(0.1, Math.max(0, (now - last) / 1000));
   last = now;
@@ -244,12 +315,7 @@ function tick(now) {
     }
   }
   pose(ui.time);
-  if (ui.follow.checked) {
-    const c = centre();
-    followed.set(c.x - controls.target.x, 0, c.z - controls.target.z);
-    controls.target.add(followed);
-    camera.position.add(followed);
-  }
+  if (ui.follow.checked) follow();
   controls.update();
   resize();
   readout();
@@ -257,16 +323,22 @@ function tick(now) {
   requestAnimationFrame(tick);
 }
 
-// Labels follow their motion's head on screen.
+// Labels follow their motion's head on screen: where (fractions of the canvas from the top left;
+// null when nothing is shown).
+function labelAt(m) {
+  let top = null;
+  m.world.forEach((p, i) => { if (m.shown[i] && (!top || p.y > top.y)) top = p; });
+  if (!top) return null;
+  const s = top.clone().add(new THREE.Vector3(0, 0.25, 0)).project(camera);
+  return [s.x * 0.5 + 0.5, -s.y * 0.5 + 0.5];
+}
 function placeLabels() {
   const rect = canvas.getBoundingClientRect();
   for (const m of motions) {
-    let top = null;
-    m.world.forEach((p, i) => { if (m.shown[i] && (!top || p.y > top.y)) top = p; });
-    if (!top) continue;
-    const s = top.clone().add(new THREE.Vector3(0, 0.25, 0)).project(camera);
-    m.label.style.left = `${rect.left + (s.x * 0.5 + 0.5) * rect.width}px`;
-    m.label.style.top = `${rect.top + (-s.y * 0.5 + 0.5) * rect.height}px`;
+    const at = labelAt(m);
+    if (!at) continue;
+    m.label.style.left = `${rect.left + at[0] * rect.width}px`;
+    m.label.style.top = `${rect.top + at[1] * rect.height}px`;
   }
   requestAnimationFrame(placeLabels);
 }
@@ -299,4 +371,84 @@ window.mochaViewer = {
     }));
   },
 };
+
+// ---- headless capture ----------------------------------------------------------------------
+// c: { width, height (pixels), start, end (seconds), fps (frames a second; 0 = no frames), follow,
+// probe (times whose joints are reported) }.
+function capture(c) {
+  document.body.classList.add('capture');
+  setPlaying(false);
+  renderer.setPixelRatio(1);
+  canvas.style.width = `${c.width}px`;
+  canvas.style.height = `${c.height}px`;
+  resize();
+  ui.follow.checked = !!c.follow;
+  ui.time = c.start;
+  frameCamera();
+  const report = { motions: window.mochaViewer.motions, duration, width: c.width, height: c.height, filled: [] };
+  report.joints = (c.probe || []).map((t) => window.mochaViewer.jointsAt(t));
+  camera.updateMatrixWorld(true);
+  report.camera = new THREE.Matrix4().multiplyMatrices(camera.projectionMatrix, camera.matrixWorldInverse).elements;
+  // Each frame with its labels and title drawn in (the page's own are HTML, not in the canvas).
+  const still = document.createElement('canvas');
+  still.width = c.width;
+  still.height = c.height;
+  const g = still.getContext('2d', { willReadFrequently: true });
+  const hex = scene.background.getHex();  // sRGB
+  const lines = [];
+  const count = c.fps > 0 ? Math.max(1, Math.round((c.end - c.start) * c.fps) + 1) : 0;
+  ui.time = c.start;
+  pose(ui.time);
+  if (ui.follow.checked) frameCamera();
+  for (let i = 0; i < count; ++i) {
+    ui.time = Math.min(duration, c.start + i / c.fps);
+    pose(ui.time);
+    if (ui.follow.checked) follow();
+    controls.update();
+    renderer.render(scene, camera);
+    g.drawImage(canvas, 0, 0, c.width, c.height);
+    g.font = `600 ${Math.max(11, Math.round(c.height / 28))}px system-ui, sans-serif`;
+    g.textAlign = 'center';
+    g.textBaseline = 'bottom';
+    g.lineWidth = 3;
+    g.strokeStyle = '#ffffff';
+    for (const m of motions) {
+      const at = labelAt(m);
+      if (!at) continue;
+      g.fillStyle = m.label.style.color;
+      g.strokeText(m.name, at[0] * c.width, at[1] * c.height);
+      g.fillText(m.name, at[0] * c.width, at[1] * c.height);
+    }
+    if (data.title) {
+      g.textAlign = 'left';
+      g.textBaseline = 'top';
+      g.fillStyle = '#222222';
+      g.strokeText(data.title, 10, 8);
+      g.fillText(data.title, 10, 8);
+    }
+    // Share of pixels that differ from the background (a blank frame reads 0).
+    const px = g.getImageData(0, 0, c.width, c.height).data;
+    const bg = [(hex >> 16) & 255, (hex >> 8) & 255, hex & 255];
+    let differ = 0;
+    for (let k = 0; k < px.length; k += 4)
+      if (Math.abs(px[k] - bg[0]) + Math.abs(px[k + 1] - bg[1]) + Math.abs(px[k + 2] - bg[2]) > 24) ++differ;
+    report.filled.push(differ / (c.width * c.height));
+    lines.push(still.toDataURL('image/png'));
+  }
+  const out = document.createElement('pre');
+  out.id = 'mocha-capture';
+  out.textContent = [JSON.stringify(report), ...lines].join('\n');
+  document.body.appendChild(out);
+}
+
+if (data.capture) {
+  try {
+    capture(data.capture);
+  } catch (e) {
+    const out = document.createElement('pre');
+    out.id = 'mocha-capture';
+    out.textContent = JSON.stringify({ error: String(e && e.stack ? e.stack : e) });
+    document.body.appendChild(out);
+  }
+}
 document.body.dataset.ready = 'true';

@@ -39,6 +39,30 @@ TEST(CliCharacterize, WritesAsManyFramesAsTheInputAtAnyFrameRate) {
   EXPECT_EQ(r.code, 0) << r.output;
 }
 
+// The page holds the files' own text as JSON strings: their MOTION lines with "\n" escapes.
+int motionsInPage(const std::string& page) {
+  int n = 0;
+  for (size_t p = 0; (p = page.find("MOTION\\nFrames:", p)) != std::string::npos; ++p) ++n;
+  return n;
+}
+
+TEST(CliCharacterize, ViewWritesAPageOfTheSourceAndTheOutput) {
+  const std::string dir = test::tempDir("chz-view");
+  const std::string in = toyInput(dir, 30, 40);
+  test::CommandResult r = run("characterize " + in + " --model " + test::toyCharacterBundle() + " --character giant -q --view -o " + dir + "/out.bvh");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, dir + "/out.html")) << r.output;
+  const std::string page = readFile(dir + "/out.html");
+  EXPECT_EQ(motionsInPage(page), 2);
+  EXPECT_TRUE(contains(page, "\"name\":\"source\"")) << "no source in the page";
+  EXPECT_TRUE(contains(page, "\"name\":\"giant\""));
+  // The page may not be the output itself.
+  r = run("characterize " + in + " --model " + test::toyCharacterBundle() + " --character giant -q --view -o " + dir + "/same.html");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_TRUE(contains(r.output, "--view")) << r.output;
+  EXPECT_FALSE(std::filesystem::exists(dir + "/same.html"));
+}
+
 TEST(CliCharacterize, CharactersListsNamesClipsAndProportions) {
   test::CommandResult r = run("characters --model " + test::toyCharacterBundle());
   ASSERT_EQ(r.code, 0) << r.output;
@@ -117,7 +141,8 @@ TEST(CliCharacterize, DemoWritesEveryCharacterOrSaysWhereToGetAClip) {
   const std::string& model = test::toyCharacterBundle();
   test::CommandResult r = run("demo -q --model " + model + " --clip " + toyInput(dir, 30, 30) + " -o " + dir + "/out");
   ASSERT_EQ(r.code, 0) << r.output;
-  for (const char* f : {"source.bvh", "giant.bvh", "proud.bvh"}) EXPECT_TRUE(std::filesystem::exists(dir + "/out/" + f)) << f;
+  for (const char* f : {"source.bvh", "giant.bvh", "proud.bvh", "index.html"}) EXPECT_TRUE(std::filesystem::exists(dir + "/out/" + f)) << f;
+  EXPECT_EQ(motionsInPage(readFile(dir + "/out/index.html")), 3);  // the source and both characters
   r = run("demo --model " + model + " --clip " + dir + "/missing.bvh -o " + dir + "/o2");
   EXPECT_EQ(r.code, 1);
   EXPECT_TRUE(contains(r.output, "Bandai-Namco-Research-Motiondataset")) << r.output;

@@ -16,6 +16,7 @@
 #include "mocha/runtime/error.h"
 #include "mocha/runtime/io.h"
 #include "mocha/runtime/motion_ops.h"
+#include "mocha/view/page.h"
 
 #ifndef MOCHA_MODELS_DIR
 #define MOCHA_MODELS_DIR "models"
@@ -32,10 +33,13 @@ const char* kShippedModel = "mocha-cpu.mocha";
 struct CharacterizeArgs {
   std::string input, model, character, output, method = "ncm", root = "ratio", units = "auto", precision = "fp32";
   uint64_t seed = 1777;
-  bool foot_ik = false, deterministic = false, quiet = false;
+  bool foot_ik = false, deterministic = false, quiet = false, view = false;
   PoseFilterOptions smoothing;  // the library's defaults
   int threads = 1;
 };
+
+// The viewer page written beside an output BVH: OUT.html for OUT.bvh.
+std::string pageBeside(const std::string& bvh_path) { return fs::path(bvh_path).replace_extension(".html").string(); }
 
 std::string defaultModel() {
   for (const std::string& dir : {std::string(MOCHA_MODELS_DIR), std::string("models")}) {
@@ -109,10 +113,24 @@ void characterize(const CharacterizeArgs& a) {
   refuseOverwritingInput(a.output, "-o", a.input);
   refuseOverwritingInput(a.output, "-o", model_path);
   const ModelBundle model = readModelBundle(model_path);
+  const std::string page = a.view ? pageBeside(a.output) : "";
+  if (a.view) {
+    if (page == a.output) fail("--view: the output '" + a.output + "' would be the page itself; give the output a .bvh name");
+    for (const std::string& input : {a.input, model_path}) refuseOverwritingInput(page, "--view", input);
+    checkWritable(page);
+  }
   checkWritable(a.output);  // a bad output path fails before the work, leaving nothing behind
   const CharacterizeRun run = characterizeFile(a.input, model, a, a.output);
   std::printf("%s -> %s: %d frames as '%s' (%s); %s\n", a.input.c_str(), a.output.c_str(), run.frames, a.character.c_str(), a.method.c_str(),
               run.timing().c_str());
+  if (a.view) {
+    ViewerOptions vo;
+    vo.title = "mocha: " + fs::path(a.input).filename().string() + " as " + a.character;
+    BvhUnits u;
+    parseUnits(a.units, u);  // checked when the input was read
+    writeViewerPage(page, {loadViewerMotion(a.input, "source", u.metres_per_unit), loadViewerMotion(a.output, a.character)}, vo);
+    std::printf("viewer page: %s (open it in a browser)\n", page.c_str());
+  }
 }
 
 void characters(const std::string& model_arg) {
@@ -178,12 +196,16 @@ void demo(const DemoArgs& a) {
   fs::create_directories(a.out, ec);
   if (ec) fail(a.out + ": cannot create the output folder (" + ec.message() + ")");
   std::printf("demo: %s into %zu character(s) of %s, BVH files in %s/\n", clip.c_str(), list.size(), model_path.c_str(), a.out.c_str());
+  std::vector<ViewerMotion> shown;
   {
     // The source itself on the model's skeleton, for side-by-side viewing.
     Motion src = loadInput(clip, model, "auto");
     refuseOverwritingInput(a.out + "/source.bvh", "-o", clip);
     writeBvh(a.out + "/source.bvh", src, nullptr);
+    shown.push_back(loadViewerMotion(a.out + "/source.bvh", "source"));
   }
+  if (list.size() + 1 > size_t(kMaxViewerMotions))
+    std::printf("  (the viewer page shows the source and the first %d characters)\n", kMaxViewerMotions - 1);
   for (const auto& c : list) {
     CharacterizeArgs ca;
     ca.character = c.name;
@@ -193,8 +215,14 @@ void demo(const DemoArgs& a) {
     refuseOverwritingInput(out, "-o", clip);
     const CharacterizeRun run = characterizeFile(clip, model, ca, out);
     std::printf("  %-12s %s (%d frames; %s)\n", c.name.c_str(), out.c_str(), run.frames, run.timing().c_str());
+    if (shown.size() < size_t(kMaxViewerMotions)) shown.push_back(loadViewerMotion(out, c.name));
   }
-  std::printf("open the files in Blender (File > Import > Motion Capture (.bvh)) or any BVH viewer\n");
+  ViewerOptions vo;
+  vo.title = "mocha demo: " + fs::path(clip).filename().string();
+  const std::string page = a.out + "/index.html";
+  writeViewerPage(page, shown, vo);
+  std::printf("open %s in a browser to see them side by side (or the BVH files in Blender: File > Import > Motion Capture (.bvh))\n",
+              page.c_str());
 }
 
 }  // namespace
@@ -216,6 +244,7 @@ void addCharacterizeCommands(CLI::App& app) {
       ->capture_default_str();
   c->add_option("--units", a->units, "Input units: auto, m, cm, mm, inch, cmu or metres per unit")->capture_default_str();
   c->add_option("--threads", a->threads, "CPU threads")->capture_default_str()->check(WholeIn(1, 256));
+  c->add_flag("--view", a->view, "Also write a viewer page beside the output (OUT.html: the source and the output side by side)");
   c->add_flag("-q,--quiet", a->quiet, "No progress bar");
   c->callback([a] { characterize(*a); });
 

@@ -88,6 +88,8 @@ ViewerMotion loadViewerMotion(const std::string& path, const std::string& name, 
     for (int f = 1; f < mo.frames; ++f) moved = std::max(moved, length(mo.position(f, j) - mo.position(0, j)));
     if (moved > 0.02) m.loose.push_back(mo.skeleton.names[size_t(j)]);
   }
+  for (int j = 0; j < mo.joints(); ++j)
+    if (clip.channels[size_t(j)].hasPosition()) m.positioned.push_back(mo.skeleton.names[size_t(j)]);
   SkeletonMap map;
   if (detectProfile(clip.motion.skeleton, &map) >= 0 && map.left_toe >= 0 && map.right_toe >= 0)
     m.toes = {clip.motion.skeleton.names[size_t(map.source_index[size_t(map.left_toe)])],
@@ -100,12 +102,20 @@ std::string viewerPage(const std::vector<ViewerMotion>& motions, const ViewerOpt
   if (int(motions.size()) > kMaxViewerMotions)
     fail("view: " + std::to_string(motions.size()) + " motions; a page shows at most " + std::to_string(kMaxViewerMotions));
   json data;
+  data["title"] = options.title;
   data["overlay"] = options.overlay;
+  if (options.capture.width > 0) {
+    const ViewerCapture& c = options.capture;
+    if (c.height <= 0 || c.width > 8192 || c.height > 8192) fail("view: capture size " + std::to_string(c.width) + "x" + std::to_string(c.height) + " is not 1-8192 pixels a side");
+    data["capture"] = {{"width", c.width}, {"height", c.height}, {"start", c.start}, {"end", c.end}, {"fps", c.fps},
+                       {"follow", c.follow}, {"probe", c.probe_times}};
+  }
   data["contacts"] = options.contacts;
+  data["in_place"] = options.in_place;
   data["motions"] = json::array();
   for (const ViewerMotion& m : motions)
     data["motions"].push_back({{"name", m.name}, {"bvh", m.bvh}, {"metres_per_unit", m.metres_per_unit}, {"frame_time", m.frame_time},
-                               {"frames", m.frames}, {"toes", m.toes}, {"loose", m.loose}});
+                               {"frames", m.frames}, {"toes", m.toes}, {"loose", m.loose}, {"positioned", m.positioned}});
   auto module = [](const std::string& file) { return "data:text/javascript;base64," + base64(viewerFile(file)); };
   const json imports = {{"imports",
                          {{"three", module("three.module.min.js")},

@@ -22,12 +22,27 @@ struct ViewerMotion {
   int frames = 0;
   std::vector<std::string> toes;  // left and right toe joint names (contact marks), or empty
   std::vector<std::string> loose; // joints below the root whose translation moves: drawn without a bone to their parent
+  // Joints with position channels: their values are the joint's translation, as mocha and Blender
+  // read them (three.js's BVHLoader adds them to the OFFSET; the page takes the OFFSET back out).
+  std::vector<std::string> positioned;
+};
+
+// Headless use (view/render.h): once loaded, the page draws these frames itself and leaves them in
+// the document as PNG data URLs, with a report of what it loaded and where it drew the joints.
+struct ViewerCapture {
+  int width = 0, height = 0;       // pixels; 0 = an interactive page, no capture
+  double start = 0, end = 0;       // seconds on the page's timeline
+  double fps = 30;                 // frames a second between start and end (0 = none: only the report)
+  bool follow = true;              // the camera follows the motions' centre
+  std::vector<double> probe_times; // the report gives every joint's world and screen position at these times
 };
 
 struct ViewerOptions {
   std::string title = "mocha";
   bool overlay = false;   // all motions in one place instead of side by side
   bool contacts = false;  // foot-contact marks shown from the start (a checkbox either way)
+  bool in_place = false;  // each motion's travel taken out, so it walks on the spot (a checkbox either way)
+  ViewerCapture capture;
 };
 
 // Reads `path` (any BVH mocha reads; units detected unless metres_per_unit > 0); `name` defaults
