@@ -16,3 +16,7 @@ target_precompile_headers(characterizer_latency_bench PRIVATE <torch/torch.h>)
 add_executable(stream_jitter_bench stream_jitter_bench.cpp)
 target_compile_options(stream_jitter_bench PRIVATE ${MOCHA_WARNINGS})
 target_link_libraries(stream_jitter_bench PRIVATE mocha_offline)
+
+add_executable(viewer_load_bench viewer_load_bench.cpp)
+target_compile_options(viewer_load_bench PRIVATE ${MOCHA_WARNINGS})
+target_link_libraries(viewer_load_bench PRIVATE mocha_offline mocha_view nlohmann_json::nlohmann_json)

@@ -14,6 +14,7 @@ import * as THREE from 'three';
 import { BVHLoader } from 'three/addons/loaders/BVHLoader.js';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 
+const started = performance.now();  // ms since the page was asked for
 const data = JSON.parse(document.getElementById('mocha-data').textContent);
 const palette = [0x2b6cb0, 0xc05621, 0x2f855a, 0x9b2c2c, 0x6b46c1, 0x975a16];
 
@@ -111,6 +112,7 @@ function loadMotion(spec, index) {
 }
 
 const motions = data.motions.map(loadMotion);
+const loaded = performance.now();
 const duration = Math.max(...motions.map((m) => (m.frames - 1) * m.frameTime), 0);
 const frameTime = Math.min(...motions.map((m) => m.frameTime));
 
@@ -386,6 +388,20 @@ function capture(c) {
   ui.time = c.start;
   frameCamera();
   const report = { motions: window.mochaViewer.motions, duration, width: c.width, height: c.height, filled: [] };
+  // Timing (bench/viewer_load_bench): when the script started and the motions were read (ms
+  // since the page was asked for), and what posing and drawing one frame take at `timing` times
+  // spread over the timeline (ms each).
+  report.timing = { started, loaded, ready: performance.now(), pose: [], draw: [] };
+  for (let i = 0; i < (c.timing || 0); ++i) {
+    const t = duration * (i + 0.5) / c.timing;
+    const a = performance.now();
+    pose(t);
+    const b = performance.now();
+    renderer.render(scene, camera);
+    renderer.getContext().finish();
+    report.timing.pose.push(b - a);
+    report.timing.draw.push(performance.now() - b);
+  }
   report.joints = (c.probe || []).map((t) => window.mochaViewer.jointsAt(t));
   camera.updateMatrixWorld(true);
   report.camera = new THREE.Matrix4().multiplyMatrices(camera.projectionMatrix, camera.matrixWorldInverse).elements;

@@ -108,7 +108,7 @@ std::string viewerPage(const std::vector<ViewerMotion>& motions, const ViewerOpt
     const ViewerCapture& c = options.capture;
     if (c.height <= 0 || c.width > 8192 || c.height > 8192) fail("view: capture size " + std::to_string(c.width) + "x" + std::to_string(c.height) + " is not 1-8192 pixels a side");
     data["capture"] = {{"width", c.width}, {"height", c.height}, {"start", c.start}, {"end", c.end}, {"fps", c.fps},
-                       {"follow", c.follow}, {"probe", c.probe_times}};
+                       {"follow", c.follow}, {"probe", c.probe_times}, {"timing", c.timing}};
   }
   data["contacts"] = options.contacts;
   data["in_place"] = options.in_place;

@@ -35,6 +35,7 @@ struct ViewerCapture {
   double fps = 30;                 // frames a second between start and end (0 = none: only the report)
   bool follow = true;              // the camera follows the motions' centre
   std::vector<double> probe_times; // the report gives every joint's world and screen position at these times
+  int timing = 0;                  // the report times posing and drawing this many frames spread over the timeline
 };
 
 struct ViewerOptions {
