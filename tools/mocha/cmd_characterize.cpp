@@ -34,7 +34,6 @@ struct CharacterizeArgs {
   std::string input, model, character, output, method = "ncm", root = "ratio", units = "auto", precision = "fp32";
   uint64_t seed = 1777;
   bool foot_ik = false, deterministic = false, quiet = false, view = false;
-  int rematch_every = CharacterizerOptions{}.rematch_every;
   PoseFilterOptions smoothing;  // the library's defaults
   int threads = 1;
 };
@@ -60,7 +59,6 @@ CharacterizerOptions characterizerOptions(const CharacterizeArgs& a) {
   else if (a.root != "ratio") fail("--root must be 'ratio' (paper), 'clamped' (reference) or 'none', not '" + a.root + "'");
   o.seed = a.seed;
   o.deterministic = a.deterministic;
-  o.rematch_every = a.rematch_every;
   o.foot_ik = a.foot_ik;
   o.smoothing = a.smoothing;
   if (!parsePrecision(a.precision, o.precision))
@@ -239,9 +237,6 @@ void addCharacterizeCommands(CLI::App& app) {
   c->add_option("--method", a->method, "ncm (Neural Context Matcher) or nn (nearest-neighbour baseline)")->capture_default_str();
   c->add_option("--seed", a->seed, "Seed of the matcher's sampling")->capture_default_str()->check(Seed());
   c->add_flag("--deterministic", a->deterministic, "Decode the prior's mean instead of sampling");
-  c->add_option("--rematch-every", a->rematch_every, "Model frames between nearest-neighbour re-anchorings of the matcher (0 = never, the paper's)")
-      ->capture_default_str()
-      ->check(WholeIn(0, 1000000));
   c->add_option("--root", a->root, "Root motion: ratio (paper), clamped (reference) or none")->capture_default_str();
   c->add_flag("--foot-ik", a->foot_ik, "Lock the feet where the source's are in contact (two-bone leg IK)");
   c->add_option("--smooth", a->smoothing.halflife, "Output smoothing half-life in seconds (0 = the network output as it is)")->capture_default_str()->check(RealIn(0, 2));

@@ -95,9 +95,6 @@ void addEvalCommands(CLI::App& app) {
       ->check(WholeIn(0, 2000));
   e->add_option("--seed", a->seed, "Seed of the matcher's sampling")->capture_default_str()->check(Seed());
   e->add_flag("--deterministic", a->lib.deterministic, "The matcher decodes its prior's mean instead of sampling it");
-  e->add_option("--rematch-every", a->lib.rematch_every, "Model frames between nearest-neighbour re-anchorings of the matcher (0 = never, the paper's)")
-      ->capture_default_str()
-      ->check(WholeIn(0, 1000000));
   e->add_option("--threads", a->threads, "CPU threads (0 = all cores)")->capture_default_str()->check(WholeIn(0, 256));
   e->add_option("--smooth", a->lib.smoothing.halflife, "The characterizer's output smoothing half-life in seconds (0 = off)")
       ->capture_default_str()

@@ -83,10 +83,6 @@ struct CharacterizerOptions {
   MatchMethod method = MatchMethod::Ncm;
   uint64_t seed = 1777;             // the prior's samples (reproducible for a given seed)
   bool deterministic = false;       // decode the prior's mean instead of a sample
-  // Every this many model frames the matcher's previous feature is replaced by the nearest
-  // neighbour of the current context before it predicts (not in the paper or the reference, which
-  // run open-loop after the first frame: 0).
-  int rematch_every = 0;
   RootScaling root = RootScaling::Ratio;
   bool foot_ik = false;             // lock feet the source has in contact (two-bone leg IK)
   double min_hip_speed = 0.05;      // m/s: below this mean source hip speed the ratio is 1

@@ -427,7 +427,6 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
     co.method = method;
     co.seed = opt.seed;
     co.deterministic = opt.deterministic;
-    co.rematch_every = opt.rematch_every;
     co.smoothing = opt.smoothing;
     co.stream_fps = cache_fps;
     return co;
@@ -561,8 +560,7 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
           return l;
         }() << ", the same for every row); windows every " << opt.window_stride << " frames"
      << (opt.smoothing.halflife > 0 ? "; output smoothing half-life " + num(opt.smoothing.halflife, 3) + " s" : "; no output smoothing")
-     << (opt.deterministic ? "; the matcher decodes its prior's mean" : "; the matcher samples its prior (seed " + std::to_string(opt.seed) + ")")
-     << (opt.rematch_every > 0 ? ", re-anchored by the nearest neighbour every " + std::to_string(opt.rematch_every) + " model frames" : "") << ". SRA: style classifier against the target's style; CRA: content classifier "
+     << (opt.deterministic ? "; the matcher decodes its prior's mean" : "; the matcher samples its prior (seed " + std::to_string(opt.seed) + ")") << ". SRA: style classifier against the target's style; CRA: content classifier "
      << "against the source's content; FMD: Frechet distance of the style classifier's features to the target character's real "
      << "test-split windows, averaged over targets. Skate: share of frames with a toe below " << num(100 * opt.plausibility.contact_height, 0)
      << " cm (above the clip's lowest) moving faster than " << num(opt.plausibility.skate_speed, 2) << " m/s. Amplitude: the output's "

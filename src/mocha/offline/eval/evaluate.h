@@ -56,7 +56,6 @@ struct EvalOptions {
   int window_stride = 30;
   uint64_t seed = 1777;
   bool deterministic = CharacterizerOptions{}.deterministic;  // the matcher decodes the prior's mean (CharacterizerOptions)
-  int rematch_every = CharacterizerOptions{}.rematch_every;   // the matcher re-anchored by the nearest neighbour (CharacterizerOptions)
   PoseFilterOptions smoothing;    // the characterizer's output smoothing (CharacterizerOptions)
   PlausibilityOptions plausibility;
   // Context-space plot (paper Figure 8 b): at most this many real test windows per character

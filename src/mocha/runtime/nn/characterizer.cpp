@@ -330,11 +330,6 @@ struct Characterizer::Impl {
         const int64_t k = nn::nearestRows(search_keys, search_norms, character.norm.normSearch(cnt).reshape({1, -1}))[0].item<int64_t>();
         z_cha = character.database_z.index({Slice(k, k + 1)});
       } else {
-        if (ar && opt.rematch_every > 0 && ticks % opt.rematch_every == 0) {
-          // Re-anchored: the matcher continues from the nearest neighbour of this frame's context.
-          const int64_t k = nn::nearestRows(search_keys, search_norms, character.norm.normSearch(cnt).reshape({1, -1}))[0].item<int64_t>();
-          z_cha = character.database_z.index({Slice(k, k + 1)});
-        }
         auto c = character.norm.normSource(cnt.to(torch::kFloat32));
         if (ar) c = torch::cat({c, character.norm.normZ(z_cha)}, 1);  // conditioned on the previous model frame's
         z_cha = character.norm.denormZ(character.ncm->sample(net(c), opt.deterministic, &gen).to(torch::kFloat32));
