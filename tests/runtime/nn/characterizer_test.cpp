@@ -5,8 +5,10 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <fstream>
 
 #include "mocha/runtime/error.h"
+#include "mocha/runtime/motion_ops.h"
 #include "mocha/runtime/nn/packed.h"
 #include "offline_fixtures.h"
 #include "test_util.h"
@@ -52,6 +54,36 @@ TEST(Characterizer, StreamingAndWholeClipOutputAreIdenticalFromTheFirstFrame) {
   }
   // The first output frame starts near the source's placement (same root, predicted hips).
   EXPECT_LT(length(whole.position(0, 0) - src.position(0, 0)), 2.0);
+}
+
+// Real data: the shipped model on a neutral Bandai walk. While the stream is shorter than a
+// window, the root's speed ratio is taken over the frames given, not the held first pose (the
+// whole-window ratio sent the first 0.4 s 5.5x too far).
+TEST(Characterizer, TheRootTravelsLikeTheSourceFromTheFirstFrame) {
+  const std::string data = test::datasetsDir(), model_path = std::string(MOCHA_SOURCE_DIR) + "/models/mocha-cpu.mocha";
+  const std::string walk = data + "/bandai-namco-1/data/dataset-1_walk_normal_001.bvh";
+  if (data.empty() || !std::ifstream(walk).good() || !std::ifstream(model_path).good())
+    GTEST_SKIP() << "needs ../shared/datasets/bandai-namco-1 and models/mocha-cpu.mocha: skipped";
+  const ModelBundle b = readModelBundle(model_path);
+  SkeletonMap map;
+  const Motion src = loadNetworkMotion(walk, b.profile, 0, map);
+  CharacterizerOptions o;
+  o.character = "feminine";
+  o.stream_fps = src.fps();
+  Characterizer c(b, o);
+  const Motion out = c.run(src);
+  auto travel = [](const Motion& m, int a, int z) {
+    const Vec3 d = m.position(z, 0) - m.position(a, 0);
+    return std::hypot(d.x, d.z);
+  };
+  const int early = 12;  // 0.4 s at 30 fps
+  ASSERT_GT(src.frames, 4 * early);
+  const double first = travel(out, 0, early) / travel(src, 0, early), whole = travel(out, 0, src.frames - 1) / travel(src, 0, src.frames - 1);
+  std::printf("root travel over the source's: first %d frames %.2f, whole clip %.2f\n", early, first, whole);
+  EXPECT_GT(first, 0.33);
+  EXPECT_LT(first, 2.0);
+  EXPECT_GT(whole, 0.33);
+  EXPECT_LT(whole, 2.0);
 }
 
 TEST(Characterizer, SeededSamplingIsReproducibleAndTheSeedMatters) {

@@ -361,14 +361,18 @@ struct Characterizer::Impl {
       double out_speed = 0, src_speed = 0;
       auto hips = (head.track[0].to(torch::kFloat32) * y_std[0] + y_mean[0]).contiguous();  // (T, 15)
       const float* yp = hips.data_ptr<float>();
-      for (int t = 0; t < T; ++t) {
+      // Over the window's frames the stream has given: while it is shorter than a window, the
+      // rest is the first pose held, where the source stands still and the network's hips do not,
+      // and a ratio over the whole window sent the first second's root several times too far.
+      const int given = int(std::min<int64_t>(T, model_frames));
+      for (int t = T - given; t < T; ++t) {
         const float* a = yp + size_t(t) * kJointChannels + 9;
         const float* s = window.Y.data() + size_t(t) * J * kJointChannels + 9;
         out_speed += std::sqrt(double(a[0]) * a[0] + double(a[1]) * a[1] + double(a[2]) * a[2]);
         src_speed += std::sqrt(double(s[0]) * s[0] + double(s[1]) * s[1] + double(s[2]) * s[2]);
       }
-      out_speed /= T;
-      src_speed /= T;
+      out_speed /= given;
+      src_speed /= given;
       if (src_speed >= opt.min_hip_speed) ratio = out_speed / src_speed;
       if (opt.root == RootScaling::ClampedRatio && (ratio > 3.0 || ratio < 0.33)) ratio = 1.0;
     }
