@@ -31,9 +31,12 @@ namespace {
 const char* kShippedModel = "mocha-cpu.mocha";
 
 struct CharacterizeArgs {
-  std::string input, model, character, output, method = "ncm", root = "ratio", units = "auto", precision = "fp32";
-  uint64_t seed = 1777;
-  bool foot_ik = false, deterministic = false, quiet = false, view = false;
+  // Enum flags by name, their defaults the library's (CharacterizerOptions).
+  std::string input, model, character, output, method = matchMethodName(CharacterizerOptions{}.method),
+                                               root = rootScalingName(CharacterizerOptions{}.root), units = "auto",
+                                               precision = precisionName(CharacterizerOptions{}.precision);
+  uint64_t seed = CharacterizerOptions{}.seed;
+  bool foot_ik = CharacterizerOptions{}.foot_ik, deterministic = CharacterizerOptions{}.deterministic, quiet = false, view = false;
   PoseFilterOptions smoothing;  // the library's defaults
   int threads = 1;
 };
@@ -52,11 +55,9 @@ std::string defaultModel() {
 CharacterizerOptions characterizerOptions(const CharacterizeArgs& a) {
   CharacterizerOptions o;
   o.character = a.character;
-  if (a.method == "nn") o.method = MatchMethod::NearestNeighbour;
-  else if (a.method != "ncm") fail("--method must be 'ncm' (Neural Context Matcher) or 'nn' (nearest-neighbour baseline), not '" + a.method + "'");
-  if (a.root == "clamped") o.root = RootScaling::ClampedRatio;
-  else if (a.root == "none") o.root = RootScaling::None;
-  else if (a.root != "ratio") fail("--root must be 'ratio' (paper), 'clamped' (reference) or 'none', not '" + a.root + "'");
+  if (!parseMatchMethod(a.method, o.method) || o.method == MatchMethod::Oracle)
+    fail("--method must be 'ncm' (Neural Context Matcher) or 'nn' (nearest-neighbour baseline), not '" + a.method + "'");
+  if (!parseRootScaling(a.root, o.root)) fail("--root must be 'ratio' (paper), 'clamped' (reference) or 'none', not '" + a.root + "'");
   o.seed = a.seed;
   o.deterministic = a.deterministic;
   o.foot_ik = a.foot_ik;
@@ -168,7 +169,7 @@ void characters(const std::string& model_arg) {
 }
 
 struct DemoArgs {
-  std::string model, clip, out = "mocha-demo", method = "ncm";
+  std::string model, clip, out = "mocha-demo", method = matchMethodName(CharacterizerOptions{}.method);
   bool quiet = false;
 };
 

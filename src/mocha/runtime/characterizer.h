@@ -54,11 +54,17 @@ enum class MatchMethod {
                      // (the evaluation's ladder)
 };
 
+// Names on the command line: "ncm", "nn", "oracle". parse* returns false for any other name.
+const char* matchMethodName(MatchMethod m);
+bool parseMatchMethod(const std::string& name, MatchMethod& out);
+
 enum class RootScaling {
   Ratio,         // the paper: displacement x (output hip speed / source hip speed); 1 when the source stands still
   ClampedRatio,  // the reference: as Ratio, but a ratio outside [0.33, 3] becomes 1
   None,          // the source's root motion unchanged
 };
+const char* rootScalingName(RootScaling r);  // "ratio", "clamped", "none"
+bool parseRootScaling(const std::string& name, RootScaling& out);
 
 // Number format of the networks' weights and activations (features, normalisation, root motion
 // and the output pose are float32 either way).

@@ -320,6 +320,27 @@ TEST(Characterizer, ADatabaseOfMotionsReplacesTheBundles) {
   }
 }
 
+TEST(Characterizer, EnumNamesRoundTripAndUnknownNamesAreRefused) {
+  for (MatchMethod m : {MatchMethod::Ncm, MatchMethod::NearestNeighbour, MatchMethod::Oracle}) {
+    MatchMethod back = m == MatchMethod::Ncm ? MatchMethod::Oracle : MatchMethod::Ncm;
+    ASSERT_TRUE(parseMatchMethod(matchMethodName(m), back)) << matchMethodName(m);
+    EXPECT_EQ(back, m);
+  }
+  for (RootScaling r : {RootScaling::Ratio, RootScaling::ClampedRatio, RootScaling::None}) {
+    RootScaling back = r == RootScaling::None ? RootScaling::Ratio : RootScaling::None;
+    ASSERT_TRUE(parseRootScaling(rootScalingName(r), back)) << rootScalingName(r);
+    EXPECT_EQ(back, r);
+  }
+  MatchMethod m = MatchMethod::Ncm;
+  RootScaling r = RootScaling::Ratio;
+  Precision p = Precision::Float32;
+  EXPECT_FALSE(parseMatchMethod("NCM", m));
+  EXPECT_FALSE(parseRootScaling("", r));
+  EXPECT_FALSE(parsePrecision("fp16", p));
+  EXPECT_EQ(std::string(matchMethodName(CharacterizerOptions{}.method)), "ncm");
+  EXPECT_EQ(std::string(rootScalingName(CharacterizerOptions{}.root)), "ratio");
+}
+
 TEST(Characterizer, BadRequestsAreClearErrors) {
   const ModelBundle b = readModelBundle(test::toyCharacterBundle());
   CharacterizerOptions o;

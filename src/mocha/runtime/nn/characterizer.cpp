@@ -31,13 +31,50 @@ const char* precisionName(Precision p) {
   return "?";
 }
 
-bool parsePrecision(const std::string& name, Precision& out) {
-  for (Precision p : {Precision::Float32, Precision::BFloat16Products, Precision::BFloat16})
-    if (name == precisionName(p)) {
-      out = p;
+namespace {
+// The value of `all` whose name() is `name`.
+template <typename E, size_t N>
+bool parseByName(const std::string& name, const E (&all)[N], const char* (*nameOf)(E), E& out) {
+  for (E e : all)
+    if (name == nameOf(e)) {
+      out = e;
       return true;
     }
   return false;
+}
+}  // namespace
+
+bool parsePrecision(const std::string& name, Precision& out) {
+  static const Precision all[] = {Precision::Float32, Precision::BFloat16Products, Precision::BFloat16};
+  return parseByName(name, all, precisionName, out);
+}
+
+const char* matchMethodName(MatchMethod m) {
+  switch (m) {
+    case MatchMethod::Ncm: return "ncm";
+    case MatchMethod::NearestNeighbour: return "nn";
+    case MatchMethod::Oracle: return "oracle";
+  }
+  return "?";
+}
+
+bool parseMatchMethod(const std::string& name, MatchMethod& out) {
+  static const MatchMethod all[] = {MatchMethod::Ncm, MatchMethod::NearestNeighbour, MatchMethod::Oracle};
+  return parseByName(name, all, matchMethodName, out);
+}
+
+const char* rootScalingName(RootScaling r) {
+  switch (r) {
+    case RootScaling::Ratio: return "ratio";
+    case RootScaling::ClampedRatio: return "clamped";
+    case RootScaling::None: return "none";
+  }
+  return "?";
+}
+
+bool parseRootScaling(const std::string& name, RootScaling& out) {
+  static const RootScaling all[] = {RootScaling::Ratio, RootScaling::ClampedRatio, RootScaling::None};
+  return parseByName(name, all, rootScalingName, out);
 }
 
 namespace {
