@@ -23,31 +23,32 @@ namespace mocha::cli {
 
 namespace {
 
-// What every training command shares: data, output, the trainer loop's settings.
+// What every training command shares: data, output, the trainer loop's settings (bound to the
+// library's TrainerOptions, so their defaults are its own; a command changes one only where its
+// task needs another, in its constructor below).
 struct TrainArgs {
-  std::string data, out, device = "auto";
-  int64_t steps = 0, stop_after = 0, lr_warmup = 0;
-  int batch = 16, threads = 0, checkpoint_every = 250, validate_every = 1000, log_every = 10;
-  double lr = 1e-4;
-  uint64_t seed = 1777;
-  bool resume = false, quiet = false, ema_warmup = false;
+  std::string data;
+  int batch = 16, threads = 0;
+  bool quiet = false;
+  train::TrainerOptions t;
+  TrainArgs() { t.steps = 0; }
 };
 
 void addTrainerOptions(CLI::App* s, TrainArgs& a) {
-  s->add_option("-o,--out", a.out, "Output folder (checkpoint, loss logs, plot)")->required();
-  s->add_option("--steps", a.steps, "Optimisation steps")->capture_default_str()->check(WholeIn(1, 1000000000));
+  s->add_option("-o,--out", a.t.out_dir, "Output folder (checkpoint, loss logs, plot)")->required();
+  s->add_option("--steps", a.t.steps, "Optimisation steps")->capture_default_str()->check(WholeIn(1, 1000000000));
   s->add_option("--batch", a.batch, "Batch size")->capture_default_str()->check(WholeIn(1, 4096));
-  s->add_option("--lr", a.lr, "AdamW learning rate")->capture_default_str()->check(PositiveReal(1));
-  s->add_option("--lr-warmup", a.lr_warmup, "Steps of linear learning-rate warm-up (0 = none)")->capture_default_str()->check(WholeIn(0, 1000000000));
-  s->add_option("--seed", a.seed, "Random seed (initial weights, batches, dropout)")->capture_default_str()->check(Seed());
-  s->add_option("--device", a.device, "auto, cpu or cuda")->capture_default_str();
+  s->add_option("--lr", a.t.lr, "AdamW learning rate")->capture_default_str()->check(PositiveReal(1));
+  s->add_option("--lr-warmup", a.t.lr_warmup, "Steps of linear learning-rate warm-up (0 = none)")->capture_default_str()->check(WholeIn(0, 1000000000));
+  s->add_option("--seed", a.t.seed, "Random seed (initial weights, batches, dropout)")->capture_default_str()->check(Seed());
+  s->add_option("--device", a.t.device, "auto, cpu or cuda")->capture_default_str();
   s->add_option("--threads", a.threads, "CPU threads for libtorch (0 = all cores)")->capture_default_str()->check(WholeIn(0, 256));
-  s->add_option("--checkpoint-every", a.checkpoint_every, "Steps between checkpoints")->capture_default_str()->check(WholeIn(1, 1000000000));
-  s->add_option("--validate-every", a.validate_every, "Steps between validations (0 = never)")->capture_default_str()->check(WholeIn(0, 1000000000));
-  s->add_option("--log-every", a.log_every, "Steps per loss-log row")->capture_default_str()->check(WholeIn(1, 1000000000));
-  s->add_option("--stop-after", a.stop_after, "Stop (with a checkpoint) after this many steps of this run")->check(WholeIn(0, 1000000000));
-  s->add_flag("--ema-warmup", a.ema_warmup, "Warm the weights' moving average up: decay (1 + step) / (10 + step) until it reaches the average's own");
-  s->add_flag("--resume", a.resume, "Continue from the checkpoint in the output folder");
+  s->add_option("--checkpoint-every", a.t.checkpoint_every, "Steps between checkpoints")->capture_default_str()->check(WholeIn(1, 1000000000));
+  s->add_option("--validate-every", a.t.validate_every, "Steps between validations (0 = only at the end)")->capture_default_str()->check(WholeIn(0, 1000000000));
+  s->add_option("--log-every", a.t.log_every, "Steps per loss-log row")->capture_default_str()->check(WholeIn(1, 1000000000));
+  s->add_option("--stop-after", a.t.stop_after, "Stop (with a checkpoint) after this many steps of this run")->check(WholeIn(0, 1000000000));
+  s->add_flag("--ema-warmup", a.t.ema_warmup, "Warm the weights' moving average up: decay (1 + step) / (10 + step) until it reaches the average's own");
+  s->add_flag("--resume", a.t.resume, "Continue from the checkpoint in the output folder");
   s->add_flag("-q,--quiet", a.quiet, "No progress bar");
 }
 
@@ -57,20 +58,9 @@ void setThreads(const TrainArgs& a) {
 }
 
 train::TrainerOptions trainerOptions(const TrainArgs& a, const std::string& dir) {
-  train::TrainerOptions t;
+  train::TrainerOptions t = a.t;
   t.out_dir = dir;
-  t.steps = a.steps;
-  t.lr = a.lr;
-  t.lr_warmup = a.lr_warmup;
-  t.ema_warmup = a.ema_warmup;
-  t.seed = a.seed;
-  t.device = a.device;
-  t.resume = a.resume;
-  t.checkpoint_every = a.checkpoint_every;
-  t.validate_every = a.validate_every;
-  t.log_every = a.log_every;
   t.progress = !a.quiet;
-  t.stop_after = a.stop_after;
   return t;
 }
 
@@ -80,13 +70,13 @@ bool report(const train::TrainResult& r, const TrainArgs& a, const std::string& 
   for (const auto& [k, v] : r.last_losses) std::printf("%s %.4g  ", k.c_str(), v);
   for (const auto& [k, v] : r.last_validation) std::printf("%s %.4g  ", k.c_str(), v);
   std::printf("\ncheckpoint, losses.csv, validation.csv and losses.svg in %s%s\n", dir.c_str(), r.interrupted ? " (continue with --resume)" : "");
-  return !r.interrupted && r.steps_done == a.steps;
+  return !r.interrupted && r.steps_done == a.t.steps;
 }
 
 struct Stage1Args : TrainArgs {
   std::string config = "cpu", context = "code", negatives = "minibatch", pairs = "different";
   bool normalize_6d = false, no_adain = false, no_contrastive = false, sum_pairs = false, snapshots = false, autocast = false;
-  Stage1Args() { steps = 6000; }
+  Stage1Args() { t.steps = 6000; }
 };
 
 void stage1(const Stage1Args& a) {
@@ -106,7 +96,7 @@ void stage1(const Stage1Args& a) {
   o.average_pairs = !a.sum_pairs;
   o.batch = a.batch;
   o.autocast = a.autocast;
-  if (a.autocast && train::Trainer::pickDevice(a.device).is_cpu()) {
+  if (a.autocast && train::Trainer::pickDevice(a.t.device).is_cpu()) {
     const nn::BFloat16Capability& bf = nn::bfloat16Capability();
     if (bf.support == nn::BFloat16Support::None)
       fail("--autocast: this CPU cannot run bfloat16 matrix products (oneDNN's instruction set here: " + bf.isa + "); train in float32");
@@ -117,12 +107,12 @@ void stage1(const Stage1Args& a) {
   const DatasetCache cache = readDatasetCache(a.data);
   o.generator.window = cache.features.window;
   train::Stage1Data data(cache, o);
-  torch::manual_seed(a.seed);  // the initial weights follow --seed
+  torch::manual_seed(a.t.seed);  // the initial weights follow --seed
   train::Stage1Task task(data, o);
-  train::TrainerOptions t = trainerOptions(a, a.out);
+  train::TrainerOptions t = trainerOptions(a, a.t.out_dir);
   auto metadata = [&](const std::map<std::string, double>& validation) {
-    return nlohmann::json{{"stage1", {{"data", a.data}, {"config", a.config}, {"steps", a.steps}, {"batch", a.batch}, {"lr", a.lr},
-                                      {"lr_warmup", a.lr_warmup}, {"ema_warmup", a.ema_warmup}, {"seed", a.seed}, {"context", a.context}, {"pairs", a.pairs},
+    return nlohmann::json{{"stage1", {{"data", a.data}, {"config", a.config}, {"steps", a.t.steps}, {"batch", a.batch}, {"lr", a.t.lr},
+                                      {"lr_warmup", a.t.lr_warmup}, {"ema_warmup", a.t.ema_warmup}, {"seed", a.t.seed}, {"context", a.context}, {"pairs", a.pairs},
                                       {"negatives", a.negatives}, {"adain", !a.no_adain}, {"normalize_6d", a.normalize_6d},
                                       {"contrastive", !a.no_contrastive}, {"autocast", a.autocast}, {"validation", validation}}}};
   };
@@ -130,7 +120,7 @@ void stage1(const Stage1Args& a) {
     // The EMA generator at each validation, as a model bundle: `mocha eval --rungs` measures it
     // while the run goes on (the time-to-quality curves).
     t.on_validated = [&](int64_t step, double hours) {
-      const std::string dir = a.out + "/snapshots";
+      const std::string dir = a.t.out_dir + "/snapshots";
       std::filesystem::create_directories(dir);
       char name[64];
       std::snprintf(name, sizeof name, "/stage1-%08lld.mocha", (long long)step);
@@ -141,25 +131,24 @@ void stage1(const Stage1Args& a) {
   }
   std::printf("stage 1: %zu training windows, %zu validation windows, %lld generator parameters, config %s, batch %d, %lld steps\n",
               data.train().size(), data.validation().size(), nn::countParameters(*task.generator()).total(), a.config.c_str(),
-              a.batch, (long long)a.steps);
+              a.batch, (long long)a.t.steps);
   train::TrainResult r = train::Trainer(t).run(task);
-  if (report(r, a, a.out)) {
+  if (report(r, a, a.t.out_dir)) {
     const nlohmann::json meta = metadata(r.last_validation);
-    const std::string model = a.out + "/stage1.mocha";
+    const std::string model = a.t.out_dir + "/stage1.mocha";
     train::exportStage1Bundle(model, task, cache, o, meta.dump());
     std::printf("model: %s\n", model.c_str());
   }
 }
 
 struct Stage2Args : TrainArgs {
-  std::string model, character, add_to, source_style = "normal", feature_cache;
-  int rollout = 10, sequence_stride = 30, database_windows = 128;
-  double lr_decay = 0.99, temporal_weight = 3.0, noise = 1.0, condition_dropout = 0.8, lambda_kl = 0.01, kl_warmup = 0.125,
-         lambda_dist = 0.1, teacher = 0.25, ramp = 0.25;
-  int64_t lr_decay_every = 1800;
+  std::string model, character, add_to, feature_cache;
+  train::Stage2Options s2;  // the matcher's settings, bound to flags (the library's defaults)
   bool no_prior = false, no_autoregression = false, decode_prior = false, paper = false;
   Stage2Args() {
-    steps = 9000, batch = 32, checkpoint_every = 450, validate_every = 900, log_every = 9;
+    t.steps = 9000, batch = 32, t.checkpoint_every = 450, t.validate_every = 900, t.log_every = 9;
+    t.lr_decay_every = 1800;  // the reference: x0.99 every 200 iterations
+    t.ema_decay = 0;          // the reference keeps no average of the matcher
   }
 };
 
@@ -169,25 +158,23 @@ bool stage2One(const Stage2Args& a, const train::Stage2Options& o, const Dataset
                std::unique_ptr<train::Stage2Data>& data_out) {
   data_out = std::make_unique<train::Stage2Data>(cache, stage1, generator, o, shared);
   const train::Stage2Data& data = *data_out;
-  torch::manual_seed(a.seed);  // the initial weights follow --seed
-  train::Stage2Task task(data, generator, o, a.steps);
+  torch::manual_seed(a.t.seed);  // the initial weights follow --seed
+  train::Stage2Task task(data, generator, o, a.t.steps);
   std::printf("stage 2, character %s: %zu source sequences (%s), %zu character sequences, %zu validation sequences, "
               "%zu actions; rollout %d, batch %d, %lld steps (%lld iterations)\n",
-              o.character.c_str(), data.source.sequences(), a.source_style.c_str(), data.character.sequences(),
-              data.validation.sequences(), data.actions.size(), a.rollout, a.batch, (long long)a.steps, (long long)task.iterations());
+              o.character.c_str(), data.source.sequences(), o.source_style.c_str(), data.character.sequences(),
+              data.validation.sequences(), data.actions.size(), o.rollout, a.batch, (long long)a.t.steps, (long long)task.iterations());
   train::TrainerOptions t = trainerOptions(a, dir);
-  t.lr_decay_every = a.lr_decay_every;
-  t.lr_decay_gamma = a.lr_decay;
-  t.ema_decay = 0;  // the reference keeps no average of the matcher
-  t.resume = a.resume && std::filesystem::exists(dir + "/checkpoint.mck");
+  t.resume = a.t.resume && std::filesystem::exists(dir + "/checkpoint.mck");
   train::TrainResult r = train::Trainer(t).run(task);
   if (!report(r, a, dir)) return false;
-  nlohmann::json meta = {{"data", a.data},   {"steps", a.steps}, {"batch", a.batch}, {"lr", a.lr}, {"seed", a.seed},
-                         {"rollout", a.rollout}, {"sequence_stride", a.sequence_stride}, {"paper", a.paper},
-                         {"prior", !a.no_prior}, {"autoregressive", !a.no_autoregression}, {"decode", a.decode_prior ? "prior" : "posterior"},
-                         {"noise", a.noise}, {"condition_dropout", a.condition_dropout}, {"lambda_kl", a.lambda_kl},
-                         {"lambda_dist", a.lambda_dist}, {"teacher", a.teacher}, {"ramp", a.ramp},
-                         {"temporal_weight", a.temporal_weight}, {"seconds", r.seconds}, {"validation", r.last_validation}};
+  nlohmann::json meta = {{"data", a.data},   {"steps", a.t.steps}, {"batch", a.batch}, {"lr", a.t.lr}, {"seed", a.t.seed},
+                         {"rollout", o.rollout}, {"sequence_stride", o.sequence_stride}, {"paper", a.paper},
+                         {"prior", o.prior}, {"autoregressive", o.autoregressive}, {"decode", o.decode_posterior ? "posterior" : "prior"},
+                         {"noise", o.context_noise}, {"condition_dropout", o.condition_dropout}, {"lambda_kl", o.lambda_kl},
+                         {"lambda_dist", o.lambda_dist}, {"teacher", o.teacher_fraction}, {"ramp", o.ramp_fraction},
+                         {"temporal_weight", o.temporal_weight_max}, {"database_windows", o.database_windows},
+                         {"seconds", r.seconds}, {"validation", r.last_validation}};
   nn::CharacterModel character = train::makeCharacterModel(task, data, o, meta.dump());
   train::addCharacterToBundle(target, stage1, character);
   std::printf("character '%s' added to %s\n", o.character.c_str(), target.c_str());
@@ -207,30 +194,18 @@ std::optional<std::string> finishedCharacter(const std::string& dir) {
 
 void stage2(Stage2Args a) {
   setThreads(a);
+  train::Stage2Options o = a.s2;
   if (a.paper) {
     // Algorithm 1 as the paper states it: s = 8 predicted steps, the prior's sample decoded, no
     // noise, dropout, scheduled sampling or distance loss, lambda_kl = 1, unweighted distances.
-    a.rollout = 9, a.decode_prior = true, a.noise = 0, a.condition_dropout = 0, a.teacher = 0, a.ramp = 0;
-    a.lambda_kl = 1, a.kl_warmup = 0, a.lambda_dist = 0, a.temporal_weight = 1;
+    o.rollout = 9, a.decode_prior = true, o.context_noise = 0, o.condition_dropout = 0, o.teacher_fraction = 0, o.ramp_fraction = 0;
+    o.lambda_kl = 1, o.kl_warmup = 0, o.lambda_dist = 0, o.temporal_weight_max = 1;
   }
-  train::Stage2Options o;
-  o.source_style = a.source_style;
   o.prior = !a.no_prior;
   o.autoregressive = !a.no_autoregression;
   o.batch = a.batch;
-  o.rollout = a.rollout;
-  o.sequence_stride = a.sequence_stride;
-  o.temporal_weight_max = a.temporal_weight;
-  o.context_noise = a.noise;
-  o.condition_dropout = a.condition_dropout;
   o.decode_posterior = !a.decode_prior;
-  o.lambda_kl = a.lambda_kl;
-  o.kl_warmup = a.kl_warmup;
-  o.lambda_dist = a.lambda_dist;
-  o.teacher_fraction = a.teacher;
-  o.ramp_fraction = a.ramp;
-  o.database_windows = a.database_windows;
-  o.feature_cache_dir = a.feature_cache.empty() ? a.out + "/features" : a.feature_cache;
+  o.feature_cache_dir = a.feature_cache.empty() ? a.t.out_dir + "/features" : a.feature_cache;
   o.progress = !a.quiet;
   const ModelBundle stage1 = readModelBundle(a.model);
   const DatasetCache cache = readDatasetCache(a.data);
@@ -246,22 +221,22 @@ void stage2(Stage2Args a) {
   if (names.empty()) fail("--character: no character named");
   nn::Generator generator = nn::loadGenerator(stage1, a.model);
   for (auto& p : generator->parameters()) p.set_requires_grad(false);
-  generator->to(train::Trainer::pickDevice(a.device));
-  const std::string target = a.add_to.empty() ? a.out + "/model.mocha" : a.add_to;
+  generator->to(train::Trainer::pickDevice(a.t.device));
+  const std::string target = a.add_to.empty() ? a.t.out_dir + "/model.mocha" : a.add_to;
   std::unique_ptr<train::Stage2Data> shared, data;
   for (const std::string& name : names) {
     o.character = name;
-    const std::string dir = names.size() == 1 ? a.out : a.out + "/" + name;
+    const std::string dir = names.size() == 1 ? a.t.out_dir : a.t.out_dir + "/" + name;
     // Finished before: a marker naming this character in its folder, or in OUT itself where a
     // one-character run with the same -o left it (so a recipe can grow from one character to
     // several without training the first again); an unnamed marker (older runs) only in its folder.
-    const std::optional<std::string> own = finishedCharacter(dir), top = finishedCharacter(a.out);
+    const std::optional<std::string> own = finishedCharacter(dir), top = finishedCharacter(a.t.out_dir);
     // Refused here, before minutes of encoding (the trainer would refuse its checkpoint too).
-    if (a.resume && own && !own->empty() && *own != name)
+    if (a.t.resume && own && !own->empty() && *own != name)
       fail(dir + ": holds the finished stage-2 run of character '" + *own + "', not '" + name +
            "'; resume it with that character or give another -o");
     const bool finished = own ? (own->empty() || *own == name) : (top && *top == name);
-    if (a.resume && finished && std::filesystem::exists(target) &&
+    if (a.t.resume && finished && std::filesystem::exists(target) &&
         readModelBundle(target).characters.count(name)) {
       std::printf("stage 2, character %s: already trained and in %s\n", name.c_str(), target.c_str());
       continue;
@@ -276,11 +251,11 @@ struct ClassifierArgs : TrainArgs {
   std::string label = "style", output;
   int window_stride = 20;
   bool every_copy = false;
-  ClassifierArgs() { steps = 3000, batch = 32, lr = 3e-4, checkpoint_every = 500, validate_every = 500, log_every = 20; }
+  ClassifierArgs() { t.steps = 3000, batch = 32, t.lr = 3e-4, t.checkpoint_every = 500, t.validate_every = 500, t.log_every = 20; }
 };
 
 void classifier(const ClassifierArgs& a) {
-  const std::string path = a.output.empty() ? a.out + "/" + a.label + ".mcl" : a.output;
+  const std::string path = a.output.empty() ? a.t.out_dir + "/" + a.label + ".mcl" : a.output;
   refuseOverwritingInput(path, "--save", a.data);
   if (!a.output.empty()) checkWritable(path);  // the default is made in OUT, created by the trainer
   setThreads(a);
@@ -289,12 +264,12 @@ void classifier(const ClassifierArgs& a) {
   else if (a.label != "style") fail("--label must be 'style' or 'content', not '" + a.label + "'");
   const DatasetCache cache = readDatasetCache(a.data);
   o.net.window = cache.features.window;
-  torch::manual_seed(a.seed);
+  torch::manual_seed(a.t.seed);
   o.every_copy = a.every_copy;
   eval::ClassifierTask task(cache, o, a.batch, a.window_stride);
-  std::printf("%s classifier: %zu classes, batch %d, %lld steps\n", a.label.c_str(), task.classes().size(), a.batch, (long long)a.steps);
-  train::TrainResult r = train::Trainer(trainerOptions(a, a.out)).run(task);
-  if (!report(r, a, a.out)) return;
+  std::printf("%s classifier: %zu classes, batch %d, %lld steps\n", a.label.c_str(), task.classes().size(), a.batch, (long long)a.t.steps);
+  train::TrainResult r = train::Trainer(trainerOptions(a, a.t.out_dir)).run(task);
+  if (!report(r, a, a.t.out_dir)) return;
   eval::Classifier c = task.result();
   eval::writeClassifier(path, c);
   std::printf("classifier: %s (test split top-1 %.3f, top-5 %.3f)\n", path.c_str(), r.last_validation["top1"], r.last_validation["top5"]);
@@ -330,25 +305,25 @@ void addTrainCommands(CLI::App& app) {
   s2->add_option("--model", b->model, "Stage-1 model (stage1.mocha)")->required();
   s2->add_option("--character", b->character, "Character(s) to train: a name, a comma-separated list or 'all' (see 'mocha dataset info'); several go to OUT/<name>/")->required();
   s2->add_option("--add-to", b->add_to, "Model bundle that receives the character (created from --model if absent; default OUT/model.mocha)");
-  s2->add_option("--source-style", b->source_style, "Style of the neutral source motions")->capture_default_str();
-  s2->add_option("--rollout", b->rollout, "Features per training sequence (reference 10, paper 9 = s + 1)")->capture_default_str()->check(WholeIn(2, 1000));
-  s2->add_option("--sequence-stride", b->sequence_stride, "Frames between training sequences")->capture_default_str()->check(WholeIn(1, 100000));
-  s2->add_option("--lr-decay", b->lr_decay, "Learning-rate factor every --lr-decay-every steps")->capture_default_str()->check(RealIn(1e-6, 1));
-  s2->add_option("--lr-decay-every", b->lr_decay_every, "Steps between learning-rate decays")->capture_default_str()->check(WholeIn(1, 1000000000));
-  s2->add_option("--temporal-weight", b->temporal_weight, "Weight of the newest tokens in distances (reference 3, paper 1)")->capture_default_str()->check(RealIn(0, 100));
-  s2->add_option("--noise", b->noise, "Context noise augmentation scale (reference 1, 0 = off)")->capture_default_str()->check(RealIn(0, 100));
-  s2->add_option("--condition-dropout", b->condition_dropout, "Dropout on the previous feature in the condition (reference 0.8)")->capture_default_str()->check(RealIn(0, 0.99));
-  s2->add_option("--lambda-kl", b->lambda_kl, "KL weight (reference 0.01, paper 1)")->capture_default_str()->check(RealIn(0, 1000));
-  s2->add_option("--kl-warmup", b->kl_warmup, "Fraction of iterations over which the KL weight ramps up")->capture_default_str()->check(RealIn(0, 1));
-  s2->add_option("--lambda-dist", b->lambda_dist, "Distance-preservation loss weight (reference 0.1, paper 0)")->capture_default_str()->check(RealIn(0, 1000));
-  s2->add_option("--teacher", b->teacher, "Fraction of iterations with teacher forcing")->capture_default_str()->check(RealIn(0, 1));
-  s2->add_option("--ramp", b->ramp, "Fraction of iterations ramping from teacher to student")->capture_default_str()->check(RealIn(0, 1));
+  s2->add_option("--source-style", b->s2.source_style, "Style of the neutral source motions")->capture_default_str();
+  s2->add_option("--rollout", b->s2.rollout, "Features per training sequence (reference 10, paper 9 = s + 1)")->capture_default_str()->check(WholeIn(2, 1000));
+  s2->add_option("--sequence-stride", b->s2.sequence_stride, "Frames between training sequences")->capture_default_str()->check(WholeIn(1, 100000));
+  s2->add_option("--lr-decay", b->t.lr_decay_gamma, "Learning-rate factor every --lr-decay-every steps")->capture_default_str()->check(RealIn(1e-6, 1));
+  s2->add_option("--lr-decay-every", b->t.lr_decay_every, "Steps between learning-rate decays")->capture_default_str()->check(WholeIn(1, 1000000000));
+  s2->add_option("--temporal-weight", b->s2.temporal_weight_max, "Weight of the newest tokens in distances (reference 3, paper 1)")->capture_default_str()->check(RealIn(0, 100));
+  s2->add_option("--noise", b->s2.context_noise, "Context noise augmentation scale (reference 1, 0 = off)")->capture_default_str()->check(RealIn(0, 100));
+  s2->add_option("--condition-dropout", b->s2.condition_dropout, "Dropout on the previous feature in the condition (reference 0.8)")->capture_default_str()->check(RealIn(0, 0.99));
+  s2->add_option("--lambda-kl", b->s2.lambda_kl, "KL weight (reference 0.01, paper 1)")->capture_default_str()->check(RealIn(0, 1000));
+  s2->add_option("--kl-warmup", b->s2.kl_warmup, "Fraction of iterations over which the KL weight ramps up")->capture_default_str()->check(RealIn(0, 1));
+  s2->add_option("--lambda-dist", b->s2.lambda_dist, "Distance-preservation loss weight (reference 0.1, paper 0)")->capture_default_str()->check(RealIn(0, 1000));
+  s2->add_option("--teacher", b->s2.teacher_fraction, "Fraction of iterations with teacher forcing")->capture_default_str()->check(RealIn(0, 1));
+  s2->add_option("--ramp", b->s2.ramp_fraction, "Fraction of iterations ramping from teacher to student")->capture_default_str()->check(RealIn(0, 1));
   s2->add_flag("--decode-prior", b->decode_prior, "Decode the prior's sample in training (paper) instead of the posterior's (reference)");
   s2->add_flag("--paper", b->paper, "Algorithm 1 as the paper states it (overrides the reference's extras)");
   s2->add_flag("--no-prior", b->no_prior, "Ablation: without the prior net (s ~ N(0, I))");
   s2->add_flag("--no-autoregression", b->no_autoregression, "Ablation: without the previous character feature");
   s2->add_option("--feature-cache", b->feature_cache, "Folder of the encoded feature sets (default OUT/features; share it between runs)");
-  s2->add_option("--database-windows", b->database_windows, "Character features kept in the bundle (nearest-neighbour baseline)")->capture_default_str()->check(WholeIn(1, 1000000));
+  s2->add_option("--database-windows", b->s2.database_windows, "Character features kept in the bundle (nearest-neighbour baseline)")->capture_default_str()->check(WholeIn(1, 1000000));
   s2->callback([b] { stage2(*b); });
 
   auto c = std::make_shared<ClassifierArgs>();

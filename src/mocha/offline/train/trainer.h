@@ -39,8 +39,8 @@ struct TrainerOptions {
   int64_t lr_decay_every = 0;
   double lr_decay_gamma = 0.99;
   int log_every = 10;           // steps per CSV row (losses averaged over them)
-  int checkpoint_every = 500;   // steps
-  int validate_every = 500;     // steps (0 = only at the end)
+  int checkpoint_every = 250;   // steps (a few minutes of stage 1 on two cores)
+  int validate_every = 1000;    // steps (0 = only at the end)
   uint64_t seed = 1777;         // the reference's seed
   std::string device = "auto";  // auto (CUDA when available), cpu, cuda
   bool resume = false;          // continue from out_dir/checkpoint.mck
