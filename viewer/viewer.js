@@ -6,7 +6,7 @@
 //
 // Test hook: window.mochaViewer (motions loaded, their frame counts, and for a frame the world
 // and screen positions of every joint, as drawn). Headless capture (data.capture, written for
-// `mocha render` and tests/view/browser_test.cpp by src/mocha/view/browser.cpp): once loaded the
+// `mocha render` and tests/view/render_test.cpp by src/mocha/view/render.cpp): once loaded the
 // page draws the frames asked for itself, labels included, and leaves them in the document as PNG
 // data URLs (pre#mocha-capture, one a line, after a line of JSON: what was loaded, the camera,
 // the joints at the probe times, how much of each frame is not background).
