@@ -47,6 +47,10 @@ void addTrainerOptions(CLI::App* s, TrainArgs& a) {
   s->add_option("--validate-every", a.t.validate_every, "Steps between validations (0 = only at the end)")->capture_default_str()->check(WholeIn(0, 1000000000));
   s->add_option("--log-every", a.t.log_every, "Steps per loss-log row")->capture_default_str()->check(WholeIn(1, 1000000000));
   s->add_option("--stop-after", a.t.stop_after, "Stop (with a checkpoint) after this many steps of this run")->check(WholeIn(0, 1000000000));
+  s->add_option("--detect-anomaly-from", a.t.detect_anomaly_from,
+                "From this step on, autograd's anomaly detection names the operation whose backward makes a NaN (slow; 0 = off)")
+      ->capture_default_str()
+      ->check(WholeIn(0, 1000000000));
   s->add_flag("--ema-warmup", a.t.ema_warmup, "Warm the weights' moving average up: decay (1 + step) / (10 + step) until it reaches the average's own");
   s->add_flag("--resume", a.t.resume, "Continue from the checkpoint in the output folder");
   s->add_flag("-q,--quiet", a.quiet, "No progress bar");

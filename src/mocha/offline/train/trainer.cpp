@@ -235,6 +235,8 @@ TrainResult Trainer::run(TrainingTask& task) {
     const double lr = learningRate(opt_, step);
     for (auto& g : optim.param_groups()) static_cast<torch::optim::AdamWOptions&>(g.options()).lr(lr);
     task.model().train();
+    const bool detect = opt_.detect_anomaly_from > 0 && step + 1 >= opt_.detect_anomaly_from;
+    if (detect) torch::autograd::AnomalyMode::set_enabled(true);
     auto losses = task.step(rng, step);
     // A diverged loss would carry NaN into the weights, the checkpoint and any bundle made from
     // it: stop before the step, keeping the last checkpoint as it was.
@@ -243,7 +245,14 @@ TrainResult Trainer::run(TrainingTask& task) {
       fail(opt_.out_dir + ": the loss is not finite at step " + std::to_string(step + 1) + " (" + std::to_string(total) +
            "); training stopped, the last checkpoint is unchanged (try a lower --lr)");
     optim.zero_grad();
-    losses.at("total").backward();
+    try {
+      losses.at("total").backward();
+    } catch (const std::exception& e) {
+      if (!detect) throw;
+      std::string what = e.what();
+      what = what.substr(0, what.find('\n'));
+      fail(opt_.out_dir + ": anomaly detection at step " + std::to_string(step + 1) + " (loss " + std::to_string(total) + "): " + what);
+    }
     // A finite loss can still give a gradient that is not (one batch's numerical accident, such as
     // a square root at zero): that step would put NaN into every weight, so it is skipped, and
     // kMaxSkippedInARow such steps in a row stop the run.

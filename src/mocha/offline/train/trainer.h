@@ -46,6 +46,9 @@ struct TrainerOptions {
   bool resume = false;          // continue from out_dir/checkpoint.mck
   bool progress = true;
   int64_t stop_after = 0;       // stop (with a checkpoint) after this many steps in this run; 0 = run to the end
+  // From this step (counted from 1) on, autograd's anomaly detection runs: a backward pass that
+  // makes a NaN stops the run naming the operation (slow: for diagnosing a skipped step; 0 = off).
+  int64_t detect_anomaly_from = 0;
   // Called after each validation with the step and the hours trained (e.g. to write a snapshot
   // of the EMA model).
   std::function<void(int64_t step, double hours)> on_validated;

@@ -40,17 +40,19 @@ void GeneratorOptions::validate() const {
 }
 
 torch::Tensor tokenInstanceNorm(const torch::Tensor& x_in, double eps) {
-  // Under training's bfloat16 autocast the statistics are float32, and the variance is kept off
-  // zero: a channel whose tokens agree to bfloat16's 8 bits has none, and the square root's
-  // gradient there is infinite (the loss turned NaN within 40 steps). In float32 the reference's
-  // function, unchanged.
+  // Under training's bfloat16 autocast the statistics are float32. The variance is kept off zero:
+  // a channel whose tokens all agree (to bfloat16's 8 bits under autocast; exactly, in float32,
+  // for a channel a ReLU zeroed at every token) has none, and the square root's gradient there is
+  // infinite, so the step's gradient is NaN (autocast: within 40 steps; float32: step 12,744 of
+  // the 30 fps recipe, found by --detect-anomaly-from). The output is the reference's: such a
+  // channel is zero either way, and others' variances are far above the floor.
   const bool autocast = at::autocast::is_cpu_enabled() || at::autocast::is_enabled();
   const torch::Tensor x = autocast ? x_in.to(torch::kFloat32) : x_in;
   // Two passes (mean, then the centred squares): the same statistics as torch::std_mean, which
   // reduces a non-last axis 6x slower on one thread (measured on (1, 90, 128)).
   auto d = x - x.mean({1}, /*keepdim=*/true);
   auto var = d.square().sum({1}, /*keepdim=*/true) / double(x.size(1) - 1);
-  if (autocast) var = var.clamp_min(1e-12);
+  var = var.clamp_min(1e-12);
   return d / (var.sqrt() + eps);
 }
 
