@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.25)
-project(mocha VERSION 0.1.0 LANGUAGES CXX)
+project(mocha VERSION 0.1.0 LANGUAGES C CXX)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -37,7 +37,7 @@ endif()
 find_package(CLI11 REQUIRED)
 find_package(Torch REQUIRED)
 # oneDNN (Debian: libdnnl-dev, the same library libtorch links): the runtime's packed dense
-# products (src/mocha/runtime/nn/packed.h). Optional: without it (or when it cannot be used) the
+# products (src/mocha/nn/packed.h). Optional: without it (or when it cannot be used) the
 # configure warns and the runtime falls back to libtorch's products.
 option(MOCHA_WITH_ONEDNN "Packed matrix products through oneDNN in the runtime" ON)
 set(MOCHA_ONEDNN_FOUND OFF)

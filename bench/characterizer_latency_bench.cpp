@@ -41,10 +41,10 @@
 #include <utility>
 #include <vector>
 
+#include "mocha/nn/character_model.h"
+#include "mocha/nn/generator.h"
+#include "mocha/nn/packed.h"
 #include "mocha/runtime/characterizer.h"
-#include "mocha/runtime/nn/character_model.h"
-#include "mocha/runtime/nn/generator.h"
-#include "mocha/runtime/nn/packed.h"
 
 using namespace mocha;
 

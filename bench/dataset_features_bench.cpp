@@ -12,10 +12,11 @@
 #include <cstring>
 #include <string>
 
-#include "mocha/offline/dataset_cache.h"
-#include "mocha/offline/parallel.h"
-#include "mocha/runtime/bvh.h"
-#include "mocha/runtime/error.h"
+#include "mocha/core/error.h"
+#include "mocha/data/dataset_cache.h"
+#include "mocha/data/parallel.h"
+#include "mocha/format/bvh.h"
+#include "mocha/format/network_motion.h"
 
 using namespace mocha;
 

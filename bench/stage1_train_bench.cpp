@@ -17,9 +17,9 @@
 #include <cstring>
 #include <thread>
 
-#include "mocha/offline/train/autocast.h"
-#include "mocha/offline/train/losses.h"
-#include "mocha/runtime/nn/generator.h"
+#include "mocha/nn/generator.h"
+#include "mocha/train/autocast.h"
+#include "mocha/train/losses.h"
 
 using namespace mocha;
 

@@ -16,13 +16,13 @@
 #include <memory>
 #include <string>
 
-#include "mocha/offline/dataset_cache.h"
-#include "mocha/offline/eval/evaluate.h"
-#include "mocha/offline/eval/metrics.h"
+#include "mocha/core/error.h"
+#include "mocha/core/motion_ops.h"
+#include "mocha/data/dataset_cache.h"
+#include "mocha/eval/evaluate.h"
+#include "mocha/eval/metrics.h"
+#include "mocha/format/model_bundle.h"
 #include "mocha/runtime/characterizer.h"
-#include "mocha/runtime/error.h"
-#include "mocha/runtime/model_bundle.h"
-#include "mocha/runtime/motion_ops.h"
 
 using namespace mocha;
 

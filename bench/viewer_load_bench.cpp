@@ -16,11 +16,11 @@
 #include <string>
 #include <vector>
 
-#include "mocha/offline/dataset.h"
-#include "mocha/runtime/bvh.h"
-#include "mocha/runtime/error.h"
-#include "mocha/runtime/io.h"
-#include "mocha/runtime/motion_ops.h"
+#include "mocha/core/error.h"
+#include "mocha/core/file.h"
+#include "mocha/core/motion_ops.h"
+#include "mocha/data/dataset.h"
+#include "mocha/format/bvh.h"
 #include "mocha/view/page.h"
 #include "mocha/view/render.h"
 

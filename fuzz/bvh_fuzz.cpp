@@ -1,9 +1,9 @@
 // BVH text: the parser (units detected), then what a parsed file goes on to: profile detection,
 // the network joints, and the writer, whose output must parse again.
+#include "mocha/core/motion_ops.h"
+#include "mocha/core/profile.h"
+#include "mocha/format/bvh.h"
 #include "fuzz_util.h"
-#include "mocha/runtime/bvh.h"
-#include "mocha/runtime/motion_ops.h"
-#include "mocha/runtime/profile.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   using namespace mocha;

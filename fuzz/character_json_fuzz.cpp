@@ -1,6 +1,6 @@
 // Character files (JSON): parsed, written back, parsed again to the same character.
+#include "mocha/data/character.h"
 #include "fuzz_util.h"
-#include "mocha/offline/character.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   using namespace mocha;

@@ -1,7 +1,8 @@
-// Checkpoints: the container (io.h) and the header the trainer validates before libtorch reads
+// Checkpoints: the container (format/container.h) and the header the trainer validates before libtorch reads
 // the body. The body itself is libtorch's archive format, read by libtorch (not fuzzed here).
+#include "mocha/format/checkpoint.h"
+#include "mocha/format/container.h"
 #include "fuzz_util.h"
-#include "mocha/offline/train/checkpoint.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   using namespace mocha;

@@ -1,7 +1,7 @@
 // Dataset caches: "MOCHADS", version, header JSON (profile, skeleton, characters, clips),
 // payload (per-clip translations, rotations, contacts; statistics), checksum, end.
+#include "mocha/data/dataset_cache.h"
 #include "fuzz_util.h"
-#include "mocha/offline/dataset_cache.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   using namespace mocha;

@@ -10,8 +10,8 @@
 #include <string>
 #include <string_view>
 
-#include "mocha/runtime/error.h"
-#include "mocha/runtime/io.h"
+#include "mocha/core/error.h"
+#include "mocha/core/file.h"
 
 namespace mocha::fuzz {
 

@@ -1,6 +1,6 @@
 // Model bundles: "MOCHAMDL", u32 version, u64 header bytes, header JSON, sections, checksum, end.
+#include "mocha/format/model_bundle.h"
 #include "fuzz_util.h"
-#include "mocha/runtime/model_bundle.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   using namespace mocha;

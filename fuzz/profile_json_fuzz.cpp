@@ -1,6 +1,6 @@
 // Skeleton profiles (JSON): parsed, written back, parsed again to the same profile.
+#include "mocha/core/profile.h"
 #include "fuzz_util.h"
-#include "mocha/runtime/profile.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   using namespace mocha;

@@ -7,15 +7,16 @@
 #include <filesystem>
 #include <string>
 
-#include "mocha/offline/character.h"
-#include "mocha/offline/dataset_cache.h"
-#include "mocha/offline/train/checkpoint.h"
-#include "mocha/runtime/bvh.h"
-#include "mocha/runtime/error.h"
-#include "mocha/runtime/features.h"
-#include "mocha/runtime/io.h"
-#include "mocha/runtime/model_bundle.h"
-#include "mocha/runtime/motion_ops.h"
+#include "mocha/core/error.h"
+#include "mocha/core/features.h"
+#include "mocha/core/file.h"
+#include "mocha/core/motion_ops.h"
+#include "mocha/data/character.h"
+#include "mocha/data/dataset_cache.h"
+#include "mocha/format/bvh.h"
+#include "mocha/format/checkpoint.h"
+#include "mocha/format/container.h"
+#include "mocha/format/model_bundle.h"
 #include "test_util.h"
 
 namespace fs = std::filesystem;

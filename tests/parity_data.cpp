@@ -6,7 +6,7 @@
 
 #include <gtest/gtest.h>
 
-#include "mocha/runtime/io.h"
+#include "mocha/core/file.h"
 
 namespace mocha::test {
 

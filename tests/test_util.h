@@ -4,7 +4,7 @@
 #include <random>
 #include <string>
 
-#include "mocha/runtime/skeleton.h"
+#include "mocha/core/skeleton.h"
 
 namespace mocha::test {
 

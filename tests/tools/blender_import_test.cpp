@@ -4,8 +4,8 @@
 
 #include <string>
 
-#include "mocha/runtime/bvh.h"
-#include "offline_fixtures.h"
+#include "mocha/format/bvh.h"
+#include "model_fixtures.h"
 #include "test_util.h"
 
 namespace mocha {

@@ -4,11 +4,11 @@
 #include <filesystem>
 #include <fstream>
 
-#include "mocha/runtime/bvh.h"
-#include "mocha/runtime/io.h"
-#include "mocha/runtime/motion_ops.h"
-#include "mocha/runtime/nn/packed.h"
-#include "offline_fixtures.h"
+#include "mocha/core/file.h"
+#include "mocha/core/motion_ops.h"
+#include "mocha/format/bvh.h"
+#include "mocha/nn/packed.h"
+#include "model_fixtures.h"
 #include "test_util.h"
 
 namespace mocha {

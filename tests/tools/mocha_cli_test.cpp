@@ -9,9 +9,9 @@
 #include <regex>
 #include <sstream>
 
-#include "mocha/runtime/bvh.h"
-#include "mocha/runtime/io.h"
-#include "offline_fixtures.h"
+#include "mocha/core/file.h"
+#include "mocha/format/bvh.h"
+#include "data_fixtures.h"
 #include "test_util.h"
 
 namespace mocha {

@@ -4,7 +4,7 @@
 #include <filesystem>
 #include <fstream>
 
-#include "offline_fixtures.h"
+#include "data_fixtures.h"
 #include "test_util.h"
 
 namespace mocha {

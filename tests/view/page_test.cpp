@@ -4,9 +4,9 @@
 
 #include <nlohmann/json.hpp>
 
-#include "mocha/runtime/bvh.h"
-#include "mocha/runtime/error.h"
-#include "mocha/runtime/io.h"
+#include "mocha/core/error.h"
+#include "mocha/core/file.h"
+#include "mocha/format/bvh.h"
 #include "test_util.h"
 
 namespace mocha {

@@ -9,10 +9,10 @@
 #include <map>
 #include <nlohmann/json.hpp>
 
-#include "mocha/runtime/bvh.h"
-#include "mocha/runtime/error.h"
-#include "mocha/runtime/io.h"
-#include "mocha/runtime/skeleton.h"
+#include "mocha/core/error.h"
+#include "mocha/core/file.h"
+#include "mocha/core/skeleton.h"
+#include "mocha/format/bvh.h"
 #include "test_util.h"
 
 namespace mocha {

@@ -1,12 +1,13 @@
 #include <cstdio>
 #include <memory>
 
+#include "mocha/core/error.h"
+#include "mocha/core/file.h"
+#include "mocha/core/motion_ops.h"
+#include "mocha/data/augment.h"
+#include "mocha/format/bvh.h"
 #include "commands.h"
 #include "options.h"
-#include "mocha/runtime/bvh.h"
-#include "mocha/runtime/error.h"
-#include "mocha/runtime/io.h"
-#include "mocha/runtime/motion_ops.h"
 
 namespace mocha::cli {
 

@@ -7,16 +7,17 @@
 #include <memory>
 #include <nlohmann/json.hpp>
 
+#include "mocha/core/error.h"
+#include "mocha/core/file.h"
+#include "mocha/core/motion_ops.h"
+#include "mocha/data/dataset.h"
+#include "mocha/data/progress.h"
+#include "mocha/format/bvh.h"
+#include "mocha/format/network_motion.h"
+#include "mocha/runtime/characterizer.h"
+#include "mocha/view/page.h"
 #include "commands.h"
 #include "options.h"
-#include "mocha/offline/dataset.h"
-#include "mocha/offline/progress.h"
-#include "mocha/runtime/bvh.h"
-#include "mocha/runtime/characterizer.h"
-#include "mocha/runtime/error.h"
-#include "mocha/runtime/io.h"
-#include "mocha/runtime/motion_ops.h"
-#include "mocha/view/page.h"
 
 #ifndef MOCHA_MODELS_DIR
 #define MOCHA_MODELS_DIR "models"

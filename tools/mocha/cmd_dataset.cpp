@@ -3,11 +3,11 @@
 #include <filesystem>
 #include <memory>
 
+#include "mocha/core/error.h"
+#include "mocha/core/file.h"
+#include "mocha/data/dataset_cache.h"
 #include "commands.h"
 #include "options.h"
-#include "mocha/offline/dataset_cache.h"
-#include "mocha/runtime/error.h"
-#include "mocha/runtime/io.h"
 
 namespace mocha::cli {
 

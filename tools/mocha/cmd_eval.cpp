@@ -1,4 +1,4 @@
-// mocha eval: the paper's Table 1 protocol on a dataset cache (see offline/eval/evaluate.h).
+// mocha eval: the paper's Table 1 protocol on a dataset cache (see eval/evaluate.h).
 #include <torch/torch.h>
 
 #include <cstdio>
@@ -6,11 +6,11 @@
 #include <memory>
 #include <thread>
 
+#include "mocha/core/error.h"
+#include "mocha/core/file.h"
+#include "mocha/eval/evaluate.h"
 #include "commands.h"
 #include "options.h"
-#include "mocha/offline/eval/evaluate.h"
-#include "mocha/runtime/error.h"
-#include "mocha/runtime/io.h"
 
 namespace mocha::cli {
 

@@ -1,9 +1,9 @@
 #include <cstdio>
 #include <memory>
 
+#include "mocha/core/error.h"
+#include "mocha/nn/generator.h"
 #include "commands.h"
-#include "mocha/runtime/error.h"
-#include "mocha/runtime/nn/generator.h"
 
 namespace mocha::cli {
 

@@ -4,11 +4,11 @@
 #include <cstdio>
 #include <memory>
 
+#include "mocha/core/error.h"
+#include "mocha/core/file.h"
+#include "mocha/data/plot.h"
 #include "commands.h"
 #include "options.h"
-#include "mocha/offline/plot.h"
-#include "mocha/runtime/error.h"
-#include "mocha/runtime/io.h"
 
 namespace mocha::cli {
 

@@ -10,14 +10,14 @@
 
 #include <nlohmann/json.hpp>
 
+#include "mocha/core/error.h"
+#include "mocha/core/file.h"
+#include "mocha/eval/classifier.h"
+#include "mocha/nn/packed.h"
+#include "mocha/train/stage1.h"
+#include "mocha/train/stage2.h"
 #include "commands.h"
 #include "options.h"
-#include "mocha/offline/eval/classifier.h"
-#include "mocha/offline/train/stage1.h"
-#include "mocha/offline/train/stage2.h"
-#include "mocha/runtime/error.h"
-#include "mocha/runtime/io.h"
-#include "mocha/runtime/nn/packed.h"
 
 namespace mocha::cli {
 

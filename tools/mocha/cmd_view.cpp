@@ -4,13 +4,13 @@
 #include <string>
 #include <vector>
 
-#include "commands.h"
-#include "options.h"
-#include "mocha/runtime/bvh.h"
-#include "mocha/runtime/error.h"
-#include "mocha/runtime/io.h"
+#include "mocha/core/error.h"
+#include "mocha/core/file.h"
+#include "mocha/format/bvh.h"
 #include "mocha/view/page.h"
 #include "mocha/view/render.h"
+#include "commands.h"
+#include "options.h"
 
 namespace mocha::cli {
 

@@ -4,8 +4,8 @@
 
 #include <c10/util/Exception.h>
 
+#include "mocha/core/error.h"
 #include "commands.h"
-#include "mocha/runtime/error.h"
 
 int main(int argc, char** argv) {
   CLI::App app{"mocha: turn neutral motion into a character's style and proportions (MOCHA, SIGGRAPH Asia 2023)"};

@@ -40,8 +40,8 @@
 #include <string>
 #include <vector>
 
-#include "mocha/runtime/model_bundle.h"
-#include "mocha/runtime/pose_filter.h"
+#include "mocha/core/pose_filter.h"
+#include "mocha/format/model_bundle.h"
 
 namespace mocha {
 

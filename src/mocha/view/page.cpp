@@ -5,10 +5,10 @@
 #include <nlohmann/json.hpp>
 #include <utility>
 
-#include "mocha/runtime/bvh.h"
-#include "mocha/runtime/error.h"
-#include "mocha/runtime/io.h"
-#include "mocha/runtime/profile.h"
+#include "mocha/core/error.h"
+#include "mocha/core/file.h"
+#include "mocha/core/profile.h"
+#include "mocha/format/bvh.h"
 
 namespace mocha {
 

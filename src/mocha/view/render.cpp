@@ -15,8 +15,8 @@
 #include <nlohmann/json.hpp>
 #include <thread>
 
-#include "mocha/runtime/error.h"
-#include "mocha/runtime/io.h"
+#include "mocha/core/error.h"
+#include "mocha/core/file.h"
 
 namespace mocha {
 

@@ -1,0 +1,132 @@
+#include "mocha/core/foot_ik.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace mocha {
+
+namespace {
+
+double clampUnit(double x) { return std::clamp(x, -1.0, 1.0); }
+
+Vec3 safeNormalize(const Vec3& v, const Vec3& fallback) {
+  const double n = length(v);
+  return n > 1e-9 ? v * (1.0 / n) : fallback;
+}
+
+// Exact critically damped spring decay of an offset towards zero (half-life h, step dt).
+void decaySpring(Vec3& x, Vec3& v, double halflife, double dt) {
+  const double y = 2.0 * std::log(2.0) / (halflife + 1e-5);
+  const Vec3 j = v + x * y;
+  const double yd = y * dt;
+  const double e = 1.0 / (1.0 + yd + 0.48 * yd * yd + 0.235 * yd * yd * yd);
+  x = (x + j * dt) * e;
+  v = (v - j * (y * dt)) * e;
+}
+
+}  // namespace
+
+void twoBoneIk(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& t, const Vec3& pole, const Quat& a_gr, const Quat& b_gr,
+               Quat& a_lr, Quat& b_lr, double eps) {
+  const double lab = length(b - a), lcb = length(b - c);
+  if (lab < 1e-9 || lcb < 1e-9) return;
+  const double lat = std::clamp(length(t - a), 1e-6, lab + lcb - eps);
+  const Vec3 up{0, 1, 0};
+  const Vec3 ca = safeNormalize(c - a, up), ba = safeNormalize(b - a, up), ab = safeNormalize(a - b, up), cb = safeNormalize(c - b, up),
+             ta = safeNormalize(t - a, ca);
+  const double ac_ab_0 = std::acos(clampUnit(dot(ca, ba)));
+  const double ba_bc_0 = std::acos(clampUnit(dot(ab, cb)));
+  const double ac_at_0 = std::acos(clampUnit(dot(ca, ta)));
+  const double ac_ab_1 = std::acos(clampUnit((lcb * lcb - lab * lab - lat * lat) / (-2.0 * lab * lat)));
+  const double ba_bc_1 = std::acos(clampUnit((lat * lat - lab * lab - lcb * lcb) / (-2.0 * lab * lcb)));
+  const Vec3 axis0 = safeNormalize(cross(c - a, pole), safeNormalize(cross(ca, ba), Vec3{1, 0, 0}));
+  const Vec3 axis1 = safeNormalize(cross(c - a, t - a), axis0);
+  const Quat r0 = quatFromAxisAngle(safeNormalize(a_gr.conjugate().rotate(axis0), Vec3{1, 0, 0}), ac_ab_1 - ac_ab_0);
+  const Quat r1 = quatFromAxisAngle(safeNormalize(b_gr.conjugate().rotate(axis0), Vec3{1, 0, 0}), ba_bc_1 - ba_bc_0);
+  const Quat r2 = quatFromAxisAngle(safeNormalize(a_gr.conjugate().rotate(axis1), Vec3{1, 0, 0}), ac_at_0);
+  // World swing after the bend: a_gr_new = R2_world R0_world a_gr = a_gr r2 r0.
+  a_lr = normalize(a_lr * (r2 * r0));
+  b_lr = normalize(b_lr * r1);
+}
+
+FootIk::FootIk(const SkeletonMap& map, const FootIkOptions& options, double fps)
+    : parents_(map.skeleton.parents), opt_(options), dt_(1.0 / fps) {
+  const int toes[2] = {map.left_toe, map.right_toe};
+  for (int s = 0; s < 2; ++s) {
+    Side& d = side_[s];
+    d.toe = toes[s];
+    d.heel = d.toe >= 0 ? parents_[d.toe] : -1;
+    d.knee = d.heel >= 0 ? parents_[d.heel] : -1;
+    d.hip = d.knee >= 0 ? parents_[d.knee] : -1;
+  }
+}
+
+void FootIk::reset() {
+  for (Side& d : side_) {
+    d.locked = d.contact = false;
+    d.fresh = true;
+    d.point = d.offset = d.offset_vel = d.prev_input = Vec3{};
+    d.pole = Vec3{0, 0, 1};
+  }
+}
+
+void FootIk::apply(std::vector<Quat>& rot, const std::vector<Vec3>& pos, const bool contacts[2]) {
+  const int J = int(parents_.size());
+  std::vector<Vec3> gp(J);
+  std::vector<Quat> gr(J);
+  auto fk = [&] {
+    for (int j = 0; j < J; ++j) {
+      const int p = parents_[j];
+      if (p < 0) {
+        gp[j] = pos[j];
+        gr[j] = rot[j];
+      } else {
+        gp[j] = gr[p].rotate(pos[j]) + gp[p];
+        gr[j] = gr[p] * rot[j];
+      }
+    }
+  };
+  fk();
+  for (int s = 0; s < 2; ++s) {
+    Side& d = side_[s];
+    if (d.hip < 0) continue;
+    const Vec3 input = gp[d.toe];
+    if (d.fresh) {
+      d.prev_input = input;
+      d.fresh = false;
+    }
+    const Vec3 input_vel = (input - d.prev_input) * (1.0 / dt_);
+    d.prev_input = input;
+    decaySpring(d.offset, d.offset_vel, opt_.blend_halflife, dt_);
+    Vec3 out = (d.locked ? d.point : input) + d.offset;
+    const bool unlock = d.locked && length(d.point - input) > opt_.unlock_radius;
+    if (contacts[s] && !d.contact && !d.locked) {
+      // Contact begins: lock where the toe is now (on the ground).
+      d.locked = true;
+      d.point = out;
+      d.point.y = opt_.foot_height;
+      d.offset = (input + d.offset) - d.point;
+      d.offset_vel = input_vel + d.offset_vel;
+    } else if (d.locked && (unlock || !contacts[s])) {
+      // Contact ends (or the pose moved too far away): blend back to the pose's own toe.
+      d.locked = false;
+      d.offset = (d.point + d.offset) - input;
+      d.offset_vel = d.offset_vel - input_vel;
+    }
+    d.contact = contacts[s];
+    out = (d.locked ? d.point : input) + d.offset;
+    out.y = std::max(out.y, opt_.foot_height);
+    // Reach: the heel goes where the target toe puts it; the knee bends the way it already does.
+    const Vec3 heel_target = out + (gp[d.heel] - gp[d.toe]);
+    const Vec3 mid = (gp[d.hip] + gp[d.heel]) * 0.5;
+    // (a straight leg keeps the last bend direction)
+    const Vec3 bend = gp[d.knee] - mid;
+    if (length(bend) > 1e-3) d.pole = bend * (1.0 / length(bend));
+    const Vec3 pole = d.pole;
+    twoBoneIk(gp[d.hip], gp[d.knee], gp[d.heel], heel_target, pole, gr[d.hip], gr[d.knee], rot[d.hip], rot[d.knee],
+              opt_.max_length_buffer);
+    fk();
+  }
+}
+
+}  // namespace mocha

@@ -1,0 +1,67 @@
+#include "mocha/core/skeleton.h"
+
+#include <set>
+
+#include "mocha/core/error.h"
+
+namespace mocha {
+
+int Skeleton::find(const std::string& name) const {
+  for (int j = 0; j < size(); ++j)
+    if (names[j] == name) return j;
+  return -1;
+}
+
+void Skeleton::addJoint(const std::string& name, int parent, const Vec3& offset) {
+  names.push_back(name);
+  parents.push_back(parent);
+  offsets.push_back(offset);
+  end_sites.push_back({});
+  has_end_site.push_back(0);
+}
+
+std::vector<std::vector<int>> Skeleton::children() const {
+  std::vector<std::vector<int>> c(size());
+  for (int j = 1; j < size(); ++j) c[parents[j]].push_back(j);
+  return c;
+}
+
+void Skeleton::validate(const std::string& context) const {
+  const size_t n = names.size();
+  if (n == 0) fail(context + ": skeleton has no joints");
+  if (parents.size() != n || offsets.size() != n || end_sites.size() != n || has_end_site.size() != n)
+    fail(context + ": skeleton arrays disagree in size");
+  std::set<std::string> seen;
+  for (size_t j = 0; j < n; ++j) {
+    if (!seen.insert(names[j]).second) fail(context + ": duplicate joint name '" + names[j] + "'");
+    if (j == 0 ? parents[j] != -1 : (parents[j] < 0 || parents[j] >= int(j)))
+      fail(context + ": joint '" + names[j] + "' has an invalid parent index");
+  }
+}
+
+void Motion::resize(int frame_count) {
+  frames = frame_count;
+  const int J = joints();
+  rotations.assign(size_t(frames) * J, Quat{});
+  positions.resize(size_t(frames) * J);
+  for (int f = 0; f < frames; ++f)
+    for (int j = 0; j < J; ++j) position(f, j) = skeleton.offsets[j];
+}
+
+void forwardKinematics(const Motion& m, int frame, std::vector<Vec3>& gpos, std::vector<Quat>& grot) {
+  const int J = m.joints();
+  gpos.resize(J);
+  grot.resize(J);
+  for (int j = 0; j < J; ++j) {
+    const int p = m.skeleton.parents[j];
+    if (p < 0) {
+      gpos[j] = m.position(frame, j);
+      grot[j] = m.rotation(frame, j);
+    } else {
+      gpos[j] = grot[p].rotate(m.position(frame, j)) + gpos[p];
+      grot[j] = grot[p] * m.rotation(frame, j);
+    }
+  }
+}
+
+}  // namespace mocha

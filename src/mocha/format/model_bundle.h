@@ -1,0 +1,51 @@
+// The model bundle: one file per trained system, everything the runtime needs.
+//
+// Layout (little-endian): "MOCHAMDL", u32 format version, u64 header bytes, header (JSON), the
+// sections' bytes back to back, u64 FNV-1a checksum of everything before it, "MOCHAEND".
+// The header holds the configuration (network options, feature options), the skeleton profile,
+// the network skeleton of the training data, the normalisation statistics, free-form training
+// metadata, and the list of sections {name, offset, bytes}. Sections hold weights (libtorch
+// archives): "generator" (the EMA generator) and, per character, "character/<name>" (its context
+// matcher, feature statistics and nearest-neighbour database; see nn/character_model.h). The
+// header's "characters" object holds each character's metadata (JSON: configuration, output
+// skeleton, source clips, proportions, training record); a character is added to a bundle by
+// adding both, without retraining stage 1.
+// Written atomically; validated on load (magic, version, sizes, checksum), with messages that
+// name the file and what is wrong.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "mocha/core/features.h"
+
+namespace mocha {
+
+constexpr uint32_t kModelBundleVersion = 1;
+
+struct NormStats {
+  std::vector<float> x_mean, x_std, y_mean, y_std;  // [joints][15]
+  std::vector<float> root_mean, root_std;           // [6]
+};
+
+struct ModelBundle {
+  std::string generator_json;   // nn::GeneratorOptions as JSON (see nn/generator.h)
+  FeatureOptions features;
+  SkeletonProfile profile;
+  Skeleton skeleton;            // network joints of the training data (rest offsets, metres)
+  NormStats stats;
+  std::string metadata_json = "{}";  // training command, data, wall time, figures
+  std::map<std::string, std::string> sections;  // name -> bytes
+  std::map<std::string, std::string> characters;  // name -> metadata JSON (section "character/<name>")
+
+  SkeletonMap skeletonMap() const;  // profile applied to `skeleton`
+};
+
+void writeModelBundle(const std::string& path, const ModelBundle& bundle);
+ModelBundle readModelBundle(const std::string& path);
+// The same on bytes already read; `path` names them in messages.
+ModelBundle parseModelBundle(const std::string& bytes, const std::string& path);
+
+}  // namespace mocha

@@ -1,0 +1,508 @@
+#include "mocha/runtime/characterizer.h"
+
+#include <torch/torch.h>
+
+#include <ATen/CPUGeneratorImpl.h>
+
+#include <algorithm>
+#include <cmath>
+#include <deque>
+#include <nlohmann/json.hpp>
+
+#include "mocha/core/error.h"
+#include "mocha/core/features.h"
+#include "mocha/core/foot_ik.h"
+#include "mocha/core/pose_filter.h"
+#include "mocha/format/json_io.h"
+#include "mocha/nn/character_model.h"
+#include "mocha/nn/generator.h"
+#include "mocha/nn/packed.h"
+
+namespace mocha {
+
+using torch::indexing::Slice;
+
+const char* precisionName(Precision p) {
+  switch (p) {
+    case Precision::Float32: return "fp32";
+    case Precision::BFloat16Products: return "bf16-products";
+    case Precision::BFloat16: return "bf16";
+  }
+  return "?";
+}
+
+namespace {
+// The value of `all` whose name() is `name`.
+template <typename E, size_t N>
+bool parseByName(const std::string& name, const E (&all)[N], const char* (*nameOf)(E), E& out) {
+  for (E e : all)
+    if (name == nameOf(e)) {
+      out = e;
+      return true;
+    }
+  return false;
+}
+}  // namespace
+
+bool parsePrecision(const std::string& name, Precision& out) {
+  static const Precision all[] = {Precision::Float32, Precision::BFloat16Products, Precision::BFloat16};
+  return parseByName(name, all, precisionName, out);
+}
+
+const char* matchMethodName(MatchMethod m) {
+  switch (m) {
+    case MatchMethod::Ncm: return "ncm";
+    case MatchMethod::NearestNeighbour: return "nn";
+    case MatchMethod::Oracle: return "oracle";
+  }
+  return "?";
+}
+
+bool parseMatchMethod(const std::string& name, MatchMethod& out) {
+  static const MatchMethod all[] = {MatchMethod::Ncm, MatchMethod::NearestNeighbour, MatchMethod::Oracle};
+  return parseByName(name, all, matchMethodName, out);
+}
+
+const char* rootScalingName(RootScaling r) {
+  switch (r) {
+    case RootScaling::Ratio: return "ratio";
+    case RootScaling::ClampedRatio: return "clamped";
+    case RootScaling::None: return "none";
+  }
+  return "?";
+}
+
+bool parseRootScaling(const std::string& name, RootScaling& out) {
+  static const RootScaling all[] = {RootScaling::Ratio, RootScaling::ClampedRatio, RootScaling::None};
+  return parseByName(name, all, rootScalingName, out);
+}
+
+namespace {
+
+// Both bfloat16 precisions need oneDNN's bfloat16 products (the whole-network form for its
+// attention): refuse them by name where this CPU has none.
+void requirePrecision(Precision p) {
+  if (p == Precision::Float32) return;
+  const nn::BFloat16Capability& cap = nn::bfloat16Capability();
+  if (cap.support == nn::BFloat16Support::None)
+    fail(std::string("precision ") + precisionName(p) + ": this CPU cannot run bfloat16 matrix products (oneDNN's instruction set here: " +
+         cap.isa + "; they need AVX-512, and are faster than fp32 only with AVX512-BF16 or AMX); use fp32");
+}
+
+}  // namespace
+
+std::string precisionNote(Precision p) {
+  if (p == Precision::Float32) return "";
+  const nn::BFloat16Capability& cap = nn::bfloat16Capability();
+  if (cap.support != nn::BFloat16Support::Emulated) return "";
+  return std::string(precisionName(p)) + ": this CPU has no bfloat16 units (oneDNN's instruction set here: " + cap.isa +
+         "), so its bfloat16 products are emulated and slower than fp32";
+}
+
+std::vector<CharacterInfo> listCharacters(const ModelBundle& bundle) {
+  std::vector<CharacterInfo> out;
+  for (const auto& [name, meta] : bundle.characters) {
+    CharacterInfo c;
+    c.name = name;
+    try {
+      auto j = nlohmann::json::parse(meta);
+      c.description = j.value("description", "");
+      c.skeleton = skeletonFromJson(j.at("skeleton"));
+      c.metadata_json = meta;
+    } catch (const nlohmann::json::exception& e) {
+      fail("character '" + name + "': bad metadata (" + e.what() + ")");
+    }
+    c.skeleton.validate("character '" + name + "'");
+    out.push_back(std::move(c));
+  }
+  return out;
+}
+
+struct Characterizer::Impl {
+  CharacterizerOptions opt;
+  FeatureOptions features;
+  SkeletonMap map;
+  nn::Generator generator{nullptr};
+  nn::CharacterModel character;
+  torch::Tensor x_mean, x_std, y_mean, y_std;  // (J, 15)
+  torch::Tensor search_keys;                   // (K, N * C)
+  torch::Tensor search_norms;                  // (K): their squared norms
+  at::Generator gen;
+  int T = 60, J = 0;
+  double stream_fps = 60;  // poses arrive at this rate
+  double spacing = 1;      // stream frames per model frame (stream_fps / the model's fps)
+  std::unique_ptr<CausalReferenceFrame> reference;
+  std::unique_ptr<FootIk> foot_ik;
+  std::unique_ptr<PoseFilter> smoother;
+
+  // Stream state.
+  struct Frame {
+    std::vector<Vec3f> pos;  // bones = J + 1 (bone 0 the reference frame, bone 1 the hips relative to it)
+    std::vector<Quatf> rot;
+  };
+  std::deque<Frame> stream;   // the stream's newest frames (the window's span), newest last
+  ClipFrames clip;            // the window's frames at the model's rate, ending at the newest pose
+  WindowFeatures window;
+  torch::Tensor z_cha;        // (1, N, C) the character feature of the newest model frame
+  int64_t ticks = 0;          // model frames the character feature has advanced since reset()
+  bool started = false;
+  Vec3 out_root_pos, last_src_root_pos;
+  Quat out_root_rot;
+  std::vector<Vec3> gpos;
+  std::vector<Quat> grot;
+  std::vector<Vec3> velocities;  // the newest frame's angular velocities (smoothing)
+  Motion fk_scratch;
+  ClipFrames oracle_clip;       // MatchMethod::Oracle: the character's motion
+  WindowFeatures oracle_window;
+  int64_t pushed = 0;           // frames since reset()
+
+  Impl(const ModelBundle& b, const CharacterizerOptions& o) : opt(o) {
+    requirePrecision(o.precision);
+    auto it = b.characters.find(o.character);
+    // The oracle needs no matcher: with a model that has no such character (a stage-1 model), the
+    // oracle motion's skeleton is the output's.
+    const bool oracle_only = o.method == MatchMethod::Oracle && it == b.characters.end();
+    if (it == b.characters.end() && !oracle_only) {
+      std::string names;
+      for (const auto& [n, m] : b.characters) names += (names.empty() ? "" : ", ") + n;
+      fail("unknown character '" + o.character + "'; this model has " + (names.empty() ? "no characters (train one with 'mocha train stage2')" : names));
+    }
+    features = b.features;
+    map = b.skeletonMap();
+    T = features.window;
+    if (o.stream_fps != 0 && !(o.stream_fps >= 1 && o.stream_fps <= 1000))
+      fail("characterize: stream rate " + std::to_string(o.stream_fps) + " Hz is out of range (1 to 1000 Hz, or 0 for the model's " +
+           std::to_string(features.fps) + ")");
+    stream_fps = o.stream_fps > 0 ? o.stream_fps : features.fps;
+    spacing = stream_fps / features.fps;
+    J = map.joints();
+    generator = nn::loadGenerator(b, "model");
+    const nn::GeneratorOptions& gopt = generator->options;
+    if (opt.method == MatchMethod::Oracle) {
+      if (!opt.oracle || opt.oracle->joints() != J || opt.oracle->frames < 1)
+        fail("characterize: the oracle method needs a motion of " + std::to_string(J) + " joints (CharacterizerOptions::oracle)");
+      oracle_clip = buildClipFrames(*opt.oracle, map, features);
+    }
+    if (oracle_only) {
+      character.name = o.character;
+      character.skeleton = opt.oracle->skeleton;
+    } else {
+      character = nn::CharacterModel::fromBundle(o.character, it->second, b.sections.at("character/" + o.character), "model");
+      if (character.ncm_options.channels != gopt.channels || character.ncm_options.tokens != gopt.tokens())
+        fail("model: character '" + o.character + "' was trained for another network size");
+      if (character.skeleton.size() != J) fail("model: character '" + o.character + "' has a skeleton of another size");
+    }
+    x_mean = nn::jointStats(b.stats.x_mean, J);
+    x_std = nn::jointStats(b.stats.x_std, J);
+    y_mean = nn::jointStats(b.stats.y_mean, J);
+    y_std = nn::jointStats(b.stats.y_std, J);
+    if (!oracle_only) {
+      torch::NoGradGuard ng;
+      if (!opt.database.empty()) {
+        character.database_z = encodeDatabase();
+        character.database_action = torch::full({character.database_z.size(0)}, -1, torch::kInt64);
+      }
+      search_keys = character.norm.normSearch(generator->context(character.database_z)).reshape({character.database_z.size(0), -1});
+      search_norms = nn::squaredRowNorms(search_keys);
+    }
+    if (opt.precision == Precision::BFloat16) {
+      // Converted after loading; frozen constants recomputed in the new format (bfloat16 weights
+      // are not packed: libtorch's bfloat16 products).
+      generator->to(torch::kBFloat16);
+      generator->freeze();
+      if (character.ncm) {
+        character.ncm->to(torch::kBFloat16);
+        character.ncm->freeze();
+      }
+    } else if (opt.precision == Precision::BFloat16Products || !opt.packed_products) {
+      // Loaded with packed float32 products; packed again for bfloat16, or dropped.
+      const auto products = !opt.packed_products ? nn::Products::Libtorch : nn::Products::PackedBFloat16;
+      generator->freeze(products);
+      if (character.ncm) character.ncm->freeze(products);
+    }
+    reference = std::make_unique<CausalReferenceFrame>(map, features.reference, stream_fps);
+    if (opt.foot_ik) foot_ik = std::make_unique<FootIk>(map, FootIkOptions{}, stream_fps);
+    smoother = std::make_unique<PoseFilter>(opt.smoothing, stream_fps);
+    fk_scratch.skeleton = map.skeleton;
+    fk_scratch.resize(1);
+    clip.bones = J + 1;
+    clip.fps = features.fps;
+    clip.parents.resize(J + 1);
+    clip.parents[0] = -1;
+    for (int j = 0; j < J; ++j) clip.parents[j + 1] = map.skeleton.parents[j] + 1;
+    reset();
+  }
+
+  // CharacterizerOptions::database's windows, encoded: (K, N, C).
+  torch::Tensor encodeDatabase() {
+    if (opt.database_stride < 1) fail("characterize: database_stride must be at least 1");
+    std::vector<torch::Tensor> parts;
+    std::vector<float> batch;
+    int64_t in_batch = 0;
+    const size_t per_window = size_t(T) * J * kJointChannels;
+    auto flush = [&] {
+      if (!in_batch) return;
+      auto x = torch::from_blob(batch.data(), {in_batch, T, J, kJointChannels}, torch::kFloat32);
+      parts.push_back(generator->encode((x - x_mean) / x_std).clone());
+      batch.clear();
+      in_batch = 0;
+    };
+    WindowFeatures w;
+    for (size_t i = 0; i < opt.database.size(); ++i) {
+      const Motion& m = *opt.database[i];
+      if (m.joints() != J || m.frames < 1) fail("characterize: database motion " + std::to_string(i) + " does not have " + std::to_string(J) + " joints");
+      if (std::abs(m.fps() - features.fps) > 1e-4 * features.fps)
+        fail("characterize: database motion " + std::to_string(i) + " is at " + std::to_string(m.fps()) + " fps, the model's rate is " +
+             std::to_string(features.fps));
+      const ClipFrames c = buildClipFrames(m, map, features);
+      // Windows ending every `stride` frames; a motion shorter than T gives one, padded.
+      for (int end = std::min(T, m.frames) - 1; end < m.frames; end += opt.database_stride) {
+        computeWindow(c, end, T, w);
+        batch.insert(batch.end(), w.X.begin(), w.X.begin() + std::ptrdiff_t(per_window));
+        if (++in_batch == 256) flush();
+      }
+    }
+    flush();
+    return torch::cat(parts);
+  }
+
+  void reset() {
+    stream.clear();
+    reference->reset();
+    if (foot_ik) foot_ik->reset();
+    smoother->reset();
+    started = false;
+    pushed = 0;
+    ticks = 0;
+    z_cha = torch::Tensor();
+    gen = at::make_generator<at::CPUGeneratorImpl>(opt.seed);
+  }
+
+  Pose push(const Pose& src) {
+    if (int(src.rotations.size()) != J || int(src.positions.size()) != J)
+      fail("characterize: a pose needs " + std::to_string(J) + " joints, got " + std::to_string(src.rotations.size()) + " rotations and " +
+           std::to_string(src.positions.size()) + " positions");
+    for (int j = 0; j < J; ++j) {
+      const Quat& q = src.rotations[j];
+      const Vec3& p = src.positions[j];
+      if (!std::isfinite(q.w + q.x + q.y + q.z + p.x + p.y + p.z) || dot(q, q) < 1e-12)
+        fail("characterize: joint " + map.skeleton.names[j] + " has a non-finite or zero value");
+    }
+    // 1. Global pose and the reference frame.
+    for (int j = 0; j < J; ++j) {
+      fk_scratch.rotation(0, j) = normalize(src.rotations[j]);
+      fk_scratch.position(0, j) = src.positions[j];
+    }
+    forwardKinematics(fk_scratch, 0, gpos, grot);
+    Vec3 rp;
+    Quat rq;
+    reference->push(gpos, rp, rq);
+    Frame fr;
+    fr.pos.resize(J + 1);
+    fr.rot.resize(J + 1);
+    const Quat inv = rq.conjugate();
+    fr.pos[0] = Vec3f(rp);
+    fr.rot[0] = Quatf(rq);
+    fr.pos[1] = Vec3f(inv.rotate(fk_scratch.position(0, 0) - rp));
+    fr.rot[1] = Quatf(normalize(inv * fk_scratch.rotation(0, 0)));
+    for (int j = 1; j < J; ++j) {
+      fr.pos[j + 1] = Vec3f(fk_scratch.position(0, j));
+      fr.rot[j + 1] = Quatf(fk_scratch.rotation(0, j));
+    }
+    stream.push_back(std::move(fr));
+    // The window reaches T + 2 model frames back (T + 3 frames: velocities need one more).
+    while (double(stream.size()) > std::ceil((T + 2) * spacing) + 2) stream.pop_front();
+
+    // 2. Window features of the newest frames at the model's rate (a short clip ending at the
+    // newest pose), back to the stream's first pose.
+    const int64_t n = pushed, first = n + 1 - int64_t(stream.size());  // stream.front() is frame `first`
+    const int64_t model_frames = int64_t(std::floor(double(n) / spacing + 1e-9)) + 1;  // model instants since the first pose
+    clip.frames = int(std::min<int64_t>(T + 3, model_frames));
+    clip.pos.resize(size_t(clip.frames) * clip.bones);
+    clip.rot.resize(size_t(clip.frames) * clip.bones);
+    for (int f = 0; f < clip.frames; ++f) {
+      // Model frame f is (clip.frames - 1 - f) model frames before the newest pose: stream frame u.
+      const double u = double(n) - double(clip.frames - 1 - f) * spacing;
+      const int64_t lo = std::clamp<int64_t>(int64_t(std::floor(u + 1e-9)), first, n);
+      const double w = lo < n ? u - double(lo) : 0.0;
+      const Frame& a = stream[size_t(lo - first)];
+      if (w < 1e-6) {
+        for (int b = 0; b < clip.bones; ++b) {
+          clip.pos[clip.at(f, b)] = a.pos[b];
+          clip.rot[clip.at(f, b)] = a.rot[b];
+        }
+      } else {
+        const Frame& c = stream[size_t(lo + 1 - first)];
+        for (int b = 0; b < clip.bones; ++b) {
+          clip.pos[clip.at(f, b)] = lerp(a.pos[b], c.pos[b], float(w));
+          clip.rot[clip.at(f, b)] = Quatf(slerp(Quat(a.rot[b]), Quat(c.rot[b]), w));
+        }
+      }
+    }
+    if (clip.frames >= 2) {
+      computeClipVelocities(clip);
+    } else {
+      clip.vel.assign(size_t(clip.bones), {});
+      clip.ang.assign(size_t(clip.bones), {});
+    }
+    clip.contacts.assign(size_t(clip.frames) * 2, 0);
+    computeWindow(clip, clip.frames - 1, T, window);
+
+    c10::InferenceMode inference;  // no autograd bookkeeping at all
+    // Network inputs in the networks' format, their outputs back in float32.
+    const auto net = [this](const torch::Tensor& t) { return opt.precision == Precision::BFloat16 ? t.to(torch::kBFloat16) : t; };
+    auto x = torch::from_blob(window.X.data(), {1, T, J, kJointChannels}, torch::kFloat32);
+    auto z_src = generator->encode(net((x - x_mean) / x_std));
+    auto cnt = generator->context(z_src);
+
+    // 3. The character feature, advanced once per model frame that has begun since the last
+    // push (at the model's rate: once per push; from a faster stream, not at every push).
+    const bool ar = character.ncm_options.autoregressive;
+    for (; ticks < model_frames; ++ticks) {
+      if (opt.method == MatchMethod::Oracle) {
+        computeWindow(oracle_clip, int(ticks % oracle_clip.frames), T, oracle_window);
+        auto xo = torch::from_blob(oracle_window.X.data(), {1, T, J, kJointChannels}, torch::kFloat32);
+        z_cha = generator->encode(net((xo - x_mean) / x_std)).to(torch::kFloat32);
+      } else if (opt.method == MatchMethod::NearestNeighbour || (ticks == 0 && ar)) {
+        const int64_t k = nn::nearestRows(search_keys, search_norms, character.norm.normSearch(cnt).reshape({1, -1}))[0].item<int64_t>();
+        z_cha = character.database_z.index({Slice(k, k + 1)});
+      } else {
+        auto c = character.norm.normSource(cnt.to(torch::kFloat32));
+        if (ar) c = torch::cat({c, character.norm.normZ(z_cha)}, 1);  // conditioned on the previous model frame's
+        z_cha = character.norm.denormZ(character.ncm->sample(net(c), opt.deterministic, &gen).to(torch::kFloat32));
+      }
+    }
+
+    // 4. Characterize.
+    // Only the newest frame of the output window is kept, and only it is computed, with the hips
+    // over the window when the root motion is scaled by their speed.
+    const bool root_track = opt.root != RootScaling::None;
+    const nn::HeadOutput head = generator->newestFrame(z_src, net(z_cha), root_track ? 0 : -1);
+    auto y = (head.newest[0].to(torch::kFloat32) * y_std + y_mean).contiguous();  // (J, 15)
+    const float* last = y.data_ptr<float>();
+    Pose out;
+    out.rotations.resize(J);
+    out.positions = character.skeleton.offsets;
+    for (int j = 0; j < J; ++j) {
+      const float* v = last + size_t(j) * kJointChannels;
+      double six[6];
+      for (int i = 0; i < 6; ++i) six[i] = v[3 + i];
+      out.rotations[j] = quatFromMatrix(matrixFrom6D(six));
+    }
+    const float* hv = last;
+    const Vec3 hips_local{hv[0], hv[1], hv[2]};
+
+    // 5. Root motion: scaled source displacement, the source's rotation.
+    double ratio = 1.0;
+    if (opt.root != RootScaling::None) {
+      double out_speed = 0, src_speed = 0;
+      auto hips = (head.track[0].to(torch::kFloat32) * y_std[0] + y_mean[0]).contiguous();  // (T, 15)
+      const float* yp = hips.data_ptr<float>();
+      // Over the window's frames the stream has given: while it is shorter than a window, the
+      // rest is the first pose held, where the source stands still and the network's hips do not,
+      // and a ratio over the whole window sent the first second's root several times too far.
+      const int given = int(std::min<int64_t>(T, model_frames));
+      for (int t = T - given; t < T; ++t) {
+        const float* a = yp + size_t(t) * kJointChannels + 9;
+        const float* s = window.Y.data() + size_t(t) * J * kJointChannels + 9;
+        out_speed += std::sqrt(double(a[0]) * a[0] + double(a[1]) * a[1] + double(a[2]) * a[2]);
+        src_speed += std::sqrt(double(s[0]) * s[0] + double(s[1]) * s[1] + double(s[2]) * s[2]);
+      }
+      out_speed /= given;
+      src_speed /= given;
+      if (src_speed >= opt.min_hip_speed) ratio = out_speed / src_speed;
+      if (opt.root == RootScaling::ClampedRatio && (ratio > 3.0 || ratio < 0.33)) ratio = 1.0;
+    }
+    if (!started) {
+      out_root_pos = rp;
+    } else {
+      Vec3 d = rp - last_src_root_pos;
+      out_root_pos = out_root_pos + d * ratio;
+    }
+    out_root_rot = rq;
+    last_src_root_pos = rp;
+    out.positions[0] = out_root_pos + out_root_rot.rotate(hips_local);
+    out.rotations[0] = normalize(out_root_rot * out.rotations[0]);
+    if (smoother->enabled()) {
+      // The network's own velocities of this frame: the joints' local angular ones, the hips'
+      // in the reference frame (rotated into the world).
+      velocities.resize(size_t(J));
+      for (int j = 0; j < J; ++j) {
+        const float* v = last + size_t(j) * kJointChannels + 12;
+        velocities[j] = Vec3{v[0], v[1], v[2]};
+      }
+      velocities[0] = out_root_rot.rotate(velocities[0]);
+      smoother->apply(out.rotations, out.positions[0], velocities, out_root_rot.rotate(Vec3{hv[9], hv[10], hv[11]}));
+    }
+    if (foot_ik) {
+      // Contacts from the source: its toes' speed at the newest frame (no look-ahead filter).
+      bool contacts[2];
+      const int toes[2] = {map.left_toe, map.right_toe};
+      for (int s = 0; s < 2; ++s) {
+        const float* v = window.X.data() + (size_t(T - 1) * J + toes[s]) * kJointChannels + 9;
+        contacts[s] = std::sqrt(double(v[0]) * v[0] + double(v[1]) * v[1] + double(v[2]) * v[2]) < features.contact_speed;
+      }
+      foot_ik->apply(out.rotations, out.positions, contacts);
+    }
+    started = true;
+    ++pushed;
+    return out;
+  }
+};
+
+Characterizer::Characterizer(const ModelBundle& bundle, const CharacterizerOptions& options) {
+  try {
+    impl_ = std::make_unique<Impl>(bundle, options);
+  } catch (const c10::Error& e) {
+    fail("model: " + std::string(e.what_without_backtrace()).substr(0, 300));
+  }
+}
+Characterizer::~Characterizer() = default;
+Characterizer::Characterizer(Characterizer&&) noexcept = default;
+Characterizer& Characterizer::operator=(Characterizer&&) noexcept = default;
+
+const Skeleton& Characterizer::inputSkeleton() const { return impl_->map.skeleton; }
+const Skeleton& Characterizer::outputSkeleton() const { return impl_->character.skeleton; }
+double Characterizer::fps() const { return impl_->features.fps; }
+double Characterizer::streamFps() const { return impl_->stream_fps; }
+int Characterizer::window() const { return impl_->T; }
+void Characterizer::reset() { impl_->reset(); }
+
+Pose Characterizer::push(const Pose& source) {
+  try {
+    return impl_->push(source);
+  } catch (const c10::Error& e) {
+    fail("characterize: " + std::string(e.what_without_backtrace()).substr(0, 300));
+  }
+}
+
+Motion Characterizer::run(const Motion& source, const std::function<void()>& on_frame) {
+  if (source.joints() != impl_->J)
+    fail("characterize: the motion has " + std::to_string(source.joints()) + " joints, the model expects " + std::to_string(impl_->J));
+  if (std::abs(source.fps() - streamFps()) > 1e-4 * streamFps())
+    fail("characterize: the motion is at " + std::to_string(source.fps()) + " fps, this characterizer's stream at " + std::to_string(streamFps()) +
+         " (CharacterizerOptions::stream_fps)");
+  reset();
+  Motion out;
+  out.skeleton = outputSkeleton();
+  out.frame_time = 1.0 / streamFps();
+  out.resize(source.frames);
+  Pose p;
+  p.rotations.resize(source.joints());
+  p.positions.resize(source.joints());
+  for (int f = 0; f < source.frames; ++f) {
+    for (int j = 0; j < source.joints(); ++j) {
+      p.rotations[j] = source.rotation(f, j);
+      p.positions[j] = source.position(f, j);
+    }
+    Pose o = push(p);
+    for (int j = 0; j < out.joints(); ++j) {
+      out.rotation(f, j) = o.rotations[j];
+      out.position(f, j) = o.positions[j];
+    }
+    if (on_frame) on_frame();
+  }
+  return out;
+}
+
+}  // namespace mocha

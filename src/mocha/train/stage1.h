@@ -1,0 +1,108 @@
+// Stage-1 training (paper 5.1; reference spec 6): identity, cycle-consistency and patch
+// contrastive losses for the generator, on windows of a dataset cache.
+//
+// One step, with source X_s and character X_c windows (normalised):
+//   z_s = E(X_s), z_c = E(X_c)                                   (each input encoded once)
+//   Y_tra = G(z_s, z_c), Y_id_s = G(z_s, z_s), Y_id_c = G(z_c, z_c)
+//   X_tra = normalise(YtoX(Y_tra)), z_t = E(X_tra)
+//   NCE: query = P(f(z_s)), key = P(f(z_t)) (detached), per patch
+//   Y_cyc_s = G(z_t, z_s), Y_cyc_c = G(z_c, z_t)
+//   L = lambda_id L_id + lambda_cyc L_cyc + lambda_ctr L_nce
+// The reference encodes every input again in each of its six generator calls (twelve encodings
+// of three distinct inputs); here each is encoded once, which is the same function.
+#pragma once
+
+#include <memory>
+
+#include "mocha/data/dataset_cache.h"
+#include "mocha/format/model_bundle.h"
+#include "mocha/nn/generator.h"
+#include "mocha/train/losses.h"
+#include "mocha/train/trainer.h"
+
+namespace mocha::train {
+
+enum class PairSampling {
+  DifferentCharacters,  // paper (Figure 4): source and character windows of different characters
+  Independent,          // reference: two independent random windows
+};
+
+struct Stage1Options {
+  nn::GeneratorOptions generator;  // its window must equal the cache's
+  int batch = 16;
+  double lambda_id = 1.0, lambda_cyc = 1.0, lambda_ctr = 0.1;  // paper = reference
+  bool average_pairs = true;       // reference: L_id and L_cyc are means of their two terms (paper: sums)
+  double temperature = 0.07;
+  NceNegatives negatives = NceNegatives::Minibatch;
+  int projector_hidden = 1024, projector_dim = 1024;
+  PairSampling sampling = PairSampling::DifferentCharacters;
+  int window_stride = 20;          // training window starts (reference: 20)
+  int validation_windows = 256;    // test-split windows for the validation figures
+  bool normalize_6d = false;       // normalise predicted 6D's first column in the FK (reference: no)
+  // bfloat16 autocast of the networks in training steps (train/autocast.h; validation stays
+  // float32). Off: the reference's float32.
+  bool autocast = false;
+};
+
+struct WindowRef {
+  int entry, end;  // the window ends (inclusive) at frame `end` of cache entry `entry`
+};
+
+// Everything stage 1 needs from a dataset cache: training and validation windows, normalisation.
+class Stage1Data {
+ public:
+  Stage1Data(const DatasetCache& cache, const Stage1Options& options);
+  const DatasetCache& cache() const { return *cache_; }
+  const std::vector<WindowRef>& train() const { return train_; }
+  const std::vector<WindowRef>& validation() const { return validation_; }
+  // A batch pair (source, character) drawn with `rng`.
+  void samplePairs(std::mt19937_64& rng, int batch, std::vector<WindowRef>& src, std::vector<WindowRef>& cha) const;
+  // Normalised X (B, T, J, 15) and raw Y with the root prepended (B, T, J + 1, 15), on `device`.
+  void batch(const std::vector<WindowRef>& refs, torch::Tensor& x_norm, torch::Tensor& y25,
+             const torch::Device& device = torch::kCPU) const;
+  torch::Tensor x_mean, x_std, y_mean, y_std;  // (J, 15)
+  std::vector<int> parents25;
+
+ private:
+  const DatasetCache* cache_;
+  Stage1Options opt_;
+  std::vector<WindowRef> train_, validation_;
+  std::vector<std::vector<int>> by_character_;  // indices into train_ per character
+};
+
+class Stage1Task : public TrainingTask {
+ public:
+  Stage1Task(const Stage1Data& data, const Stage1Options& options);
+  std::string name() const override { return "stage1"; }
+  std::vector<torch::Tensor> parameters() override;
+  std::vector<torch::Tensor> clippedParameters() override { return generator_->parameters(); }
+  torch::nn::Module& model() override { return *generator_; }
+  torch::nn::Module& emaModel() override { return *ema_; }
+  std::vector<std::pair<std::string, torch::nn::Module*>> extraModules() override { return {{"projector", projector_.get()}}; }
+  void to(const torch::Device& device) override;
+  std::map<std::string, torch::Tensor> step(std::mt19937_64& rng, int64_t step) override;
+  // Mean joint position error (cm) of identity reconstruction and of a translate-and-back cycle on
+  // test-split windows, with the EMA generator.
+  std::map<std::string, double> validate() override;
+
+  nn::Generator& generator() { return generator_; }
+  nn::Generator& ema() { return ema_; }
+
+ private:
+  torch::Tensor denormY(const torch::Tensor& y) const;
+  torch::Tensor normaliseX(const torch::Tensor& x) const;
+  torch::Tensor toX(const torch::Tensor& y_denorm, const torch::Tensor& y25_like) const;  // normalised X from Y~
+  const Stage1Data& data_;
+  Stage1Options opt_;
+  nn::Generator generator_{nullptr}, ema_{nullptr};
+  Projector projector_{nullptr};
+  torch::Device device_ = torch::kCPU;
+  torch::Tensor x_mean_, x_std_, y_mean_, y_std_;
+};
+
+// Writes the EMA generator with everything needed to run it (configuration, profile, skeleton,
+// normalisation statistics, `metadata_json`) as a model bundle.
+void exportStage1Bundle(const std::string& path, Stage1Task& task, const DatasetCache& cache, const Stage1Options& options,
+                        const std::string& metadata_json);
+
+}  // namespace mocha::train

@@ -1,0 +1,101 @@
+#include "mocha/core/pose_filter.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "mocha/core/error.h"
+
+namespace mocha {
+namespace {
+
+// Two joints turning at constant rates about fixed axes, the hips moving at a constant velocity;
+// `noise` alternates in sign every frame (the newest frames of consecutive windows disagreeing).
+struct Track {
+  double fps = 60;
+  Vec3 w0{0, 1.5, 0}, w1{2.0, 0, 0.5}, v{1.2, 0, 0.3};
+  std::vector<Quat> rotations(int f, double noise) const {
+    const double t = f / fps, s = (f % 2 ? 1 : -1) * noise;
+    return {fromRotationVector(w0 * t + Vec3{s, 0, 0}), fromRotationVector(w1 * t + Vec3{0, s, 0})};
+  }
+  Vec3 hips(int f, double noise) const { return v * (f / fps) + Vec3{0, (f % 2 ? 1 : -1) * noise * 0.01, 0}; }
+};
+
+// Mean rotation error (radians) and hips error (m) of the filtered frames 30..119 against the
+// noiseless track.
+void run(double halflife, double noise, bool with_velocities, double& rot_err, double& hips_err) {
+  const Track tr;
+  PoseFilter filter({halflife}, tr.fps);
+  rot_err = hips_err = 0;
+  int n = 0;
+  for (int f = 0; f < 120; ++f) {
+    std::vector<Quat> r = tr.rotations(f, noise);
+    Vec3 h = tr.hips(f, noise);
+    const std::vector<Vec3> w = with_velocities ? std::vector<Vec3>{tr.w0, tr.w1} : std::vector<Vec3>{{}, {}};
+    filter.apply(r, h, w, with_velocities ? tr.v : Vec3{});
+    if (f < 30) continue;
+    const std::vector<Quat> truth = tr.rotations(f, 0);
+    for (int j = 0; j < 2; ++j) rot_err += angleBetween(r[j], truth[j]) / 2;  // mean over the 2 joints
+    hips_err += length(h - tr.hips(f, 0));
+    ++n;
+  }
+  rot_err /= n;
+  hips_err /= n;
+}
+
+TEST(PoseFilter, OffPassesThePoseThrough) {
+  const Track tr;
+  PoseFilter filter({0.0}, tr.fps);
+  EXPECT_FALSE(filter.enabled());
+  for (int f = 0; f < 5; ++f) {
+    std::vector<Quat> r = tr.rotations(f, 0.1);
+    Vec3 h = tr.hips(f, 0.1);
+    filter.apply(r, h, {{}, {}}, {});
+    EXPECT_LT(angleBetween(r[1], tr.rotations(f, 0.1)[1]), 1e-12);
+    EXPECT_LT(length(h - tr.hips(f, 0.1)), 1e-12);
+  }
+}
+
+TEST(PoseFilter, AConstantVelocityMotionComesOutWithoutLag) {
+  double rot, hips;
+  run(0.05, 0.0, true, rot, hips);
+  EXPECT_LT(rot, 1e-9);
+  EXPECT_LT(hips, 1e-9);
+  // Holding the previous pose instead (no velocities) lags behind the same motion.
+  run(0.05, 0.0, false, rot, hips);
+  EXPECT_GT(rot, 0.05);
+  EXPECT_GT(hips, 0.05);
+}
+
+TEST(PoseFilter, FrameToFrameJitterIsDamped) {
+  double raw_rot, raw_hips, rot, hips;
+  run(0.0, 0.02, true, raw_rot, raw_hips);
+  EXPECT_GT(raw_rot, 0.01);  // the 0.02 rad offsets, about axes across the motion's
+  run(0.03, 0.02, true, rot, hips);
+  EXPECT_LT(rot, 0.4 * raw_rot);
+  EXPECT_LT(hips, 0.4 * raw_hips);
+}
+
+TEST(PoseFilter, ResetStartsAFreshStream) {
+  const Track tr;
+  PoseFilter filter({0.1}, tr.fps);
+  for (int f = 0; f < 10; ++f) {
+    std::vector<Quat> r = tr.rotations(f, 0);
+    Vec3 h = tr.hips(f, 0);
+    filter.apply(r, h, {{}, {}}, {});
+  }
+  filter.reset();
+  std::vector<Quat> r = tr.rotations(100, 0);
+  Vec3 h = tr.hips(100, 0);
+  filter.apply(r, h, {{}, {}}, {});
+  EXPECT_LT(length(h - tr.hips(100, 0)), 1e-12);  // the first frame after a reset is passed through
+}
+
+TEST(PoseFilter, AHalfLifeOutOfRangeIsRefused) {
+  EXPECT_THROW(PoseFilter({-0.1}, 60), Error);
+  EXPECT_THROW(PoseFilter({std::nan("")}, 60), Error);
+  EXPECT_THROW(PoseFilter({0.05}, 0), Error);
+}
+
+}  // namespace
+}  // namespace mocha

@@ -1,0 +1,185 @@
+#include "mocha/eval/evaluate.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+
+#include "mocha/core/error.h"
+#include "mocha/core/file.h"
+#include "mocha/format/model_bundle.h"
+#include "model_fixtures.h"
+#include "test_util.h"
+
+namespace mocha::eval {
+namespace {
+
+Classifier trainToy(const test::ToySetup& t, LabelKind label) {
+  ClassifierOptions o;
+  o.net.window = 16;
+  o.label = label;
+  ClassifierTask task(t.cache, o, 8, 8);
+  train::Trainer(test::toyTrainerOptions(test::tempDir("eval-cls"), 4)).run(task);
+  return task.result();
+}
+
+TEST(Evaluate, MotionFromClipFramesRebuildsTheClip) {
+  test::ToySetup t = test::makeToySetup();
+  const CacheEntry& e = t.cache.entries[0];
+  const Motion m = motionFromClipFrames(e.frames, t.cache.map.skeleton);
+  const ClipFrames back = buildClipFrames(m, t.cache.map, t.cache.features);
+  for (int f = 0; f < e.frames.frames; f += 7)
+    for (int b = 1; b < back.bones; ++b) EXPECT_LT(length(Vec3(back.pos[back.at(f, b)]) - Vec3(e.frames.pos[e.frames.at(f, b)])), 1e-4);
+}
+
+TEST(Evaluate, RunsTheProtocolAndWritesTheReport) {
+  torch::set_num_threads(1);
+  test::ToySetup t = test::makeToySetup();
+  Classifier style = trainToy(t, LabelKind::Style), content = trainToy(t, LabelKind::Content);
+  EvalOptions o;
+  o.models = {{"MOCHA", test::toyCharacterBundle(), true}};
+  o.window_stride = 8;
+  o.progress = false;
+  const EvalReport r = evaluate(t.cache, style, content, o);
+  // The ladder: real windows, reconstruction, oracle, nearest neighbour, matcher.
+  ASSERT_EQ(r.rows.size(), 5u);
+  EXPECT_EQ(r.rows[0].method.rfind("Ground truth", 0), 0u);
+  EXPECT_EQ(r.rows[1].method.rfind("Reconstruction", 0), 0u);
+  EXPECT_EQ(r.rows[2].method.rfind("Oracle", 0), 0u);
+  EXPECT_EQ(r.rows[3].method, "Nearest neighbour");
+  EXPECT_EQ(r.rows[4].method, "MOCHA");
+  const EvalRow& mocha = r.rows[4];
+  EXPECT_EQ(r.characters, (std::vector<std::string>{"giant", "proud"}));
+  EXPECT_EQ(r.source_clips.size(), 2u);  // one test take per (content, normal) group
+  for (const EvalRow& row : r.rows) {
+    EXPECT_GT(row.windows, 0) << row.method;
+    EXPECT_GE(row.sra1, 0.0);
+    EXPECT_LE(row.sra1, row.sra5);
+    EXPECT_LE(row.cra1, row.cra5);
+    EXPECT_TRUE(std::isfinite(row.amplitude)) << row.method;
+    EXPECT_GT(row.amplitude, 0.0) << row.method;
+    // Per target: the evaluated targets only (the ground truth too: no other character of the cache).
+    for (const TargetScore& t : row.per_target)
+      EXPECT_NE(std::find(r.characters.begin(), r.characters.end(), t.target), r.characters.end()) << row.method << " " << t.target;
+  }
+  // The real clips' amplitude is 1 by definition: each clip's spread over the mean spread.
+  EXPECT_NEAR(r.rows[0].amplitude, 1.0, 1e-9);
+  // Reconstruction: each target's own test clips, each once.
+  EXPECT_EQ(r.rows[1].outputs, r.rows[0].outputs);
+  EXPECT_TRUE(std::isfinite(mocha.fmd));
+  // Per target: one score per target character, shares and accuracies in [0, 1].
+  ASSERT_EQ(mocha.per_target.size(), 2u);
+  long long per_target_windows = 0;
+  for (const TargetScore& t : mocha.per_target) {
+    EXPECT_NE(std::find(r.characters.begin(), r.characters.end(), t.target), r.characters.end()) << t.target;
+    EXPECT_GE(t.read_as_share, t.sra1);  // one style per target here: the most-read style holds at least the correct one's share
+    EXPECT_LE(t.read_as_share, 1.0);
+    EXPECT_NE(std::find(style.classes.begin(), style.classes.end(), t.read_as), style.classes.end());
+    per_target_windows += t.windows;
+  }
+  EXPECT_EQ(per_target_windows, mocha.windows);
+  ASSERT_EQ(r.model_training.size(), 1u);  // how the model was trained, from its metadata
+  EXPECT_NE(r.model_training[0].find("steps at batch"), std::string::npos) << r.model_training[0];
+  EXPECT_NE(r.model_training[0].find("giant"), std::string::npos) << r.model_training[0];
+  EXPECT_EQ(mocha.outputs, 4);  // 2 sources x 2 targets
+  EXPECT_LT(mocha.bone_cm, 0.5);  // outputs keep the character's bone lengths
+  const std::string dir = test::tempDir("eval-report");
+  writeReport(dir, r, o, "mocha eval ...");
+  EXPECT_TRUE(std::filesystem::exists(dir + "/report.md"));
+  EXPECT_TRUE(std::filesystem::exists(dir + "/report.json"));
+  // The context plot: real windows of every character with windows, plus the source and output.
+  const ContextPlot& c = r.context;
+  ASSERT_FALSE(c.xy.empty());
+  EXPECT_EQ(c.xy.size(), 2 * c.group.size());
+  EXPECT_NE(std::find(c.groups.begin(), c.groups.end(), "normal"), c.groups.end());
+  ASSERT_EQ(c.highlights.size(), 3u);
+  EXPECT_EQ(c.highlights[0].label, "source (normal)");
+  EXPECT_EQ(c.highlights[1].label, "matched (giant)");
+  EXPECT_EQ(c.highlights[2].index, int(c.group.size()) - 1);
+  EXPECT_TRUE(std::filesystem::exists(dir + "/context.svg"));
+  EXPECT_NE(readFile(dir + "/report.md").find("context.svg"), std::string::npos);
+
+  // Named targets: every row on those only; a model without one of them is refused by name.
+  o.context_points = 0;
+  o.characters = {"proud"};
+  const EvalReport one = evaluate(t.cache, style, content, o);
+  EXPECT_EQ(one.characters, (std::vector<std::string>{"proud"}));
+  EXPECT_EQ(one.rows.back().outputs, 2);
+  ModelBundle partial = readModelBundle(test::toyCharacterBundle());
+  partial.characters.erase("proud");
+  partial.sections.erase("character/proud");
+  const std::string partial_path = test::tempDir("eval-partial") + "/giant-only.mocha";
+  writeModelBundle(partial_path, partial);
+  o.models.push_back({"without proud", partial_path, false});
+  try {
+    evaluate(t.cache, style, content, o);
+    ADD_FAILURE() << "a model without a target character was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("has no character 'proud'"), std::string::npos) << e.what();
+  }
+  o.characters = {"giant"};
+  EXPECT_EQ(evaluate(t.cache, style, content, o).rows.size(), 6u);  // the ladder's five, the other model
+  o.characters = {"nobody"};
+  EXPECT_THROW(evaluate(t.cache, style, content, o), Error);
+  o.characters.clear();
+  o.source_style = "sleepy";
+  EXPECT_THROW(evaluate(t.cache, style, content, o), Error);
+}
+
+TEST(Evaluate, AStage1ModelGetsTheReconstructionAndOracleRungsAtItsOwnRate) {
+  torch::set_num_threads(1);
+  test::ToySetup t = test::makeToySetup();
+  Classifier style = trainToy(t, LabelKind::Style), content = trainToy(t, LabelKind::Content);
+  EvalOptions o;
+  o.models = {{"stage 1", test::toyStage1Bundle(), true}};
+  o.window_stride = 8;
+  o.context_points = 0;
+  o.progress = false;
+  o.matching_rungs = false;  // a stage-1 model: no characters, no matcher
+  EvalReport r = evaluate(t.cache, style, content, o);
+  ASSERT_EQ(r.rows.size(), 3u);
+  EXPECT_EQ(r.rows[1].method.rfind("Reconstruction", 0), 0u);
+  EXPECT_EQ(r.rows[2].method.rfind("Oracle", 0), 0u);
+  EXPECT_EQ(r.characters, (std::vector<std::string>{"giant", "normal", "proud"}));  // every character of the cache
+  EXPECT_EQ(r.rows[1].outputs, r.rows[0].outputs);
+  EXPECT_LT(r.rows[1].bone_cm, 0.5);  // the output takes the oracle clip's skeleton (giant's too)
+  EXPECT_TRUE(std::isnan(r.model_step));  // not a snapshot
+  o.oracle_rung = false;
+  EXPECT_EQ(evaluate(t.cache, style, content, o).rows.size(), 2u);
+
+  // A model of another frame rate than the cache's: its input is resampled to its rate and its
+  // output back, so the figures stay comparable (the same windows and frames are scored).
+  ModelBundle half = readModelBundle(test::toyStage1Bundle());
+  half.features.fps = 15;
+  half.metadata_json = R"({"stage1": {"snapshot": {"step": 1000, "hours": 0.5}}})";
+  const std::string dir = test::tempDir("eval-rate"), half_path = dir + "/half.mocha";
+  writeModelBundle(half_path, half);
+  o.models = {{"stage 1 at 15 fps", half_path, false}};
+  const EvalReport h = evaluate(t.cache, style, content, o);
+  ASSERT_EQ(h.rows.size(), 2u);
+  EXPECT_EQ(h.rows[1].windows, r.rows[1].windows);
+  EXPECT_TRUE(std::isfinite(h.rows[1].amplitude));
+  EXPECT_LT(h.rows[1].bone_cm, 0.5);
+  EXPECT_DOUBLE_EQ(h.model_step, 1000);
+  EXPECT_DOUBLE_EQ(h.model_hours, 0.5);
+
+  // The quality curve: a header, one row per evaluation; other rungs go to another file.
+  const std::string curve = dir + "/quality.csv";
+  appendQualityCurve(curve, h);
+  appendQualityCurve(curve, h);
+  const std::string text = readFile(curve);
+  EXPECT_EQ(text.rfind("step,hours,truth_sra1,", 0), 0u) << text;
+  EXPECT_NE(text.find(",reconstruction_sra1,"), std::string::npos) << text;
+  EXPECT_EQ(std::count(text.begin(), text.end(), '\n'), 3) << text;
+  EXPECT_EQ(text.substr(text.find('\n') + 1, 9), "1000,0.5,");
+  try {  // r has the oracle rung too: other columns
+    appendQualityCurve(curve, r);
+    ADD_FAILURE() << "a row with other columns was appended";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("other columns"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace mocha::eval

@@ -1,0 +1,39 @@
+#include "mocha/format/model_bundle.h"
+
+#include <gtest/gtest.h>
+
+#include "mocha/core/error.h"
+#include "mocha/core/file.h"
+#include "test_util.h"
+
+namespace mocha {
+namespace {
+
+TEST(ModelBundle, SectionsOfAnySizeAndCharactersRoundTrip) {
+  ModelBundle b;
+  b.generator_json = R"({"channels": 16})";  // opaque to the bundle
+  const SkeletonMap map = mapSkeleton(findProfile("mocha24"), test::mochaSkeleton(), "t");
+  b.profile = map.profile;
+  b.skeleton = map.skeleton;
+  const size_t n = size_t(map.joints()) * kJointChannels;
+  b.stats = {std::vector<float>(n, 0.f), std::vector<float>(n, 1.f), std::vector<float>(n, 0.f), std::vector<float>(n, 1.f),
+             std::vector<float>(6, 0.f), std::vector<float>(6, 1.f)};
+  // Odd sizes: the checksum must not depend on how the sections split the bytes.
+  b.sections["generator"] = std::string(13, 'g');
+  b.sections["character/a"] = std::string(7, 'a');
+  b.sections["character/b"] = std::string(1, 'b');
+  b.characters["a"] = R"({"description": "first"})";
+  b.characters["b"] = R"({"description": "second"})";
+  const std::string path = test::tempDir("bundle2") + "/m.mocha";
+  writeModelBundle(path, b);
+  ModelBundle r = readModelBundle(path);
+  EXPECT_EQ(r.sections, b.sections);
+  ASSERT_EQ(r.characters.size(), 2u);
+  EXPECT_NE(r.characters.at("b").find("second"), std::string::npos);
+  // A character without its section is refused when writing.
+  b.characters["c"] = "{}";
+  EXPECT_THROW(writeModelBundle(path, b), Error);
+}
+
+}  // namespace
+}  // namespace mocha

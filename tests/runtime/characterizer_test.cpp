@@ -1,0 +1,374 @@
+#include "mocha/runtime/characterizer.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+
+#include "mocha/core/error.h"
+#include "mocha/core/motion_ops.h"
+#include "mocha/format/network_motion.h"
+#include "mocha/nn/packed.h"
+#include "model_fixtures.h"
+#include "test_util.h"
+
+namespace mocha {
+namespace {
+
+Motion toySource(const ModelBundle& b, int frames, unsigned seed = 4) {
+  Motion m = test::syntheticMotion(test::mochaSkeleton(), frames, b.features.fps, seed);
+  return m;
+}
+
+double maxDifference(const Motion& a, const Motion& b) {
+  double d = 0;
+  for (size_t i = 0; i < a.rotations.size(); ++i) {
+    const Quat& p = a.rotations[i];
+    const Quat& q = b.rotations[i];
+    d = std::max({d, std::abs(p.w - q.w), std::abs(p.x - q.x), std::abs(p.y - q.y), std::abs(p.z - q.z)});
+    d = std::max(d, length(a.positions[i] - b.positions[i]));
+  }
+  return d;
+}
+
+TEST(Characterizer, StreamingAndWholeClipOutputAreIdenticalFromTheFirstFrame) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "proud";
+  Characterizer c(b, o);
+  EXPECT_EQ(c.window(), 16);
+  const Motion src = toySource(b, 40);
+  const Motion whole = c.run(src);
+  ASSERT_EQ(whole.frames, src.frames);
+  c.reset();
+  Pose p;
+  for (int f = 0; f < src.frames; ++f) {
+    p.rotations.assign(src.rotations.begin() + f * src.joints(), src.rotations.begin() + (f + 1) * src.joints());
+    p.positions.assign(src.positions.begin() + f * src.joints(), src.positions.begin() + (f + 1) * src.joints());
+    Pose o2 = c.push(p);
+    for (int j = 0; j < src.joints(); ++j) {
+      EXPECT_EQ(o2.rotations[j].w, whole.rotation(f, j).w);
+      EXPECT_EQ(o2.positions[j].x, whole.position(f, j).x);
+    }
+  }
+  // The first output frame starts near the source's placement (same root, predicted hips).
+  EXPECT_LT(length(whole.position(0, 0) - src.position(0, 0)), 2.0);
+}
+
+// Real data: the shipped model on a neutral Bandai walk. While the stream is shorter than a
+// window, the root's speed ratio is taken over the frames given, not the held first pose (the
+// whole-window ratio sent the first 0.4 s 5.5x too far).
+TEST(Characterizer, TheRootTravelsLikeTheSourceFromTheFirstFrame) {
+  const std::string data = test::datasetsDir(), model_path = std::string(MOCHA_SOURCE_DIR) + "/models/mocha-cpu.mocha";
+  const std::string walk = data + "/bandai-namco-1/data/dataset-1_walk_normal_001.bvh";
+  if (data.empty() || !std::ifstream(walk).good() || !std::ifstream(model_path).good())
+    GTEST_SKIP() << "needs ../shared/datasets/bandai-namco-1 and models/mocha-cpu.mocha: skipped";
+  const ModelBundle b = readModelBundle(model_path);
+  SkeletonMap map;
+  const Motion src = loadNetworkMotion(walk, b.profile, 0, map);
+  CharacterizerOptions o;
+  o.character = "feminine";
+  o.stream_fps = src.fps();
+  Characterizer c(b, o);
+  const Motion out = c.run(src);
+  auto travel = [](const Motion& m, int a, int z) {
+    const Vec3 d = m.position(z, 0) - m.position(a, 0);
+    return std::hypot(d.x, d.z);
+  };
+  const int early = 12;  // 0.4 s at 30 fps
+  ASSERT_GT(src.frames, 4 * early);
+  const double first = travel(out, 0, early) / travel(src, 0, early), whole = travel(out, 0, src.frames - 1) / travel(src, 0, src.frames - 1);
+  std::printf("root travel over the source's: first %d frames %.2f, whole clip %.2f\n", early, first, whole);
+  EXPECT_GT(first, 0.33);
+  EXPECT_LT(first, 2.0);
+  EXPECT_GT(whole, 0.33);
+  EXPECT_LT(whole, 2.0);
+}
+
+TEST(Characterizer, SeededSamplingIsReproducibleAndTheSeedMatters) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  const Motion src = toySource(b, 30);
+  CharacterizerOptions o;
+  o.character = "proud";
+  o.seed = 7;
+  const Motion a = Characterizer(b, o).run(src), a2 = Characterizer(b, o).run(src);
+  EXPECT_EQ(maxDifference(a, a2), 0.0);
+  o.seed = 8;
+  EXPECT_GT(maxDifference(a, Characterizer(b, o).run(src)), 0.0);
+  o.deterministic = true;
+  const Motion d1 = Characterizer(b, o).run(src);
+  o.seed = 9;
+  EXPECT_EQ(maxDifference(d1, Characterizer(b, o).run(src)), 0.0);
+}
+
+TEST(Characterizer, OutputsTheCharactersProportions) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "giant";
+  o.method = MatchMethod::NearestNeighbour;
+  Characterizer c(b, o);
+  const Skeleton& in = c.inputSkeleton();
+  const Skeleton& out = c.outputSkeleton();
+  ASSERT_EQ(in.size(), out.size());
+  for (int j = 1; j < in.size(); ++j) EXPECT_NEAR(length(out.offsets[j]), 1.3 * length(b.skeleton.offsets[j]), 1e-4);
+  const Motion m = c.run(toySource(b, 20));
+  for (int f = 0; f < m.frames; ++f)
+    for (int j = 1; j < m.joints(); ++j) EXPECT_EQ(m.position(f, j).x, out.offsets[j].x);
+}
+
+TEST(Characterizer, FootIkChangesOnlyTheLegs) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "proud";
+  o.deterministic = true;
+  const Motion src = toySource(b, 40);
+  const Motion plain = Characterizer(b, o).run(src);
+  o.foot_ik = true;
+  const Motion ik = Characterizer(b, o).run(src);
+  const SkeletonMap map = b.skeletonMap();
+  std::vector<int> legs;
+  for (int toe : {map.left_toe, map.right_toe}) {
+    const int heel = map.skeleton.parents[toe], knee = map.skeleton.parents[heel];
+    legs.push_back(knee);
+    legs.push_back(map.skeleton.parents[knee]);
+  }
+  for (int f = 0; f < src.frames; ++f)
+    for (int j = 0; j < src.joints(); ++j) {
+      if (std::find(legs.begin(), legs.end(), j) != legs.end()) continue;
+      EXPECT_EQ(plain.rotation(f, j).w, ik.rotation(f, j).w) << map.skeleton.names[j];
+    }
+}
+
+// The filter itself is tested in runtime/pose_filter_test.cpp (an untrained model's velocity
+// outputs are noise, so its damping is not asserted here): the first frame is the network's, the
+// later ones move, and a half-life of 0 is the network's output as it is.
+TEST(Characterizer, SmoothingStartsOnThePredictionAndZeroIsOff) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "proud";
+  const Motion src = toySource(b, 40);
+  o.smoothing.halflife = 0;
+  const Motion plain = Characterizer(b, o).run(src);
+  o.smoothing.halflife = 0.1;
+  const Motion smooth = Characterizer(b, o).run(src);
+  double later = 0;
+  for (int j = 0; j < plain.joints(); ++j) {
+    EXPECT_NEAR(angleBetween(plain.rotation(0, j), smooth.rotation(0, j)), 0.0, 1e-9);
+    later += angleBetween(plain.rotation(20, j), smooth.rotation(20, j));
+  }
+  EXPECT_GT(later, 1e-4);
+  o.smoothing.halflife = -1;
+  EXPECT_THROW(Characterizer(b, o), Error);
+}
+
+// bfloat16 networks and bfloat16 products: the same kind of output, close to float32's
+// (deterministic decoding, so that only the number format differs); float32 with libtorch's
+// products instead of the packed ones: the same output up to summation order.
+TEST(Characterizer, BFloat16StaysCloseToFloat32) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "proud";
+  o.deterministic = true;
+  const Motion src = toySource(b, 30);
+  const Motion full = Characterizer(b, o).run(src);
+  struct Case { Precision precision; bool packed; };
+  const bool bf16 = nn::bfloat16Capability().support != nn::BFloat16Support::None;
+  if (!bf16) std::printf("note: no bfloat16 products on this CPU (oneDNN: %s): only float32 is compared\n", nn::bfloat16Capability().isa.c_str());
+  for (Case c : {Case{Precision::BFloat16, true}, Case{Precision::BFloat16Products, true}, Case{Precision::Float32, false}}) {
+    if (c.precision != Precision::Float32 && !bf16) continue;
+    CharacterizerOptions oc = o;
+    oc.precision = c.precision;
+    oc.packed_products = c.packed;
+    const Motion half = Characterizer(b, oc).run(src);
+    const std::string what = std::string(precisionName(c.precision)) + (c.packed ? "" : " libtorch");
+    ASSERT_EQ(half.frames, full.frames);
+    double sum = 0, worst = 0;
+    for (int f = 0; f < full.frames; ++f)
+      for (int j = 1; j < full.joints(); ++j) {
+        const double a = angleBetween(full.rotation(f, j), half.rotation(f, j));
+        sum += a;
+        worst = std::max(worst, a);
+      }
+    if (c.precision == Precision::Float32) {
+      EXPECT_LT(worst, 1e-3) << what;  // radians: summation order only
+    } else {
+      if (c.precision == Precision::BFloat16 || nn::packedProductsAvailable()) {
+        EXPECT_GT(worst, 0.0) << what;  // the format did change
+      }
+      EXPECT_LT(sum / (full.frames * (full.joints() - 1)), 0.02) << what;  // radians: about a degree
+      EXPECT_LT(worst, 0.2) << what;
+    }
+    EXPECT_LT(length(full.position(full.frames - 1, 0) - half.position(half.frames - 1, 0)), 0.05) << what;
+  }
+  Precision p;
+  EXPECT_TRUE(parsePrecision("bf16-products", p));
+  EXPECT_EQ(p, Precision::BFloat16Products);
+  EXPECT_FALSE(parsePrecision("fp16", p));
+}
+
+// Every `step`-th frame of m, at 1/step its rate.
+Motion everyNth(const Motion& m, int step) {
+  Motion out;
+  out.skeleton = m.skeleton;
+  out.frame_time = m.frame_time * step;
+  out.resize((m.frames + step - 1) / step);
+  for (int f = 0; f < out.frames; ++f)
+    for (int j = 0; j < m.joints(); ++j) {
+      out.rotation(f, j) = m.rotation(f * step, j);
+      out.position(f, j) = m.position(f * step, j);
+    }
+  return out;
+}
+
+// A stream at twice the model's rate: one output per pushed pose; the poses at the model's
+// instants are the model-rate run's (the window's frames are the stream's every other frame and
+// the character feature advances once per model frame), and the poses between them are
+// computed, not held.
+TEST(Characterizer, AStreamAtTwiceTheModelsRateGetsAnOutputPerPose) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  for (MatchMethod method : {MatchMethod::Ncm, MatchMethod::NearestNeighbour}) {
+    CharacterizerOptions o;
+    o.character = "proud";
+    o.method = method;
+    o.root = RootScaling::None;  // the hip-speed ratio is measured over each pose's own window
+    o.smoothing.halflife = 0;    // the filter runs on the stream's frames
+    const Motion fast = test::syntheticMotion(test::mochaSkeleton(), 61, 2 * b.features.fps, 9);
+    const Motion slow = everyNth(fast, 2);
+    const Motion at_model = Characterizer(b, o).run(slow);
+    CharacterizerOptions of = o;
+    of.stream_fps = 2 * b.features.fps;
+    Characterizer c(b, of);
+    EXPECT_DOUBLE_EQ(c.streamFps(), 2 * b.features.fps);
+    EXPECT_DOUBLE_EQ(c.fps(), b.features.fps);
+    const Motion out = c.run(fast);
+    ASSERT_EQ(out.frames, fast.frames);
+    EXPECT_NEAR(out.fps(), fast.fps(), 1e-9);
+    double at_instants = 0, between = 0;
+    for (int f = 0; f < out.frames; ++f)
+      for (int j = 0; j < out.joints(); ++j) {
+        if (f % 2 == 0) {
+          at_instants = std::max(at_instants, angleBetween(out.rotation(f, j), at_model.rotation(f / 2, j)));
+          at_instants = std::max(at_instants, length(out.position(f, j) - at_model.position(f / 2, j)));
+        } else {
+          between = std::max(between, angleBetween(out.rotation(f, j), out.rotation(f - 1, j)));
+        }
+      }
+    EXPECT_LT(at_instants, 1e-4);
+    EXPECT_GT(between, 1e-4);
+    // The same rate given explicitly is the default path, exactly.
+    CharacterizerOptions oe = o;
+    oe.stream_fps = b.features.fps;
+    EXPECT_EQ(maxDifference(Characterizer(b, oe).run(slow), at_model), 0.0);
+  }
+}
+
+// Rates that do not divide (50 Hz into 30 fps, 24 Hz into 30 fps): every pose answered, smooth
+// and finite, the root following the source's (unscaled).
+TEST(Characterizer, StreamsAtOtherRatesAreResampled) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "proud";
+  o.root = RootScaling::None;
+  for (double ratio : {5.0 / 3.0, 0.8}) {
+    const double fps = b.features.fps * ratio;
+    const Motion src = test::syntheticMotion(test::mochaSkeleton(), 50, fps, 5);
+    CharacterizerOptions of = o;
+    of.stream_fps = fps;
+    const Motion out = Characterizer(b, of).run(src);
+    ASSERT_EQ(out.frames, src.frames);
+    for (int f = 0; f < out.frames; ++f)
+      for (int j = 0; j < out.joints(); ++j) {
+        const Quat& q = out.rotation(f, j);
+        ASSERT_TRUE(std::isfinite(q.w + q.x + q.y + q.z)) << ratio << " frame " << f;
+      }
+    const Vec3 src_path = src.position(src.frames - 1, 0) - src.position(0, 0), out_path = out.position(out.frames - 1, 0) - out.position(0, 0);
+    EXPECT_LT(length(Vec3{src_path.x - out_path.x, 0, src_path.z - out_path.z}), 0.5 * length(src_path) + 0.1) << ratio;
+  }
+  // A motion at another rate than the stream's, and a rate out of range, are refused.
+  try {
+    Characterizer(b, o).run(test::syntheticMotion(test::mochaSkeleton(), 10, 2 * b.features.fps, 5));
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("stream_fps"), std::string::npos) << e.what();
+  }
+  o.stream_fps = 5000;
+  EXPECT_THROW(Characterizer(b, o), Error);
+}
+
+// The nearest-neighbour search over given motions instead of the bundle's database: every
+// window of them is a candidate, so the output changes; motions that do not fit are refused.
+TEST(Characterizer, ADatabaseOfMotionsReplacesTheBundles) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "proud";
+  o.method = MatchMethod::NearestNeighbour;
+  const Motion src = toySource(b, 30);
+  const Motion from_bundle = Characterizer(b, o).run(src);
+  CharacterizerOptions od = o;
+  od.database = {std::make_shared<const Motion>(toySource(b, 50, 11)), std::make_shared<const Motion>(toySource(b, 8, 12))};
+  od.database_stride = 3;
+  const Motion from_motions = Characterizer(b, od).run(src);
+  EXPECT_GT(maxDifference(from_bundle, from_motions), 0.0);  // (the toy's decoder barely reads the character feature)
+  EXPECT_EQ(maxDifference(from_motions, Characterizer(b, od).run(src)), 0.0);
+  od.database.push_back(std::make_shared<const Motion>(test::syntheticMotion(test::mochaSkeleton(), 20, 2 * b.features.fps, 3)));
+  try {
+    Characterizer c(b, od);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("database motion 2"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Characterizer, EnumNamesRoundTripAndUnknownNamesAreRefused) {
+  for (MatchMethod m : {MatchMethod::Ncm, MatchMethod::NearestNeighbour, MatchMethod::Oracle}) {
+    MatchMethod back = m == MatchMethod::Ncm ? MatchMethod::Oracle : MatchMethod::Ncm;
+    ASSERT_TRUE(parseMatchMethod(matchMethodName(m), back)) << matchMethodName(m);
+    EXPECT_EQ(back, m);
+  }
+  for (RootScaling r : {RootScaling::Ratio, RootScaling::ClampedRatio, RootScaling::None}) {
+    RootScaling back = r == RootScaling::None ? RootScaling::Ratio : RootScaling::None;
+    ASSERT_TRUE(parseRootScaling(rootScalingName(r), back)) << rootScalingName(r);
+    EXPECT_EQ(back, r);
+  }
+  MatchMethod m = MatchMethod::Ncm;
+  RootScaling r = RootScaling::Ratio;
+  Precision p = Precision::Float32;
+  EXPECT_FALSE(parseMatchMethod("NCM", m));
+  EXPECT_FALSE(parseRootScaling("", r));
+  EXPECT_FALSE(parsePrecision("fp16", p));
+  EXPECT_EQ(std::string(matchMethodName(CharacterizerOptions{}.method)), "ncm");
+  EXPECT_EQ(std::string(rootScalingName(CharacterizerOptions{}.root)), "ratio");
+}
+
+TEST(Characterizer, BadRequestsAreClearErrors) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "zombie";
+  try {
+    Characterizer c(b, o);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("unknown character 'zombie'; this model has giant, proud"), std::string::npos) << e.what();
+  }
+  o.character = "proud";
+  Characterizer c(b, o);
+  Pose p;
+  p.rotations.resize(3);
+  p.positions.resize(3);
+  EXPECT_THROW(c.push(p), Error);
+  p.rotations.assign(size_t(c.inputSkeleton().size()), Quat{});
+  p.positions = c.inputSkeleton().offsets;
+  p.positions[0].y = std::nan("");
+  EXPECT_THROW(c.push(p), Error);
+  const ModelBundle s1 = readModelBundle(test::toyStage1Bundle());
+  EXPECT_THROW(Characterizer(s1, o), Error);  // a stage-1 bundle has no characters
+  auto list = listCharacters(b);
+  ASSERT_EQ(list.size(), 2u);
+  EXPECT_EQ(list[0].name, "giant");
+  EXPECT_EQ(list[0].description, "big");
+}
+
+}  // namespace
+}  // namespace mocha
