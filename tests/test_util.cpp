@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -12,6 +13,8 @@
 
 #include <cstdio>
 #include <vector>
+
+#include "mocha/core/file.h"
 
 namespace fs = std::filesystem;
 
@@ -152,6 +155,46 @@ void expectCsvRowsNear(const std::vector<std::string>& a, const std::vector<std:
       EXPECT_NEAR(u, w, rel * std::max(1.0, std::abs(u))) << "row " << i << " column " << k;
     }
   }
+}
+
+ContainerParts containerParts(const std::string& bytes) {
+  ContainerParts p;
+  uint64_t hl, bl;
+  std::memcpy(&hl, bytes.data() + 12, 8);
+  std::memcpy(&bl, bytes.data() + 20 + hl, 8);
+  p.prefix = bytes.substr(0, 12);
+  p.header = bytes.substr(20, hl);
+  p.body = bytes.substr(28 + hl, bl);
+  return p;
+}
+
+namespace {
+std::string sealed(std::string head, const std::string& body) {
+  const uint64_t sum = fnv1a(body.data(), body.size(), fnv1a(head.data(), head.size()));
+  head += body;
+  head.append(reinterpret_cast<const char*>(&sum), 8);
+  return head + "MOCHAEND";
+}
+}  // namespace
+
+std::string containerBytes(const ContainerParts& p) {
+  const uint64_t hl = p.header.size(), bl = p.body.size();
+  std::string head = p.prefix;
+  head.append(reinterpret_cast<const char*>(&hl), 8);
+  head += p.header;
+  head.append(reinterpret_cast<const char*>(&bl), 8);
+  return sealed(head, p.body);
+}
+
+std::string legacyFraming(const ContainerParts& p, bool pad) {
+  const uint64_t hl = p.header.size();
+  std::string head = p.prefix.substr(0, 8);
+  const uint32_t version = 1, zero = 0;
+  head.append(reinterpret_cast<const char*>(&version), 4);
+  if (pad) head.append(reinterpret_cast<const char*>(&zero), 4);
+  head.append(reinterpret_cast<const char*>(&hl), 8);
+  head += p.header;
+  return sealed(head, p.body);
 }
 
 }  // namespace mocha::test

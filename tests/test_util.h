@@ -22,6 +22,18 @@ std::string tempDir(const std::string& tag);
 // ../shared/datasets or "" when it is not there (tests on real data skip then).
 std::string datasetsDir();
 
+// Container files (format/container.h) taken apart and put back together, for tests that damage
+// a field and keep the checksum right: the header and body of `bytes`, and a file of the same
+// magic and version with `header` and `body` (checksummed). legacyFraming() writes the framing of
+// files from before the container (no body length; `pad`: a u32 of padding after the version).
+struct ContainerParts {
+  std::string prefix;  // magic and version (12 bytes)
+  std::string header, body;
+};
+ContainerParts containerParts(const std::string& bytes);
+std::string containerBytes(const ContainerParts& parts);
+std::string legacyFraming(const ContainerParts& parts, bool pad);
+
 Quat randomQuat(std::mt19937& rng);
 
 // The lines of a text file (e.g. a loss CSV); empty when it does not exist.

@@ -136,17 +136,24 @@ TEST(DatasetCache, CorruptTruncatedAndStaleFilesAreRejected) {
   expectError(version, "version 9");
   // A header whose checksum is right but whose fingerprint is not a number (found by fuzzing).
   for (const std::string bad : {"x", "", "99999999999999999999999"}) {
-    const size_t at = good.find("\"fingerprint\":\"") + 15;
-    const size_t end = good.find('"', at);
-    std::string edited = good.substr(0, at) + bad + good.substr(end);
-    uint64_t header_bytes;
-    std::memcpy(&header_bytes, edited.data() + 16, 8);
-    header_bytes += bad.size() - (end - at);
-    std::memcpy(edited.data() + 16, &header_bytes, 8);
-    const size_t head = 24 + size_t(header_bytes), tail = edited.size() - 16;
-    const uint64_t sum = fnv1a(edited.data() + head, tail - head, fnv1a(edited.data(), head));
-    std::memcpy(edited.data() + tail, &sum, 8);
-    expectError(edited, "fingerprint");
+    test::ContainerParts parts = test::containerParts(good);
+    const size_t at = parts.header.find("\"fingerprint\":\"") + 15;
+    parts.header = parts.header.substr(0, at) + bad + parts.header.substr(parts.header.find('"', at));
+    expectError(test::containerBytes(parts), "fingerprint");
+  }
+  // A cache written before the container framing (version 1) reads the same.
+  {
+    const std::string old = b.cache + ".v1";
+    writeFileAtomic(old, test::legacyFraming(test::containerParts(good), true));
+    const DatasetCache v1 = readDatasetCache(old);
+    const DatasetCache v2 = readDatasetCache(b.cache);
+    ASSERT_EQ(v1.entries.size(), v2.entries.size());
+    EXPECT_EQ(v1.fingerprint, v2.fingerprint);
+    EXPECT_EQ(v1.entries.back().frames.rot.size(), v2.entries.back().frames.rot.size());
+    EXPECT_EQ(v1.stats.x_mean, v2.stats.x_mean);
+    std::string damaged = readFile(old);
+    damaged[damaged.size() / 2] ^= 1;
+    expectError(damaged, "checksum");
   }
   EXPECT_EQ(staleSources(readDatasetCache(b.cache)), 0);
   // Touch a source: the cache is stale, and the fingerprint changes.

@@ -35,5 +35,46 @@ TEST(ModelBundle, SectionsOfAnySizeAndCharactersRoundTrip) {
   EXPECT_THROW(writeModelBundle(path, b), Error);
 }
 
+// Bundles written before the container framing (version 1, the shipped model's) still load;
+// damage to them is still found.
+TEST(ModelBundle, VersionOneFilesStillLoad) {
+  ModelBundle b;
+  b.generator_json = R"({"channels": 16})";
+  const SkeletonMap map = mapSkeleton(findProfile("mocha24"), test::mochaSkeleton(), "t");
+  b.profile = map.profile;
+  b.skeleton = map.skeleton;
+  const size_t n = size_t(map.joints()) * kJointChannels;
+  b.stats = {std::vector<float>(n, 0.f), std::vector<float>(n, 1.f), std::vector<float>(n, 0.f), std::vector<float>(n, 1.f),
+             std::vector<float>(6, 0.f), std::vector<float>(6, 1.f)};
+  b.sections["generator"] = std::string(13, 'g');
+  b.sections["character/a"] = std::string(7, 'a');
+  b.characters["a"] = R"({"description": "first"})";
+  const std::string dir = test::tempDir("bundle-v1");
+  writeModelBundle(dir + "/v2.mocha", b);
+  const std::string v1 = test::legacyFraming(test::containerParts(readFile(dir + "/v2.mocha")), false);
+  writeFileAtomic(dir + "/v1.mocha", v1);
+  const ModelBundle r = readModelBundle(dir + "/v1.mocha");
+  EXPECT_EQ(r.sections, b.sections);
+  EXPECT_EQ(r.characters.size(), 1u);
+  std::string damaged = v1;
+  damaged[v1.size() - 20] ^= 1;
+  writeFileAtomic(dir + "/bad.mocha", damaged);
+  try {
+    readModelBundle(dir + "/bad.mocha");
+    FAIL() << "a damaged version-1 bundle was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("checksum"), std::string::npos) << e.what();
+  }
+  std::string future = readFile(dir + "/v2.mocha");
+  future[8] = 7;
+  writeFileAtomic(dir + "/future.mocha", future);
+  try {
+    readModelBundle(dir + "/future.mocha");
+    FAIL() << "a version-7 bundle was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("format version 7, this mocha reads versions 1 to 2"), std::string::npos) << e.what();
+  }
+}
+
 }  // namespace
 }  // namespace mocha

@@ -15,6 +15,7 @@
 #include "mocha/data/parallel.h"
 #include "mocha/data/progress.h"
 #include "mocha/format/bvh.h"
+#include "mocha/format/container.h"
 #include "mocha/format/json_io.h"
 #include "mocha/format/network_motion.h"
 
@@ -25,7 +26,6 @@ using json = nlohmann::json;
 namespace {
 
 const char kMagic[8] = {'M', 'O', 'C', 'H', 'A', 'D', 'S', '\0'};
-const char kEnd[8] = {'M', 'O', 'C', 'H', 'A', 'E', 'N', 'D'};
 
 void fileStamp(const std::string& path, int64_t& size, int64_t& mtime) {
   struct stat st;
@@ -102,7 +102,9 @@ std::vector<int> windowStarts(int frames, int window, int stride) {
 
 uint64_t datasetFingerprint(const DatasetBuildOptions& opt, const std::vector<ClipInfo>& clips) {
   json j;
-  j["version"] = kDatasetCacheVersion;
+  // What a cache holds, not how it is framed: version 2 only changed the framing, so caches built
+  // before it stay up to date.
+  j["version"] = 1;
   j["profile"] = opt.profile;
   j["characters"] = json::array();
   for (const auto& c : loadCharacters(opt.characters)) j["characters"].push_back(c.toJson());
@@ -298,22 +300,7 @@ void writeDatasetCache(const std::string& path, const DatasetCache& c) {
   h["bones"] = c.map.joints() + 1;
   h["stats"] = {{"offset", stats_offset}, {"windows", c.stats.windows}, {"joints", c.map.joints()}};
   h["payload_bytes"] = payload.size();
-  const std::string header = h.dump();
-
-  std::string head;
-  appendBytes(head, kMagic, 8);
-  appendPod(head, kDatasetCacheVersion);
-  appendPod(head, uint32_t(0));
-  appendPod(head, uint64_t(header.size()));
-  head += header;
-  uint64_t sum = fnv1a(head.data(), head.size());
-  sum = fnv1a(payload.data(), payload.size(), sum);
-  AtomicFile out(path);
-  out.write(head.data(), head.size());
-  out.write(payload.data(), payload.size());
-  out.write(&sum, sizeof sum);
-  out.write(kEnd, 8);
-  out.commit();
+  writeContainer(path, kMagic, kDatasetCacheVersion, h.dump(), payload);
 }
 
 DatasetCache readDatasetCache(const std::string& path, const CacheReadOptions& options) {
@@ -321,30 +308,17 @@ DatasetCache readDatasetCache(const std::string& path, const CacheReadOptions& o
 }
 
 DatasetCache parseDatasetCache(const std::string& data, const std::string& path, const CacheReadOptions& options) {
-  if (data.size() < 24 || std::memcmp(data.data(), kMagic, 8) != 0)
+  if (data.size() < 12 || std::memcmp(data.data(), kMagic, 8) != 0)
     fail(path + ": not a mocha dataset cache (build one with 'mocha dataset build')");
-  Reader r(data, path);
-  char magic[8];
-  r.read(magic, 8);
-  const uint32_t version = r.pod<uint32_t>();
-  if (version != kDatasetCacheVersion)
-    fail(path + ": dataset cache format version " + std::to_string(version) + ", but this mocha reads version " +
+  const uint32_t version = containerVersion(data, path, kMagic, "dataset cache");
+  if (version < 1 || version > kDatasetCacheVersion)
+    fail(path + ": dataset cache format version " + std::to_string(version) + ", but this mocha reads versions 1 to " +
          std::to_string(kDatasetCacheVersion) + ": rebuild it with 'mocha dataset build'");
-  r.pod<uint32_t>();
-  const uint64_t header_bytes = r.pod<uint64_t>();
-  if (header_bytes > data.size()) fail(path + ": truncated (header larger than the file)");
-  if (data.size() < 16 || std::memcmp(data.data() + data.size() - 8, kEnd, 8) != 0)
-    fail(path + ": truncated or corrupt (end marker missing)");
-  uint64_t stored;
-  std::memcpy(&stored, data.data() + data.size() - 16, 8);
-  // The checksum runs over the header part, then (chained) over the payload, as written.
-  const size_t head_bytes = 24 + size_t(header_bytes);
-  if (head_bytes > data.size() - 16) fail(path + ": truncated (header larger than the file)");
-  const uint64_t sum = fnv1a(data.data() + head_bytes, data.size() - 16 - head_bytes, fnv1a(data.data(), head_bytes));
-  if (sum != stored) fail(path + ": corrupt (checksum mismatch)");
-  std::string header(size_t(header_bytes), '\0');
-  r.read(header.data(), header.size());
-  const size_t payload_start = r.pos();
+  // Version 1 framed the same header and payload without the payload's length, after a u32 of
+  // padding; it is still read.
+  const ContainerView v = version == 1 ? viewLegacyContainer(data, path, kMagic, 16, "dataset cache")
+                                       : viewContainer(data, path, kMagic, 2, kDatasetCacheVersion, "dataset cache");
+  const std::string header(v.header);
   DatasetCache c;
   try {
     json h = json::parse(header);
@@ -352,7 +326,7 @@ DatasetCache parseDatasetCache(const std::string& data, const std::string& path,
     const json& jp = h.at("payload_bytes");
     if (!jp.is_number_unsigned()) fail(path + ": corrupt header (payload_bytes)");
     const uint64_t payload_bytes = jp;
-    if (payload_bytes != data.size() - 16 - payload_start) fail(path + ": truncated or corrupt (payload size disagrees with the file size)");
+    if (payload_bytes != v.body.size()) fail(path + ": truncated or corrupt (payload size disagrees with the file size)");
     {
       // Written as decimal digits (a JSON number would lose the top bits of a 64-bit value).
       const std::string f = h.at("fingerprint").get<std::string>();
@@ -377,7 +351,7 @@ DatasetCache parseDatasetCache(const std::string& data, const std::string& path,
     for (const auto& ch : h.at("characters")) c.characters.push_back(Character::fromJson(ch.dump(), path + " (character)"));
     const int bones = h.at("bones");
     if (bones != c.map.joints() + 1) fail(path + ": corrupt (bone count disagrees with the skeleton)");
-    const char* payload = data.data() + payload_start;
+    const char* payload = v.body.data();
     for (const auto& cj : h.at("clips")) {
       CacheEntry e;
       e.clip.name = cj.at("name");

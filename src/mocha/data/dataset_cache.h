@@ -5,13 +5,11 @@
 // computed from it on demand (computeWindow), which is fast; the normalisation statistics of
 // the training windows are stored with it.
 //
-// File layout (little-endian):
-//   "MOCHADS\0"  u32 version  u32 0  u64 header_bytes  header (JSON, see writeDatasetCache)
-//   payload: per entry, per bone a u8 "constant translation" flag, the translations (one per
-//            bone if constant, else per frame), rotations (float w x y z per frame and bone),
-//            contacts (u8 [frames][2]); then the statistics as float arrays
-//   u64 FNV-1a checksum of everything before it, "MOCHAEND"
-// Written atomically; read back with full validation (magic, version, sizes, checksum).
+// File layout: the container (format/container.h) with magic "MOCHADS\0", its header the JSON
+// of writeDatasetCache, its body (little-endian): per entry, per bone a u8 "constant
+// translation" flag, the translations (one per bone if constant, else per frame), rotations
+// (float w x y z per frame and bone), contacts (u8 [frames][2]); then the statistics as float
+// arrays. Written atomically; read back with full validation (magic, version, sizes, checksum).
 #pragma once
 
 #include <cstdint>
@@ -24,7 +22,9 @@
 
 namespace mocha {
 
-constexpr uint32_t kDatasetCacheVersion = 1;
+// The file format (format/container.h, magic "MOCHADS\0"); version 1, framed before the
+// container, is still read.
+constexpr uint32_t kDatasetCacheVersion = 2;
 
 struct FeatureStats {
   // [joints][15] over (windows x frames) of the training split; std has 1e-6 added.

@@ -1,10 +1,10 @@
 #include "mocha/format/model_bundle.h"
 
-#include <cstring>
 #include <nlohmann/json.hpp>
 
 #include "mocha/core/error.h"
 #include "mocha/core/file.h"
+#include "mocha/format/container.h"
 #include "mocha/format/json_io.h"
 
 namespace mocha {
@@ -13,7 +13,6 @@ using json = nlohmann::json;
 
 namespace {
 const char kMagic[8] = {'M', 'O', 'C', 'H', 'A', 'M', 'D', 'L'};
-const char kEnd[8] = {'M', 'O', 'C', 'H', 'A', 'E', 'N', 'D'};
 
 json floats(const std::vector<float>& v) { return json(v); }
 }  // namespace
@@ -45,47 +44,27 @@ void writeModelBundle(const std::string& path, const ModelBundle& b) {
     h["sections"].push_back({{"name", name}, {"offset", offset}, {"bytes", bytes.size()}});
     offset += bytes.size();
   }
-  const std::string header = h.dump();
-  std::string head(kMagic, 8);
-  const uint32_t version = kModelBundleVersion;
-  const uint64_t hl = header.size();
-  head.append(reinterpret_cast<const char*>(&version), 4);
-  head.append(reinterpret_cast<const char*>(&hl), 8);
-  head += header;
-  // One checksum call over all sections together (fnv1a works on whole words, so chaining it
-  // section by section would differ from the reader's single pass).
+  // The sections back to back are the container's body; the header gives each one's place.
   std::string body;
   body.reserve(offset);
   for (const auto& [name, bytes] : b.sections) body += bytes;
-  const uint64_t sum = fnv1a(body.data(), body.size(), fnv1a(head.data(), head.size()));
-  AtomicFile f(path);
-  f.write(head.data(), head.size());
-  f.write(body.data(), body.size());
-  f.write(&sum, 8);
-  f.write(kEnd, 8);
-  f.commit();
+  writeContainer(path, kMagic, kModelBundleVersion, h.dump(), body);
 }
 
 ModelBundle readModelBundle(const std::string& path) { return parseModelBundle(readFile(path), path); }
 
 ModelBundle parseModelBundle(const std::string& d, const std::string& path) {
-  if (d.size() < 36 || std::memcmp(d.data(), kMagic, 8) != 0) fail(path + ": not a mocha model file");
-  uint32_t version;
-  uint64_t hl;
-  std::memcpy(&version, d.data() + 8, 4);
-  if (version != kModelBundleVersion)
-    fail(path + ": model format version " + std::to_string(version) + ", but this mocha reads version " + std::to_string(kModelBundleVersion));
-  std::memcpy(&hl, d.data() + 12, 8);
-  if (hl > d.size() - 36) fail(path + ": truncated model file");
-  if (std::memcmp(d.data() + d.size() - 8, kEnd, 8) != 0) fail(path + ": truncated or corrupt model file (end marker missing)");
-  uint64_t stored;
-  std::memcpy(&stored, d.data() + d.size() - 16, 8);
-  const size_t head_bytes = 20 + hl;
-  if (fnv1a(d.data() + head_bytes, d.size() - 16 - head_bytes, fnv1a(d.data(), head_bytes)) != stored)
-    fail(path + ": corrupt model file (checksum mismatch)");
+  const uint32_t version = containerVersion(d, path, kMagic, "model file");
+  if (version < 1 || version > kModelBundleVersion)
+    fail(path + ": model file format version " + std::to_string(version) + ", this mocha reads versions 1 to " +
+         std::to_string(kModelBundleVersion));
+  // Version 1 (the shipped models before the one container framing): the same header and
+  // sections, framed without the body's length.
+  const ContainerView v = version == 1 ? viewLegacyContainer(d, path, kMagic, 12, "model file")
+                                       : viewContainer(d, path, kMagic, 2, kModelBundleVersion, "model file");
   ModelBundle b;
   try {
-    const json h = json::parse(d.substr(20, hl));
+    const json h = json::parse(v.header);
     if (h.at("format") != "mocha-model") fail(path + ": not a mocha model file");
     b.generator_json = h.at("generator").dump();
     b.features = featureOptionsFromJson(h.at("features"));
@@ -103,13 +82,13 @@ ModelBundle parseModelBundle(const std::string& d, const std::string& path) {
     if (b.stats.x_mean.size() != per || b.stats.x_std.size() != per || b.stats.y_mean.size() != per || b.stats.y_std.size() != per)
       fail(path + ": normalisation statistics do not match the skeleton (" + std::to_string(b.skeleton.size()) + " joints)");
     b.metadata_json = h.at("metadata").dump();
-    const size_t data_bytes = d.size() - 16 - head_bytes;
+    const size_t data_bytes = v.body.size();
     for (const auto& sec : h.at("sections")) {
       const json &jo = sec.at("offset"), &jn = sec.at("bytes");
       if (!jo.is_number_unsigned() || !jn.is_number_unsigned()) fail(path + ": corrupt model file (a section's offset or size is not a whole number)");
       const uint64_t off = jo, n = jn;
       if (off > data_bytes || n > data_bytes - off) fail(path + ": corrupt model file (section '" + sec.at("name").get<std::string>() + "' out of range)");
-      b.sections[sec.at("name")] = d.substr(head_bytes + off, n);
+      b.sections[sec.at("name")] = std::string(v.body.substr(off, n));
     }
     if (h.contains("characters"))
       for (const auto& [name, meta] : h.at("characters").items()) {

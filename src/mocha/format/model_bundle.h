@@ -1,7 +1,8 @@
 // The model bundle: one file per trained system, everything the runtime needs.
 //
-// Layout (little-endian): "MOCHAMDL", u32 format version, u64 header bytes, header (JSON), the
-// sections' bytes back to back, u64 FNV-1a checksum of everything before it, "MOCHAEND".
+// Layout: the container (format/container.h) with magic "MOCHAMDL", whose body is the sections'
+// bytes back to back. (Version 1 framed the same header and sections without the body's length;
+// it is still read.)
 // The header holds the configuration (network options, feature options), the skeleton profile,
 // the network skeleton of the training data, the normalisation statistics, free-form training
 // metadata, and the list of sections {name, offset, bytes}. Sections hold weights (libtorch
@@ -23,7 +24,7 @@
 
 namespace mocha {
 
-constexpr uint32_t kModelBundleVersion = 1;
+constexpr uint32_t kModelBundleVersion = 2;  // version 1 (before the container framing) is read too
 
 struct NormStats {
   std::vector<float> x_mean, x_std, y_mean, y_std;  // [joints][15]
