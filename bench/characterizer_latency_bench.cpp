@@ -220,7 +220,7 @@ ModelBundle randomBundle(const std::string& config, const std::string& profile_n
   nn::GeneratorOptions g = nn::GeneratorOptions::preset(config);
   nn::Generator gen(g, map);
   ModelBundle b;
-  b.generator_json = nn::generatorOptionsToJson(g);
+  b.generator_json = g.toJson();
   b.profile = prof;
   b.skeleton = map.skeleton;
   const size_t n = size_t(map.joints()) * kJointChannels;
@@ -381,7 +381,7 @@ void run(const std::string& config, const std::string& profile, const std::strin
   const double again = matmulPeak();
   if (again > peak) std::printf("       matrix-product peak measured again after the frames: %.1f GFLOP/s (used from here on)\n", again);
   peak = std::max(peak, again);
-  const nn::GeneratorOptions g = nn::generatorOptionsFromJson(b.generator_json, "bench");
+  const nn::GeneratorOptions g = nn::GeneratorOptions::fromJson(b.generator_json, "bench");
   // The network as written (every layer over the whole window) and what the runtime executes for
   // the same output (equivalent orders, the newest frame only; nn::computedFrameCost).
   const long long written = nn::runtimeFrameCost(g, b.skeleton.size()).total();

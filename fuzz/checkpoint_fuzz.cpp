@@ -9,8 +9,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   std::string bytes = fuzz::bytesOf(data, size);
   auto parse = [](const std::string& b) {
     const Container c = parseContainer(b, "fuzz.mck", train::kCheckpointMagic, train::kCheckpointVersion, "checkpoint");
-    const train::CheckpointHeader h = train::parseCheckpointHeader(c.header, "fuzz.mck");
-    if (train::parseCheckpointHeader(h.toJson(), "fuzz-again.mck").step != h.step) __builtin_trap();
+    const train::CheckpointHeader h = train::CheckpointHeader::fromJson(c.header, "fuzz.mck");
+    if (train::CheckpointHeader::fromJson(h.toJson(), "fuzz-again.mck").step != h.step) __builtin_trap();
   };
   fuzz::expectParsedOrRefused(bytes, parse);
   // Repaired: the body length made to fit the file, then the checksum over head and body.

@@ -2,7 +2,7 @@
 # library listed after it:
 #
 #   core     maths, skeletons, profiles, motion, features, foot IK, file helpers   (no torch)
-#   format   BVH, the container framing, model bundles, checkpoint headers, JSON   (no torch)
+#   format   BVH, the container framing, model bundles, checkpoint headers         (no torch)
 #   nn       the networks and their packed inference (libtorch, oneDNN)
 #   runtime  the streaming Characterizer; links nn privately: its header is torch-free
 #   capi     mocha.h, the C API, in the shared library libmocha (the installed runtime)
@@ -27,6 +27,7 @@ mocha_embed_files(OUT ${CMAKE_CURRENT_BINARY_DIR}/builtin_profiles.cpp FUNCTION 
 mocha_library(mocha_core SOURCES
   ${CMAKE_CURRENT_BINARY_DIR}/builtin_profiles.cpp
   mocha/core/error.cpp
+  mocha/core/json.cpp
   mocha/core/file.cpp
   mocha/core/math.cpp
   mocha/core/skeleton.cpp
@@ -42,12 +43,10 @@ mocha_library(mocha_format SOURCES
   mocha/format/bvh.cpp
   mocha/format/network_motion.cpp
   mocha/format/container.cpp
-  mocha/format/json_io.cpp
   mocha/format/model_bundle.cpp
   mocha/format/checkpoint.cpp
 )
-# json_io.h hands nlohmann::json to its callers.
-target_link_libraries(mocha_format PUBLIC mocha_core nlohmann_json::nlohmann_json)
+target_link_libraries(mocha_format PUBLIC mocha_core PRIVATE nlohmann_json::nlohmann_json)
 
 file(GLOB MOCHA_CHARACTER_FILES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/data/characters/*.json)
 mocha_embed_files(OUT ${CMAKE_CURRENT_BINARY_DIR}/builtin_characters.cpp FUNCTION builtinCharacterFiles
@@ -62,7 +61,7 @@ mocha_library(mocha_data SOURCES
   mocha/data/progress.cpp
 )
 target_compile_definitions(mocha_data PRIVATE MOCHA_SHARED_DIR="${MOCHA_SHARED_DIR}")
-target_link_libraries(mocha_data PUBLIC mocha_format)
+target_link_libraries(mocha_data PUBLIC mocha_format PRIVATE nlohmann_json::nlohmann_json)
 # The fuzz build (MOCHA_FUZZ) stops here: it needs no libtorch.
 if(MOCHA_FUZZ)
   return()
@@ -77,7 +76,7 @@ mocha_library(mocha_nn SOURCES
   mocha/nn/reference_names.cpp
   mocha/nn/packed.cpp
 )
-target_link_libraries(mocha_nn PUBLIC mocha_format ${TORCH_LIBRARIES})
+target_link_libraries(mocha_nn PUBLIC mocha_format ${TORCH_LIBRARIES} PRIVATE nlohmann_json::nlohmann_json)
 target_precompile_headers(mocha_nn PRIVATE <torch/torch.h>)
 if(MOCHA_ONEDNN_FOUND)
   target_compile_definitions(mocha_nn PRIVATE MOCHA_HAVE_ONEDNN)
@@ -86,7 +85,7 @@ endif()
 
 # The runtime: applications include characterizer.h and never compile torch's headers.
 mocha_library(mocha_runtime SOURCES mocha/runtime/characterizer.cpp)
-target_link_libraries(mocha_runtime PUBLIC mocha_format PRIVATE mocha_nn)
+target_link_libraries(mocha_runtime PUBLIC mocha_format PRIVATE mocha_nn nlohmann_json::nlohmann_json)
 target_precompile_headers(mocha_runtime PRIVATE <torch/torch.h>)
 
 # libmocha.so: the runtime with everything it needs (core, format, nn) and the C API, for
@@ -126,7 +125,7 @@ foreach(f ${MOCHA_VIEWER_FILES})
 endforeach()
 mocha_embed_files(OUT ${CMAKE_CURRENT_BINARY_DIR}/builtin_viewer.cpp FUNCTION builtinViewerFiles FILES ${MOCHA_VIEWER_FILES})
 mocha_library(mocha_view SOURCES ${CMAKE_CURRENT_BINARY_DIR}/builtin_viewer.cpp mocha/view/page.cpp mocha/view/render.cpp)
-target_link_libraries(mocha_view PUBLIC mocha_format)
+target_link_libraries(mocha_view PUBLIC mocha_format PRIVATE nlohmann_json::nlohmann_json)
 
 mocha_library(mocha_train SOURCES
   mocha/train/losses.cpp
@@ -135,7 +134,7 @@ mocha_library(mocha_train SOURCES
   mocha/train/stage2.cpp
 )
 target_precompile_headers(mocha_train PRIVATE <torch/torch.h>)
-target_link_libraries(mocha_train PUBLIC mocha_data mocha_nn)
+target_link_libraries(mocha_train PUBLIC mocha_data mocha_nn PRIVATE nlohmann_json::nlohmann_json)
 
 mocha_library(mocha_eval SOURCES
   mocha/eval/metrics.cpp
@@ -144,7 +143,7 @@ mocha_library(mocha_eval SOURCES
   mocha/eval/tsne.cpp
 )
 target_precompile_headers(mocha_eval PRIVATE <torch/torch.h>)
-target_link_libraries(mocha_eval PUBLIC mocha_train mocha_runtime)
+target_link_libraries(mocha_eval PUBLIC mocha_train mocha_runtime PRIVATE nlohmann_json::nlohmann_json)
 
 # What `cmake --install` puts in a prefix: libmocha.so, the headers of its C and C++ APIs, the
 # CMake package (find_package(mocha) -> mocha::runtime) and mocha.pc.

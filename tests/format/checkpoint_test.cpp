@@ -9,7 +9,7 @@ namespace {
 
 std::string errorOf(const std::string& json) {
   try {
-    parseCheckpointHeader(json, "c.mck");
+    CheckpointHeader::fromJson(json, "c.mck");
   } catch (const Error& e) {
     return e.what();
   }
@@ -25,7 +25,7 @@ TEST(CheckpointHeader, RoundTripsAndValidatesEveryField) {
   h.seed = 18446744073709551615ull;
   h.rng.discard(12345);
   h.seconds = 5025.25;
-  const CheckpointHeader back = parseCheckpointHeader(h.toJson(), "c.mck");
+  const CheckpointHeader back = CheckpointHeader::fromJson(h.toJson(), "c.mck");
   EXPECT_EQ(back.task, h.task);
   EXPECT_EQ(back.identity, h.identity);
   EXPECT_EQ(back.step, 40);
@@ -51,8 +51,8 @@ TEST(CheckpointHeader, RoundTripsAndValidatesEveryField) {
   EXPECT_NE(errorOf(edit("\"seconds\":5025.25", "\"seconds\":-3")).find("'seconds' must be a number of seconds"), std::string::npos);
   EXPECT_NE(errorOf(edit("\"seconds\":5025.25", "\"seconds\":\"1\"")).find("'seconds'"), std::string::npos);
   // A header without "identity" or "seconds" (written before they existed) is accepted.
-  EXPECT_EQ(parseCheckpointHeader(edit(",\"identity\":\"stage2, character 'proud'\"", ""), "old.mck").identity, "");
-  EXPECT_EQ(parseCheckpointHeader(edit(",\"seconds\":5025.25", ""), "old.mck").seconds, 0);
+  EXPECT_EQ(CheckpointHeader::fromJson(edit(",\"identity\":\"stage2, character 'proud'\"", ""), "old.mck").identity, "");
+  EXPECT_EQ(CheckpointHeader::fromJson(edit(",\"seconds\":5025.25", ""), "old.mck").seconds, 0);
 }
 
 }  // namespace

@@ -20,7 +20,7 @@ TEST(GeneratorBundle, RoundTripWithGeneratorWeights) {
   nn::Generator g(o, map);
   g->eval();
   ModelBundle b;
-  b.generator_json = nn::generatorOptionsToJson(o);
+  b.generator_json = o.toJson();
   b.profile = map.profile;
   b.skeleton = map.skeleton;
   const size_t n = size_t(map.joints()) * kJointChannels;
@@ -35,7 +35,7 @@ TEST(GeneratorBundle, RoundTripWithGeneratorWeights) {
   EXPECT_EQ(r.skeleton.size(), 24);
   EXPECT_EQ(r.stats.x_std[3], 2.f);
   EXPECT_EQ(r.skeletonMap().joints(), 24);
-  nn::Generator g2(nn::generatorOptionsFromJson(r.generator_json, "m"), r.skeletonMap());
+  nn::Generator g2(nn::GeneratorOptions::fromJson(r.generator_json, "m"), r.skeletonMap());
   nn::moduleFromBytes(*g2, r.sections.at("generator"), "m");
   g2->eval();
   torch::NoGradGuard ng;

@@ -91,11 +91,11 @@ TEST(Ncm, OptionsRoundTripThroughJsonAndBadJsonNamesTheSource) {
   NcmOptions o;
   o.channels = 64;
   o.prior = false;
-  NcmOptions b = ncmOptionsFromJson(ncmOptionsToJson(o), "x");
+  NcmOptions b = NcmOptions::fromJson(o.toJson(), "x");
   EXPECT_EQ(b.channels, 64);
   EXPECT_FALSE(b.prior);
   try {
-    ncmOptionsFromJson("{\"channels\": 64}", "model.mocha");
+    NcmOptions::fromJson("{\"channels\": 64}", "model.mocha");
     FAIL();
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("model.mocha"), std::string::npos);

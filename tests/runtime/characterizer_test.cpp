@@ -368,6 +368,11 @@ TEST(Characterizer, BadRequestsAreClearErrors) {
   ASSERT_EQ(list.size(), 2u);
   EXPECT_EQ(list[0].name, "giant");
   EXPECT_EQ(list[0].description, "big");
+  // What `mocha characters` prints, read by the library from each character's metadata.
+  EXPECT_EQ(list[0].source_clips.rfind("toy / proud", 0), 0u) << list[0].source_clips;
+  EXPECT_EQ(list[0].proportions, "global x1.30");
+  EXPECT_EQ(list[1].name, "proud");
+  EXPECT_EQ(list[1].proportions, "");
 }
 
 }  // namespace

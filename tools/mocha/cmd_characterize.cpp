@@ -143,19 +143,6 @@ void characters(const std::string& model_arg) {
               model.features.fps, model.features.window);
   if (list.empty()) std::printf("  (none: add one with 'mocha train stage2 --add-to %s')\n", path.c_str());
   for (const auto& c : list) {
-    auto j = nlohmann::json::parse(c.metadata_json);
-    std::string clips, props;
-    if (j.contains("clips")) {
-      const auto& cl = j["clips"];
-      clips = cl.value("dataset", "") + " / " + cl.value("style", "");
-      if (cl.contains("contents") && !cl["contents"].empty()) clips += " (" + std::to_string(cl["contents"].size()) + " contents)";
-    }
-    if (j.contains("proportions")) {
-      const auto& p = j["proportions"];
-      const double g = p.value("global", 1.0);
-      if (g != 1.0) props += "global x" + std::to_string(g).substr(0, 4);
-      for (const auto& [joint, f] : p["joints"].items()) props += (props.empty() ? "" : ", ") + joint + " x" + std::to_string(f.get<double>()).substr(0, 4);
-    }
     // Size: total bone length against the model's training skeleton.
     auto bones = [](const Skeleton& sk) {
       double sum = 0;
@@ -163,8 +150,8 @@ void characters(const std::string& model_arg) {
       return sum;
     };
     const double size = bones(c.skeleton) / std::max(1e-9, bones(model.skeleton));
-    std::printf("  %-12s %-34s %s%s  (bones %.2fx the training skeleton's)\n", c.name.c_str(), clips.c_str(),
-                props.empty() ? "original proportions" : "proportions: ", props.c_str(), size);
+    std::printf("  %-12s %-34s %s%s  (bones %.2fx the training skeleton's)\n", c.name.c_str(), c.source_clips.c_str(),
+                c.proportions.empty() ? "original proportions" : "proportions: ", c.proportions.c_str(), size);
     if (!c.description.empty()) std::printf("  %-12s %s\n", "", c.description.c_str());
   }
 }

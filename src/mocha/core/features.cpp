@@ -4,6 +4,8 @@
 #include <cassert>
 #include <cmath>
 
+#include "mocha/core/json.h"
+
 namespace mocha {
 
 namespace {
@@ -227,6 +229,38 @@ void xFromY(const float* Y, int T, const std::vector<int>& parents, float* X) {
       for (int i = 9; i < kJointChannels; ++i) x[i] = 0.f;
     }
   }
+}
+
+std::string FeatureOptions::toJson() const {
+  const nlohmann::json j = {{"fps", fps},
+                            {"window", window},
+                            {"reference", reference.mode == ReferenceMode::Pelvis ? "pelvis" : "smoothed"},
+                            {"position_window_s", reference.position_window_s},
+                            {"facing_window_s", reference.facing_window_s},
+                            {"order", reference.order},
+                            {"causal", reference.causal},
+                            {"contact_speed", contact_speed},
+                            {"contact_filter", contact_filter}};
+  return j.dump();
+}
+
+FeatureOptions FeatureOptions::fromJson(const std::string& text, const std::string& source) {
+  const nlohmann::json j = parseJson(text, source);
+  return readJsonFields(source, "feature options", [&] {
+    FeatureOptions f;
+    f.fps = j.at("fps");
+    f.window = j.at("window");
+    const std::string mode = j.at("reference");
+    if (mode != "pelvis" && mode != "smoothed") fail(source + ": unknown reference mode '" + mode + "' (pelvis, smoothed)");
+    f.reference.mode = mode == "pelvis" ? ReferenceMode::Pelvis : ReferenceMode::Smoothed;
+    f.reference.position_window_s = j.at("position_window_s");
+    f.reference.facing_window_s = j.at("facing_window_s");
+    f.reference.order = j.at("order");
+    f.reference.causal = j.value("causal", false);
+    f.contact_speed = j.at("contact_speed");
+    f.contact_filter = j.at("contact_filter");
+    return f;
+  });
 }
 
 }  // namespace mocha

@@ -15,6 +15,7 @@
 #pragma once
 
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "mocha/core/motion_ops.h"
@@ -30,6 +31,9 @@ struct FeatureOptions {
   ReferenceOptions reference;
   double contact_speed = 0.2;  // m/s toe speed below which a foot is in contact (reference builder)
   int contact_filter = 6;      // median filter length in frames (reference: 6)
+
+  std::string toJson() const;  // core/json.h
+  static FeatureOptions fromJson(const std::string& text, const std::string& source);
 };
 
 // One clip in the reference's database layout: bone 0 is the reference frame ("root"), bones

@@ -3,6 +3,7 @@
 #include <set>
 
 #include "mocha/core/error.h"
+#include "mocha/core/json.h"
 
 namespace mocha {
 
@@ -62,6 +63,33 @@ void forwardKinematics(const Motion& m, int frame, std::vector<Vec3>& gpos, std:
       grot[j] = grot[p] * m.rotation(frame, j);
     }
   }
+}
+
+std::string Skeleton::toJson() const {
+  nlohmann::json j = nlohmann::json::array();
+  for (int i = 0; i < size(); ++i)
+    j.push_back({{"name", names[i]},
+                 {"parent", parents[i]},
+                 {"offset", {offsets[i].x, offsets[i].y, offsets[i].z}},
+                 {"end_site", has_end_site[i] ? nlohmann::json{end_sites[i].x, end_sites[i].y, end_sites[i].z} : nlohmann::json()}});
+  return j.dump();
+}
+
+Skeleton Skeleton::fromJson(const std::string& text, const std::string& source) {
+  const nlohmann::json j = parseJson(text, source);
+  Skeleton s = readJsonFields(source, "skeleton", [&] {
+    Skeleton s;
+    for (const auto& b : j) {
+      s.addJoint(b.at("name"), b.at("parent"), {b.at("offset").at(0), b.at("offset").at(1), b.at("offset").at(2)});
+      if (!b.at("end_site").is_null()) {
+        s.has_end_site.back() = 1;
+        s.end_sites.back() = {b["end_site"].at(0), b["end_site"].at(1), b["end_site"].at(2)};
+      }
+    }
+    return s;
+  });
+  s.validate(source);
+  return s;
 }
 
 }  // namespace mocha

@@ -28,6 +28,11 @@ struct Skeleton {
   std::vector<std::vector<int>> children() const;
   // Throws mocha::Error when parents are not topological, names repeat, or sizes disagree.
   void validate(const std::string& context) const;
+
+  // JSON (core/json.h): [{"name", "parent", "offset": [x, y, z], "end_site": [x, y, z] or null}].
+  // fromJson also validates the joints.
+  std::string toJson() const;
+  static Skeleton fromJson(const std::string& text, const std::string& source);
 };
 
 struct Motion {

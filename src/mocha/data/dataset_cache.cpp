@@ -16,7 +16,6 @@
 #include "mocha/data/progress.h"
 #include "mocha/format/bvh.h"
 #include "mocha/format/container.h"
-#include "mocha/format/json_io.h"
 #include "mocha/format/network_motion.h"
 
 namespace mocha {
@@ -108,7 +107,7 @@ uint64_t datasetFingerprint(const DatasetBuildOptions& opt, const std::vector<Cl
   j["profile"] = opt.profile;
   j["characters"] = json::array();
   for (const auto& c : loadCharacters(opt.characters)) j["characters"].push_back(c.toJson());
-  j["features"] = featureOptionsToJson(opt.features);
+  j["features"] = json::parse(opt.features.toJson());
   j["mirror"] = opt.mirror;
   j["stats_stride"] = opt.stats_stride;
   std::string s = j.dump();
@@ -288,8 +287,8 @@ void writeDatasetCache(const std::string& path, const DatasetCache& c) {
   h["format"] = "mocha-dataset-cache";
   h["fingerprint"] = std::to_string(c.fingerprint);
   h["profile"] = json::parse(c.map.profile.toJson());
-  h["skeleton"] = skeletonToJson(c.map.skeleton);
-  h["features"] = featureOptionsToJson(c.features);
+  h["skeleton"] = json::parse(c.map.skeleton.toJson());
+  h["features"] = json::parse(c.features.toJson());
   h["mirror"] = c.mirror;
   h["mirror_frames"] = json::array();
   for (const auto& A : c.mirror_frames.A) h["mirror_frames"].push_back({A.m[0][0], A.m[0][1], A.m[0][2], A.m[1][0], A.m[1][1], A.m[1][2], A.m[2][0], A.m[2][1], A.m[2][2]});
@@ -336,11 +335,11 @@ DatasetCache parseDatasetCache(const std::string& data, const std::string& path,
       if (!digits || errno == ERANGE) fail(path + ": corrupt header (fingerprint '" + f.substr(0, 40) + "' is not a 64-bit decimal number)");
     }
     SkeletonProfile profile = SkeletonProfile::fromJson(h.at("profile").dump(), path + " (profile)");
-    Skeleton sk = skeletonFromJson(h.at("skeleton"));
+    Skeleton sk = Skeleton::fromJson(h.at("skeleton").dump(), path + " (skeleton)");
     sk.validate(path);
     c.map = mapSkeleton(profile, sk, path);
     c.map.skeleton = sk;
-    c.features = featureOptionsFromJson(h.at("features"));
+    c.features = FeatureOptions::fromJson(h.at("features").dump(), path + " (features)");
     c.mirror = h.at("mirror");
     for (const auto& a : h.at("mirror_frames")) {
       Mat3 A;

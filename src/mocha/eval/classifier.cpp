@@ -10,7 +10,6 @@
 #include "mocha/core/error.h"
 #include "mocha/core/file.h"
 #include "mocha/format/container.h"
-#include "mocha/format/json_io.h"
 
 namespace mocha::eval {
 
@@ -62,8 +61,8 @@ void writeClassifier(const std::string& path, Classifier& c) {
   ar.save_to(blob);
   const std::string body = blob.str();
   json h = {{"format", "mocha-classifier"}, {"label", labelKindName(c.label)}, {"classes", c.classes},
-            {"net", json::parse(nn::generatorOptionsToJson(c.net))}, {"profile", json::parse(c.map.profile.toJson())},
-            {"skeleton", skeletonToJson(c.map.skeleton)}};
+            {"net", json::parse(c.net.toJson())}, {"profile", json::parse(c.map.profile.toJson())},
+            {"skeleton", json::parse(c.map.skeleton.toJson())}};
   writeContainer(path, kMagic, kClassifierVersion, h.dump(), blob.str());
 }
 
@@ -75,9 +74,9 @@ Classifier readClassifier(const std::string& path) {
     if (h.at("format") != "mocha-classifier") fail(path + ": not a mocha classifier");
     c.label = h.at("label") == "style" ? LabelKind::Style : LabelKind::Content;
     c.classes = h.at("classes").get<std::vector<std::string>>();
-    c.net = nn::generatorOptionsFromJson(h.at("net").dump(), path);
+    c.net = nn::GeneratorOptions::fromJson(h.at("net").dump(), path);
     const SkeletonProfile profile = SkeletonProfile::fromJson(h.at("profile").dump(), path + " (profile)");
-    const Skeleton sk = skeletonFromJson(h.at("skeleton"));
+    const Skeleton sk = Skeleton::fromJson(h.at("skeleton").dump(), path + " (skeleton)");
     c.map = mapSkeleton(profile, sk, path);
     c.map.skeleton = sk;
   } catch (const json::exception& e) {

@@ -19,7 +19,7 @@ std::string CheckpointHeader::toJson() const {
   return h.dump();
 }
 
-CheckpointHeader parseCheckpointHeader(std::string_view text, const std::string& path) {
+CheckpointHeader CheckpointHeader::fromJson(const std::string& text, const std::string& path) {
   json h;
   try {
     h = json::parse(text);

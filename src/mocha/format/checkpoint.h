@@ -25,11 +25,11 @@ struct CheckpointHeader {
   // written before it was kept): the time axis of the time-to-quality curves.
   double seconds = 0;
 
+  // JSON (core/json.h). fromJson validates every field (types, ranges, the random state's text)
+  // and throws mocha::Error naming `source` and the field.
   std::string toJson() const;
+  static CheckpointHeader fromJson(const std::string& text, const std::string& source);
 };
 
-// Validates every field (types, ranges, the random state's text); throws mocha::Error naming
-// `path` and the field.
-CheckpointHeader parseCheckpointHeader(std::string_view json, const std::string& path);
 
 }  // namespace mocha::train

@@ -5,7 +5,6 @@
 #include "mocha/core/error.h"
 #include "mocha/core/file.h"
 #include "mocha/format/container.h"
-#include "mocha/format/json_io.h"
 
 namespace mocha {
 
@@ -27,9 +26,9 @@ void writeModelBundle(const std::string& path, const ModelBundle& b) {
   json h;
   h["format"] = "mocha-model";
   h["generator"] = json::parse(b.generator_json);
-  h["features"] = featureOptionsToJson(b.features);
+  h["features"] = json::parse(b.features.toJson());
   h["profile"] = json::parse(b.profile.toJson());
-  h["skeleton"] = skeletonToJson(b.skeleton);
+  h["skeleton"] = json::parse(b.skeleton.toJson());
   h["stats"] = {{"x_mean", floats(b.stats.x_mean)}, {"x_std", floats(b.stats.x_std)},       {"y_mean", floats(b.stats.y_mean)},
                 {"y_std", floats(b.stats.y_std)},   {"root_mean", floats(b.stats.root_mean)}, {"root_std", floats(b.stats.root_std)}};
   h["metadata"] = json::parse(b.metadata_json);
@@ -67,10 +66,9 @@ ModelBundle parseModelBundle(const std::string& d, const std::string& path) {
     const json h = json::parse(v.header);
     if (h.at("format") != "mocha-model") fail(path + ": not a mocha model file");
     b.generator_json = h.at("generator").dump();
-    b.features = featureOptionsFromJson(h.at("features"));
+    b.features = FeatureOptions::fromJson(h.at("features").dump(), path + " (features)");
     b.profile = SkeletonProfile::fromJson(h.at("profile").dump(), path + " (profile)");
-    b.skeleton = skeletonFromJson(h.at("skeleton"));
-    b.skeleton.validate(path);
+    b.skeleton = Skeleton::fromJson(h.at("skeleton").dump(), path + " (skeleton)");
     const json& s = h.at("stats");
     b.stats.x_mean = s.at("x_mean").get<std::vector<float>>();
     b.stats.x_std = s.at("x_std").get<std::vector<float>>();

@@ -4,7 +4,6 @@
 #include <sstream>
 
 #include "mocha/core/error.h"
-#include "mocha/format/json_io.h"
 #include "mocha/nn/generator.h"
 
 namespace mocha::nn {
@@ -56,9 +55,9 @@ std::string CharacterModel::sectionBytes() {
 std::string CharacterModel::headerJson() const {
   json j = json::parse(metadata_json);
   j["description"] = description;
-  j["ncm"] = json::parse(ncmOptionsToJson(ncm_options));
+  j["ncm"] = json::parse(ncm_options.toJson());
   j["temporal_weight_max"] = temporal_weight_max;
-  j["skeleton"] = skeletonToJson(skeleton);
+  j["skeleton"] = json::parse(skeleton.toJson());
   return j.dump();
 }
 
@@ -70,9 +69,9 @@ CharacterModel CharacterModel::fromBundle(const std::string& name, const std::st
   try {
     json j = json::parse(header_json);
     c.description = j.value("description", "");
-    c.ncm_options = ncmOptionsFromJson(j.at("ncm").dump(), what);
+    c.ncm_options = NcmOptions::fromJson(j.at("ncm").dump(), what);
     c.temporal_weight_max = j.at("temporal_weight_max");
-    c.skeleton = skeletonFromJson(j.at("skeleton"));
+    c.skeleton = Skeleton::fromJson(j.at("skeleton").dump(), what + " (skeleton)");
     for (const char* k : {"description", "ncm", "temporal_weight_max", "skeleton"}) j.erase(k);
     c.metadata_json = j.dump();
   } catch (const json::exception& e) {

@@ -5,6 +5,7 @@
 #include <algorithm>
 
 #include "mocha/core/error.h"
+#include "mocha/core/json.h"
 
 namespace mocha::nn {
 
@@ -609,27 +610,27 @@ FrameCost computedFrameCost(const GeneratorOptions& o, int J, bool root_track) {
 
 namespace mocha::nn {
 
-std::string generatorOptionsToJson(const GeneratorOptions& o) {
-  nlohmann::json j = {{"channels", o.channels},
-                      {"window", o.window},
-                      {"temporal_patch", o.temporal_patch},
-                      {"heads", o.heads},
-                      {"depth", o.depth},
-                      {"encoder_dim_head", o.encoder_dim_head},
-                      {"decoder_dim_head", o.decoder_dim_head},
-                      {"mlp_dim", o.mlp_dim},
-                      {"dropout", o.dropout},
-                      {"context", contextMappingName(o.context)},
-                      {"adain", o.adain},
-                      {"joint_kernel", o.joint_kernel},
-                      {"body_kernel", o.body_kernel}};
+std::string GeneratorOptions::toJson() const {
+  const nlohmann::json j = {{"channels", channels},
+                            {"window", window},
+                            {"temporal_patch", temporal_patch},
+                            {"heads", heads},
+                            {"depth", depth},
+                            {"encoder_dim_head", encoder_dim_head},
+                            {"decoder_dim_head", decoder_dim_head},
+                            {"mlp_dim", mlp_dim},
+                            {"dropout", dropout},
+                            {"context", contextMappingName(context)},
+                            {"adain", adain},
+                            {"joint_kernel", joint_kernel},
+                            {"body_kernel", body_kernel}};
   return j.dump();
 }
 
-GeneratorOptions generatorOptionsFromJson(const std::string& text, const std::string& source) {
-  GeneratorOptions o;
-  try {
-    const auto j = nlohmann::json::parse(text);
+GeneratorOptions GeneratorOptions::fromJson(const std::string& text, const std::string& source) {
+  const nlohmann::json j = parseJson(text, source);
+  GeneratorOptions o = readJsonFields(source, "generator configuration", [&] {
+    GeneratorOptions o;
     o.channels = j.at("channels");
     o.window = j.at("window");
     o.temporal_patch = j.at("temporal_patch");
@@ -646,9 +647,8 @@ GeneratorOptions generatorOptionsFromJson(const std::string& text, const std::st
     o.adain = j.at("adain");
     o.joint_kernel = j.at("joint_kernel");
     o.body_kernel = j.at("body_kernel");
-  } catch (const nlohmann::json::exception& e) {
-    fail(source + ": bad generator configuration (" + e.what() + ")");
-  }
+    return o;
+  });
   o.validate();
   return o;
 }
@@ -697,7 +697,7 @@ void moduleFromBytes(torch::nn::Module& m, const std::string& bytes, const std::
 }
 
 Generator loadGenerator(const ModelBundle& b, const std::string& what) {
-  Generator g(generatorOptionsFromJson(b.generator_json, what), b.skeletonMap());
+  Generator g(GeneratorOptions::fromJson(b.generator_json, what), b.skeletonMap());
   auto it = b.sections.find("generator");
   if (it == b.sections.end()) fail(what + ": no generator weights");
   moduleFromBytes(*g, it->second, what + " (generator)");

@@ -47,6 +47,9 @@ struct GeneratorOptions {
   static GeneratorOptions preset(const std::string& name);
   int tokens() const { return window / temporal_patch * 6; }
   void validate() const;  // throws mocha::Error naming the bad setting
+  // JSON (core/json.h; stored in model bundles and classifiers); fromJson also validates.
+  std::string toJson() const;
+  static GeneratorOptions fromJson(const std::string& text, const std::string& source);
 };
 
 // Instance normalisation over the token axis (dim 1 of (B, N, C)): (x - mean) / (std + eps),
@@ -326,10 +329,6 @@ namespace mocha::nn {
 // A per-joint statistic ([joints][15] floats, as NormStats and FeatureStats store them) as a
 // (joints, 15) tensor.
 torch::Tensor jointStats(const std::vector<float>& values, int joints);
-
-// Options as JSON (stored in model bundles) and back; errors name `source` and the field.
-std::string generatorOptionsToJson(const GeneratorOptions& o);
-GeneratorOptions generatorOptionsFromJson(const std::string& json_text, const std::string& source);
 
 // Module::load with the check libtorch leaves out: every parameter and buffer keeps its shape
 // (libtorch would silently take the archive's). Throws mocha::Error naming `what` and the tensor.

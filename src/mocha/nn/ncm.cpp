@@ -4,6 +4,7 @@
 #include <nlohmann/json.hpp>
 
 #include "mocha/core/error.h"
+#include "mocha/core/json.h"
 #include "mocha/nn/generator.h"
 
 namespace mocha::nn {
@@ -29,17 +30,17 @@ void NcmOptions::validate() const {
   need(dropout >= 0 && dropout < 1, "dropout must be in [0, 1)");
 }
 
-std::string ncmOptionsToJson(const NcmOptions& o) {
-  nlohmann::json j = {{"channels", o.channels}, {"tokens", o.tokens},   {"heads", o.heads},
-                      {"feedforward", o.feedforward}, {"depth", o.depth}, {"dropout", o.dropout},
-                      {"prior", o.prior},       {"autoregressive", o.autoregressive}};
+std::string NcmOptions::toJson() const {
+  const nlohmann::json j = {{"channels", channels},       {"tokens", tokens}, {"heads", heads},
+                            {"feedforward", feedforward}, {"depth", depth},   {"dropout", dropout},
+                            {"prior", prior},             {"autoregressive", autoregressive}};
   return j.dump();
 }
 
-NcmOptions ncmOptionsFromJson(const std::string& text, const std::string& source) {
-  NcmOptions o;
-  try {
-    const auto j = nlohmann::json::parse(text);
+NcmOptions NcmOptions::fromJson(const std::string& text, const std::string& source) {
+  const nlohmann::json j = parseJson(text, source);
+  NcmOptions o = readJsonFields(source, "context matcher configuration", [&] {
+    NcmOptions o;
     o.channels = j.at("channels");
     o.tokens = j.at("tokens");
     o.heads = j.at("heads");
@@ -48,9 +49,8 @@ NcmOptions ncmOptionsFromJson(const std::string& text, const std::string& source
     o.dropout = j.at("dropout");
     o.prior = j.at("prior");
     o.autoregressive = j.at("autoregressive");
-  } catch (const nlohmann::json::exception& e) {
-    fail(source + ": bad context matcher configuration (" + e.what() + ")");
-  }
+    return o;
+  });
   o.validate();
   return o;
 }

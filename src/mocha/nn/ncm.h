@@ -37,10 +37,10 @@ struct NcmOptions {
   static NcmOptions forGenerator(const GeneratorOptions& g);  // C, N, 2C from the generator
   int conditionTokens() const { return autoregressive ? 2 * tokens : tokens; }
   void validate() const;
+  // JSON (core/json.h; stored with each character); fromJson also validates.
+  std::string toJson() const;
+  static NcmOptions fromJson(const std::string& text, const std::string& source);
 };
-
-std::string ncmOptionsToJson(const NcmOptions& o);
-NcmOptions ncmOptionsFromJson(const std::string& json_text, const std::string& source);
 
 // nn.MultiheadAttention (batch first): packed in_proj_weight (3C x C) and in_proj_bias, out_proj.
 class MultiheadAttentionImpl : public torch::nn::Module {

@@ -13,7 +13,6 @@
 #include "mocha/core/features.h"
 #include "mocha/core/foot_ik.h"
 #include "mocha/core/pose_filter.h"
-#include "mocha/format/json_io.h"
 #include "mocha/nn/character_model.h"
 #include "mocha/nn/generator.h"
 #include "mocha/nn/packed.h"
@@ -107,12 +106,24 @@ std::vector<CharacterInfo> listCharacters(const ModelBundle& bundle) {
     try {
       auto j = nlohmann::json::parse(meta);
       c.description = j.value("description", "");
-      c.skeleton = skeletonFromJson(j.at("skeleton"));
+      c.skeleton = Skeleton::fromJson(j.at("skeleton").dump(), "character '" + name + "' (skeleton)");
       c.metadata_json = meta;
+      if (j.contains("clips")) {
+        const auto& cl = j["clips"];
+        c.source_clips = cl.value("dataset", "") + " / " + cl.value("style", "");
+        if (cl.contains("contents") && !cl["contents"].empty()) c.source_clips += " (" + std::to_string(cl["contents"].size()) + " contents)";
+      }
+      if (j.contains("proportions")) {
+        const auto& p = j["proportions"];
+        auto factor = [](double f) { return " x" + std::to_string(f).substr(0, 4); };
+        const double g = p.value("global", 1.0);
+        if (g != 1.0) c.proportions = "global" + factor(g);
+        if (p.contains("joints"))
+          for (const auto& [joint, f] : p["joints"].items()) c.proportions += (c.proportions.empty() ? "" : ", ") + joint + factor(f.get<double>());
+      }
     } catch (const nlohmann::json::exception& e) {
       fail("character '" + name + "': bad metadata (" + e.what() + ")");
     }
-    c.skeleton.validate("character '" + name + "'");
     out.push_back(std::move(c));
   }
   return out;

@@ -127,6 +127,8 @@ struct Pose {
 struct CharacterInfo {
   std::string name, description, metadata_json;
   Skeleton skeleton;
+  std::string source_clips;  // "bandai-namco-2 / feminine (10 contents)"; "" when not recorded
+  std::string proportions;   // "global x1.30, LowerArm_L x2.00"; "" for the data's own
 };
 std::vector<CharacterInfo> listCharacters(const ModelBundle& bundle);
 

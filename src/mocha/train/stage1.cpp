@@ -219,7 +219,7 @@ std::map<std::string, double> Stage1Task::validate() {
 void exportStage1Bundle(const std::string& path, Stage1Task& task, const DatasetCache& cache, const Stage1Options& options,
                         const std::string& metadata_json) {
   ModelBundle b;
-  b.generator_json = nn::generatorOptionsToJson(options.generator);
+  b.generator_json = options.generator.toJson();
   b.features = cache.features;
   b.profile = cache.map.profile;
   b.skeleton = cache.map.skeleton;

@@ -91,7 +91,7 @@ int64_t loadCheckpoint(const std::string& path, TrainingTask& task, torch::optim
                        const torch::Device& device, double& seconds) {
   const Container c = readContainer(path, kCheckpointMagic, kCheckpointVersion, "checkpoint");
   // The header is validated whole before the body touches the task.
-  const CheckpointHeader h = parseCheckpointHeader(c.header, path);
+  const CheckpointHeader h = CheckpointHeader::fromJson(c.header, path);
   if (h.task != task.name()) fail(path + ": checkpoint of task '" + h.task + "', not '" + task.name() + "'");
   if (!h.identity.empty() && h.identity != task.identity()) fail(path + ": checkpoint of " + h.identity + ", not of " + task.identity());
   try {
