@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstring>
 #include <map>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <set>
 #include <sstream>
@@ -147,154 +148,212 @@ std::string trainingSummary(const std::string& name, const std::string& path, co
 
 }  // namespace
 
-EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& content, const EvalOptions& opt) {
-  const auto t0 = std::chrono::steady_clock::now();
-  if (style.label != LabelKind::Style || content.label != LabelKind::Content) fail("evaluate: give a style and a content classifier");
-  if (style.map.joints() != cache.map.joints() || style.net.window != cache.features.window)
-    fail("evaluate: the classifiers were trained for another skeleton or window than the dataset cache's");
-  torch::NoGradGuard ng;
-  EvalReport rep;
-  const int T = cache.features.window;
-  // Sources: one unmirrored copy of each test-split clip of the source style.
-  std::vector<int> sources;
-  std::set<std::string> seen;
-  for (int e = 0; e < int(cache.entries.size()); ++e) {
-    const CacheEntry& en = cache.entries[e];
-    if (en.mirrored || en.clip.split != Split::Test || en.clip.style != opt.source_style || en.frames.frames < T) continue;
-    if (seen.insert(en.clip.path).second) sources.push_back(e);
-  }
-  if (sources.empty()) fail("evaluate: the cache has no test-split clips of style '" + opt.source_style + "'");
-  if (int(sources.size()) > opt.max_clips) {
-    std::vector<int> kept;
-    for (int i = 0; i < opt.max_clips; ++i) kept.push_back(sources[size_t(i) * sources.size() / opt.max_clips]);
-    sources = kept;
-  }
-  for (int e : sources) rep.source_clips.push_back(cache.entries[e].clip.path);
-  std::map<std::string, std::string> char_style;
-  for (const Character& c : cache.characters) char_style[c.name] = c.style;
+namespace {
 
-  // Methods, each model's bundle read once.
+// One evaluation, step by step (evaluate() runs the steps in order): the sources, the models and
+// targets, the real windows (the ground-truth row and the references), then the ladder's rungs
+// and the matching rows, and the context plot.
+class Evaluation {
+ public:
+  Evaluation(const DatasetCache& cache, Classifier& style, Classifier& content, const EvalOptions& opt)
+      : cache_(cache), style_(style), content_(content), opt_(opt), T_(cache.features.window) {}
+
+  EvalReport run() {
+    const auto t0 = std::chrono::steady_clock::now();
+    if (style_.label != LabelKind::Style || content_.label != LabelKind::Content) fail("evaluate: give a style and a content classifier");
+    if (style_.map.joints() != cache_.map.joints() || style_.net.window != cache_.features.window)
+      fail("evaluate: the classifiers were trained for another skeleton or window than the dataset cache's");
+    torch::NoGradGuard ng;
+    selectSources();
+    loadModels();
+    chooseTargets();
+    prepareContextPlot();
+    scoreRealWindows();
+    finish("Ground truth (real test windows)", truth_, false, false);
+    highlightContextSource();
+    planLadder();
+    bar_ = std::make_unique<ProgressBar>("evaluate", work_, opt_.progress);
+    runLadderRungs();
+    runMatchingRows();
+    bar_->finish();
+    buildContextPlot();
+    rep_.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    return std::move(rep_);
+  }
+
+ private:
   struct Run {
     std::string name, path;
     MatchMethod method;
   };
-  std::vector<Run> runs;
-  for (const EvalModel& m : opt.models) {
-    // The ladder's order: the baseline, then the matcher.
-    if (!opt.matching_rungs) {
-      runs.push_back({m.name, m.path, MatchMethod::Oracle});  // read for the ladder's rungs (b) and (c) only
-      break;
+  // Which real clip of a target plays the character for which source (the ladder's rungs).
+  struct OracleRun {
+    int source, character;  // cache entries
+  };
+
+  const DatasetCache& cache_;
+  Classifier &style_, &content_;
+  const EvalOptions& opt_;
+  const int T_;
+  EvalReport rep_;
+  std::vector<int> sources_;  // cache entries: one unmirrored test clip each
+  std::set<std::string> seen_;
+  std::map<std::string, std::string> char_style_;
+  long long total_frames_ = 0, work_ = 0;
+  std::map<std::string, ModelBundle> bundles_;  // by path
+  std::vector<std::pair<Run, const ModelBundle*>> loaded_;
+  // The context plot: its encoder, per character the kept real windows, and every how many.
+  std::unique_ptr<ContextEncoder> context_;
+  std::map<std::string, std::vector<torch::Tensor>> context_real_;  // per character, (k, N C)
+  std::map<std::string, long long> context_every_, context_seen_;
+  torch::Tensor context_source_, context_output_;
+  std::string context_target_;
+  int64_t context_window_ = 0;
+  // Real test-split windows per character: the FMD and amplitude references, the ground truth.
+  std::map<std::string, torch::Tensor> real_features_;
+  std::map<std::string, std::vector<int>> target_clips_;  // test entries of each target, one per clip
+  std::map<std::string, std::pair<double, long long>> real_spread_;
+  RowSums truth_;
+  std::map<std::string, std::vector<OracleRun>> reconstruction_, oracle_;
+  std::unique_ptr<ProgressBar> bar_;
+
+  Motion clipMotion(int entry) const { return motionFromClipFrames(cache_.entries[entry].frames, cache_.map.skeleton); }
+
+  // Sources: one unmirrored copy of each test-split clip of the source style.
+  void selectSources() {
+    for (int e = 0; e < int(cache_.entries.size()); ++e) {
+      const CacheEntry& en = cache_.entries[e];
+      if (en.mirrored || en.clip.split != Split::Test || en.clip.style != opt_.source_style || en.frames.frames < T_) continue;
+      if (seen_.insert(en.clip.path).second) sources_.push_back(e);
     }
-    if (m.nearest_neighbour_row) runs.push_back({"Nearest neighbour" + (opt.models.size() > 1 ? " (" + m.name + ")" : std::string()), m.path, MatchMethod::NearestNeighbour});
-    runs.push_back({m.name, m.path, MatchMethod::Ncm});
+    if (sources_.empty()) fail("evaluate: the cache has no test-split clips of style '" + opt_.source_style + "'");
+    if (int(sources_.size()) > opt_.max_clips) {
+      std::vector<int> kept;
+      for (int i = 0; i < opt_.max_clips; ++i) kept.push_back(sources_[size_t(i) * sources_.size() / opt_.max_clips]);
+      sources_ = kept;
+    }
+    for (int e : sources_) {
+      rep_.source_clips.push_back(cache_.entries[e].clip.path);
+      total_frames_ += cache_.entries[e].frames.frames;
+    }
+    for (const Character& c : cache_.characters) char_style_[c.name] = c.style;
   }
-  long long total_frames = 0;
-  for (int e : sources) total_frames += cache.entries[e].frames.frames;
-  std::map<std::string, ModelBundle> bundles;  // by path
-  std::vector<std::pair<Run, const ModelBundle*>> loaded;
-  for (const Run& r : runs) {
-    if (!bundles.count(r.path)) bundles.emplace(r.path, readModelBundle(r.path));
-    const ModelBundle& b = bundles.at(r.path);
-    if (r.method != MatchMethod::NearestNeighbour) rep.model_training.push_back(trainingSummary(r.name, r.path, b));
-    if (loaded.empty()) {
-      try {
-        const json m = json::parse(b.metadata_json);
-        const json& snap = m.at("stage1").at("snapshot");
-        rep.model_step = snap.at("step").get<double>();
-        rep.model_hours = snap.at("hours").get<double>();
-      } catch (const json::exception&) {
-        // not a training snapshot
+
+  // The methods (the ladder's order: the baseline, then the matcher), each model's bundle read once.
+  void loadModels() {
+    std::vector<Run> runs;
+    for (const EvalModel& m : opt_.models) {
+      if (!opt_.matching_rungs) {
+        runs.push_back({m.name, m.path, MatchMethod::Oracle});  // read for the ladder's rungs (b) and (c) only
+        break;
       }
+      if (m.nearest_neighbour_row)
+        runs.push_back({"Nearest neighbour" + (opt_.models.size() > 1 ? " (" + m.name + ")" : std::string()), m.path, MatchMethod::NearestNeighbour});
+      runs.push_back({m.name, m.path, MatchMethod::Ncm});
     }
-    loaded.emplace_back(r, &b);
+    for (const Run& r : runs) {
+      if (!bundles_.count(r.path)) bundles_.emplace(r.path, readModelBundle(r.path));
+      const ModelBundle& b = bundles_.at(r.path);
+      if (r.method != MatchMethod::NearestNeighbour) rep_.model_training.push_back(trainingSummary(r.name, r.path, b));
+      if (loaded_.empty()) {
+        try {
+          const json m = json::parse(b.metadata_json);
+          const json& snap = m.at("stage1").at("snapshot");
+          rep_.model_step = snap.at("step").get<double>();
+          rep_.model_hours = snap.at("hours").get<double>();
+        } catch (const json::exception&) {
+          // not a training snapshot
+        }
+      }
+      loaded_.emplace_back(r, &b);
+    }
   }
+
   // Targets: the ones asked for, else every character of the first model the cache knows; every
   // model must hold them all, so that the rows average over the same targets.
-  if (!opt.characters.empty()) {
-    for (const std::string& name : opt.characters) {
-      if (!char_style.count(name)) fail("evaluate: character '" + name + "' is not in the dataset cache");
-      if (std::find(rep.characters.begin(), rep.characters.end(), name) == rep.characters.end()) rep.characters.push_back(name);
+  void chooseTargets() {
+    if (!opt_.characters.empty()) {
+      for (const std::string& name : opt_.characters) {
+        if (!char_style_.count(name)) fail("evaluate: character '" + name + "' is not in the dataset cache");
+        if (std::find(rep_.characters.begin(), rep_.characters.end(), name) == rep_.characters.end()) rep_.characters.push_back(name);
+      }
+    } else if (!opt_.matching_rungs) {
+      for (const Character& c : cache_.characters) rep_.characters.push_back(c.name);
+    } else if (!loaded_.empty()) {
+      if (loaded_[0].second->characters.empty())
+        fail("evaluate: model '" + loaded_[0].first.name + "' (" + loaded_[0].first.path +
+             ") has no character; the matching rungs need one ('mocha train stage2'), or evaluate its reconstruction and oracle "
+             "rungs alone (--rungs reconstruction,oracle)");
+      for (const auto& [name, meta] : loaded_[0].second->characters)
+        if (char_style_.count(name)) rep_.characters.push_back(name);
     }
-  } else if (!opt.matching_rungs) {
-    for (const Character& c : cache.characters) rep.characters.push_back(c.name);
-  } else if (!loaded.empty()) {
-    if (loaded[0].second->characters.empty())
-      fail("evaluate: model '" + loaded[0].first.name + "' (" + loaded[0].first.path +
-           ") has no character; the matching rungs need one ('mocha train stage2'), or evaluate its reconstruction and oracle "
-           "rungs alone (--rungs reconstruction,oracle)");
-    for (const auto& [name, meta] : loaded[0].second->characters)
-      if (char_style.count(name)) rep.characters.push_back(name);
+    if (rep_.characters.empty()) fail("evaluate: no target character (the model's characters are not in the dataset cache)");
+    for (const auto& [r, b] : loaded_)
+      for (const std::string& name : rep_.characters)
+        if (opt_.matching_rungs && !b->characters.count(name))
+          fail("evaluate: model '" + r.name + "' (" + r.path + ") has no character '" + name +
+               "'; evaluate the characters every model has (--characters)");
   }
-  if (rep.characters.empty()) fail("evaluate: no target character (the model's characters are not in the dataset cache)");
-  for (const auto& [r, b] : loaded)
-    for (const std::string& name : rep.characters)
-      if (opt.matching_rungs && !b->characters.count(name))
-        fail("evaluate: model '" + r.name + "' (" + r.path + ") has no character '" + name +
-             "'; evaluate the characters every model has (--characters)");
 
   // The context plot's encoder and, per character, every how many real windows one is kept.
-  std::unique_ptr<ContextEncoder> context;
-  std::map<std::string, std::vector<torch::Tensor>> context_real;  // per character, (k, N C)
-  std::map<std::string, long long> context_every, context_seen;
-  if (opt.context_points > 0 && !loaded.empty()) {
-    const ModelBundle& b = *loaded[0].second;
-    if (b.skeleton.size() == cache.map.joints() && b.features.window == T) {
-      context = std::make_unique<ContextEncoder>(b, opt.models[0].path);
-      std::map<std::string, long long> windows;
-      for (const CacheEntry& en : cache.entries)
-        if (!en.mirrored && en.clip.split == Split::Test && en.frames.frames >= T && !en.character.empty())
-          windows[en.character] += (en.frames.frames - T) / opt.window_stride + 1;
-      for (const auto& [name, n] : windows) context_every[name] = std::max(1LL, (n + opt.context_points - 1) / opt.context_points);
-    }
+  void prepareContextPlot() {
+    if (opt_.context_points <= 0 || loaded_.empty()) return;
+    const ModelBundle& b = *loaded_[0].second;
+    if (b.skeleton.size() != cache_.map.joints() || b.features.window != T_) return;
+    context_ = std::make_unique<ContextEncoder>(b, opt_.models[0].path);
+    std::map<std::string, long long> windows;
+    for (const CacheEntry& en : cache_.entries)
+      if (!en.mirrored && en.clip.split == Split::Test && en.frames.frames >= T_ && !en.character.empty())
+        windows[en.character] += (en.frames.frames - T_) / opt_.window_stride + 1;
+    for (const auto& [name, n] : windows) context_every_[name] = std::max(1LL, (n + opt_.context_points - 1) / opt_.context_points);
   }
 
-  // Real test-split windows per character: the FMD references, the amplitude references and the
-  // ground-truth row (each target's own clips; a clip two targets use counts for both).
-  const std::set<std::string> targets(rep.characters.begin(), rep.characters.end());
-  std::map<std::string, torch::Tensor> real_features;
-  std::map<std::string, std::vector<int>> target_clips;  // test entries of each target, one per clip
-  std::map<std::string, std::pair<double, long long>> real_spread;
-  RowSums truth;
-  for (int e = 0; e < int(cache.entries.size()); ++e) {
-    const CacheEntry& en = cache.entries[e];
-    if (en.mirrored || en.clip.split != Split::Test || en.frames.frames < T) continue;
-    const Motion m = motionFromClipFrames(en.frames, cache.map.skeleton);
-    auto x = windowsOf(m, cache.map, cache.features, opt.window_stride);
-    auto sf = style.features(x);
-    if (!en.character.empty()) {
-      auto& r = real_features[en.character];
-      r = r.defined() ? torch::cat({r, sf}) : sf;
-      if (context) {
-        std::vector<int64_t> keep;
-        for (int64_t i = 0; i < x.size(0); ++i)
-          if (context_seen[en.character]++ % context_every[en.character] == 0) keep.push_back(i);
-        if (!keep.empty()) context_real[en.character].push_back((*context)(x.index_select(0, torch::tensor(keep))));
+  // Real test-split windows per character (a clip two targets use counts for both).
+  void scoreRealWindows() {
+    const std::set<std::string> targets(rep_.characters.begin(), rep_.characters.end());
+    for (int e = 0; e < int(cache_.entries.size()); ++e) {
+      const CacheEntry& en = cache_.entries[e];
+      if (en.mirrored || en.clip.split != Split::Test || en.frames.frames < T_) continue;
+      const Motion m = clipMotion(e);
+      auto x = windowsOf(m, cache_.map, cache_.features, opt_.window_stride);
+      auto sf = style_.features(x);
+      if (!en.character.empty()) {
+        auto& r = real_features_[en.character];
+        r = r.defined() ? torch::cat({r, sf}) : sf;
+        if (context_) {
+          std::vector<int64_t> keep;
+          for (int64_t i = 0; i < x.size(0); ++i)
+            if (context_seen_[en.character]++ % context_every_[en.character] == 0) keep.push_back(i);
+          if (!keep.empty()) context_real_[en.character].push_back((*context_)(x.index_select(0, torch::tensor(keep))));
+        }
       }
+      if (!targets.count(en.character) || !seen_.insert(en.clip.path + "#" + en.character).second) continue;
+      target_clips_[en.character].push_back(e);
+      auto& spread = real_spread_[en.character];
+      spread.first += rotationSpread(m, T_, opt_.window_stride);
+      ++spread.second;
+      truth_.add(style_.model->head->forward(sf), classIndex(style_, en.clip.style), content_.logits(x),
+                 classIndex(content_, en.clip.content), sf, en.character);
+      const Plausibility p = plausibility(m, cache_.map, opt_.plausibility);
+      truth_.skate += p.skate_ratio;
+      truth_.jerk += p.jerk;
+      ++truth_.outputs;
     }
-    if (!targets.count(en.character) || !seen.insert(en.clip.path + "#" + en.character).second) continue;
-    target_clips[en.character].push_back(e);
-    auto& spread = real_spread[en.character];
-    spread.first += rotationSpread(m, T, opt.window_stride);
-    ++spread.second;
-    truth.add(style.model->head->forward(sf), classIndex(style, en.clip.style), content.logits(x), classIndex(content, en.clip.content), sf,
-              en.character);
-    const Plausibility p = plausibility(m, cache.map, opt.plausibility);
-    truth.skate += p.skate_ratio;
-    truth.jerk += p.jerk;
-    ++truth.outputs;
+    for (const auto& [target, clips] : target_clips_)
+      for (int e : clips) addAmplitude(truth_, target, clipMotion(e));
   }
-  // The amplitude of an output: its rotation spread over its target's real clips' mean spread.
-  auto addAmplitude = [&](RowSums& s, const std::string& target, const Motion& m) {
-    const auto it = real_spread.find(target);
-    if (it == real_spread.end() || it->second.second == 0 || it->second.first <= 0) return;
-    auto& a = s.amplitude[target];
-    a.first += rotationSpread(m, T, opt.window_stride) / (it->second.first / double(it->second.second));
-    ++a.second;
-  };
-  for (const auto& [target, clips] : target_clips)
-    for (int e : clips) addAmplitude(truth, target, motionFromClipFrames(cache.entries[e].frames, cache.map.skeleton));
 
-  auto finish = [&](const std::string& name, RowSums& s, bool with_fmd_against_real, bool plaus) {
+  // The amplitude of an output: its rotation spread over its target's real clips' mean spread.
+  void addAmplitude(RowSums& s, const std::string& target, const Motion& m) const {
+    const auto it = real_spread_.find(target);
+    if (it == real_spread_.end() || it->second.second == 0 || it->second.first <= 0) return;
+    auto& a = s.amplitude[target];
+    a.first += rotationSpread(m, T_, opt_.window_stride) / (it->second.first / double(it->second.second));
+    ++a.second;
+  }
+
+  // One row of the table from its sums.
+  void finish(const std::string& name, RowSums& s, bool with_fmd_against_real, bool plaus) {
     EvalRow row;
     row.method = name;
     // Per target: SRA top-1 and the style its windows are read as most often; the row's SRA over
@@ -305,13 +364,13 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
       all_logits.push_back(logits);
       all_labels.push_back(labels);
       const auto pred = logits.argmax(1);
-      const auto counts = torch::bincount(pred, {}, int64_t(style.classes.size()));
+      const auto counts = torch::bincount(pred, {}, int64_t(style_.classes.size()));
       const int64_t mode = counts.argmax().item<int64_t>();
       TargetScore t;
       t.target = target;
       t.windows = pred.size(0);
       t.sra1 = pred.eq(labels).to(torch::kDouble).mean().item<double>();
-      t.read_as = style.classes[size_t(mode)];
+      t.read_as = style_.classes[size_t(mode)];
       t.read_as_share = counts[mode].item<double>() / double(t.windows);
       const auto a = s.amplitude.find(target);
       t.amplitude = a != s.amplitude.end() && a->second.second ? a->second.first / double(a->second.second) : std::nan("");
@@ -338,8 +397,8 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
     double fmd = 0;
     int n = 0;
     for (auto& [target, parts] : s.features) {
-      auto it = real_features.find(target);
-      if (it == real_features.end() || target.empty()) continue;
+      auto it = real_features_.find(target);
+      if (it == real_features_.end() || target.empty()) continue;
       auto gen = torch::cat(parts);
       if (gen.size(0) < 2 || it->second.size(0) < 2) continue;
       if (!with_fmd_against_real) continue;
@@ -355,64 +414,71 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
       row.root_cm = s.root / s.outputs;
     }
     row.plausibility = plaus;
-    rep.rows.push_back(row);
-  };
-  finish("Ground truth (real test windows)", truth, false, false);
+    rep_.rows.push_back(row);
+  }
 
   // The highlighted source window: the middle window of the first source clip; its target: the
   // first character of the first model other than the source style.
-  torch::Tensor context_source, context_output;
-  std::string context_target;
-  int64_t context_window = 0;
-  if (context && !loaded.empty()) {
-    for (const std::string& name : rep.characters)
-      if (name != opt.source_style && context_real.count(name)) {
-        context_target = name;
+  void highlightContextSource() {
+    if (!context_ || loaded_.empty()) return;
+    for (const std::string& name : rep_.characters)
+      if (name != opt_.source_style && context_real_.count(name)) {
+        context_target_ = name;
         break;
       }
-    const Motion src = motionFromClipFrames(cache.entries[sources[0]].frames, cache.map.skeleton);
-    auto x = windowsOf(src, cache.map, cache.features, opt.window_stride);
-    context_window = x.size(0) / 2;
-    context_source = (*context)(x.narrow(0, context_window, 1));
+    auto x = windowsOf(clipMotion(sources_[0]), cache_.map, cache_.features, opt_.window_stride);
+    context_window_ = x.size(0) / 2;
+    context_source_ = (*context_)(x.narrow(0, context_window_, 1));
   }
+
   // The ladder's rungs (b) and (c) on the first model: which real clip of each target plays the
-  // character for each source.
-  struct OracleRun {
-    int source, character;  // cache entries
-  };
-  std::map<std::string, std::vector<OracleRun>> reconstruction, oracle;
-  long long work = opt.matching_rungs ? total_frames * (long long)(rep.characters.size() * loaded.size()) : 0;
-  for (const std::string& name : rep.characters) {
-    const std::vector<int>& own = target_clips[name];
-    const size_t n = opt.reconstruction_rung ? std::min(own.size(), size_t(opt.max_clips)) : 0;
-    for (size_t i = 0; i < n; ++i) {
-      const int e = own[i * own.size() / n];
-      reconstruction[name].push_back({e, e});
-      work += cache.entries[e].frames.frames;
+  // character for each source; and the frames to characterize in all (the progress bar).
+  void planLadder() {
+    work_ = opt_.matching_rungs ? total_frames_ * (long long)(rep_.characters.size() * loaded_.size()) : 0;
+    for (const std::string& name : rep_.characters) {
+      const std::vector<int>& own = target_clips_[name];
+      const size_t n = opt_.reconstruction_rung ? std::min(own.size(), size_t(opt_.max_clips)) : 0;
+      for (size_t i = 0; i < n; ++i) {
+        const int e = own[i * own.size() / n];
+        reconstruction_[name].push_back({e, e});
+        work_ += cache_.entries[e].frames.frames;
+      }
+      for (int e : sources_)
+        for (int c : own)
+          if (opt_.oracle_rung && cache_.entries[c].clip.content == cache_.entries[e].clip.content) {
+            oracle_[name].push_back({e, c});
+            work_ += cache_.entries[e].frames.frames;
+            break;
+          }
     }
-    for (int e : sources)
-      for (int c : own)
-        if (opt.oracle_rung && cache.entries[c].clip.content == cache.entries[e].clip.content) {
-          oracle[name].push_back({e, c});
-          work += cache.entries[e].frames.frames;
-          break;
-        }
   }
-  ProgressBar bar("evaluate", work, opt.progress);
+
   // Sources are streamed at the cache's rate, whatever the model's (the characterizer adapts, as
-  // for a live stream); an oracle motion is given at the model's.
-  const double cache_fps = cache.features.fps;
-  auto atRate = [](const Motion& m, double fps) { return std::abs(m.fps() - fps) < 1e-6 * fps ? m : resampleMotion(m, fps); };
+  // for a live stream); an oracle or database motion is given at the model's.
+  static Motion atRate(const Motion& m, double fps) { return std::abs(m.fps() - fps) < 1e-6 * fps ? m : resampleMotion(m, fps); }
+
+  CharacterizerOptions characterizerOptions(const std::string& target, MatchMethod method) const {
+    CharacterizerOptions co;
+    co.character = target;
+    co.method = method;
+    co.seed = opt_.seed;
+    co.deterministic = opt_.deterministic;
+    co.smoothing = opt_.smoothing;
+    co.stream_fps = cache_.features.fps;
+    return co;
+  }
+
   // One source characterized into one target: its windows classified, its plausibility and
-  // amplitude measured, into `sums`.
-  auto score = [&](RowSums& sums, Characterizer& ch, const Motion& src, const std::string& target, const std::string& source_content) {
-    SkeletonMap out_map = cache.map;
+  // amplitude measured, into `sums`. Returns the output's windows.
+  torch::Tensor score(RowSums& sums, Characterizer& ch, const Motion& src, const std::string& target, const std::string& source_content) {
+    SkeletonMap out_map = cache_.map;
     out_map.skeleton = ch.outputSkeleton();
-    Motion out = ch.run(src, [&] { bar.add(1); });
-    auto x = windowsOf(out, out_map, cache.features, opt.window_stride);
-    auto sf = style.features(x);
-    sums.add(style.model->head->forward(sf), classIndex(style, char_style[target]), content.logits(x), classIndex(content, source_content), sf, target);
-    const Plausibility p = plausibility(out, out_map, opt.plausibility, &ch.outputSkeleton(), &src);
+    Motion out = ch.run(src, [&] { bar_->add(1); });
+    auto x = windowsOf(out, out_map, cache_.features, opt_.window_stride);
+    auto sf = style_.features(x);
+    sums.add(style_.model->head->forward(sf), classIndex(style_, char_style_[target]), content_.logits(x), classIndex(content_, source_content), sf,
+             target);
+    const Plausibility p = plausibility(out, out_map, opt_.plausibility, &ch.outputSkeleton(), &src);
     sums.skate += p.skate_ratio;
     sums.jerk += p.jerk;
     sums.bone += p.bone_length_cm;
@@ -420,95 +486,97 @@ EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& co
     ++sums.outputs;
     addAmplitude(sums, target, out);
     return x;
-  };
-  auto characterizerOptions = [&](const std::string& target, MatchMethod method) {
-    CharacterizerOptions co;
-    co.character = target;
-    co.method = method;
-    co.seed = opt.seed;
-    co.deterministic = opt.deterministic;
-    co.smoothing = opt.smoothing;
-    co.stream_fps = cache_fps;
-    return co;
-  };
-  if (!loaded.empty()) {
-    const ModelBundle& first = *loaded[0].second;
-    for (const auto& [rung, runs_of] : {std::make_pair(std::string("Reconstruction (the target's own clip as source and character)"), &reconstruction),
-                                        std::make_pair(std::string("Oracle (a real same-content clip of the target as the character)"), &oracle)}) {
+  }
+
+  // Rungs (b) reconstruction and (c) oracle, on the first model.
+  void runLadderRungs() {
+    if (loaded_.empty()) return;
+    const ModelBundle& first = *loaded_[0].second;
+    for (const auto& [rung, runs_of] : {std::make_pair(std::string("Reconstruction (the target's own clip as source and character)"), &reconstruction_),
+                                        std::make_pair(std::string("Oracle (a real same-content clip of the target as the character)"), &oracle_)}) {
       if (runs_of->empty()) continue;
       RowSums sums;
       for (const auto& [target, list] : *runs_of)
         for (const OracleRun& o : list) {
           CharacterizerOptions co = characterizerOptions(target, MatchMethod::Oracle);
-          co.oracle = std::make_shared<const Motion>(atRate(motionFromClipFrames(cache.entries[o.character].frames, cache.map.skeleton), first.features.fps));
+          co.oracle = std::make_shared<const Motion>(atRate(clipMotion(o.character), first.features.fps));
           Characterizer ch(first, co);
-          const CacheEntry& src = cache.entries[o.source];
-          score(sums, ch, motionFromClipFrames(src.frames, cache.map.skeleton), target, src.clip.content);
+          score(sums, ch, clipMotion(o.source), target, cache_.entries[o.source].clip.content);
         }
       finish(rung, sums, true, true);
     }
   }
-  for (auto& [r, bundle] : loaded) {
-    if (!opt.matching_rungs) break;
-    const bool first_ncm = r.method == MatchMethod::Ncm && r.path == opt.models[0].path;  // MOCHA: its output in the plot
-    RowSums sums;
-    for (const std::string& name : rep.characters) {
-      CharacterizerOptions co = characterizerOptions(name, r.method);
-      if (r.method == MatchMethod::NearestNeighbour && opt.nn_training_set) {
-        for (const CacheEntry& en : cache.entries)
-          if (!en.mirrored && en.clip.split == Split::Train && en.character == name)
-            co.database.push_back(std::make_shared<const Motion>(atRate(motionFromClipFrames(en.frames, cache.map.skeleton), bundle->features.fps)));
-        if (co.database.empty()) fail("evaluate: the cache has no training clips of '" + name + "' for the nearest-neighbour baseline's database");
-        co.database_stride = opt.nn_database_stride;
-      }
-      Characterizer ch(*bundle, co);
-      for (int e : sources) {
-        const CacheEntry& en = cache.entries[e];
-        const auto x = score(sums, ch, motionFromClipFrames(en.frames, cache.map.skeleton), name, en.clip.content);
-        if (first_ncm && !context_output.defined() && name == context_target && e == sources[0] && context_window < x.size(0))
-          context_output = (*context)(x.narrow(0, context_window, 1));
-      }
-    }
-    finish(r.name, sums, true, true);
-  }
-  bar.finish();
 
-  if (context && !context_real.empty()) {
-    ContextPlot& plot = rep.context;
+  // Rungs (d) nearest neighbour and (e) the matcher, for every model.
+  void runMatchingRows() {
+    if (!opt_.matching_rungs) return;
+    for (auto& [r, bundle] : loaded_) {
+      const bool first_ncm = r.method == MatchMethod::Ncm && r.path == opt_.models[0].path;  // MOCHA: its output in the plot
+      RowSums sums;
+      for (const std::string& name : rep_.characters) {
+        CharacterizerOptions co = characterizerOptions(name, r.method);
+        if (r.method == MatchMethod::NearestNeighbour && opt_.nn_training_set) {
+          for (int e = 0; e < int(cache_.entries.size()); ++e) {
+            const CacheEntry& en = cache_.entries[e];
+            if (!en.mirrored && en.clip.split == Split::Train && en.character == name)
+              co.database.push_back(std::make_shared<const Motion>(atRate(clipMotion(e), bundle->features.fps)));
+          }
+          if (co.database.empty()) fail("evaluate: the cache has no training clips of '" + name + "' for the nearest-neighbour baseline's database");
+          co.database_stride = opt_.nn_database_stride;
+        }
+        Characterizer ch(*bundle, co);
+        for (int e : sources_) {
+          const auto x = score(sums, ch, clipMotion(e), name, cache_.entries[e].clip.content);
+          if (first_ncm && !context_output_.defined() && name == context_target_ && e == sources_[0] && context_window_ < x.size(0))
+            context_output_ = (*context_)(x.narrow(0, context_window_, 1));
+        }
+      }
+      finish(r.name, sums, true, true);
+    }
+  }
+
+  // The t-SNE of the real windows' contexts, with the source, its match and MOCHA's output.
+  void buildContextPlot() {
+    if (!context_ || context_real_.empty()) return;
+    ContextPlot& plot = rep_.context;
     std::vector<torch::Tensor> rows;
-    for (auto& [name, parts] : context_real) {
+    for (auto& [name, parts] : context_real_) {
       auto all = torch::cat(parts);
       for (int64_t i = 0; i < all.size(0); ++i) plot.group.push_back(int(plot.groups.size()));
       plot.groups.push_back(name);
       rows.push_back(all);
     }
-    if (context_source.defined() && context_output.defined()) {
+    if (context_source_.defined() && context_output_.defined()) {
       // The match: the target character's real window nearest to the source window in context space.
-      auto target = torch::cat(context_real[context_target]);
-      const int64_t nearest = (target - context_source).pow(2).sum(1).argmin().item<int64_t>();
+      auto target = torch::cat(context_real_[context_target_]);
+      const int64_t nearest = (target - context_source_).pow(2).sum(1).argmin().item<int64_t>();
       int64_t offset = 0;
-      for (auto& [name, parts] : context_real) {
-        if (name == context_target) break;
+      for (auto& [name, parts] : context_real_) {
+        if (name == context_target_) break;
         for (auto& p : parts) offset += p.size(0);
       }
       const int n = int(plot.group.size());
-      plot.highlights = {{n, "source (" + opt.source_style + ")"}, {int(offset + nearest), "matched (" + context_target + ")"},
-                         {n + 1, "output (" + context_target + ")"}};
-      plot.group.push_back(int(std::find(plot.groups.begin(), plot.groups.end(), opt.source_style) - plot.groups.begin()));
-      plot.group.push_back(int(std::find(plot.groups.begin(), plot.groups.end(), context_target) - plot.groups.begin()));
-      rows.push_back(context_source);
-      rows.push_back(context_output);
+      plot.highlights = {{n, "source (" + opt_.source_style + ")"}, {int(offset + nearest), "matched (" + context_target_ + ")"},
+                         {n + 1, "output (" + context_target_ + ")"}};
+      plot.group.push_back(int(std::find(plot.groups.begin(), plot.groups.end(), opt_.source_style) - plot.groups.begin()));
+      plot.group.push_back(int(std::find(plot.groups.begin(), plot.groups.end(), context_target_) - plot.groups.begin()));
+      rows.push_back(context_source_);
+      rows.push_back(context_output_);
     }
     auto all = torch::cat(rows).contiguous();
     if (all.size(0) >= 4) {
       const std::vector<float> points = toVector(all);
       plot.xy = tsne(points, int(all.size(1)));
     } else {
-      rep.context = ContextPlot();
+      rep_.context = ContextPlot();
     }
   }
-  rep.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  return rep;
+};
+
+}  // namespace
+
+EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& content, const EvalOptions& opt) {
+  return Evaluation(cache, style, content, opt).run();
 }
 
 void writeReport(const std::string& dir, const EvalReport& rep, const EvalOptions& opt, const std::string& command) {
