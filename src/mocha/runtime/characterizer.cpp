@@ -289,7 +289,37 @@ struct Characterizer::Impl {
     gen = at::make_generator<at::CPUGeneratorImpl>(opt.seed);
   }
 
+  // One source pose in, its characterized pose out (the steps of the header's comment).
   Pose push(const Pose& src) {
+    checkSource(src);
+    Vec3 rp;
+    Quat rq;
+    appendToStream(src, rp, rq);                                      // 1.
+    const int64_t model_frames = int64_t(std::floor(double(pushed) / spacing + 1e-9)) + 1;  // model instants since the first pose
+    buildWindow(model_frames);                                        // 2.
+    c10::InferenceMode inference;  // no autograd bookkeeping at all
+    auto x = torch::from_blob(window.X.data(), {1, T, J, kJointChannels}, torch::kFloat32);
+    auto z_src = generator->encode(net((x - x_mean) / x_std));
+    advanceCharacterFeature(generator->context(z_src), model_frames);  // 3.
+    // 4. Characterize. Only the newest frame of the output window is kept, and only it is
+    // computed, with the hips over the window when the root motion is scaled by their speed.
+    const nn::HeadOutput head = generator->newestFrame(z_src, net(z_cha), opt.root != RootScaling::None ? 0 : -1);
+    auto y = (head.newest[0].to(torch::kFloat32) * y_std + y_mean).contiguous();  // (J, 15)
+    const float* newest = y.data_ptr<float>();
+    Pose out = decodePose(newest);
+    placeRoot(out, newest, rootRatio(head, model_frames), rp, rq);     // 5.
+    if (smoother->enabled()) smooth(out, newest);                     // 6.
+    if (foot_ik) lockFeet(out);
+    started = true;
+    ++pushed;
+    return out;
+  }
+
+ private:
+  // Network inputs in the networks' number format.
+  torch::Tensor net(const torch::Tensor& t) const { return opt.precision == Precision::BFloat16 ? t.to(torch::kBFloat16) : t; }
+
+  void checkSource(const Pose& src) const {
     if (int(src.rotations.size()) != J || int(src.positions.size()) != J)
       fail("characterize: a pose needs " + std::to_string(J) + " joints, got " + std::to_string(src.rotations.size()) + " rotations and " +
            std::to_string(src.positions.size()) + " positions");
@@ -299,14 +329,16 @@ struct Characterizer::Impl {
       if (!std::isfinite(q.w + q.x + q.y + q.z + p.x + p.y + p.z) || dot(q, q) < 1e-12)
         fail("characterize: joint " + map.skeleton.names[j] + " has a non-finite or zero value");
     }
-    // 1. Global pose and the reference frame.
+  }
+
+  // 1. The global pose and the reference frame (rp, rq); the frame in the clip layout (bone 0 the
+  // reference frame, bone 1 the hips relative to it) onto the stream.
+  void appendToStream(const Pose& src, Vec3& rp, Quat& rq) {
     for (int j = 0; j < J; ++j) {
       fk_scratch.rotation(0, j) = normalize(src.rotations[j]);
       fk_scratch.position(0, j) = src.positions[j];
     }
     forwardKinematics(fk_scratch, 0, gpos, grot);
-    Vec3 rp;
-    Quat rq;
     reference->push(gpos, rp, rq);
     Frame fr;
     fr.pos.resize(J + 1);
@@ -323,11 +355,12 @@ struct Characterizer::Impl {
     stream.push_back(std::move(fr));
     // The window reaches T + 2 model frames back (T + 3 frames: velocities need one more).
     while (double(stream.size()) > std::ceil((T + 2) * spacing) + 2) stream.pop_front();
+  }
 
-    // 2. Window features of the newest frames at the model's rate (a short clip ending at the
-    // newest pose), back to the stream's first pose.
+  // 2. Window features of the newest frames at the model's rate (a short clip ending at the
+  // newest pose), back to the stream's first pose.
+  void buildWindow(int64_t model_frames) {
     const int64_t n = pushed, first = n + 1 - int64_t(stream.size());  // stream.front() is frame `first`
-    const int64_t model_frames = int64_t(std::floor(double(n) / spacing + 1e-9)) + 1;  // model instants since the first pose
     clip.frames = int(std::min<int64_t>(T + 3, model_frames));
     clip.pos.resize(size_t(clip.frames) * clip.bones);
     clip.rot.resize(size_t(clip.frames) * clip.bones);
@@ -358,16 +391,11 @@ struct Characterizer::Impl {
     }
     clip.contacts.assign(size_t(clip.frames) * 2, 0);
     computeWindow(clip, clip.frames - 1, T, window);
+  }
 
-    c10::InferenceMode inference;  // no autograd bookkeeping at all
-    // Network inputs in the networks' format, their outputs back in float32.
-    const auto net = [this](const torch::Tensor& t) { return opt.precision == Precision::BFloat16 ? t.to(torch::kBFloat16) : t; };
-    auto x = torch::from_blob(window.X.data(), {1, T, J, kJointChannels}, torch::kFloat32);
-    auto z_src = generator->encode(net((x - x_mean) / x_std));
-    auto cnt = generator->context(z_src);
-
-    // 3. The character feature, advanced once per model frame that has begun since the last
-    // push (at the model's rate: once per push; from a faster stream, not at every push).
+  // 3. The character feature, advanced once per model frame that has begun since the last push
+  // (at the model's rate: once per push; from a faster stream, not at every push).
+  void advanceCharacterFeature(const torch::Tensor& cnt, int64_t model_frames) {
     const bool ar = character.ncm_options.autoregressive;
     for (; ticks < model_frames; ++ticks) {
       if (opt.method == MatchMethod::Oracle) {
@@ -383,81 +411,79 @@ struct Characterizer::Impl {
         z_cha = character.norm.denormZ(character.ncm->sample(net(c), opt.deterministic, &gen).to(torch::kFloat32));
       }
     }
+  }
 
-    // 4. Characterize.
-    // Only the newest frame of the output window is kept, and only it is computed, with the hips
-    // over the window when the root motion is scaled by their speed.
-    const bool root_track = opt.root != RootScaling::None;
-    const nn::HeadOutput head = generator->newestFrame(z_src, net(z_cha), root_track ? 0 : -1);
-    auto y = (head.newest[0].to(torch::kFloat32) * y_std + y_mean).contiguous();  // (J, 15)
-    const float* last = y.data_ptr<float>();
+  // 4. The newest output frame's rotations (6D) on the character's skeleton.
+  Pose decodePose(const float* newest) const {
     Pose out;
     out.rotations.resize(J);
     out.positions = character.skeleton.offsets;
     for (int j = 0; j < J; ++j) {
-      const float* v = last + size_t(j) * kJointChannels;
+      const float* v = newest + size_t(j) * kJointChannels;
       double six[6];
       for (int i = 0; i < 6; ++i) six[i] = v[3 + i];
       out.rotations[j] = quatFromMatrix(matrixFrom6D(six));
     }
-    const float* hv = last;
-    const Vec3 hips_local{hv[0], hv[1], hv[2]};
+    return out;
+  }
 
-    // 5. Root motion: scaled source displacement, the source's rotation.
-    double ratio = 1.0;
-    if (opt.root != RootScaling::None) {
-      double out_speed = 0, src_speed = 0;
-      auto hips = (head.track[0].to(torch::kFloat32) * y_std[0] + y_mean[0]).contiguous();  // (T, 15)
-      const float* yp = hips.data_ptr<float>();
-      // Over the window's frames the stream has given: while it is shorter than a window, the
-      // rest is the first pose held, where the source stands still and the network's hips do not,
-      // and a ratio over the whole window sent the first second's root several times too far.
-      const int given = int(std::min<int64_t>(T, model_frames));
-      for (int t = T - given; t < T; ++t) {
-        const float* a = yp + size_t(t) * kJointChannels + 9;
-        const float* s = window.Y.data() + size_t(t) * J * kJointChannels + 9;
-        out_speed += std::sqrt(double(a[0]) * a[0] + double(a[1]) * a[1] + double(a[2]) * a[2]);
-        src_speed += std::sqrt(double(s[0]) * s[0] + double(s[1]) * s[1] + double(s[2]) * s[2]);
-      }
-      out_speed /= given;
-      src_speed /= given;
-      if (src_speed >= opt.min_hip_speed) ratio = out_speed / src_speed;
-      if (opt.root == RootScaling::ClampedRatio && (ratio > 3.0 || ratio < 0.33)) ratio = 1.0;
+  // 5. The root's displacement scale: the output hips' mean speed over the source's, over the
+  // window's frames the stream has given.
+  double rootRatio(const nn::HeadOutput& head, int64_t model_frames) const {
+    if (opt.root == RootScaling::None) return 1.0;
+    double out_speed = 0, src_speed = 0, ratio = 1.0;
+    auto hips = (head.track[0].to(torch::kFloat32) * y_std[0] + y_mean[0]).contiguous();  // (T, 15)
+    const float* yp = hips.data_ptr<float>();
+    // While the stream is shorter than a window, the rest is the first pose held, where the source
+    // stands still and the network's hips do not: a ratio over the whole window sent the first
+    // second's root several times too far.
+    const int given = int(std::min<int64_t>(T, model_frames));
+    for (int t = T - given; t < T; ++t) {
+      const float* a = yp + size_t(t) * kJointChannels + 9;
+      const float* s = window.Y.data() + size_t(t) * J * kJointChannels + 9;
+      out_speed += std::sqrt(double(a[0]) * a[0] + double(a[1]) * a[1] + double(a[2]) * a[2]);
+      src_speed += std::sqrt(double(s[0]) * s[0] + double(s[1]) * s[1] + double(s[2]) * s[2]);
     }
-    if (!started) {
-      out_root_pos = rp;
-    } else {
-      Vec3 d = rp - last_src_root_pos;
-      out_root_pos = out_root_pos + d * ratio;
-    }
+    out_speed /= given;
+    src_speed /= given;
+    if (src_speed >= opt.min_hip_speed) ratio = out_speed / src_speed;
+    if (opt.root == RootScaling::ClampedRatio && (ratio > 3.0 || ratio < 0.33)) ratio = 1.0;
+    return ratio;
+  }
+
+  // 5. Root motion: the source's displacement scaled by `ratio`, the source's rotation; the hips
+  // placed from the network's local hips.
+  void placeRoot(Pose& out, const float* newest, double ratio, const Vec3& rp, const Quat& rq) {
+    out_root_pos = started ? out_root_pos + (rp - last_src_root_pos) * ratio : rp;
     out_root_rot = rq;
     last_src_root_pos = rp;
+    const Vec3 hips_local{newest[0], newest[1], newest[2]};
     out.positions[0] = out_root_pos + out_root_rot.rotate(hips_local);
     out.rotations[0] = normalize(out_root_rot * out.rotations[0]);
-    if (smoother->enabled()) {
-      // The network's own velocities of this frame: the joints' local angular ones, the hips'
-      // in the reference frame (rotated into the world).
-      velocities.resize(size_t(J));
-      for (int j = 0; j < J; ++j) {
-        const float* v = last + size_t(j) * kJointChannels + 12;
-        velocities[j] = Vec3{v[0], v[1], v[2]};
-      }
-      velocities[0] = out_root_rot.rotate(velocities[0]);
-      smoother->apply(out.rotations, out.positions[0], velocities, out_root_rot.rotate(Vec3{hv[9], hv[10], hv[11]}));
+  }
+
+  // 6. Smoothing with the network's own velocities of this frame: the joints' local angular
+  // ones, the hips' in the reference frame (rotated into the world).
+  void smooth(Pose& out, const float* newest) {
+    velocities.resize(size_t(J));
+    for (int j = 0; j < J; ++j) {
+      const float* v = newest + size_t(j) * kJointChannels + 12;
+      velocities[j] = Vec3{v[0], v[1], v[2]};
     }
-    if (foot_ik) {
-      // Contacts from the source: its toes' speed at the newest frame (no look-ahead filter).
-      bool contacts[2];
-      const int toes[2] = {map.left_toe, map.right_toe};
-      for (int s = 0; s < 2; ++s) {
-        const float* v = window.X.data() + (size_t(T - 1) * J + toes[s]) * kJointChannels + 9;
-        contacts[s] = std::sqrt(double(v[0]) * v[0] + double(v[1]) * v[1] + double(v[2]) * v[2]) < features.contact_speed;
-      }
-      foot_ik->apply(out.rotations, out.positions, contacts);
+    velocities[0] = out_root_rot.rotate(velocities[0]);
+    smoother->apply(out.rotations, out.positions[0], velocities, out_root_rot.rotate(Vec3{newest[9], newest[10], newest[11]}));
+  }
+
+  // 6. Foot IK on the feet the source has in contact: its toes' speed at the newest frame (no
+  // look-ahead filter).
+  void lockFeet(Pose& out) {
+    bool contacts[2];
+    const int toes[2] = {map.left_toe, map.right_toe};
+    for (int s = 0; s < 2; ++s) {
+      const float* v = window.X.data() + (size_t(T - 1) * J + toes[s]) * kJointChannels + 9;
+      contacts[s] = std::sqrt(double(v[0]) * v[0] + double(v[1]) * v[1] + double(v[2]) * v[2]) < features.contact_speed;
     }
-    started = true;
-    ++pushed;
-    return out;
+    foot_ik->apply(out.rotations, out.positions, contacts);
   }
 };
 
