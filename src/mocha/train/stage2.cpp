@@ -48,13 +48,25 @@ void meanStd(const FeatureSums& s, torch::Tensor& mean, torch::Tensor& std) {
 
 }  // namespace
 
-Stage2Data::Stage2Data(const DatasetCache& cache, const ModelBundle& b, nn::Generator& g, const Stage2Options& opt,
-                       const Stage2Data* shared) {
-  if (shared && (shared->source_style != opt.source_style || shared->source.rollout != opt.rollout)) shared = nullptr;
-  source_style = opt.source_style;
+namespace {
+
+// One window: the cache entry and the frame it ends at.
+struct WindowRef {
+  int entry, end;
+};
+// A cache entry and the set it feeds.
+struct Pick {
+  int entry;
+  FeatureSet* set;
+};
+
+// The cache's character `name`; the cache and the stage-1 model must describe the same joints and
+// features.
+const Character& checkStage2Inputs(const DatasetCache& cache, const ModelBundle& b, const Stage2Options& opt) {
+  const Character* def = nullptr;
   for (const Character& c : cache.characters)
-    if (c.name == opt.character) character_def = &c;
-  if (!character_def) {
+    if (c.name == opt.character) def = &c;
+  if (!def) {
     std::string names;
     for (const Character& c : cache.characters) names += (names.empty() ? "" : ", ") + c.name;
     fail("stage 2: the dataset cache has no character '" + opt.character + "' (it has: " + names + ")");
@@ -65,18 +77,139 @@ Stage2Data::Stage2Data(const DatasetCache& cache, const ModelBundle& b, nn::Gene
       cache.features.reference.mode != b.features.reference.mode)
     fail("stage 2: the dataset cache's features (window, frame rate, reference frame) differ from the stage-1 model's");
   if (opt.rollout < 2) fail("stage 2: --rollout must be at least 2");
-  const int T = b.features.window, J = b.skeleton.size(), R = opt.rollout;
-  const auto x_mean = nn::jointStats(b.stats.x_mean, J), x_std = nn::jointStats(b.stats.x_std, J);
+  return *def;
+}
 
-  // Actions and entries.
+// Sequences: `rollout` consecutive full windows, starts every `sequence_stride` frames, per set;
+// the sets' actions; validation thinned to an evenly spread subset of the test-split sequences.
+std::map<FeatureSet*, std::vector<WindowRef>> planSequences(const DatasetCache& cache, const std::vector<Pick>& picks,
+                                                            const std::map<std::string, int>& action_index, int T,
+                                                            const Stage2Options& opt, FeatureSet& validation) {
+  const int R = opt.rollout;
+  std::map<FeatureSet*, std::vector<WindowRef>> refs;
+  for (const Pick& p : picks) {
+    const CacheEntry& en = cache.entries[p.entry];
+    const int frames = en.frames.frames;
+    for (int first = T - 1; first + R - 1 <= frames - 1; first += std::max(1, opt.sequence_stride)) {
+      p.set->seq_start.push_back(int(refs[p.set].size()));
+      for (int k = 0; k < R; ++k) {
+        refs[p.set].push_back({p.entry, first + k});
+        p.set->action.push_back(action_index.at(en.clip.content));
+      }
+    }
+  }
+  if (int(validation.sequences()) > opt.validation_sequences) {
+    std::vector<WindowRef> kept;
+    std::vector<int> starts, act;
+    for (int i = 0; i < opt.validation_sequences; ++i) {
+      const int s = validation.seq_start[size_t(i) * validation.sequences() / opt.validation_sequences];
+      starts.push_back(int(kept.size()));
+      for (int k = 0; k < R; ++k) {
+        kept.push_back(refs[&validation][s + k]);
+        act.push_back(validation.action[s + k]);
+      }
+    }
+    refs[&validation] = kept;
+    validation.seq_start = starts;
+    validation.action = act;
+  }
+  return refs;
+}
+
+// Where a set's encoded windows are kept between runs: a file named by everything that decides
+// them (the generator's weights and options, the statistics, the features, the windows).
+std::string featureCachePath(const ModelBundle& b, const DatasetCache& cache, const std::vector<WindowRef>& refs, const std::string& name,
+                             const Stage2Options& opt) {
+  const auto& gw = b.sections.at("generator");
+  std::ostringstream model;  // in hexadecimal, the windows below in decimal (as files already made are named)
+  model << std::hex << fnv1a(gw.data(), gw.size()) << b.generator_json << fnv1a(b.stats.x_mean.data(), b.stats.x_mean.size() * 4)
+        << fnv1a(b.stats.x_std.data(), b.stats.x_std.size() * 4) << b.features.window << ' ' << b.features.fps << ' '
+        << int(b.features.reference.mode);
+  std::ostringstream k;
+  k << model.str();
+  for (const WindowRef& r : refs) {
+    const CacheEntry& en = cache.entries[r.entry];
+    k << '|' << en.clip.path << ' ' << en.character << ' ' << en.frames.frames << ' ' << r.end;
+  }
+  const std::string text = k.str();
+  char hex[17];
+  std::snprintf(hex, sizeof hex, "%016llx", (unsigned long long)fnv1a(text.data(), text.size()));
+  return opt.feature_cache_dir + "/encoded-" + name + "-" + hex + ".mft";
+}
+
+// A set's windows through the frozen generator's encoder, or read back from `cached`; written
+// there when it is named and missing.
+void encodeSet(FeatureSet& set, const std::vector<WindowRef>& refs, const DatasetCache& cache, const ModelBundle& b, nn::Generator& g,
+               const std::string& cached, const Stage2Options& opt, ProgressBar& bar) {
+  const int T = b.features.window, J = b.skeleton.size();
+  const int64_t N = g->options.tokens(), C = g->options.channels;
+  set.rollout = opt.rollout;
+  if (!cached.empty() && std::filesystem::exists(cached)) {
+    const Container c = readContainer(cached, kFeatureMagic, kFeatureVersion, "encoded feature set");
+    if (c.body.size() != size_t(refs.size()) * N * C * sizeof(float)) fail(cached + ": the encoded feature set has the wrong size (delete it)");
+    set.z = torch::empty({int64_t(refs.size()), N, C});
+    std::memcpy(set.z.data_ptr<float>(), c.body.data(), c.body.size());
+    return;
+  }
+  const auto x_mean = nn::jointStats(b.stats.x_mean, J), x_std = nn::jointStats(b.stats.x_std, J);
+  WindowFeatures w;
+  const size_t n = size_t(T) * J * kJointChannels;
+  set.z = torch::empty({int64_t(refs.size()), N, C});
+  for (size_t i = 0; i < refs.size(); i += size_t(opt.encode_batch)) {
+    const size_t m = std::min(refs.size() - i, size_t(opt.encode_batch));
+    auto x = torch::empty({int64_t(m), T, J, kJointChannels});
+    for (size_t k = 0; k < m; ++k) {
+      computeWindow(cache.entries[refs[i + k].entry].frames, refs[i + k].end, T, w);
+      std::memcpy(x[int64_t(k)].data_ptr<float>(), w.X.data(), n * sizeof(float));
+    }
+    set.z.index_put_({Slice(int64_t(i), int64_t(i + m))}, g->encode((x - x_mean) / x_std).to(torch::kCPU));
+    bar.add((long long)m);
+  }
+  if (!cached.empty()) {
+    std::error_code ec;
+    std::filesystem::create_directories(opt.feature_cache_dir, ec);
+    const auto z = set.z.contiguous();
+    writeContainer(cached, kFeatureMagic, kFeatureVersion, "{\"windows\": " + std::to_string(refs.size()) + "}",
+                   std::string(reinterpret_cast<const char*>(z.data_ptr<float>()), z.numel() * sizeof(float)));
+  }
+}
+
+// The character's skeleton: the bone lengths of its (proportion-changed) clips, the hips at their
+// mean height.
+Skeleton characterSkeleton(const DatasetCache& cache, const std::vector<Pick>& picks, const FeatureSet* character) {
+  Skeleton sk = cache.map.skeleton;
+  const int J = sk.size();
+  std::vector<Vec3> sum(static_cast<size_t>(J));
+  double hips_y = 0;
+  long long hips_n = 0;
+  int count = 0;
+  for (const Pick& p : picks) {
+    if (p.set != character) continue;
+    const ClipFrames& f = cache.entries[p.entry].frames;
+    for (int j = 1; j < J; ++j) sum[j] = sum[j] + Vec3(f.pos[f.at(0, j + 1)]);
+    for (int fr = 0; fr < f.frames; ++fr, ++hips_n) hips_y += f.pos[f.at(fr, 1)].y;
+    ++count;
+  }
+  for (int j = 1; j < J; ++j) sk.offsets[j] = sum[j] * (1.0 / count);
+  sk.offsets[0] = Vec3{0, hips_y / double(std::max(1LL, hips_n)), 0};
+  return sk;
+}
+
+}  // namespace
+
+Stage2Data::Stage2Data(const DatasetCache& cache, const ModelBundle& b, nn::Generator& g, const Stage2Options& opt,
+                       const Stage2Data* shared) {
+  if (shared && (shared->source_style != opt.source_style || shared->source.rollout != opt.rollout)) shared = nullptr;
+  source_style = opt.source_style;
+  character_def = &checkStage2Inputs(cache, b, opt);
+  const int T = b.features.window, R = opt.rollout;
+
+  // Entries of each set (one unmirrored copy of each source clip; none of a proportion-changed
+  // character's), and the actions (content labels).
   std::map<std::string, int> action_index;
   std::set<std::string> proportioned;
   for (const Character& c : cache.characters)
     if (c.hasProportions()) proportioned.insert(c.name);
-  struct Pick {
-    int entry;
-    FeatureSet* set;
-  };
   std::vector<Pick> picks;
   std::set<std::string> source_clips;
   for (int e = 0; e < int(cache.entries.size()); ++e) {
@@ -91,39 +224,7 @@ Stage2Data::Stage2Data(const DatasetCache& cache, const ModelBundle& b, nn::Gene
     index = int(actions.size());
     actions.push_back(name);
   }
-
-  // Sequences: `rollout` consecutive full windows, starts every `sequence_stride` frames.
-  struct Ref {
-    int entry, end;
-  };
-  std::map<FeatureSet*, std::vector<Ref>> refs;
-  for (const Pick& p : picks) {
-    const CacheEntry& en = cache.entries[p.entry];
-    const int frames = en.frames.frames;
-    for (int first = T - 1; first + R - 1 <= frames - 1; first += std::max(1, opt.sequence_stride)) {
-      p.set->seq_start.push_back(int(refs[p.set].size()));
-      for (int k = 0; k < R; ++k) {
-        refs[p.set].push_back({p.entry, first + k});
-        p.set->action.push_back(action_index.at(en.clip.content));
-      }
-    }
-  }
-  // Validation: an evenly spread subset of the test-split sequences.
-  if (int(validation.sequences()) > opt.validation_sequences) {
-    std::vector<Ref> kept;
-    std::vector<int> starts, act;
-    for (int i = 0; i < opt.validation_sequences; ++i) {
-      const int s = validation.seq_start[size_t(i) * validation.sequences() / opt.validation_sequences];
-      starts.push_back(int(kept.size()));
-      for (int k = 0; k < R; ++k) {
-        kept.push_back(refs[&validation][s + k]);
-        act.push_back(validation.action[s + k]);
-      }
-    }
-    refs[&validation] = kept;
-    validation.seq_start = starts;
-    validation.action = act;
-  }
+  std::map<FeatureSet*, std::vector<WindowRef>> refs = planSequences(cache, picks, action_index, T, opt, validation);
   if (shared) {
     source = shared->source;
     validation = shared->validation;
@@ -132,66 +233,21 @@ Stage2Data::Stage2Data(const DatasetCache& cache, const ModelBundle& b, nn::Gene
   if (source.sequences() == 0) fail("stage 2: no training clips of style '" + opt.source_style + "' (the source motions); see --source-style");
 
   // Encode every window with the frozen generator, or read the set back from the feature cache.
+  std::vector<FeatureSet*> to_encode = {&source, &character, &validation};
+  if (shared) to_encode = {&character};
   std::map<FeatureSet*, std::string> cached;
-  if (!opt.feature_cache_dir.empty()) {
-    const auto& gw = b.sections.at("generator");
-    std::ostringstream key;
-    key << std::hex << fnv1a(gw.data(), gw.size()) << b.generator_json << fnv1a(b.stats.x_mean.data(), b.stats.x_mean.size() * 4)
-        << fnv1a(b.stats.x_std.data(), b.stats.x_std.size() * 4) << T << ' ' << b.features.fps << ' ' << int(b.features.reference.mode);
-    for (FeatureSet* set : {&source, &character, &validation}) {
-      if (shared && set != &character) continue;
-      std::ostringstream k;
-      k << key.str();
-      for (const Ref& r : refs[set]) {
-        const CacheEntry& en = cache.entries[r.entry];
-        k << '|' << en.clip.path << ' ' << en.character << ' ' << en.frames.frames << ' ' << r.end;
-      }
-      const std::string text = k.str();
-      char hex[17];
-      std::snprintf(hex, sizeof hex, "%016llx", (unsigned long long)fnv1a(text.data(), text.size()));
+  if (!opt.feature_cache_dir.empty())
+    for (FeatureSet* set : to_encode) {
       const std::string name = set == &character ? "character-" + opt.character : set == &source ? "source-" + opt.source_style : "validation-" + opt.source_style;
-      cached[set] = opt.feature_cache_dir + "/encoded-" + name + "-" + hex + ".mft";
+      cached[set] = featureCachePath(b, cache, refs[set], name, opt);
     }
-  }
   long long total = 0;
-  for (auto& [set, r] : refs)
-    if (!(shared && set != &character) && !(cached.count(set) && std::filesystem::exists(cached[set]))) total += (long long)r.size();
+  for (FeatureSet* set : to_encode)
+    if (!(cached.count(set) && std::filesystem::exists(cached[set]))) total += (long long)refs[set].size();
   ProgressBar bar("encode", total, opt.progress && total > 0);
   torch::NoGradGuard ng;
   g->eval();
-  WindowFeatures w;
-  const size_t n = size_t(T) * J * kJointChannels;
-  for (FeatureSet* set : {&source, &character, &validation}) {
-    if (shared && set != &character) continue;
-    set->rollout = R;
-    const auto& r = refs[set];
-    const int64_t N = g->options.tokens(), C = g->options.channels;
-    if (cached.count(set) && std::filesystem::exists(cached[set])) {
-      const Container c = readContainer(cached[set], kFeatureMagic, kFeatureVersion, "encoded feature set");
-      if (c.body.size() != size_t(r.size()) * N * C * sizeof(float)) fail(cached[set] + ": the encoded feature set has the wrong size (delete it)");
-      set->z = torch::empty({int64_t(r.size()), N, C});
-      std::memcpy(set->z.data_ptr<float>(), c.body.data(), c.body.size());
-      continue;
-    }
-    set->z = torch::empty({int64_t(r.size()), g->options.tokens(), g->options.channels});
-    for (size_t i = 0; i < r.size(); i += size_t(opt.encode_batch)) {
-      const size_t m = std::min(r.size() - i, size_t(opt.encode_batch));
-      auto x = torch::empty({int64_t(m), T, J, kJointChannels});
-      for (size_t k = 0; k < m; ++k) {
-        computeWindow(cache.entries[r[i + k].entry].frames, r[i + k].end, T, w);
-        std::memcpy(x[int64_t(k)].data_ptr<float>(), w.X.data(), n * sizeof(float));
-      }
-      set->z.index_put_({Slice(int64_t(i), int64_t(i + m))}, g->encode((x - x_mean) / x_std).to(torch::kCPU));
-      bar.add((long long)m);
-    }
-    if (cached.count(set)) {
-      std::error_code ec;
-      std::filesystem::create_directories(opt.feature_cache_dir, ec);
-      const auto z = set->z.contiguous();
-      writeContainer(cached[set], kFeatureMagic, kFeatureVersion, "{\"windows\": " + std::to_string(r.size()) + "}",
-                     std::string(reinterpret_cast<const char*>(z.data_ptr<float>()), z.numel() * sizeof(float)));
-    }
-  }
+  for (FeatureSet* set : to_encode) encodeSet(*set, refs[set], cache, b, g, cached.count(set) ? cached[set] : "", opt, bar);
   bar.finish();
 
   // Statistics.
@@ -201,22 +257,7 @@ Stage2Data::Stage2Data(const DatasetCache& cache, const ModelBundle& b, nn::Gene
   meanStd(setSums(character.z, g, false), norm.z_mean, norm.z_std);
   const FeatureSums cha_cnt = setSums(character.z, g, true);
   meanStd({src_cnt_sums_.sum + cha_cnt.sum, src_cnt_sums_.sq + cha_cnt.sq, src_cnt_sums_.n + cha_cnt.n}, norm.search_mean, norm.search_std);
-
-  // The character's skeleton: bone lengths of its (proportion-changed) clips, hips at its mean height.
-  character_skeleton = cache.map.skeleton;
-  std::vector<Vec3> sum(static_cast<size_t>(J));
-  double hips_y = 0;
-  long long hips_n = 0;
-  int count = 0;
-  for (const Pick& p : picks) {
-    if (p.set != &character) continue;
-    const ClipFrames& f = cache.entries[p.entry].frames;
-    for (int j = 1; j < J; ++j) sum[j] = sum[j] + Vec3(f.pos[f.at(0, j + 1)]);
-    for (int fr = 0; fr < f.frames; ++fr, ++hips_n) hips_y += f.pos[f.at(fr, 1)].y;
-    ++count;
-  }
-  for (int j = 1; j < J; ++j) character_skeleton.offsets[j] = sum[j] * (1.0 / count);
-  character_skeleton.offsets[0] = Vec3{0, hips_y / double(std::max(1LL, hips_n)), 0};
+  character_skeleton = characterSkeleton(cache, picks, &character);
 }
 
 Stage2Task::Stage2Task(const Stage2Data& data, nn::Generator& generator, const Stage2Options& opt, int64_t total_steps)

@@ -10,6 +10,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
@@ -166,86 +167,112 @@ double emaDecay(const TrainerOptions& o, int64_t step) {
 
 Trainer::Trainer(TrainerOptions options) : opt_(std::move(options)) {}
 
-TrainResult Trainer::run(TrainingTask& task) {
-  if (opt_.out_dir.empty()) fail("training: no output folder given");
-  std::error_code ec;
-  fs::create_directories(opt_.out_dir, ec);
-  if (ec) fail(opt_.out_dir + ": cannot create output folder (" + ec.message() + ")");
-  const std::string ckpt = opt_.out_dir + "/checkpoint.mck", csv = opt_.out_dir + "/losses.csv",
-                    vcsv = opt_.out_dir + "/validation.csv";
-  const torch::Device device = pickDevice(opt_.device);
-  task.to(device);
-  torch::manual_seed(opt_.seed);
-  std::mt19937_64 rng(opt_.seed);
+namespace {
 
-  auto params = task.parameters();
-  torch::optim::AdamW optim(params, torch::optim::AdamWOptions(opt_.lr).betas({0.9, 0.999}).weight_decay(opt_.weight_decay));
-  {
-    // The EMA starts as a copy of the model.
-    torch::NoGradGuard ng;
-    auto src = task.model().named_parameters(), dst = task.emaModel().named_parameters();
-    for (auto& kv : src) dst[kv.key()].copy_(kv.value());
-  }
-  int64_t start = 0;
-  double seconds_before = 0;  // trained in earlier runs of this output folder
-  if (opt_.resume) {
-    if (!fs::exists(ckpt)) fail(ckpt + ": no checkpoint to resume from");
-    start = loadCheckpoint(ckpt, task, optim, rng, device, seconds_before);
-    truncateCsv(csv, start);
-    truncateCsv(vcsv, start);
-  } else {
-    fs::remove(csv, ec);
-    fs::remove(vcsv, ec);
-  }
-  const int64_t end = opt_.stop_after > 0 ? std::min(opt_.steps, start + opt_.stop_after) : opt_.steps;
-
-  TrainResult result;
-  SigintScope sigint;
-  ProgressBar bar(task.name(), opt_.steps - start, opt_.progress);
-  std::vector<std::string> columns;
-  std::map<std::string, double> sums;
-  int in_window = 0;
-  const auto t0 = std::chrono::steady_clock::now();
-  auto ema_params = task.emaModel().named_parameters();
-  auto model_params = task.model().named_parameters();
-  auto clipped = task.clippedParameters();
-  const auto trained = [&] { return seconds_before + std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
-
-  auto validate = [&](int64_t step) {
-    task.emaModel().eval();
-    auto v = task.validate();
-    result.last_validation = v;
-    const bool fresh = !fs::exists(vcsv);
-    std::ofstream out(vcsv, std::ios::app);
-    if (fresh) {
-      out << "step,hours";
-      for (const auto& [k, x] : v) out << "," << k;
-      out << "\n";
+// One call of Trainer::run: the output folder, the optimiser and the EMA, a resume, then the
+// steps, each optimised, logged, checkpointed and validated as the options say.
+class TrainingRun {
+ public:
+  TrainingRun(const TrainerOptions& opt, TrainingTask& task)
+      : opt_(opt), task_(task), ckpt_(opt.out_dir + "/checkpoint.mck"), csv_(opt.out_dir + "/losses.csv"),
+        vcsv_(opt.out_dir + "/validation.csv"), rng_(opt.seed) {
+    if (opt_.out_dir.empty()) fail("training: no output folder given");
+    std::error_code ec;
+    fs::create_directories(opt_.out_dir, ec);
+    if (ec) fail(opt_.out_dir + ": cannot create output folder (" + ec.message() + ")");
+    const torch::Device device = Trainer::pickDevice(opt_.device);
+    task_.to(device);
+    torch::manual_seed(opt_.seed);
+    params_ = task_.parameters();
+    optim_ = std::make_unique<torch::optim::AdamW>(
+        params_, torch::optim::AdamWOptions(opt_.lr).betas({0.9, 0.999}).weight_decay(opt_.weight_decay));
+    {
+      // The EMA starts as a copy of the model.
+      torch::NoGradGuard ng;
+      auto src = task_.model().named_parameters(), dst = task_.emaModel().named_parameters();
+      for (auto& kv : src) dst[kv.key()].copy_(kv.value());
     }
-    const double hours = trained() / 3600.0;
-    out << step << "," << hours;
-    for (const auto& [k, x] : v) out << "," << x;
-    out << "\n";
-    out.close();
-    if (opt_.on_validated) opt_.on_validated(step, hours);
-  };
+    if (opt_.resume) {
+      if (!fs::exists(ckpt_)) fail(ckpt_ + ": no checkpoint to resume from");
+      start_ = loadCheckpoint(ckpt_, task_, *optim_, rng_, device, seconds_before_);
+      truncateCsv(csv_, start_);
+      truncateCsv(vcsv_, start_);
+    } else {
+      fs::remove(csv_, ec);
+      fs::remove(vcsv_, ec);
+    }
+    end_ = opt_.stop_after > 0 ? std::min(opt_.steps, start_ + opt_.stop_after) : opt_.steps;
+  }
 
-  int64_t step = start;
-  int skipped_in_a_row = 0;
-  for (; step < end; ++step) {
-    const double lr = learningRate(opt_, step);
-    for (auto& g : optim.param_groups()) static_cast<torch::optim::AdamWOptions&>(g.options()).lr(lr);
-    task.model().train();
+  TrainResult run() {
+    SigintScope sigint;
+    ProgressBar bar(task_.name(), opt_.steps - start_, opt_.progress);
+    t0_ = std::chrono::steady_clock::now();
+    ema_params_ = task_.emaModel().named_parameters();
+    model_params_ = task_.model().named_parameters();
+    clipped_ = task_.clippedParameters();
+    int64_t step = start_;
+    for (; step < end_; ++step) {
+      const double lr = learningRate(opt_, step);
+      for (auto& g : optim_->param_groups()) static_cast<torch::optim::AdamWOptions&>(g.options()).lr(lr);
+      const auto losses = optimise(step);
+      for (const auto& [k, v] : losses) sums_[k] += v.item<double>();
+      sums_["lr"] += lr;
+      ++in_window_;
+      bar.add();
+      if (in_window_ == opt_.log_every || step + 1 == end_) logLosses(step + 1, bar);
+      const bool last = step + 1 == end_;
+      if (g_interrupted || last || (opt_.checkpoint_every > 0 && (step + 1) % opt_.checkpoint_every == 0)) {
+        saveCheckpoint(ckpt_, task_, *optim_, step + 1, rng_, opt_, trained());
+        writeLossPlot(csv_, opt_.out_dir + "/losses.svg", task_.name() + " losses");  // curves while it runs
+      }
+      if (!last && opt_.validate_every > 0 && (step + 1) % opt_.validate_every == 0) validate(step + 1);
+      if (g_interrupted) {
+        ++step;
+        result_.interrupted = true;
+        break;
+      }
+    }
+    bar.finish();
+    if (!result_.interrupted && step == opt_.steps) validate(step);
+    writeLossPlot(csv_, opt_.out_dir + "/losses.svg", task_.name() + " losses");
+    result_.steps_done = step;
+    result_.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count();
+    return result_;
+  }
+
+ private:
+  const TrainerOptions& opt_;
+  TrainingTask& task_;
+  const std::string ckpt_, csv_, vcsv_;
+  std::mt19937_64 rng_;
+  std::vector<torch::Tensor> params_, clipped_;
+  std::unique_ptr<torch::optim::AdamW> optim_;
+  torch::OrderedDict<std::string, torch::Tensor> ema_params_, model_params_;
+  int64_t start_ = 0, end_ = 0;
+  double seconds_before_ = 0;  // trained in earlier runs of this output folder
+  std::chrono::steady_clock::time_point t0_;
+  TrainResult result_;
+  std::vector<std::string> columns_;
+  std::map<std::string, double> sums_;  // losses over the steps since the last CSV row
+  int in_window_ = 0;
+  int skipped_in_a_row_ = 0;
+
+  double trained() const { return seconds_before_ + std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count(); }
+
+  // One optimisation step's losses, backward pass and update (with the EMA), or a skipped step.
+  std::map<std::string, torch::Tensor> optimise(int64_t step) {
+    task_.model().train();
     const bool detect = opt_.detect_anomaly_from > 0 && step + 1 >= opt_.detect_anomaly_from;
     if (detect) torch::autograd::AnomalyMode::set_enabled(true);
-    auto losses = task.step(rng, step);
+    auto losses = task_.step(rng_, step);
     // A diverged loss would carry NaN into the weights, the checkpoint and any bundle made from
     // it: stop before the step, keeping the last checkpoint as it was.
     const double total = losses.at("total").item<double>();
     if (!std::isfinite(total))
       fail(opt_.out_dir + ": the loss is not finite at step " + std::to_string(step + 1) + " (" + std::to_string(total) +
            "); training stopped, the last checkpoint is unchanged (try a lower --lr)");
-    optim.zero_grad();
+    optim_->zero_grad();
     try {
       losses.at("total").backward();
     } catch (const std::exception& e) {
@@ -257,72 +284,78 @@ TrainResult Trainer::run(TrainingTask& task) {
     // A finite loss can still give a gradient that is not (one batch's numerical accident, such as
     // a square root at zero): that step would put NaN into every weight, so it is skipped, and
     // kMaxSkippedInARow such steps in a row stop the run.
-    if (!gradientsFinite(params)) {
-      ++result.skipped_steps;
+    if (!gradientsFinite(params_)) {
+      ++result_.skipped_steps;
       std::fprintf(stderr, "\n%s: step %lld skipped: its gradient is not finite (loss %.6g; %lld skipped so far)\n", opt_.out_dir.c_str(),
-                   (long long)(step + 1), total, (long long)result.skipped_steps);
-      if (++skipped_in_a_row >= kMaxSkippedInARow)
+                   (long long)(step + 1), total, (long long)result_.skipped_steps);
+      if (++skipped_in_a_row_ >= kMaxSkippedInARow)
         fail(opt_.out_dir + ": the gradient is not finite at " + std::to_string(kMaxSkippedInARow) + " steps in a row (up to step " +
              std::to_string(step + 1) + "); training stopped, the last checkpoint is unchanged (try a lower --lr)");
-      optim.zero_grad();
+      optim_->zero_grad();
     } else {
-      skipped_in_a_row = 0;
-      if (opt_.grad_clip > 0) torch::nn::utils::clip_grad_norm_(clipped, opt_.grad_clip);
-      optim.step();
+      skipped_in_a_row_ = 0;
+      if (opt_.grad_clip > 0) torch::nn::utils::clip_grad_norm_(clipped_, opt_.grad_clip);
+      optim_->step();
       torch::NoGradGuard ng;
       const double decay = emaDecay(opt_, step);
-      for (auto& kv : model_params) ema_params[kv.key()].mul_(decay).add_(kv.value(), 1.0 - decay);
+      for (auto& kv : model_params_) ema_params_[kv.key()].mul_(decay).add_(kv.value(), 1.0 - decay);
     }
-    for (const auto& [k, v] : losses) sums[k] += v.item<double>();
-    sums["lr"] += lr;
-    ++in_window;
-    bar.add();
-    if (in_window == opt_.log_every || step + 1 == end) {
-      const bool fresh = !fs::exists(csv);
-      if (columns.empty())
-        for (const auto& [k, v] : sums) columns.push_back(k);
-      std::ofstream out(csv, std::ios::app);
-      if (fresh) {
-        out << "step";
-        for (const auto& c : columns) out << "," << c;
-        out << "\n";
-      }
-      out << step + 1;
-      std::string status;
-      for (const auto& c : columns) {
-        const double avg = sums[c] / in_window;
-        out << "," << avg;
-        result.last_losses[c] = avg;
-        if (c == "total" || (c != "lr" && status.size() < 60)) {
-          char b[64];
-          std::snprintf(b, sizeof b, " %s %.4g", c.c_str(), avg);
-          status += b;
-        }
-      }
-      out << "\n";
-      bar.setStatus(status);
-      sums.clear();
-      in_window = 0;
-    }
-    const bool last = step + 1 == end;
-    if (g_interrupted || last || (opt_.checkpoint_every > 0 && (step + 1) % opt_.checkpoint_every == 0)) {
-      saveCheckpoint(ckpt, task, optim, step + 1, rng, opt_, trained());
-      writeLossPlot(csv, opt_.out_dir + "/losses.svg", task.name() + " losses");  // curves while it runs
-    }
-    if (!last && opt_.validate_every > 0 && (step + 1) % opt_.validate_every == 0) validate(step + 1);
-    if (g_interrupted) {
-      ++step;
-      result.interrupted = true;
-      break;
-    }
+    return losses;
   }
-  bar.finish();
-  if (!result.interrupted && step == opt_.steps) validate(step);
-  writeLossPlot(csv, opt_.out_dir + "/losses.svg", task.name() + " losses");
-  result.steps_done = step;
-  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  return result;
-}
+
+  // A row of losses.csv (the mean of each loss since the last row) and the progress bar's status.
+  void logLosses(int64_t steps_done, ProgressBar& bar) {
+    const bool fresh = !fs::exists(csv_);
+    if (columns_.empty())
+      for (const auto& [k, v] : sums_) columns_.push_back(k);
+    std::ofstream out(csv_, std::ios::app);
+    if (fresh) {
+      out << "step";
+      for (const auto& c : columns_) out << "," << c;
+      out << "\n";
+    }
+    out << steps_done;
+    std::string status;
+    for (const auto& c : columns_) {
+      const double avg = sums_[c] / in_window_;
+      out << "," << avg;
+      result_.last_losses[c] = avg;
+      if (c == "total" || (c != "lr" && status.size() < 60)) {
+        char b[64];
+        std::snprintf(b, sizeof b, " %s %.4g", c.c_str(), avg);
+        status += b;
+      }
+    }
+    out << "\n";
+    bar.setStatus(status);
+    sums_.clear();
+    in_window_ = 0;
+  }
+
+  // Validation with the EMA model: a row of validation.csv (step, hours, the task's figures).
+  void validate(int64_t step) {
+    task_.emaModel().eval();
+    auto v = task_.validate();
+    result_.last_validation = v;
+    const bool fresh = !fs::exists(vcsv_);
+    std::ofstream out(vcsv_, std::ios::app);
+    if (fresh) {
+      out << "step,hours";
+      for (const auto& [k, x] : v) out << "," << k;
+      out << "\n";
+    }
+    const double hours = trained() / 3600.0;
+    out << step << "," << hours;
+    for (const auto& [k, x] : v) out << "," << x;
+    out << "\n";
+    out.close();
+    if (opt_.on_validated) opt_.on_validated(step, hours);
+  }
+};
+
+}  // namespace
+
+TrainResult Trainer::run(TrainingTask& task) { return TrainingRun(opt_, task).run(); }
 
 bool gradientsFinite(const std::vector<torch::Tensor>& params) {
   // One sum over every gradient: finite exactly when each of them is (a NaN or an infinity
