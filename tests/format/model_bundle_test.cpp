@@ -9,7 +9,8 @@
 namespace mocha {
 namespace {
 
-TEST(ModelBundle, SectionsOfAnySizeAndCharactersRoundTrip) {
+// A bundle with a valid header on the mocha24 skeleton and no sections yet.
+ModelBundle headerOnlyBundle() {
   ModelBundle b;
   b.generator_json = R"({"channels": 16})";  // opaque to the bundle
   const SkeletonMap map = mapSkeleton(findProfile("mocha24"), test::mochaSkeleton(), "t");
@@ -18,6 +19,11 @@ TEST(ModelBundle, SectionsOfAnySizeAndCharactersRoundTrip) {
   const size_t n = size_t(map.joints()) * kJointChannels;
   b.stats = {std::vector<float>(n, 0.f), std::vector<float>(n, 1.f), std::vector<float>(n, 0.f), std::vector<float>(n, 1.f),
              std::vector<float>(6, 0.f), std::vector<float>(6, 1.f)};
+  return b;
+}
+
+TEST(ModelBundle, SectionsOfAnySizeAndCharactersRoundTrip) {
+  ModelBundle b = headerOnlyBundle();
   // Odd sizes: the checksum must not depend on how the sections split the bytes.
   b.sections["generator"] = std::string(13, 'g');
   b.sections["character/a"] = std::string(7, 'a');
@@ -38,14 +44,7 @@ TEST(ModelBundle, SectionsOfAnySizeAndCharactersRoundTrip) {
 // Bundles written before the container framing (version 1, the shipped model's) still load;
 // damage to them is still found.
 TEST(ModelBundle, VersionOneFilesStillLoad) {
-  ModelBundle b;
-  b.generator_json = R"({"channels": 16})";
-  const SkeletonMap map = mapSkeleton(findProfile("mocha24"), test::mochaSkeleton(), "t");
-  b.profile = map.profile;
-  b.skeleton = map.skeleton;
-  const size_t n = size_t(map.joints()) * kJointChannels;
-  b.stats = {std::vector<float>(n, 0.f), std::vector<float>(n, 1.f), std::vector<float>(n, 0.f), std::vector<float>(n, 1.f),
-             std::vector<float>(6, 0.f), std::vector<float>(6, 1.f)};
+  ModelBundle b = headerOnlyBundle();
   b.sections["generator"] = std::string(13, 'g');
   b.sections["character/a"] = std::string(7, 'a');
   b.characters["a"] = R"({"description": "first"})";

@@ -46,14 +46,9 @@ R guarded(R failed, F&& f) {
   return failed;
 }
 
+// *p, or an error naming `what` for a NULL handle.
 template <class T>
-const T& need(const T* p, const char* what) {
-  if (!p) mocha::fail(std::string(what) + " is NULL");
-  return *p;
-}
-
-template <class T>
-T& needMut(T* p, const char* what) {
+T& need(T* p, const char* what) {
   if (!p) mocha::fail(std::string(what) + " is NULL");
   return *p;
 }
@@ -209,7 +204,7 @@ int mocha_characterizer_output_offset(const mocha_characterizer* characterizer, 
 
 int mocha_characterizer_push(mocha_characterizer* characterizer, const float* rotations, const float* positions) {
   return guarded(-1, [&] {
-    mocha_characterizer& c = needMut(characterizer, "the characterizer");
+    mocha_characterizer& c = need(characterizer, "the characterizer");
     if (!rotations || !positions) mocha::fail(std::string(!rotations ? "the rotations" : "the positions") + " array is NULL");
     const auto& names = c.impl.inputSkeleton().names;
     for (size_t j = 0; j < c.source.rotations.size(); ++j) {
@@ -245,7 +240,7 @@ int mocha_characterizer_pose(const mocha_characterizer* characterizer, float* ro
 
 int mocha_characterizer_reset(mocha_characterizer* characterizer) {
   return guarded(-1, [&] {
-    mocha_characterizer& c = needMut(characterizer, "the characterizer");
+    mocha_characterizer& c = need(characterizer, "the characterizer");
     c.impl.reset();
     c.has_output = false;
     return 0;

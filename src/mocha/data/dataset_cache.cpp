@@ -335,8 +335,7 @@ DatasetCache parseDatasetCache(const std::string& data, const std::string& path,
       if (!digits || errno == ERANGE) fail(path + ": corrupt header (fingerprint '" + f.substr(0, 40) + "' is not a 64-bit decimal number)");
     }
     SkeletonProfile profile = SkeletonProfile::fromJson(h.at("profile").dump(), path + " (profile)");
-    Skeleton sk = Skeleton::fromJson(h.at("skeleton").dump(), path + " (skeleton)");
-    sk.validate(path);
+    Skeleton sk = Skeleton::fromJson(h.at("skeleton").dump(), path + " (skeleton)");  // validated
     c.map = mapSkeleton(profile, sk, path);
     c.map.skeleton = sk;
     c.features = FeatureOptions::fromJson(h.at("features").dump(), path + " (features)");
