@@ -42,7 +42,9 @@
 #include <vector>
 
 #include "mocha/nn/character_model.h"
+#include "mocha/nn/cost.h"
 #include "mocha/nn/generator.h"
+#include "mocha/nn/serialize.h"
 #include "mocha/nn/packed.h"
 #include "mocha/runtime/characterizer.h"
 

@@ -17,6 +17,7 @@
 #include <cstring>
 #include <thread>
 
+#include "mocha/nn/cost.h"
 #include "mocha/nn/generator.h"
 #include "mocha/train/autocast.h"
 #include "mocha/train/losses.h"

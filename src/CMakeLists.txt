@@ -70,6 +70,12 @@ endif()
 # Only the files of nn, runtime, train and eval pay for torch's headers (precompiled).
 mocha_library(mocha_nn SOURCES
   mocha/nn/graph.cpp
+  mocha/nn/generator_options.cpp
+  mocha/nn/cost.cpp
+  mocha/nn/stgcn.cpp
+  mocha/nn/transformer.cpp
+  mocha/nn/body_patch.cpp
+  mocha/nn/serialize.cpp
   mocha/nn/generator.cpp
   mocha/nn/ncm.cpp
   mocha/nn/character_model.cpp

@@ -11,8 +11,7 @@ add_library(mocha_test_util STATIC test_util.cpp)
 target_include_directories(mocha_test_util PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_options(mocha_test_util PRIVATE ${MOCHA_WARNINGS})
 target_compile_definitions(mocha_test_util PUBLIC MOCHA_SHARED_DIR="${MOCHA_SHARED_DIR}"
-  MOCHA_TOOL_PATH="$<TARGET_FILE:mocha>" MOCHA_SOURCE_DIR="${CMAKE_SOURCE_DIR}" MOCHA_TEST_CACHE_DIR="${CMAKE_BINARY_DIR}/test-cache"
-  MOCHA_LIBRARY_PATH="$<TARGET_FILE:mocha_shared>")
+  MOCHA_TOOL_PATH="$<TARGET_FILE:mocha>" MOCHA_SOURCE_DIR="${CMAKE_SOURCE_DIR}" MOCHA_TEST_CACHE_DIR="${CMAKE_BINARY_DIR}/test-cache")
 target_link_libraries(mocha_test_util PUBLIC mocha_core GTest::gtest GTest::gtest_main nlohmann_json::nlohmann_json)
 
 add_library(mocha_test_parity STATIC parity_data.cpp)

@@ -5,6 +5,7 @@
 #include "mocha/core/file.h"
 #include "mocha/format/model_bundle.h"
 #include "mocha/nn/generator.h"
+#include "mocha/nn/serialize.h"
 #include "test_util.h"
 
 namespace mocha {

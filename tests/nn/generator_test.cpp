@@ -5,6 +5,7 @@
 #include <cstdio>
 
 #include "mocha/core/error.h"
+#include "mocha/nn/cost.h"
 #include "mocha/nn/packed.h"
 #include "mocha/nn/reference_names.h"
 #include "parity_data.h"
@@ -48,23 +49,6 @@ TEST(Generator, ShapesThroughTheNetwork) {
   EXPECT_TRUE(torch::isfinite(y).all().item<bool>());
 }
 
-TEST(Generator, BadConfigurationsAreRejected) {
-  EXPECT_THROW(GeneratorOptions::preset("huge"), Error);
-  GeneratorOptions o;
-  o.window = 62;
-  EXPECT_THROW(o.validate(), Error);
-  o = GeneratorOptions();
-  o.dropout = 1.5;
-  EXPECT_THROW(o.validate(), Error);
-}
-
-TEST(Generator, TokenInstanceNormUsesTheUnbiasedStd) {
-  auto x = torch::tensor({1.f, 2.f, 3.f, 4.f}).view({1, 4, 1});
-  auto y = tokenInstanceNorm(x);
-  // mean 2.5, unbiased std sqrt(5/3).
-  EXPECT_NEAR(y[0][0][0].item<float>(), -1.5 / (std::sqrt(5.0 / 3.0) + 1e-5), 1e-6);
-}
-
 // Loads the reference weights into a generator built at the parity width.
 Generator parityGenerator(const test::ParityData& d) {
   GeneratorOptions o;
@@ -97,29 +81,6 @@ Generator parityGenerator(const test::ParityData& d) {
   EXPECT_EQ(loaded, int(params.size()));
   g->eval();
   return g;
-}
-
-
-TEST(Generator, ReflectPaddingAndNodeMixingOrderMatchLibtorch) {
-  torch::NoGradGuard ng;
-  auto x = torch::randn({2, 3, 7, 4});
-  for (int p : {1, 2, 3})
-    EXPECT_TRUE(torch::equal(reflectPadTime(x, p), torch::reflection_pad2d(x, {0, 0, p, p})));
-  EXPECT_THROW(reflectPadTime(x, 7), Error);
-  // The graph conv gives the same function whichever side it mixes the nodes on (Cin < Cout
-  // mixes first): both against "nkctv,kvw->nctw" written out.
-  GraphSlices g;
-  g.slices = 2;
-  g.nodes = 4;
-  g.A.resize(2 * 4 * 4);
-  for (size_t i = 0; i < g.A.size(); ++i) g.A[i] = float((i * 7) % 5) / 5.f;
-  for (auto [cin, cout] : {std::pair{3, 5}, std::pair{5, 3}}) {
-    SpatialConv conv(cin, cout, g);
-    auto in = torch::randn({2, cin, 7, 4});
-    auto y = torch::conv2d(in, conv->conv->weight, conv->conv->bias).view({2, 2, cout, 7, 4});
-    auto want = torch::einsum("nkctv,kvw->nctw", {y, conv->A});
-    EXPECT_LT((conv->forward(in) - want).abs().max().item<float>(), 1e-5f) << cin << " -> " << cout;
-  }
 }
 
 // The embedding's and the head's equivalent orders (pool before the temporal conv, fused with the

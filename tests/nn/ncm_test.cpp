@@ -4,6 +4,7 @@
 
 #include "mocha/core/error.h"
 #include "mocha/nn/generator.h"
+#include "mocha/nn/serialize.h"
 #include "mocha/nn/reference_names.h"
 #include "parity_data.h"
 
@@ -99,6 +100,15 @@ TEST(Ncm, OptionsRoundTripThroughJsonAndBadJsonNamesTheSource) {
     FAIL();
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("model.mocha"), std::string::npos);
+  }
+  // A value out of range names the file too, not only the setting.
+  std::string odd = o.toJson();
+  odd.replace(odd.find("\"channels\":64"), 13, "\"channels\":63");
+  try {
+    NcmOptions::fromJson(odd, "model.mocha");
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("model.mocha: context matcher configuration: channels"), std::string::npos) << e.what();
   }
 }
 

@@ -2,6 +2,7 @@
 #include <memory>
 
 #include "mocha/core/error.h"
+#include "mocha/nn/cost.h"
 #include "mocha/nn/generator.h"
 #include "commands.h"
 

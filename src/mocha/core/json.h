@@ -31,4 +31,15 @@ auto readJsonFields(const std::string& source, const char* what, F&& read) -> de
   }
 }
 
+// Runs `options.validate()` on what fromJson read, so that a setting out of range names the file:
+// "<source>: <validate's message>".
+template <class T>
+void validateRead(const T& options, const std::string& source) {
+  try {
+    options.validate();
+  } catch (const Error& e) {
+    fail(source + ": " + e.what());
+  }
+}
+
 }  // namespace mocha

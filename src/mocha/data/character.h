@@ -9,7 +9,7 @@
 //     "bone_scale": {"global": 1.1, "joints": {"LowerArm_L": 2.0, "LowerArm_R": 2.0}}
 //   }
 // "bone_scale" is optional; joint factors scale the bone that starts at the named joint (see
-// BoneScale in motion_ops.h). The paper treats each character-emotion pair as a character; the
+// BoneScale in data/augment.h). The paper treats each character-emotion pair as a character; the
 // built-in characters are the Bandai and Xia styles plus proportion-changed ones.
 #pragma once
 
@@ -17,7 +17,6 @@
 #include <string>
 #include <vector>
 
-#include "mocha/core/motion_ops.h"
 #include "mocha/data/augment.h"
 #include "mocha/data/dataset.h"
 

@@ -10,6 +10,8 @@
 #include "mocha/core/error.h"
 #include "mocha/core/file.h"
 #include "mocha/format/container.h"
+#include "mocha/nn/serialize.h"
+#include "mocha/nn/transformer.h"
 
 namespace mocha::eval {
 

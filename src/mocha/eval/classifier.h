@@ -16,7 +16,8 @@
 #include <vector>
 
 #include "mocha/data/dataset_cache.h"
-#include "mocha/nn/generator.h"
+#include "mocha/nn/body_patch.h"
+#include "mocha/nn/generator_options.h"
 #include "mocha/train/trainer.h"
 
 namespace mocha::eval {

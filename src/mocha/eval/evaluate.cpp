@@ -16,6 +16,7 @@
 #include "mocha/core/motion_ops.h"
 #include "mocha/data/progress.h"
 #include "mocha/nn/generator.h"
+#include "mocha/nn/serialize.h"
 
 namespace mocha::eval {
 

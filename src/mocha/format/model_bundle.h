@@ -32,7 +32,7 @@ struct NormStats {
 };
 
 struct ModelBundle {
-  std::string generator_json;   // nn::GeneratorOptions as JSON (see nn/generator.h)
+  std::string generator_json;   // nn::GeneratorOptions as JSON (see nn/generator_options.h)
   FeatureOptions features;
   SkeletonProfile profile;
   Skeleton skeleton;            // network joints of the training data (rest offsets, metres)

@@ -4,7 +4,7 @@
 #include <sstream>
 
 #include "mocha/core/error.h"
-#include "mocha/nn/generator.h"
+#include "mocha/nn/serialize.h"
 
 namespace mocha::nn {
 

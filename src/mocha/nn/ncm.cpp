@@ -5,7 +5,7 @@
 
 #include "mocha/core/error.h"
 #include "mocha/core/json.h"
-#include "mocha/nn/generator.h"
+#include "mocha/nn/generator_options.h"
 
 namespace mocha::nn {
 
@@ -51,7 +51,7 @@ NcmOptions NcmOptions::fromJson(const std::string& text, const std::string& sour
     o.autoregressive = j.at("autoregressive");
     return o;
   });
-  o.validate();
+  validateRead(o, source);
   return o;
 }
 

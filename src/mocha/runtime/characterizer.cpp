@@ -15,6 +15,7 @@
 #include "mocha/core/pose_filter.h"
 #include "mocha/nn/character_model.h"
 #include "mocha/nn/generator.h"
+#include "mocha/nn/serialize.h"
 #include "mocha/nn/packed.h"
 
 namespace mocha {

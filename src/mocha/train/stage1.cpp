@@ -3,6 +3,7 @@
 #include <map>
 
 #include "mocha/core/error.h"
+#include "mocha/nn/serialize.h"
 #include "mocha/train/autocast.h"
 
 namespace mocha::train {

@@ -13,6 +13,7 @@
 #include "mocha/core/file.h"
 #include "mocha/data/progress.h"
 #include "mocha/format/container.h"
+#include "mocha/nn/serialize.h"
 
 namespace mocha::train {
 

@@ -19,7 +19,7 @@
 #include "mocha/data/plot.h"
 #include "mocha/data/progress.h"
 #include "mocha/format/container.h"
-#include "mocha/nn/generator.h"
+#include "mocha/nn/serialize.h"
 
 namespace mocha::train {
 
