@@ -37,12 +37,17 @@ void fileStamp(const std::string& path, int64_t& size, int64_t& mtime) {
   mtime = int64_t(st.st_mtim.tv_sec) * 1000000000 + st.st_mtim.tv_nsec;
 }
 
-// One source clip -> its cache entries (per character, plain and mirrored).
-std::vector<CacheEntry> convertClip(const ClipInfo& info, const SkeletonProfile& profile, const std::vector<const Character*>& chars,
-                                    const DatasetBuildOptions& opt, const MirrorFrames& mirror, SkeletonMap* map_out) {
+// A source clip on the network joints, with its mapping.
+struct NetworkClip {
+  Motion motion;
   SkeletonMap map;
-  Motion net = loadNetworkMotion(info.path, profile, opt.features.fps, map);
-  if (map_out) *map_out = map;
+};
+
+// One source clip on the network joints -> its cache entries (per character, plain and mirrored).
+std::vector<CacheEntry> convertClip(const ClipInfo& info, const NetworkClip& clip, const std::vector<const Character*>& chars,
+                                    const DatasetBuildOptions& opt, const MirrorFrames& mirror) {
+  const Motion& net = clip.motion;
+  const SkeletonMap& map = clip.map;
   std::vector<CacheEntry> out;
   int64_t size = 0, mtime = 0;
   fileStamp(info.path, size, mtime);
@@ -222,33 +227,44 @@ DatasetCache buildDatasetCache(const DatasetBuildOptions& opt) {
     }
     profile = m.profile;
   }
-  // Mirror frames from the first clips (left and right move alike over many clips).
-  if (opt.mirror) {
-    std::vector<Motion> sample;
-    SkeletonMap m;
-    for (size_t i = 0; i < index.clips.size() && i < 16; ++i) sample.push_back(loadNetworkMotion(index.clips[i].path, profile, opt.features.fps, m));
-    std::vector<const Motion*> ptrs;
-    for (const auto& s : sample) ptrs.push_back(&s);
-    cache.mirror_frames = detectMirrorFrames(m, ptrs);
-  }
-  std::vector<std::vector<CacheEntry>> per_clip(index.clips.size());
-  std::vector<SkeletonMap> maps(index.clips.size());
-  ProgressBar bar("clips", (long long)index.clips.size(), opt.progress);
-  parallelFor(int(index.clips.size()), threadCount(opt.threads), [&](int i) {
-    std::vector<const Character*> chars;
-    for (const auto& c : cache.characters)
-      if (c.selects(index.clips[i])) chars.push_back(&c);
+  // Every clip is read and put on the network joints once: the first few (the mirror sample) before
+  // the others, and kept for their conversion.
+  auto load = [&](size_t i) {
+    NetworkClip c;
     try {
-      per_clip[i] = convertClip(index.clips[i], profile, chars, opt, cache.mirror_frames, &maps[i]);
+      c.motion = loadNetworkMotion(index.clips[i].path, profile, opt.features.fps, c.map);
     } catch (const Error& e) {
       if (!opt.profile.empty() || std::string(e.what()).find("does not fit profile") == std::string::npos) throw;
       fail(std::string(e.what()) + "\n(profile '" + profile.name + "' was detected on " + index.clips.front().path +
            "; a cache holds one skeleton: build one cache per skeleton, or pass --profile)");
     }
+    return c;
+  };
+  const size_t sampled = std::min<size_t>(index.clips.size(), opt.mirror ? 16 : 1);
+  std::vector<NetworkClip> sample(sampled);
+  parallelFor(int(sampled), threadCount(opt.threads), [&](int i) { sample[i] = load(size_t(i)); });
+  cache.map = sample.front().map;
+  // Mirror frames from the first clips (left and right move alike over many clips).
+  if (opt.mirror) {
+    std::vector<const Motion*> ptrs;
+    for (const auto& c : sample) ptrs.push_back(&c.motion);
+    cache.mirror_frames = detectMirrorFrames(cache.map, ptrs);
+  }
+  std::vector<std::vector<CacheEntry>> per_clip(index.clips.size());
+  ProgressBar bar("clips", (long long)index.clips.size(), opt.progress);
+  parallelFor(int(index.clips.size()), threadCount(opt.threads), [&](int i) {
+    std::vector<const Character*> chars;
+    for (const auto& c : cache.characters)
+      if (c.selects(index.clips[i])) chars.push_back(&c);
+    if (size_t(i) < sampled) {
+      per_clip[i] = convertClip(index.clips[i], sample[i], chars, opt, cache.mirror_frames);
+      sample[i] = NetworkClip();
+    } else {
+      per_clip[i] = convertClip(index.clips[i], load(size_t(i)), chars, opt, cache.mirror_frames);
+    }
     bar.add();
   });
   bar.finish();
-  cache.map = maps.front();
   for (auto& v : per_clip)
     for (auto& e : v) cache.entries.push_back(std::move(e));
   cache.stats = computeStats(cache.entries, opt.features.window, opt.stats_stride, opt.threads, opt.progress);
