@@ -35,6 +35,8 @@ mocha_library(mocha_core SOURCES
   mocha/core/motion_ops.cpp
   mocha/core/features.cpp
   mocha/core/foot_ik.cpp
+  mocha/core/humanoid.cpp
+  mocha/core/retarget.cpp
   mocha/core/pose_filter.cpp
 )
 target_link_libraries(mocha_core PUBLIC Threads::Threads PRIVATE nlohmann_json::nlohmann_json)

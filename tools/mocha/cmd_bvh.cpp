@@ -3,6 +3,7 @@
 
 #include "mocha/core/error.h"
 #include "mocha/core/file.h"
+#include "mocha/core/humanoid.h"
 #include "mocha/core/motion_ops.h"
 #include "mocha/data/augment.h"
 #include "mocha/format/bvh.h"
@@ -21,7 +22,18 @@ BvhReadOptions readOptions(const std::string& units) {
   return o;
 }
 
-void info(const std::string& file, const std::string& units, const std::string& profile_name) {
+// The humanoid roles `mocha characterize` retargets by, or why there are none.
+void printHumanoid(const Skeleton& s, const std::string& file, const std::string& map_file) {
+  try {
+    const HumanoidMap h = mapHumanoid(s, file, map_file.empty() ? HumanoidMapOptions() : HumanoidMapOptions::load(map_file));
+    std::printf("humanoid roles (from names, the hierarchy%s):\n%s", map_file.empty() ? "" : " and the map file", h.describe(s).c_str());
+  } catch (const Error& e) {
+    if (!map_file.empty() && std::string(e.what()).rfind(map_file, 0) == 0) throw;  // a bad map file is the user's error
+    std::printf("humanoid roles: none (%s)\n", e.what());
+  }
+}
+
+void info(const std::string& file, const std::string& units, const std::string& profile_name, const std::string& map_file) {
   BvhClip c = readBvh(file, readOptions(units));
   const Motion& m = c.motion;
   std::printf("file:       %s\n", file.c_str());
@@ -40,6 +52,7 @@ void info(const std::string& file, const std::string& units, const std::string& 
     std::printf("  %3d %*s%-*s %s\n", j, 2 * depth[j], "", std::max(1, 24 - 2 * depth[j]), m.skeleton.names[j].c_str(),
                 c.channels[j].describe().c_str());
   }
+  printHumanoid(m.skeleton, file, map_file);
   SkeletonMap map;
   if (!profile_name.empty()) {
     ProfileMatch pm = matchProfile(findProfile(profile_name), m.skeleton, &map);
@@ -98,14 +111,15 @@ void addBvhCommands(CLI::App& app) {
   bvh->require_subcommand(1);
 
   struct InfoArgs {
-    std::string file, units = "auto", profile;
+    std::string file, units = "auto", profile, map;
   };
   auto ia = std::make_shared<InfoArgs>();
-  auto* inf = bvh->add_subcommand("info", "Print joints, channels, frames, frame rate, duration and the detected profile");
+  auto* inf = bvh->add_subcommand("info", "Print joints, channels, frames, frame rate, duration, the humanoid roles and the detected profile");
   inf->add_option("file", ia->file, "BVH file")->required();
   inf->add_option("--units", ia->units, "File units: auto, m, cm, mm, inch, cmu or metres per unit")->capture_default_str();
   inf->add_option("--profile", ia->profile, "Skeleton profile to check (built-in name or JSON file); default: detect");
-  inf->callback([ia] { info(ia->file, ia->units, ia->profile); });
+  inf->add_option("--map", ia->map, "Humanoid roles to override (JSON: {\"roles\": {\"left_hand\": \"JointName\", ...}})");
+  inf->callback([ia] { info(ia->file, ia->units, ia->profile, ia->map); });
 
   struct ConvertArgs {
     std::string file, out, units = "auto", out_units;

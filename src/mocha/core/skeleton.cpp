@@ -49,6 +49,12 @@ void Motion::resize(int frame_count) {
     for (int j = 0; j < J; ++j) position(f, j) = skeleton.offsets[j];
 }
 
+std::vector<Vec3> restPositions(const Skeleton& s) {
+  std::vector<Vec3> p(size_t(s.size()));
+  for (int j = 0; j < s.size(); ++j) p[size_t(j)] = s.parents[j] < 0 ? s.offsets[j] : p[size_t(s.parents[j])] + s.offsets[j];
+  return p;
+}
+
 void forwardKinematics(const Motion& m, int frame, std::vector<Vec3>& gpos, std::vector<Quat>& grot) {
   const int J = m.joints();
   gpos.resize(J);

@@ -53,6 +53,9 @@ struct Motion {
   void resize(int frame_count);
 };
 
+// Rest-pose global positions of every joint (every local rotation identity).
+std::vector<Vec3> restPositions(const Skeleton& s);
+
 // Global (world) transforms of every joint for one frame.
 void forwardKinematics(const Motion& m, int frame, std::vector<Vec3>& gpos, std::vector<Quat>& grot);
 

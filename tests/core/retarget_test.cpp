@@ -1,0 +1,165 @@
+#include "mocha/core/retarget.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include "mocha/core/error.h"
+#include "test_util.h"
+
+namespace mocha {
+namespace {
+
+// A Bandai-like skeleton (joint_Root above the hips, T-pose, Y up, metres, facing +Z).
+Skeleton bandaiLike() {
+  Skeleton s;
+  auto add = [&](const std::string& n, const std::string& p, Vec3 o) { s.addJoint(n, p.empty() ? -1 : s.find(p), o); };
+  add("joint_Root", "", {0, 0, 0});
+  add("Hips", "joint_Root", {0, 0.95, 0});
+  for (int side : {1, -1}) {
+    const std::string x = side > 0 ? "_L" : "_R";
+    add("UpperLeg" + x, "Hips", {0.09 * side, -0.05, 0});
+    add("LowerLeg" + x, "UpperLeg" + x, {0, -0.42, 0});
+    add("Foot" + x, "LowerLeg" + x, {0, -0.42, 0});
+    add("Toes" + x, "Foot" + x, {0, -0.06, 0.12});
+  }
+  add("Spine", "Hips", {0, 0.1, 0});
+  add("Chest", "Spine", {0, 0.3, 0});
+  add("Neck", "Chest", {0, 0.14, 0});
+  add("Head", "Neck", {0, 0.13, 0});
+  for (int side : {1, -1}) {
+    const std::string x = side > 0 ? "_L" : "_R";
+    add("Shoulder" + x, "Chest", {0.04 * side, 0.1, 0});
+    add("UpperArm" + x, "Shoulder" + x, {0.14 * side, 0, 0});
+    add("LowerArm" + x, "UpperArm" + x, {0.28 * side, 0, 0});
+    add("Hand" + x, "LowerArm" + x, {0.25 * side, 0, 0});
+  }
+  return s;
+}
+
+// The same body as a CMU-like rig: other names, an A-pose (arms 40 degrees down), Z up, facing
+// -Y, 1.1x the size, an extra spine and neck joint, CMU's hip joints, and fingers.
+Skeleton cmuLike() {
+  const double k = 1.1, a = 40 * kPi / 180;
+  // Y-up offsets turned to Z up facing -Y: (x, y, z) -> (x, -z, y).
+  auto zup = [&](Vec3 o) { return Vec3{o.x, -o.z, o.y} * k; };
+  Skeleton s;
+  auto add = [&](const std::string& n, const std::string& p, Vec3 o) { s.addJoint(n, p.empty() ? -1 : s.find(p), zup(o)); };
+  add("Hips", "", {0, 0.95, 0});
+  for (int side : {1, -1}) {
+    const std::string x = side > 0 ? "Left" : "Right";
+    add(std::string(side > 0 ? "L" : "R") + "HipJoint", "Hips", {0.045 * side, -0.025, 0});
+    add(x + "UpLeg", std::string(side > 0 ? "L" : "R") + "HipJoint", {0.045 * side, -0.025, 0});
+    add(x + "Leg", x + "UpLeg", {0, -0.42, 0});
+    add(x + "Foot", x + "Leg", {0, -0.42, 0});
+    add(x + "ToeBase", x + "Foot", {0, -0.06, 0.12});
+  }
+  add("LowerBack", "Hips", {0, 0.1, 0});
+  add("Spine", "LowerBack", {0, 0.15, 0});
+  add("Spine1", "Spine", {0, 0.15, 0});
+  add("Neck", "Spine1", {0, 0.14, 0});
+  add("Neck1", "Neck", {0, 0.06, 0});
+  add("Head", "Neck1", {0, 0.07, 0});
+  for (int side : {1, -1}) {
+    const std::string x = side > 0 ? "Left" : "Right";
+    auto arm = [&](double len) { return Vec3{side * len * std::cos(a), -len * std::sin(a), 0}; };
+    add(x + "Shoulder", "Spine1", {0.04 * side, 0.1, 0});
+    add(x + "Arm", x + "Shoulder", {0.14 * side, 0, 0});
+    add(x + "ForeArm", x + "Arm", arm(0.28));
+    add(x + "Hand", x + "ForeArm", arm(0.25));
+    add(x + "HandIndex1", x + "Hand", arm(0.08));
+  }
+  return s;
+}
+
+// Motion with every joint turning (the roots still), hips travelling.
+Motion moving(const Skeleton& s, int frames) {
+  Motion m = test::syntheticMotion(s, frames, 30, 7);
+  for (int f = 0; f < frames; ++f) {
+    m.rotation(f, 0) = Quat();
+    m.position(f, 0) = s.offsets[0];
+  }
+  return m;
+}
+
+std::vector<Quat> globalRotations(const Motion& m, int f) {
+  std::vector<Vec3> p;
+  std::vector<Quat> q;
+  forwardKinematics(m, f, p, q);
+  return q;
+}
+std::vector<Vec3> globalPositions(const Motion& m, int f) {
+  std::vector<Vec3> p;
+  std::vector<Quat> q;
+  forwardKinematics(m, f, p, q);
+  return p;
+}
+
+TEST(Retarget, RoundTripThroughAnotherRigIsExact) {
+  const Skeleton b = bandaiLike(), c = cmuLike();
+  const HumanoidMap mb = mapHumanoid(b, "bandai"), mc = mapHumanoid(c, "cmu");
+  const Retarget there(b, mb, c, mc), back(c, mc, b, mb);
+  EXPECT_NEAR(there.rootScale(), 1.1, 1e-9);
+  Motion m = moving(b, 40);
+  // The hips walk forward and bob.
+  for (int f = 0; f < m.frames; ++f) m.position(f, 1) = Vec3{0.01 * f, 0.95 + 0.02 * std::sin(f * 0.3), 0.03 * f};
+  const Motion on_c = there.apply(m);
+  ASSERT_EQ(on_c.joints(), c.size());
+  const Motion r = back.apply(on_c);
+  double worst_deg = 0, worst_mm = 0;
+  for (int f = 0; f < m.frames; ++f) {
+    const auto q0 = globalRotations(m, f), q1 = globalRotations(r, f);
+    const auto p0 = globalPositions(m, f), p1 = globalPositions(r, f);
+    for (int j = 1; j < b.size(); ++j) {  // joint_Root has no role: it stays at rest
+      worst_deg = std::max(worst_deg, angleBetween(q0[size_t(j)], q1[size_t(j)]) * 180 / kPi);
+      worst_mm = std::max(worst_mm, length(p0[size_t(j)] - p1[size_t(j)]) * 1000);
+    }
+  }
+  EXPECT_LT(worst_deg, 0.5);
+  EXPECT_LT(worst_mm, 1.0);
+  // On the way the CMU-like rig's hips travelled 1.1x as far, along its own forward (-Y, Z up).
+  const Vec3 h0 = globalPositions(on_c, 0)[0], h1 = globalPositions(on_c, m.frames - 1)[0];
+  EXPECT_NEAR(h1.y - h0.y, -1.1 * 0.03 * (m.frames - 1), 1e-9);
+  EXPECT_NEAR(h1.x - h0.x, 1.1 * 0.01 * (m.frames - 1), 1e-9);
+}
+
+TEST(Retarget, RestPosesAreAlignedBoneByBone) {
+  // The T-pose source at rest puts the A-pose target's arms out straight: its forearm and hand
+  // bones point the way the source's do (in the target's world: +X is still left, Z up).
+  const Skeleton b = bandaiLike(), c = cmuLike();
+  const Retarget t(b, mapHumanoid(b, "b"), c, mapHumanoid(c, "c"));
+  Motion rest;
+  rest.skeleton = b;
+  rest.resize(1);
+  const Motion out = t.apply(rest);
+  const auto p = globalPositions(out, 0);
+  const Vec3 forearm = normalize(p[size_t(c.find("LeftHand"))] - p[size_t(c.find("LeftForeArm"))]);
+  EXPECT_NEAR(forearm.x, 1.0, 1e-6);
+  const Vec3 shin = normalize(p[size_t(c.find("LeftFoot"))] - p[size_t(c.find("LeftLeg"))]);
+  EXPECT_NEAR(shin.z, -1.0, 1e-6);
+  // The joints without a role keep their rest rotation: the extra spine joint and the finger.
+  EXPECT_LT(angleBetween(out.rotation(0, c.find("Spine")), Quat()), 1e-9);
+  EXPECT_LT(angleBetween(out.rotation(0, c.find("LeftHandIndex1")), Quat()), 1e-9);
+}
+
+TEST(Retarget, JointsWithoutARoleTakeTheCarriedRotations) {
+  const Skeleton b = bandaiLike(), c = cmuLike();
+  const Retarget t(b, mapHumanoid(b, "b"), c, mapHumanoid(c, "c"));
+  const Motion m = moving(b, 5);
+  const Motion carry = moving(c, 5);
+  const Motion out = t.apply(m, &carry);
+  const int finger = c.find("LeftHandIndex1"), hand = c.find("LeftHand");
+  for (int f = 0; f < 5; ++f) {
+    EXPECT_LT(angleBetween(out.rotation(f, finger), carry.rotation(f, finger)), 1e-9);
+    // A joint with a role is driven by the source, not carried.
+    EXPECT_GT(angleBetween(out.rotation(f, hand), carry.rotation(f, hand)), 1e-6);
+  }
+  Motion short_carry = moving(c, 3);
+  EXPECT_THROW(t.apply(m, &short_carry), Error);
+  EXPECT_THROW(t.apply(moving(c, 2)), Error);
+}
+
+}  // namespace
+}  // namespace mocha
