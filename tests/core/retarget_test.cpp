@@ -84,17 +84,15 @@ Motion moving(const Skeleton& s, int frames) {
   return m;
 }
 
-std::vector<Quat> globalRotations(const Motion& m, int f) {
+// Frame f's world positions and rotations.
+struct Global {
   std::vector<Vec3> p;
   std::vector<Quat> q;
-  forwardKinematics(m, f, p, q);
-  return q;
-}
-std::vector<Vec3> globalPositions(const Motion& m, int f) {
-  std::vector<Vec3> p;
-  std::vector<Quat> q;
-  forwardKinematics(m, f, p, q);
-  return p;
+};
+Global global(const Motion& m, int f) {
+  Global g;
+  forwardKinematics(m, f, g.p, g.q);
+  return g;
 }
 
 TEST(Retarget, RoundTripThroughAnotherRigIsExact) {
@@ -110,17 +108,16 @@ TEST(Retarget, RoundTripThroughAnotherRigIsExact) {
   const Motion r = back.apply(on_c);
   double worst_deg = 0, worst_mm = 0;
   for (int f = 0; f < m.frames; ++f) {
-    const auto q0 = globalRotations(m, f), q1 = globalRotations(r, f);
-    const auto p0 = globalPositions(m, f), p1 = globalPositions(r, f);
+    const Global g0 = global(m, f), g1 = global(r, f);
     for (int j = 1; j < b.size(); ++j) {  // joint_Root has no role: it stays at rest
-      worst_deg = std::max(worst_deg, angleBetween(q0[size_t(j)], q1[size_t(j)]) * 180 / kPi);
-      worst_mm = std::max(worst_mm, length(p0[size_t(j)] - p1[size_t(j)]) * 1000);
+      worst_deg = std::max(worst_deg, angleBetween(g0.q[size_t(j)], g1.q[size_t(j)]) * 180 / kPi);
+      worst_mm = std::max(worst_mm, length(g0.p[size_t(j)] - g1.p[size_t(j)]) * 1000);
     }
   }
   EXPECT_LT(worst_deg, 0.5);
   EXPECT_LT(worst_mm, 1.0);
   // On the way the CMU-like rig's hips travelled 1.1x as far, along its own forward (-Y, Z up).
-  const Vec3 h0 = globalPositions(on_c, 0)[0], h1 = globalPositions(on_c, m.frames - 1)[0];
+  const Vec3 h0 = global(on_c, 0).p[0], h1 = global(on_c, m.frames - 1).p[0];
   EXPECT_NEAR(h1.y - h0.y, -1.1 * 0.03 * (m.frames - 1), 1e-9);
   EXPECT_NEAR(h1.x - h0.x, 1.1 * 0.01 * (m.frames - 1), 1e-9);
 }
@@ -134,7 +131,7 @@ TEST(Retarget, RestPosesAreAlignedBoneByBone) {
   rest.skeleton = b;
   rest.resize(1);
   const Motion out = t.apply(rest);
-  const auto p = globalPositions(out, 0);
+  const auto p = global(out, 0).p;
   const Vec3 forearm = normalize(p[size_t(c.find("LeftHand"))] - p[size_t(c.find("LeftForeArm"))]);
   EXPECT_NEAR(forearm.x, 1.0, 1e-6);
   const Vec3 shin = normalize(p[size_t(c.find("LeftFoot"))] - p[size_t(c.find("LeftLeg"))]);

@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
-#include <functional>
 #include <set>
 #include <sstream>
 
@@ -26,6 +25,9 @@ const char* const kRoleNames[kHumanoidRoles] = {
 };
 
 int idx(R r) { return int(r); }
+
+// A left-side role, or its right-side twin.
+R sided(R left_role, bool left) { return left ? left_role : mirrorRole(left_role); }
 
 // ---- names ---------------------------------------------------------------------------------
 
@@ -255,20 +257,20 @@ class Finder {
     using H = HumanoidMap::How;
     for (Side side : {Side::Left, Side::Right}) {
       const bool L = side == Side::Left;
-      set(L ? R::LeftHand : R::RightHand, firstNamed(Kind::Hand, side), H::Name);
-      set(L ? R::LeftLowerArm : R::RightLowerArm, firstNamed(Kind::LowerArm, side), H::Name);
-      set(L ? R::LeftUpperArm : R::RightUpperArm, firstNamed(Kind::UpperArm, side), H::Name);
-      set(L ? R::LeftShoulder : R::RightShoulder, firstNamed(Kind::Shoulder, side), H::Name);
-      set(L ? R::LeftFoot : R::RightFoot, firstNamed(Kind::Foot, side), H::Name);
-      set(L ? R::LeftLowerLeg : R::RightLowerLeg, firstNamed(Kind::LowerLeg, side), H::Name);
+      set(sided(R::LeftHand, L), firstNamed(Kind::Hand, side), H::Name);
+      set(sided(R::LeftLowerArm, L), firstNamed(Kind::LowerArm, side), H::Name);
+      set(sided(R::LeftUpperArm, L), firstNamed(Kind::UpperArm, side), H::Name);
+      set(sided(R::LeftShoulder, L), firstNamed(Kind::Shoulder, side), H::Name);
+      set(sided(R::LeftFoot, L), firstNamed(Kind::Foot, side), H::Name);
+      set(sided(R::LeftLowerLeg, L), firstNamed(Kind::LowerLeg, side), H::Name);
       int up = firstNamed(Kind::UpperLeg, side);
       if (up < 0) up = firstNamed(Kind::HipJoint, side);
-      set(L ? R::LeftUpperLeg : R::RightUpperLeg, up, H::Name);
+      set(sided(R::LeftUpperLeg, L), up, H::Name);
       // The toes below this side's foot.
-      const int foot = get(L ? R::LeftFoot : R::RightFoot);
+      const int foot = get(sided(R::LeftFoot, L));
       for (int t : named(Kind::Toes, side))
         if (foot < 0 || shape_.ancestor(foot, t)) {
-          set(L ? R::LeftToes : R::RightToes, t, H::Name);
+          set(sided(R::LeftToes, L), t, H::Name);
           break;
         }
     }
@@ -453,8 +455,8 @@ class Finder {
       const bool L = side == Side::Left;
       const auto chain = shape_.mainChain(root);
       if (arms) {
-        const R hand = L ? R::LeftHand : R::RightHand, lower = L ? R::LeftLowerArm : R::RightLowerArm,
-                upper = L ? R::LeftUpperArm : R::RightUpperArm, shoulder = L ? R::LeftShoulder : R::RightShoulder;
+        const R hand = sided(R::LeftHand, L), lower = sided(R::LeftLowerArm, L),
+                upper = sided(R::LeftUpperArm, L), shoulder = sided(R::LeftShoulder, L);
         if (get(hand) < 0) {
           // The hand: where the fingers part, else the chain's 4th (with a clavicle) or 3rd joint.
           int h = -1;
@@ -465,8 +467,8 @@ class Finder {
         }
         middle(chain, hand, lower, upper, shoulder);
       } else {
-        const R foot = L ? R::LeftFoot : R::RightFoot, toes = L ? R::LeftToes : R::RightToes,
-                lower = L ? R::LeftLowerLeg : R::RightLowerLeg, upper = L ? R::LeftUpperLeg : R::RightUpperLeg;
+        const R foot = sided(R::LeftFoot, L), toes = sided(R::LeftToes, L),
+                lower = sided(R::LeftLowerLeg, L), upper = sided(R::LeftUpperLeg, L);
         if (get(foot) < 0 && chain.size() >= 3) {
           // Toes: a last bone across the leg (forward); the foot above them.
           const Vec3 leg = normalize(shape_.pos[chain.back()] - shape_.pos[chain.front()]);
@@ -530,10 +532,10 @@ class Finder {
         refuse(std::string(kRoleNames[idx(b)]) + " (" + sk().names[jb] + ") is not below " + kRoleNames[idx(a)] + " (" + sk().names[ja] + ")");
     };
     for (bool L : {true, false}) {
-      const R sh = L ? R::LeftShoulder : R::RightShoulder, ua = L ? R::LeftUpperArm : R::RightUpperArm,
-              la = L ? R::LeftLowerArm : R::RightLowerArm, ha = L ? R::LeftHand : R::RightHand;
-      const R ul = L ? R::LeftUpperLeg : R::RightUpperLeg, ll = L ? R::LeftLowerLeg : R::RightLowerLeg,
-              ft = L ? R::LeftFoot : R::RightFoot, to = L ? R::LeftToes : R::RightToes;
+      const R sh = sided(R::LeftShoulder, L), ua = sided(R::LeftUpperArm, L),
+              la = sided(R::LeftLowerArm, L), ha = sided(R::LeftHand, L);
+      const R ul = sided(R::LeftUpperLeg, L), ll = sided(R::LeftLowerLeg, L),
+              ft = sided(R::LeftFoot, L), to = sided(R::LeftToes, L);
       below(R::Chest, get(sh) >= 0 ? sh : ua);
       if (get(sh) >= 0) below(sh, ua);
       below(ua, la);

@@ -11,26 +11,20 @@ namespace {
 
 using R = HumanoidRole;
 
-// The role a role's bone points to (the next joint down its chain), in order of preference.
+// The role a role's bone points to (the next joint down its chain), in order of preference. Each
+// limb is four consecutive roles (shoulder, upper arm, lower arm, hand; upper leg, lower leg, foot,
+// toes); their last has none.
 std::vector<R> nextRoles(R r) {
   switch (r) {
     case R::Hips: return {R::Spine, R::Chest};
     case R::Spine: return {R::Chest};
     case R::Chest: return {R::Neck, R::Head};
     case R::Neck: return {R::Head};
-    case R::LeftShoulder: return {R::LeftUpperArm};
-    case R::LeftUpperArm: return {R::LeftLowerArm};
-    case R::LeftLowerArm: return {R::LeftHand};
-    case R::RightShoulder: return {R::RightUpperArm};
-    case R::RightUpperArm: return {R::RightLowerArm};
-    case R::RightLowerArm: return {R::RightHand};
-    case R::LeftUpperLeg: return {R::LeftLowerLeg};
-    case R::LeftLowerLeg: return {R::LeftFoot};
-    case R::LeftFoot: return {R::LeftToes};
-    case R::RightUpperLeg: return {R::RightLowerLeg};
-    case R::RightLowerLeg: return {R::RightFoot};
-    case R::RightFoot: return {R::RightToes};
-    default: return {};
+    case R::Head: return {};
+    default: {
+      const int limb = int(r) - int(R::LeftShoulder);
+      return limb % 4 == 3 ? std::vector<R>{} : std::vector<R>{R(int(r) + 1)};
+    }
   }
 }
 
