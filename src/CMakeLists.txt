@@ -162,7 +162,7 @@ install(TARGETS mocha_shared EXPORT mochaTargets
   RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 install(FILES mocha/capi/mocha.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 foreach(h core/error.h core/math.h core/skeleton.h core/profile.h core/motion_ops.h core/features.h
-          core/pose_filter.h format/bvh.h format/model_bundle.h format/network_motion.h runtime/characterizer.h)
+          core/pose_filter.h core/humanoid.h core/retarget.h format/bvh.h format/model_bundle.h format/network_motion.h runtime/characterizer.h)
   get_filename_component(dir ${h} DIRECTORY)
   install(FILES mocha/${h} DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/mocha/${dir})
 endforeach()

@@ -95,10 +95,111 @@ Global global(const Motion& m, int f) {
   return g;
 }
 
+// The same rig with every joint's frame turned so that its first child's bone lies along its
+// local +X, as in Bandai's BVH files: its rest pose is a line, and `standing` receives the local
+// rotations that make it stand as `s` does at rest. A motion of `s` on it: alongX(m).
+struct AlongX {
+  Skeleton rig;
+  std::vector<Quat> standing, turn;  // turn: joint -> B (its frame on `rig` is its frame on s times B)
+  explicit AlongX(const Skeleton& s) : rig(s), standing(size_t(s.size())), turn(size_t(s.size())) {
+    const auto children = s.children();
+    for (int j = 0; j < s.size(); ++j)
+      if (!children[size_t(j)].empty()) turn[size_t(j)] = quatBetween({1, 0, 0}, normalize(s.offsets[children[size_t(j)][0]]));
+    for (int j = 0; j < s.size(); ++j) {
+      const int p = s.parents[j];
+      const Quat bp = p < 0 ? Quat() : turn[size_t(p)];
+      rig.offsets[j] = bp.inverse().rotate(s.offsets[j]);
+      standing[size_t(j)] = normalize(bp.inverse() * turn[size_t(j)]);
+    }
+  }
+  // The rig's map, its posture judged on one frame of the standing pose.
+  HumanoidMap map() const {
+    Motion still;
+    still.skeleton = rig;
+    still.resize(1);
+    for (int j = 0; j < rig.size(); ++j) still.rotation(0, j) = standing[size_t(j)];
+    return mapHumanoid(rig, "along-x", {}, &still);
+  }
+  Motion on(const Motion& m) const {
+    Motion out = m;
+    out.skeleton = rig;
+    for (int f = 0; f < m.frames; ++f)
+      for (int j = 0; j < m.joints(); ++j) {
+        const int p = rig.parents[j];
+        const Quat bp = p < 0 ? Quat() : turn[size_t(p)];
+        out.rotation(f, j) = normalize(bp.inverse() * m.rotation(f, j) * turn[size_t(j)]);
+        out.position(f, j) = bp.inverse().rotate(m.position(f, j));
+      }
+    return out;
+  }
+};
+
+TEST(Retarget, RestStandsTellsATPoseFromALine) {
+  const Skeleton b = bandaiLike(), c = cmuLike();
+  EXPECT_TRUE(restStands(b, mapHumanoid(b, "b")));
+  EXPECT_TRUE(restStands(c, mapHumanoid(c, "c")));
+  const AlongX x(b);
+  EXPECT_THROW(mapHumanoid(x.rig, "x"), Error);  // a line: no posture without a motion
+  EXPECT_FALSE(restStands(x.rig, x.map()));
+}
+
+TEST(Retarget, ARigWhoseRestIsALineRetargetsThroughItsStandingPose) {
+  // The along-X rig standing as the T-pose rig does drives the CMU-like rig exactly as the T-pose
+  // rig does: its bone frames differ, its standing pose does not.
+  const Skeleton b = bandaiLike(), c = cmuLike();
+  const AlongX x(b);
+  const HumanoidMap mb = mapHumanoid(b, "b"), mc = mapHumanoid(c, "c"), mx = x.map();
+  Motion m = moving(b, 12);
+  for (int f = 0; f < m.frames; ++f) m.position(f, 1) = Vec3{0.02 * f, 0.95, 0.01 * f};
+  const Motion want = Retarget({b, mb, {}}, {c, mc, {}}).apply(m);
+  const Motion got = Retarget({x.rig, mx, x.standing}, {c, mc, {}}).apply(x.on(m));
+  double worst_deg = 0, worst_mm = 0;
+  for (int f = 0; f < m.frames; ++f) {
+    const Global g0 = global(want, f), g1 = global(got, f);
+    for (int j = 0; j < c.size(); ++j) {
+      worst_deg = std::max(worst_deg, angleBetween(g0.q[size_t(j)], g1.q[size_t(j)]) * 180 / kPi);
+      worst_mm = std::max(worst_mm, length(g0.p[size_t(j)] - g1.p[size_t(j)]) * 1000);
+    }
+  }
+  EXPECT_LT(worst_deg, 1e-6);
+  EXPECT_LT(worst_mm, 1e-6);
+  // Through its rest pose instead (a line), the body would not stand: refused or wrong, never
+  // the same; the standing pose is what makes it work.
+  const Motion back = Retarget({c, mc, {}}, {x.rig, mx, x.standing}).apply(want);
+  const Global g0 = global(x.on(m), 5), g1 = global(back, 5);
+  for (int j = 1; j < b.size(); ++j) EXPECT_LT(length(g0.p[size_t(j)] - g1.p[size_t(j)]), 1e-6) << b.names[size_t(j)];
+}
+
+TEST(Retarget, ARigOntoItselfIsUnchanged) {
+  const Skeleton b = bandaiLike();
+  const AlongX x(b);
+  const HumanoidMap mx = x.map();
+  const Motion m = x.on(moving(b, 6));
+  const Motion out = Retarget({x.rig, mx, x.standing}, {x.rig, mx, x.standing}).apply(m);
+  for (int f = 0; f < m.frames; ++f)
+    for (int j = 1; j < b.size(); ++j) EXPECT_LT(angleBetween(out.rotation(f, j), m.rotation(f, j)), 1e-9);
+}
+
+TEST(Retarget, MeanPoseAveragesEachJointAndKeepsTheRootsFirstFrame) {
+  const Skeleton b = bandaiLike();
+  Motion m;
+  m.skeleton = b;
+  m.resize(3);
+  const int knee = b.find("LowerLeg_L");
+  for (int f = 0; f < 3; ++f) {
+    m.rotation(f, 0) = quatFromAxisAngle({0, 1, 0}, 0.5 * f);
+    const Quat q = quatFromAxisAngle({1, 0, 0}, 0.2 + 0.1 * f);
+    m.rotation(f, knee) = f == 1 ? -q : q;  // either sign
+  }
+  const auto mean = meanPose(m);
+  EXPECT_LT(angleBetween(mean[0], m.rotation(0, 0)), 1e-12);
+  EXPECT_LT(angleBetween(mean[size_t(knee)], quatFromAxisAngle({1, 0, 0}, 0.3)), 1e-9);
+}
+
 TEST(Retarget, RoundTripThroughAnotherRigIsExact) {
   const Skeleton b = bandaiLike(), c = cmuLike();
   const HumanoidMap mb = mapHumanoid(b, "bandai"), mc = mapHumanoid(c, "cmu");
-  const Retarget there(b, mb, c, mc), back(c, mc, b, mb);
+  const Retarget there({b, mb, {}}, {c, mc, {}}), back({c, mc, {}}, {b, mb, {}});
   EXPECT_NEAR(there.rootScale(), 1.1, 1e-9);
   Motion m = moving(b, 40);
   // The hips walk forward and bob.
@@ -123,10 +224,11 @@ TEST(Retarget, RoundTripThroughAnotherRigIsExact) {
 }
 
 TEST(Retarget, RestPosesAreAlignedBoneByBone) {
-  // The T-pose source at rest puts the A-pose target's arms out straight: its forearm and hand
-  // bones point the way the source's do (in the target's world: +X is still left, Z up).
+  // The T-pose source at rest puts the A-pose target in its T-pose, arms out straight: its
+  // forearm and hand bones point the way the source's do (in the target's world: +X is still
+  // left, Z up).
   const Skeleton b = bandaiLike(), c = cmuLike();
-  const Retarget t(b, mapHumanoid(b, "b"), c, mapHumanoid(c, "c"));
+  const Retarget t({b, mapHumanoid(b, "b"), {}}, {c, mapHumanoid(c, "c"), {}});
   Motion rest;
   rest.skeleton = b;
   rest.resize(1);
@@ -143,7 +245,7 @@ TEST(Retarget, RestPosesAreAlignedBoneByBone) {
 
 TEST(Retarget, JointsWithoutARoleTakeTheCarriedRotations) {
   const Skeleton b = bandaiLike(), c = cmuLike();
-  const Retarget t(b, mapHumanoid(b, "b"), c, mapHumanoid(c, "c"));
+  const Retarget t({b, mapHumanoid(b, "b"), {}}, {c, mapHumanoid(c, "c"), {}});
   const Motion m = moving(b, 5);
   const Motion carry = moving(c, 5);
   const Motion out = t.apply(m, &carry);

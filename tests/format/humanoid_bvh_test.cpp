@@ -5,7 +5,9 @@
 #include <filesystem>
 #include <string>
 
+#include "mocha/core/error.h"
 #include "mocha/core/humanoid.h"
+#include "mocha/core/retarget.h"
 #include "mocha/format/bvh.h"
 #include "test_util.h"
 
@@ -19,8 +21,12 @@ TEST(HumanoidBvh, RealDatasetSkeletonsMapFully) {
   const std::string bandai = root + "/bandai-namco-1/data/dataset-1_walk_normal_001.bvh";
   if (std::filesystem::exists(bandai)) {
     ++clips;
-    const Skeleton s = readBvh(bandai).motion.skeleton;
-    const HumanoidMap m = mapHumanoid(s, bandai);
+    const Motion motion = readBvh(bandai).motion;
+    const Skeleton& s = motion.skeleton;
+    // Bandai's rest pose is a line (every bone along its local X): the posture is the motion's.
+    EXPECT_THROW(mapHumanoid(s, bandai), Error);
+    const HumanoidMap m = mapHumanoid(s, bandai, {}, &motion);
+    EXPECT_FALSE(restStands(s, m));
     for (int r = 0; r < kHumanoidRoles; ++r) EXPECT_GE(m.joint[size_t(r)], 0) << humanoidRoleName(HumanoidRole(r));
     EXPECT_EQ(s.names[size_t(m[HumanoidRole::Hips])], "Hips");
     EXPECT_EQ(s.names[size_t(m[HumanoidRole::LeftShoulder])], "Shoulder_L");
@@ -32,6 +38,7 @@ TEST(HumanoidBvh, RealDatasetSkeletonsMapFully) {
     ++clips;
     const Skeleton s = readBvh(f).motion.skeleton;
     const HumanoidMap m = mapHumanoid(s, f);
+    EXPECT_TRUE(restStands(s, m)) << f;
     for (int r = 0; r < kHumanoidRoles; ++r) ASSERT_GE(m.joint[size_t(r)], 0) << f << ": " << humanoidRoleName(HumanoidRole(r));
     EXPECT_EQ(s.names[size_t(m[HumanoidRole::LeftUpperLeg])], "LeftUpLeg") << f;
     EXPECT_EQ(s.names[size_t(m[HumanoidRole::Chest])], "Spine1") << f;

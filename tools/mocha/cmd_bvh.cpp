@@ -23,9 +23,10 @@ BvhReadOptions readOptions(const std::string& units) {
 }
 
 // The humanoid roles `mocha characterize` retargets by, or why there are none.
-void printHumanoid(const Skeleton& s, const std::string& file, const std::string& map_file) {
+void printHumanoid(const Motion& m, const std::string& file, const std::string& map_file) {
+  const Skeleton& s = m.skeleton;
   try {
-    const HumanoidMap h = mapHumanoid(s, file, map_file.empty() ? HumanoidMapOptions() : HumanoidMapOptions::load(map_file));
+    const HumanoidMap h = mapHumanoid(s, file, map_file.empty() ? HumanoidMapOptions() : HumanoidMapOptions::load(map_file), &m);
     std::printf("humanoid roles (from names, the hierarchy%s):\n%s", map_file.empty() ? "" : " and the map file", h.describe(s).c_str());
   } catch (const Error& e) {
     if (!map_file.empty() && std::string(e.what()).rfind(map_file, 0) == 0) throw;  // a bad map file is the user's error
@@ -52,7 +53,7 @@ void info(const std::string& file, const std::string& units, const std::string& 
     std::printf("  %3d %*s%-*s %s\n", j, 2 * depth[j], "", std::max(1, 24 - 2 * depth[j]), m.skeleton.names[j].c_str(),
                 c.channels[j].describe().c_str());
   }
-  printHumanoid(m.skeleton, file, map_file);
+  printHumanoid(m, file, map_file);
   SkeletonMap map;
   if (!profile_name.empty()) {
     ProfileMatch pm = matchProfile(findProfile(profile_name), m.skeleton, &map);

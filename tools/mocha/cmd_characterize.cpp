@@ -35,9 +35,11 @@ struct CharacterizeArgs {
   // Enum flags by name, their defaults the library's (CharacterizerOptions).
   std::string input, model, character, output, method = matchMethodName(CharacterizerOptions{}.method),
                                                root = rootScalingName(CharacterizerOptions{}.root), units = "auto",
-                                               precision = precisionName(CharacterizerOptions{}.precision);
+                                               precision = precisionName(CharacterizerOptions{}.precision),
+                                               rig = outputRigName(OutputRig::Character), map_file;
   uint64_t seed = CharacterizerOptions{}.seed;
-  bool foot_ik = CharacterizerOptions{}.foot_ik, deterministic = CharacterizerOptions{}.deterministic, quiet = false, view = false;
+  bool foot_ik = CharacterizerOptions{}.foot_ik, deterministic = CharacterizerOptions{}.deterministic, quiet = false, view = false,
+       keep_proportions = InputRigOptions{}.keep_proportions;
   PoseFilterOptions smoothing;  // the library's defaults
   int threads = 1;
 };
@@ -70,12 +72,14 @@ CharacterizerOptions characterizerOptions(const CharacterizeArgs& a) {
 }
 
 // Reads the input on the model's network joints at its own rate (the characterizer adapts to
-// it, as to a live stream's).
-Motion loadInput(const std::string& path, const ModelBundle& model, const std::string& units) {
+// it, as to a live stream's): by the model's profile where it fits, else by humanoid roles.
+ModelInput loadInput(const std::string& path, const ModelBundle& model, const std::string& units, const std::string& map_file = "") {
   BvhUnits u;
   if (!parseUnits(units, u)) fail("--units: '" + units + "' is not one of auto, m, cm, mm, inch, cmu or a number of metres per unit");
-  SkeletonMap map;
-  return loadNetworkMotion(path, model.profile, 0, map, u.metres_per_unit);
+  ModelInputOptions o;
+  o.metres_per_unit = u.metres_per_unit;
+  if (!map_file.empty()) o.humanoid = HumanoidMapOptions::load(map_file);
+  return loadModelInput(path, model, o);
 }
 
 // What characterizeFile did: frames characterized (one push() each, at the input's rate) and
@@ -83,6 +87,7 @@ Motion loadInput(const std::string& path, const ModelBundle& model, const std::s
 struct CharacterizeRun {
   int frames = 0;
   double seconds = 0, fps = 0, model_fps = 0;
+  std::string input_how;  // how the input reached the model's joints
   std::string timing() const {
     char buf[200];
     std::snprintf(buf, sizeof buf, "%.3g Hz into the model's %.3g fps, %.1f ms a frame", fps, model_fps, 1000.0 * seconds / std::max(1, frames));
@@ -92,7 +97,10 @@ struct CharacterizeRun {
 
 // Characterizes `input` into `out_path`.
 CharacterizeRun characterizeFile(const std::string& input, const ModelBundle& model, const CharacterizeArgs& a, const std::string& out_path) {
-  Motion src = loadInput(input, model, a.units);
+  OutputRig rig;
+  if (!parseOutputRig(a.rig, rig)) fail("--rig must be 'character' (the character's skeleton) or 'input' (the input's own), not '" + a.rig + "'");
+  const ModelInput in = loadInput(input, model, a.units, a.map_file);
+  const Motion& src = in.net;
   CharacterizerOptions o = characterizerOptions(a);
   o.stream_fps = src.fps();
   Characterizer ch(model, o);
@@ -105,7 +113,16 @@ CharacterizeRun characterizeFile(const std::string& input, const ModelBundle& mo
   run.frames = out.frames;
   run.fps = ch.streamFps();
   run.model_fps = ch.fps();
-  writeBvh(out_path, out, nullptr);
+  run.input_how = in.how();
+  if (rig == OutputRig::Input) {
+    InputRigOptions ro;
+    ro.keep_proportions = a.keep_proportions;
+    BvhWriteOptions wo;
+    wo.metres_per_unit = in.clip.units.metres_per_unit;  // the input's units and channels
+    writeBvh(out_path, onInputRig(out, model, in, ro), &in.clip.channels, wo);
+  } else {
+    writeBvh(out_path, out, nullptr);
+  }
   return run;
 }
 
@@ -123,8 +140,8 @@ void characterize(const CharacterizeArgs& a) {
   }
   checkWritable(a.output);  // a bad output path fails before the work, leaving nothing behind
   const CharacterizeRun run = characterizeFile(a.input, model, a, a.output);
-  std::printf("%s -> %s: %d frames as '%s' (%s); %s\n", a.input.c_str(), a.output.c_str(), run.frames, a.character.c_str(), a.method.c_str(),
-              run.timing().c_str());
+  std::printf("%s -> %s: %d frames as '%s' (%s; input by %s; on the %s's rig); %s\n", a.input.c_str(), a.output.c_str(), run.frames,
+              a.character.c_str(), a.method.c_str(), run.input_how.c_str(), a.rig.c_str(), run.timing().c_str());
   if (a.view) {
     ViewerOptions vo;
     vo.title = "mocha: " + fs::path(a.input).filename().string() + " as " + a.character;
@@ -188,7 +205,7 @@ void demo(const DemoArgs& a) {
   std::vector<ViewerMotion> shown;
   {
     // The source itself on the model's skeleton, for side-by-side viewing.
-    Motion src = loadInput(clip, model, "auto");
+    const Motion src = loadInput(clip, model, "auto").net;
     refuseOverwritingInput(a.out + "/source.bvh", "-o", clip);
     writeBvh(a.out + "/source.bvh", src, nullptr);
     shown.push_back(loadViewerMotion(a.out + "/source.bvh", "source"));
@@ -219,7 +236,7 @@ void demo(const DemoArgs& a) {
 void addCharacterizeCommands(CLI::App& app) {
   auto a = std::make_shared<CharacterizeArgs>();
   auto* c = app.add_subcommand("characterize", "Turn a neutral BVH motion into a character's style and proportions");
-  c->add_option("input", a->input, "Input BVH (its skeleton must fit the model's profile; any frame rate)")->required();
+  c->add_option("input", a->input, "Input BVH: any humanoid skeleton (CMU, Mixamo, Unreal, Unity, Rokoko, Xsens, Rigify, Bandai, ...), any frame rate")->required();
   c->add_option("--model", a->model, "Model bundle (default: the shipped models/mocha-cpu.mocha)");
   c->add_option("--character", a->character, "Target character (see 'mocha characters')")->required();
   c->add_option("-o,--out", a->output, "Output BVH")->required();
@@ -231,6 +248,9 @@ void addCharacterizeCommands(CLI::App& app) {
   c->add_option("--smooth", a->smoothing.halflife, "Output smoothing half-life in seconds (0 = the network output as it is)")->capture_default_str()->check(RealIn(0, 2));
   c->add_option("--precision", a->precision, "Network number format: fp32 (exact), bf16-products (bfloat16 matrix products, float32 elsewhere) or bf16 (all bfloat16; both faster on CPUs with AMX / AVX512-BF16)")
       ->capture_default_str();
+  c->add_option("--rig", a->rig, "Output skeleton: character (the character's joints and proportions) or input (the input's own joints and channels)")->capture_default_str();
+  c->add_flag("--keep-proportions", a->keep_proportions, "With --rig input: keep the input's bone lengths instead of the character's proportions");
+  c->add_option("--map", a->map_file, "Humanoid roles for an input skeleton whose names are not found: JSON {\"roles\": {\"left_hand\": \"JointName\", ...}} (see 'mocha bvh info --map')");
   c->add_option("--units", a->units, "Input units: auto, m, cm, mm, inch, cmu or metres per unit")->capture_default_str();
   c->add_option("--threads", a->threads, "CPU threads")->capture_default_str()->check(WholeIn(1, 256));
   c->add_flag("--view", a->view, "Also write a viewer page beside the output (OUT.html: the source and the output side by side)");

@@ -199,7 +199,7 @@ struct Shape {
 
 class Finder {
  public:
-  Finder(const Skeleton& s, const std::string& source) : shape_(s), source_(source) {
+  Finder(const Skeleton& s, const std::string& source, const Motion* motion) : shape_(s), source_(source), motion_(motion) {
     for (int j = 0; j < s.size(); ++j) info_.push_back(classify(s.names[j]));
   }
 
@@ -550,32 +550,44 @@ class Finder {
     if (get(R::Spine) >= 0) below(R::Hips, R::Spine), below(R::Spine, R::Chest);
     below(R::Chest, get(R::Neck) >= 0 ? R::Neck : R::Head);
     if (get(R::Neck) >= 0) below(R::Neck, R::Head);
-    // Left on the body's left, where the toes tell forward (left = up x forward).
+    // The posture: judged on the rest pose, or where that does not stand (Bandai's rest is a
+    // line), on the motion's mean pose.
+    std::string why = posture(shape_.pos, "the rest pose");
+    if (!why.empty() && motion_ && motion_->frames > 0) why = posture(posePositions(sk(), meanPose(*motion_)), "the motion's mean pose");
+    if (!why.empty()) refuse(why);
+  }
+
+  // What is wrong with a pose's global positions for a humanoid, or "": left on the body's left
+  // where the toes tell forward (left = up x forward), and upright (each leg down where the spine
+  // goes up).
+  std::string posture(const std::vector<Vec3>& pos, const std::string& what) const {
     if (get(R::LeftToes) >= 0 && get(R::RightToes) >= 0) {
-      const Vec3 up = normalize(shape_.pos[get(R::Chest)] - shape_.pos[get(R::Hips)]);
-      Vec3 forward = shape_.pos[get(R::LeftToes)] - shape_.pos[get(R::LeftFoot)] + shape_.pos[get(R::RightToes)] - shape_.pos[get(R::RightFoot)];
+      const Vec3 up = normalize(pos[get(R::Chest)] - pos[get(R::Hips)]);
+      Vec3 forward = pos[get(R::LeftToes)] - pos[get(R::LeftFoot)] + pos[get(R::RightToes)] - pos[get(R::RightFoot)];
       forward = forward - up * dot(forward, up);
       if (length(forward) > 1e-6) {
         const Vec3 left = cross(up, normalize(forward));
         for (auto [l, r] : {std::pair{R::LeftUpperLeg, R::RightUpperLeg}, std::pair{R::LeftUpperArm, R::RightUpperArm}})
-          if (dot(shape_.pos[get(l)] - shape_.pos[get(r)], left) < 0)
-            refuse(std::string(kRoleNames[idx(l)]) + " (" + sk().names[get(l)] + ") is on the body's right (forward taken from the feet to the toes): swap the sides with --map FILE.json");
+          if (dot(pos[get(l)] - pos[get(r)], left) < 0)
+            return std::string(kRoleNames[idx(l)]) + " (" + sk().names[get(l)] + ") is on the body's right in " + what +
+                   " (forward taken from the feet to the toes): swap the sides with --map FILE.json";
       }
     }
-    // Upright: the spine goes up where the legs go down.
-    const Vec3 hips = shape_.pos[get(R::Hips)];
-    const Vec3 spine = shape_.pos[get(R::Head)] - hips;
-    const Vec3 legs = (shape_.pos[get(R::LeftFoot)] + shape_.pos[get(R::RightFoot)]) * 0.5 - hips;
-    if (length(spine) > 1e-9 && length(legs) > 1e-9) {
-      const double c = dot(normalize(spine), normalize(legs));
+    const Vec3 spine = pos[get(R::Head)] - pos[get(R::Hips)];
+    for (R leg : {R::LeftUpperLeg, R::RightUpperLeg}) {
+      const Vec3 down = pos[get(R(idx(leg) + 2))] - pos[get(leg)];
+      if (length(spine) < 1e-9 || length(down) < 1e-9) continue;
+      const double c = dot(normalize(spine), normalize(down));
       if (c > -0.5)
-        refuse("the spine is at " + std::to_string(int(std::lround(radToDeg(std::acos(std::clamp(c, -1.0, 1.0)))))) +
-               " degrees to the legs in the rest pose, not opposite them (a quadruped?)");
+        return "in " + what + " the spine is at " + std::to_string(int(std::lround(radToDeg(std::acos(std::clamp(c, -1.0, 1.0)))))) +
+               " degrees to the " + (leg == R::LeftUpperLeg ? "left" : "right") + " leg, not opposite it (a quadruped?)";
     }
+    return "";
   }
 
   Shape shape_;
   std::string source_;
+  const Motion* motion_;
   std::vector<NameInfo> info_;
   HumanoidMap m_;
   std::set<int> fixed_;
@@ -656,9 +668,10 @@ HumanoidMapOptions HumanoidMapOptions::fromJson(const std::string& text, const s
 
 HumanoidMapOptions HumanoidMapOptions::load(const std::string& path) { return fromJson(readFile(path), path); }
 
-HumanoidMap mapHumanoid(const Skeleton& s, const std::string& source, const HumanoidMapOptions& options) {
+HumanoidMap mapHumanoid(const Skeleton& s, const std::string& source, const HumanoidMapOptions& options, const Motion* motion) {
+  if (motion && motion->joints() != s.size()) fail(source + ": the motion does not fit the skeleton being mapped");
   if (s.size() < 10) fail(source + ": not a humanoid skeleton I can map: " + std::to_string(s.size()) + " joints (a humanoid needs at least 10)");
-  return Finder(s, source).run(options);
+  return Finder(s, source, motion).run(options);
 }
 
 }  // namespace mocha

@@ -67,8 +67,11 @@ struct HumanoidMapOptions {
 
 // Every role of `s` (see above), checked: each chain in order from the hips or the chest to its
 // end, no joint in two roles, the legs below and the spine above the hips (an upright body), the
-// left limbs on the body's left. Throws mocha::Error naming `source` and the roles it could not
+// left limbs on the body's left. The posture is judged on the rest pose, or, where that fails and
+// a `motion` of the skeleton is given, on its mean pose (meanPose; for rigs such as Bandai's,
+// whose rest pose is a line). Throws mocha::Error naming `source` and the roles it could not
 // find or that do not fit (a quadruped, a single chain, an override naming no joint).
-HumanoidMap mapHumanoid(const Skeleton& s, const std::string& source, const HumanoidMapOptions& options = {});
+HumanoidMap mapHumanoid(const Skeleton& s, const std::string& source, const HumanoidMapOptions& options = {},
+                        const Motion* motion = nullptr);
 
 }  // namespace mocha

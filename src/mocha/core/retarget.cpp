@@ -28,63 +28,157 @@ std::vector<R> nextRoles(R r) {
   }
 }
 
-// The body's frame in the rest pose as columns (left, up, forward).
-Mat3 bodyFrame(const std::vector<Vec3>& rest, const HumanoidMap& m) {
-  const Vec3 up = normalize(rest[size_t(m[R::Chest])] - rest[size_t(m[R::Hips])]);
-  const Vec3 side = rest[size_t(m[R::LeftUpperLeg])] - rest[size_t(m[R::RightUpperLeg])];
+// A pose's world rotations and positions (local translations: the rest offsets).
+struct Pose {
+  std::vector<Quat> g;
+  std::vector<Vec3> p;
+};
+Pose pose(const Skeleton& s, const std::vector<Quat>& local) {
+  Pose out;
+  out.g.resize(size_t(s.size()));
+  out.p.resize(size_t(s.size()));
+  for (int j = 0; j < s.size(); ++j) {
+    const int p = s.parents[j];
+    out.g[size_t(j)] = p < 0 ? local[size_t(j)] : out.g[size_t(p)] * local[size_t(j)];
+    out.p[size_t(j)] = p < 0 ? s.offsets[j] : out.g[size_t(p)].rotate(s.offsets[j]) + out.p[size_t(p)];
+  }
+  return out;
+}
+
+// The body's frame as columns (left, up, forward); a zero matrix where it has none.
+Mat3 bodyFrame(const std::vector<Vec3>& p, const HumanoidMap& m) {
+  const Vec3 up = normalize(p[size_t(m[R::Chest])] - p[size_t(m[R::Hips])]);
+  const Vec3 side = p[size_t(m[R::LeftUpperLeg])] - p[size_t(m[R::RightUpperLeg])];
   const Vec3 left = normalize(side - up * dot(side, up));
+  if (length(up) < 0.5 || length(left) < 0.5) return Mat3::diagonal(0, 0, 0);
   return Mat3::fromColumns(left, up, cross(left, up));
 }
 
-// Rest height of the hips above the feet, along the body's up.
-double legLength(const std::vector<Vec3>& rest, const HumanoidMap& m) {
-  const Vec3 up = normalize(rest[size_t(m[R::Chest])] - rest[size_t(m[R::Hips])]);
-  const Vec3 hips = rest[size_t(m[R::Hips])];
+// The frame of world axes nearest a body frame: up to the nearest axis, left to the nearest of
+// the other two.
+Mat3 snapToAxes(const Mat3& f) {
+  const Vec3 up = f.column(1), left = f.column(0);
+  auto axis = [](const Vec3& v, int skip) {
+    int best = -1;
+    for (int i = 0; i < 3; ++i)
+      if (i != skip && (best < 0 || std::abs(v[i]) > std::abs(v[best]))) best = i;
+    Vec3 a{0, 0, 0};
+    a[best] = v[best] < 0 ? -1 : 1;
+    return std::pair{a, best};
+  };
+  const auto [u, iu] = axis(up, -1);
+  const auto [l, il] = axis(left, iu);
+  (void)il;
+  return Mat3::fromColumns(l, u, cross(l, u));
+}
+
+Mat3 worldFrame(const Skeleton& s, const HumanoidMap& m, const std::vector<Vec3>& p) {
+  const Mat3 f = bodyFrame(p, m);
+  if (!(f.determinant() > 0.5))
+    fail("retarget: the standing pose of the skeleton rooted at '" + (s.size() ? s.names[0] : std::string()) +
+         "' has no body frame (the hips and the chest, or the two hips, in one place)");
+  return snapToAxes(f);
+}
+
+// Height of the hips above the feet, along `up`.
+double legLength(const std::vector<Vec3>& p, const HumanoidMap& m, const Vec3& up) {
   double h = 0;
-  for (R foot : {R::LeftFoot, R::RightFoot}) h += dot(hips - rest[size_t(m[foot])], up);
+  for (R foot : {R::LeftFoot, R::RightFoot}) h += dot(p[size_t(m[R::Hips])] - p[size_t(m[foot])], up);
   return h / 2;
 }
 
 }  // namespace
 
-Retarget::Retarget(const Skeleton& from, const HumanoidMap& fm, const Skeleton& to, const HumanoidMap& tm, const RetargetOptions& o)
-    : from_(from), to_(to), source_of_(size_t(to.size()), -1), align_(size_t(to.size())) {
-  const auto rest_from = restPositions(from), rest_to = restPositions(to);
-  from_hips_ = fm[R::Hips];
-  to_hips_ = tm[R::Hips];
-  if (from_hips_ < 0 || to_hips_ < 0) fail("retarget: a skeleton without hips");
-  const Mat3 w = bodyFrame(rest_to, tm) * bodyFrame(rest_from, fm).transposed();
-  if (!(w.determinant() > 0.5)) fail("retarget: the skeletons' body frames do not align (degenerate rest pose)");
-  world_ = quatFromMatrix(w);
-  if (o.scale_root) {
-    const double lf = legLength(rest_from, fm), lt = legLength(rest_to, tm);
-    if (!(lf > 1e-6) || !(lt > 1e-6)) fail("retarget: a skeleton whose feet are not below its hips in the rest pose");
-    scale_ = lt / lf;
+int nextRoleJoint(const HumanoidMap& m, HumanoidRole r) {
+  for (R n : nextRoles(r))
+    if (m[n] >= 0) return m[n];
+  return -1;
+}
+
+bool restStands(const Skeleton& s, const HumanoidMap& m) {
+  const std::vector<Vec3> p = restPositions(s);
+  auto dir = [&](R a, R b) { return normalize(p[size_t(m[b])] - p[size_t(m[a])]); };
+  const Vec3 up = dir(R::Hips, R::Head);
+  const double straight = std::cos(degToRad(25)), apart = std::cos(degToRad(30));
+  for (R side : {R::LeftUpperLeg, R::RightUpperLeg}) {
+    const R foot = R(int(side) + 2), toes = R(int(side) + 3);
+    if (dot(dir(side, foot), up) > -straight) return false;  // the leg straight down
+    if (m[toes] >= 0 && std::abs(dot(dir(foot, toes), up)) > apart) return false;  // the foot not along it
   }
-  // Per target joint: its source, and the rest alignment of its bone (C); a role without a next
-  // joint on both skeletons (hands, head, toes) takes its parent role's C.
-  std::vector<char> done(size_t(to.size()), 0);
-  for (int d = 0; d < to.size(); ++d) {
+  for (R side : {R::LeftUpperArm, R::RightUpperArm})
+    if (dot(dir(side, R(int(side) + 2)), up) > apart) return false;  // the arms not along the spine
+  return length(up) > 0.5;
+}
+
+std::vector<Quat> standingTPose(const HumanoidRig& rig) {
+  const Skeleton& s = rig.skeleton;
+  const HumanoidMap& m = rig.map;
+  std::vector<Quat> local = rig.standing.empty() ? std::vector<Quat>(size_t(s.size())) : rig.standing;
+  if (local.size() != size_t(s.size()))
+    fail("retarget: a standing pose of " + std::to_string(local.size()) + " joints for a skeleton of " + std::to_string(s.size()));
+  const Pose standing = pose(s, local);
+  const Mat3 frame = bodyFrame(standing.p, m), world = worldFrame(s, m, standing.p);
+  const Vec3 left = world.column(0), up = world.column(1), forward = world.column(2);
+  // Turns joint j by the world rotation q (its subtree follows).
+  auto turn = [&](int j, const Quat& q, const Pose& now) {
+    const int p = s.parents[j];
+    const Quat gp = p < 0 ? Quat() : now.g[size_t(p)];
+    local[size_t(j)] = normalize(gp.inverse() * q * gp * local[size_t(j)]);
+  };
+  turn(m[R::Hips], quatFromMatrix(world * frame.transposed()), standing);  // square to the world
+  for (int j = 0; j < s.size(); ++j) {  // parents before children
     HumanoidRole r;
-    if (!tm.roleOf(d, r) || fm[r] < 0) continue;
-    const int s = fm[r];
-    source_of_[size_t(d)] = s;
-    for (R n : nextRoles(r))
-      if (tm[n] >= 0 && fm[n] >= 0) {
-        const Vec3 bt = rest_to[size_t(tm[n])] - rest_to[size_t(d)], bs = rest_from[size_t(fm[n])] - rest_from[size_t(s)];
-        if (length(bt) > 1e-9 && length(bs) > 1e-9) {
-          align_[size_t(d)] = quatBetween(normalize(bt), normalize(world_.rotate(bs)));
-          done[size_t(d)] = 1;
-        }
+    if (!m.roleOf(j, r) || r == R::Hips) continue;
+    const int n = nextRoleJoint(m, r);
+    if (n < 0) continue;
+    Vec3 want;
+    switch (r) {
+      case R::Spine: case R::Chest: case R::Neck: want = up; break;
+      case R::LeftShoulder: case R::LeftUpperArm: case R::LeftLowerArm: want = left; break;
+      case R::RightShoulder: case R::RightUpperArm: case R::RightLowerArm: want = left * -1.0; break;
+      case R::LeftFoot: case R::RightFoot: {
+        // Forward, at the pitch the foot stands with (ankle above the ball of the foot).
+        const double rise = std::clamp(dot(normalize(standing.p[size_t(n)] - standing.p[size_t(j)]), up), -0.95, 0.95);
+        want = forward * std::sqrt(1 - rise * rise) + up * rise;
         break;
       }
-    if (!done[size_t(d)])
-      for (int p = to.parents[d]; p >= 0; p = to.parents[p])
-        if (done[size_t(p)]) {
-          align_[size_t(d)] = align_[size_t(p)];
-          done[size_t(d)] = 1;
-          break;
-        }
+      default: want = up * -1.0; break;  // upper and lower legs
+    }
+    const Pose now = pose(s, local);
+    const Vec3 bone = now.p[size_t(n)] - now.p[size_t(j)];
+    if (length(bone) > 1e-9) turn(j, quatBetween(normalize(bone), want), now);
+  }
+  return local;
+}
+
+Vec3 rigUp(const HumanoidRig& rig) {
+  const std::vector<Quat> local = rig.standing.empty() ? std::vector<Quat>(size_t(rig.skeleton.size())) : rig.standing;
+  return worldFrame(rig.skeleton, rig.map, pose(rig.skeleton, local).p).column(1);
+}
+
+Retarget::Retarget(const HumanoidRig& from, const HumanoidRig& to, const RetargetOptions& o)
+    : from_(from.skeleton), to_(to.skeleton), source_of_(size_t(to_.size()), -1), from_inv_(size_t(from_.size())),
+      to_post_(size_t(to_.size())) {
+  from_hips_ = from.map[R::Hips];
+  to_hips_ = to.map[R::Hips];
+  if (from_hips_ < 0 || to_hips_ < 0) fail("retarget: a skeleton without hips");
+  const Pose tf = pose(from_, standingTPose(from));
+  to_rest_ = standingTPose(to);
+  const Pose tt = pose(to_, to_rest_);
+  const Mat3 wf = worldFrame(from_, from.map, tf.p), wt = worldFrame(to_, to.map, tt.p);
+  world_ = quatFromMatrix(wt * wf.transposed());
+  const Quat wi = world_.inverse();
+  for (int j = 0; j < from_.size(); ++j) from_inv_[size_t(j)] = tf.g[size_t(j)].inverse();
+  for (int d = 0; d < to_.size(); ++d) {
+    HumanoidRole r;
+    if (!to.map.roleOf(d, r) || from.map[r] < 0) continue;
+    source_of_[size_t(d)] = from.map[r];
+    to_post_[size_t(d)] = wi * tt.g[size_t(d)];
+  }
+  if (o.scale_root) {
+    const double lf = legLength(tf.p, from.map, wf.column(1)), lt = legLength(tt.p, to.map, wt.column(1));
+    if (!(lf > 1e-6) || !(lt > 1e-6)) fail("retarget: a skeleton whose feet are not below its hips in its T-pose");
+    scale_ = lt / lf;
   }
 }
 
@@ -98,12 +192,11 @@ void Retarget::applyFrame(const Quat* rot, const Vec3* pos, const Quat* carry_ro
     gs[size_t(j)] = p < 0 ? rot[j] : gs[size_t(p)] * rot[j];
     ps[size_t(j)] = p < 0 ? pos[j] : gs[size_t(p)].rotate(pos[j]) + ps[size_t(p)];
   }
-  const Quat wi = world_.inverse();
   std::vector<Vec3> pt(static_cast<size_t>(T));
   for (int d = 0; d < T; ++d) {
     const int p = to_.parents[d], s = source_of_[size_t(d)];
-    if (s >= 0) gt[size_t(d)] = normalize(world_ * gs[size_t(s)] * wi * align_[size_t(d)]);
-    else gt[size_t(d)] = (p < 0 ? Quat() : gt[size_t(p)]) * (carry_rot ? carry_rot[d] : Quat());
+    if (s >= 0) gt[size_t(d)] = normalize(world_ * gs[size_t(s)] * from_inv_[size_t(s)] * to_post_[size_t(d)]);
+    else gt[size_t(d)] = (p < 0 ? Quat() : gt[size_t(p)]) * (carry_rot ? carry_rot[d] : to_rest_[size_t(d)]);
     out_rot[d] = p < 0 ? gt[size_t(d)] : normalize(gt[size_t(p)].inverse() * gt[size_t(d)]);
     // Translations: the rest offsets, the hips where the source's hips are (aligned, scaled).
     if (d == to_hips_) {

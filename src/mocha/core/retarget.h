@@ -1,21 +1,23 @@
 // A motion from one humanoid skeleton onto another, by their humanoid roles (core/humanoid.h).
 //
-// Rest poses are aligned per bone, so a T-pose rig drives an A-pose one, and the other way:
-//   - the two bodies' frames (up: hips to chest; left: right hip to left hip; forward: left x up)
-//     give one world alignment W, so Z-up and Y-up rigs, and rigs facing any way, meet;
-//   - each role's bone (a joint to the next role down its chain) gets the shortest rotation C that
-//     turns the target's rest bone onto the source's rest bone (in the aligned world);
-//   - each frame, a role's world rotation on the target is W G W^-1 C, G the source joint's world
-//     rotation: the same bone directions and twist as the source, in the target's world.
-// Joints of the target without a role (extra spine joints, twist bones, fingers) keep their rest
-// rotation, or the rotations of a `carry` motion on the target skeleton (the input's own, when
-// the output goes back onto the input rig). Units and frame rates are the Motion's (metres,
-// any rate): the root's path is scaled by the ratio of the leg lengths.
-//
-// Not yet for rigs whose rest pose does not stand: Bandai's BVH rest has every bone along its
-// local X (the motion's rotations make it stand), so its rest bones say nothing about a standing
-// body, and a CMU clip retargeted onto it ends 0.3-0.5 m below the floor (measured on the Xia
-// clips). The retarget needs each rig's standing reference pose, not its rest pose (issue 19).
+// Each rig is met in its own standing T-pose, solved from a pose in which it stands (a "standing
+// pose": its rest pose where the rest stands, as for CMU, Mixamo or Unreal rigs; else a pose
+// taken from motion, as for Bandai, whose BVH rest has every bone along its local X):
+//   - the body frame of the standing pose (up: hips to chest; left: right hip to left hip;
+//     forward: left x up), snapped to the world's nearest axes, is the rig's world frame; one
+//     rotation W between the two rigs' world frames lets Z-up and Y-up rigs meet;
+//   - the T-pose: the hips turned square to that frame, then each role's bone (a joint to the next
+//     role down its chain) swung, by the shortest rotation, onto its T-pose direction: the spine
+//     and neck up, the arms out to their side, the legs down, the feet forward at the pitch they
+//     stand with. Joints without a role keep the standing pose's rotation.
+//   - each frame, a role's world rotation on the target is W (G T_s^-1) W^-1 T_t: its rotation
+//     away from the source's T-pose, applied to the target's T-pose (G the source joint's world
+//     rotation; T_s, T_t the roles' world rotations in the two T-poses). A rig retargeted onto
+//     itself is unchanged, and a round trip through any other rig comes back exactly.
+// Joints of the target without a role (extra spine joints, twist bones, fingers) keep their
+// standing-pose rotation, or the rotations of a `carry` motion on the target skeleton (the
+// input's own, when the output goes back onto the input rig). Units and frame rates are the
+// Motion's (metres, any rate): the root's path is scaled by the ratio of the T-poses' leg lengths.
 #pragma once
 
 #include <vector>
@@ -25,24 +27,47 @@
 
 namespace mocha {
 
+// One side of a retarget.
+struct HumanoidRig {
+  Skeleton skeleton;
+  HumanoidMap map;
+  // Local rotations (one per joint) of a pose in which the body stands upright on flat feet;
+  // empty: the rest pose (which must then stand: restStands); else, say, meanPose of its motion.
+  std::vector<Quat> standing;
+};
+
+// The joint a role's bone points to: the next role down its chain that the rig has (the hips to
+// the spine, else the chest; the upper arm to the lower arm ...), or -1 (hands, head, toes).
+int nextRoleJoint(const HumanoidMap& map, HumanoidRole r);
+
+// Whether the rest pose stands: both legs straight down from the hips (within about 25 degrees)
+// and the spine straight up from them. Bandai's rest does not (every bone along its local X).
+bool restStands(const Skeleton& s, const HumanoidMap& map);
+
+// The rig's standing T-pose (see above), as local rotations; throws mocha::Error naming the
+// problem when the standing pose has no body frame (hips and chest in one place, hips side by
+// side with nothing between).
+std::vector<Quat> standingTPose(const HumanoidRig& rig);
+
+// The world's up of a rig (a unit axis): its standing pose's, snapped to the nearest axis.
+Vec3 rigUp(const HumanoidRig& rig);
+
 struct RetargetOptions {
-  // Scale the hips' path by the target's leg length over the source's (rest hip heights above the
-  // feet), so that strides fit the legs; false: the path as it is, in metres.
+  // Scale the hips' path by the target's leg length over the source's (the T-poses' hip heights
+  // above the feet), so that strides fit the legs; false: the path as it is, in metres.
   bool scale_root = true;
 };
 
 class Retarget {
  public:
-  // Throws mocha::Error when a role needed on the target has no joint on the source (the maps come
-  // from mapHumanoid, so only optional roles can be missing; those keep their rest rotation).
-  Retarget(const Skeleton& from, const HumanoidMap& from_map, const Skeleton& to, const HumanoidMap& to_map,
-           const RetargetOptions& options = {});
+  Retarget(const HumanoidRig& from, const HumanoidRig& to, const RetargetOptions& options = {});
 
   // `m` (on the source skeleton) on the target skeleton, frame by frame; `carry`, when given, is
   // a motion on the target skeleton with at least m.frames frames whose rotations the joints
   // without a role keep.
   Motion apply(const Motion& m, const Motion* carry = nullptr) const;
-  // One frame: the source's local rotations and positions (m.joints() each) to the target's.
+  // One frame: the source's local rotations and positions (m.joints() each) to the target's;
+  // carry_rot may be null (the standing pose's).
   void applyFrame(const Quat* rot, const Vec3* pos, const Quat* carry_rot, Quat* out_rot, Vec3* out_pos) const;
 
   const Skeleton& target() const { return to_; }
@@ -52,7 +77,9 @@ class Retarget {
  private:
   Skeleton from_, to_;
   std::vector<int> source_of_;  // target joint -> source joint driving it, or -1
-  std::vector<Quat> align_;     // target joint -> C (see above)
+  std::vector<Quat> from_inv_;  // source joint -> T_s^-1
+  std::vector<Quat> to_post_;   // target joint -> W^-1 T_t
+  std::vector<Quat> to_rest_;   // target joint -> its standing local rotation (joints without a role)
   int from_hips_ = 0, to_hips_ = 0;
   Quat world_;
   double scale_ = 1;

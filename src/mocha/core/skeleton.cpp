@@ -55,6 +55,38 @@ std::vector<Vec3> restPositions(const Skeleton& s) {
   return p;
 }
 
+std::vector<Vec3> posePositions(const Skeleton& s, const std::vector<Quat>& local) {
+  std::vector<Vec3> p(size_t(s.size()));
+  std::vector<Quat> g(size_t(s.size()));
+  for (int j = 0; j < s.size(); ++j) {
+    const int q = s.parents[j];
+    g[size_t(j)] = q < 0 ? local[size_t(j)] : g[size_t(q)] * local[size_t(j)];
+    p[size_t(j)] = q < 0 ? s.offsets[j] : g[size_t(q)].rotate(s.offsets[j]) + p[size_t(q)];
+  }
+  return p;
+}
+
+std::vector<Quat> meanPose(const Motion& m) {
+  const int J = m.joints();
+  std::vector<Quat> out(static_cast<size_t>(J));
+  if (m.frames < 1) return out;
+  for (int j = 0; j < J; ++j) {
+    const Quat first = m.rotation(0, j);
+    if (m.skeleton.parents[j] < 0) {
+      out[size_t(j)] = first;
+      continue;
+    }
+    Quat sum{0, 0, 0, 0};
+    for (int f = 0; f < m.frames; ++f) {
+      Quat q = m.rotation(f, j);
+      if (dot(q, first) < 0) q = -q;  // one hemisphere
+      sum = {sum.w + q.w, sum.x + q.x, sum.y + q.y, sum.z + q.z};
+    }
+    out[size_t(j)] = normalize(sum);
+  }
+  return out;
+}
+
 void forwardKinematics(const Motion& m, int frame, std::vector<Vec3>& gpos, std::vector<Quat>& grot) {
   const int J = m.joints();
   gpos.resize(J);

@@ -1,24 +1,240 @@
 #include "mocha/format/network_motion.h"
 
+#include <algorithm>
+#include <cmath>
+
 #include "mocha/core/error.h"
+#include "mocha/core/features.h"
 #include "mocha/core/motion_ops.h"
-#include "mocha/format/bvh.h"
 
 namespace mocha {
+
+namespace {
+
+void checkClip(const std::string& path, const Motion& m) {
+  if (m.frames < 2) fail(path + ": the clip has " + std::to_string(m.frames) + " frame(s); at least 2 are needed");
+  if (!(m.fps() >= 1.0 && m.fps() <= 1000.0))
+    fail(path + ": frame rate " + std::to_string(m.fps()) + " fps cannot be resampled (1 to 1000 fps supported)");
+}
+
+double profileUnits(const SkeletonProfile& profile) {
+  BvhUnits units;
+  return !profile.units.empty() && parseUnits(profile.units, units) ? units.metres_per_unit : 0.0;
+}
+
+// Length of the offsets from joint `a` down to joint `b` (b below a), 0 when b is not below a.
+double chainLength(const Skeleton& s, int a, int b) {
+  double len = 0;
+  for (int j = b; j >= 0; j = s.parents[j]) {
+    if (j == a) return len;
+    len += length(s.offsets[j]);
+  }
+  return 0;
+}
+
+// Per joint of `rig`, the scale its offset takes: the character's length over the training
+// skeleton's of the role bone it lies on (the nearest role at or above its parent that has a
+// next role).
+std::vector<double> proportionScales(const Skeleton& rig, const HumanoidMap& rig_map, const Skeleton& model,
+                                     const Skeleton& character, const HumanoidMap& model_map) {
+  std::vector<double> per_role(size_t(kHumanoidRoles), 1.0);
+  for (int r = 0; r < kHumanoidRoles; ++r) {
+    const int a = model_map.joint[size_t(r)], b = a < 0 ? -1 : nextRoleJoint(model_map, HumanoidRole(r));
+    if (b < 0) continue;
+    const double lm = chainLength(model, a, b), lc = chainLength(character, a, b);
+    if (lm > 1e-9 && lc > 1e-9) per_role[size_t(r)] = lc / lm;
+  }
+  std::vector<double> scale(size_t(rig.size()), 1.0);
+  for (int j = 0; j < rig.size(); ++j)
+    for (int a = rig.parents[j]; a >= 0; a = rig.parents[a]) {
+      HumanoidRole r;
+      if (rig_map.roleOf(a, r) && nextRoleJoint(rig_map, r) >= 0) {
+        scale[size_t(j)] = per_role[size_t(r)];
+        break;
+      }
+    }
+  return scale;
+}
+
+// The median over the frames of the lowest toe's height along `up` (the feet where there are no
+// toes).
+double floorHeight(const Motion& m, const HumanoidMap& map, const Vec3& up) {
+  using R = HumanoidRole;
+  const int l = map[R::LeftToes] >= 0 ? map[R::LeftToes] : map[R::LeftFoot], r = map[R::RightToes] >= 0 ? map[R::RightToes] : map[R::RightFoot];
+  std::vector<double> lowest;
+  std::vector<Vec3> p;
+  std::vector<Quat> q;
+  for (int f = 0; f < m.frames; ++f) {
+    forwardKinematics(m, f, p, q);
+    lowest.push_back(std::min(dot(p[size_t(l)], up), dot(p[size_t(r)], up)));
+  }
+  if (lowest.empty()) return 0;
+  std::nth_element(lowest.begin(), lowest.begin() + long(lowest.size() / 2), lowest.end());
+  return lowest[lowest.size() / 2];
+}
+
+// Moves the root joints of `m` by `shift` (world), every frame.
+void shiftRoots(Motion& m, const Vec3& shift) {
+  for (int f = 0; f < m.frames; ++f)
+    for (int j = 0; j < m.joints(); ++j)
+      if (m.skeleton.parents[j] < 0) m.position(f, j) = m.position(f, j) + shift;
+}
+
+}  // namespace
 
 Motion loadNetworkMotion(const std::string& path, const SkeletonProfile& profile, double fps, SkeletonMap& map,
                          double metres_per_unit) {
   BvhReadOptions ro;
-  BvhUnits units;
-  ro.metres_per_unit = metres_per_unit;
-  if (ro.metres_per_unit == 0 && !profile.units.empty() && parseUnits(profile.units, units)) ro.metres_per_unit = units.metres_per_unit;
+  ro.metres_per_unit = metres_per_unit != 0 ? metres_per_unit : profileUnits(profile);
   BvhClip bvh = readBvh(path, ro);
-  if (bvh.motion.frames < 2) fail(path + ": the clip has " + std::to_string(bvh.motion.frames) + " frame(s); at least 2 are needed");
-  if (!(bvh.motion.fps() >= 1.0 && bvh.motion.fps() <= 1000.0))
-    fail(path + ": frame rate " + std::to_string(bvh.motion.fps()) + " fps cannot be resampled (1 to 1000 fps supported)");
+  checkClip(path, bvh.motion);
   map = mapSkeleton(profile, bvh.motion.skeleton, path);
   Motion net = extractMotion(bvh.motion, map);
   return fps > 0 ? resampleMotion(net, fps) : net;
+}
+
+HumanoidRig modelRig(const ModelBundle& model, const Skeleton& skeleton) {
+  const int J = skeleton.size();
+  if (model.stats.y_mean.size() != size_t(J) * kJointChannels)
+    fail("model: its statistics do not fit its skeleton (" + std::to_string(model.stats.y_mean.size()) + " values for " + std::to_string(J) + " joints)");
+  HumanoidRig rig;
+  rig.skeleton = skeleton;
+  rig.standing.resize(size_t(J));
+  for (int j = 0; j < J; ++j) {
+    double r6[6];
+    for (int c = 0; c < 6; ++c) r6[c] = model.stats.y_mean[size_t(j) * kJointChannels + 3 + size_t(c)];
+    rig.standing[size_t(j)] = quatFromMatrix(matrixFrom6D(r6));
+  }
+  Motion still;
+  still.skeleton = skeleton;
+  still.resize(1);
+  for (int j = 0; j < J; ++j) still.rotation(0, j) = rig.standing[size_t(j)];
+  rig.map = mapHumanoid(skeleton, "the model's skeleton", {}, &still);
+  return rig;
+}
+
+std::string ModelInput::how() const {
+  return retargeted ? "humanoid roles, retargeted onto the model's skeleton" : "profile '" + profile_map.profile.name + "'";
+}
+
+ModelInput loadModelInput(const std::string& path, const ModelBundle& model, const ModelInputOptions& o) {
+  ModelInput in;
+  BvhReadOptions ro;
+  ro.metres_per_unit = o.metres_per_unit;
+  in.clip = readBvh(path, ro);
+  checkClip(path, in.clip.motion);
+  const ProfileMatch fit = matchProfile(model.profile, in.clip.motion.skeleton, &in.profile_map);
+  if (fit.ok) {
+    // The profile's units, where it names them and none were given.
+    const double mpu = profileUnits(model.profile);
+    if (o.metres_per_unit == 0 && mpu != 0 && std::abs(mpu - in.clip.units.metres_per_unit) > 1e-12) {
+      ro.metres_per_unit = mpu;
+      in.clip = readBvh(path, ro);
+      matchProfile(model.profile, in.clip.motion.skeleton, &in.profile_map);
+    }
+    in.net = extractMotion(in.clip.motion, in.profile_map);
+  } else {
+    const Motion& m = in.clip.motion;
+    try {
+      in.rig.map = mapHumanoid(m.skeleton, path, o.humanoid, &m);
+    } catch (const Error& e) {
+      fail(std::string(e.what()) + "\n  (nor does profile '" + model.profile.name + "' fit it: " + fit.describe() + ")");
+    }
+    in.rig.skeleton = m.skeleton;
+    if (!restStands(m.skeleton, in.rig.map)) in.rig.standing = meanPose(m);
+    in.net = Retarget(in.rig, modelRig(model, model.skeleton)).apply(m);
+    in.retargeted = true;
+  }
+  if (o.fps > 0) in.net = resampleMotion(in.net, o.fps);
+  return in;
+}
+
+bool parseOutputRig(const std::string& name, OutputRig& out) {
+  if (name == "character") out = OutputRig::Character;
+  else if (name == "input") out = OutputRig::Input;
+  else return false;
+  return true;
+}
+
+const char* outputRigName(OutputRig r) { return r == OutputRig::Input ? "input" : "character"; }
+
+namespace {
+
+// The characterized motion on the input's skeleton (onInputRig, before the floor).
+Motion placeOnInputRig(const Motion& out, const ModelBundle& model, const ModelInput& in, const InputRigOptions& o) {
+  const Motion& src = in.clip.motion;
+  const int frames = std::min(out.frames, src.frames);
+  if (!in.retargeted) {
+    // The profile's joints back in place (their world rotations), the others carried.
+    const SkeletonMap& map = in.profile_map;
+    const int S = src.joints(), K = out.joints();
+    if (K != int(map.source_index.size())) fail("onInputRig: the characterized motion has " + std::to_string(K) + " joints, the profile " + std::to_string(map.source_index.size()));
+    Motion r;
+    r.skeleton = src.skeleton;
+    r.frame_time = out.frame_time;
+    std::vector<int> net_of(size_t(S), -1);
+    for (int k = 0; k < K; ++k) net_of[size_t(map.source_index[size_t(k)])] = k;
+    double root_scale = 1;
+    if (!o.keep_proportions) {
+      for (int j = 0; j < S; ++j) {
+        int k = -1;  // the joint's own network joint, else its nearest network ancestor's
+        for (int a = j; a >= 0 && k < 0; a = src.skeleton.parents[a]) k = net_of[size_t(a)];
+        const double lm = k > 0 ? length(model.skeleton.offsets[k]) : 0, lc = k > 0 ? length(out.skeleton.offsets[k]) : 0;
+        if (lm > 1e-9 && net_of[size_t(j)] > 0) r.skeleton.offsets[j] = r.skeleton.offsets[j] * (lc / lm);
+      }
+    } else {
+      const double lo = legLength(out.skeleton, map), li = legLength(map.skeleton, map);
+      if (lo > 1e-9) root_scale = li / lo;
+    }
+    r.resize(frames);
+    std::vector<Vec3> op, p(static_cast<size_t>(S));
+    std::vector<Quat> oq, g(static_cast<size_t>(S));
+    for (int f = 0; f < frames; ++f) {
+      forwardKinematics(out, f, op, oq);
+      for (int j = 0; j < S; ++j) {
+        const int parent = src.skeleton.parents[j], k = net_of[size_t(j)];
+        const Quat gp = parent < 0 ? Quat() : g[size_t(parent)];
+        const Vec3 pp = parent < 0 ? Vec3{0, 0, 0} : p[size_t(parent)];
+        g[size_t(j)] = k >= 0 ? oq[size_t(k)] : gp * src.rotation(f, j);
+        r.rotation(f, j) = normalize(gp.inverse() * g[size_t(j)]);
+        if (k == 0) r.position(f, j) = gp.inverse().rotate(op[0] * root_scale - pp);
+        else r.position(f, j) = k > 0 ? r.skeleton.offsets[j] : src.position(f, j);
+        p[size_t(j)] = pp + gp.rotate(r.position(f, j));
+      }
+    }
+    return r;
+  }
+  // Any humanoid: the character's skeleton retargeted onto the input's, scaled to its proportions.
+  const HumanoidRig character = modelRig(model, out.skeleton);
+  HumanoidRig rig = in.rig;
+  if (!o.keep_proportions) {
+    const HumanoidRig trained = modelRig(model, model.skeleton);
+    const auto scale = proportionScales(rig.skeleton, rig.map, model.skeleton, out.skeleton, trained.map);
+    for (int j = 0; j < rig.skeleton.size(); ++j) rig.skeleton.offsets[j] = rig.skeleton.offsets[j] * scale[size_t(j)];
+  }
+  Motion carry = src;
+  carry.skeleton = rig.skeleton;
+  Motion head = out;
+  head.frames = frames;
+  head.rotations.resize(size_t(frames) * out.joints());
+  head.positions.resize(size_t(frames) * out.joints());
+  return Retarget(character, rig).apply(head, &carry);
+}
+
+}  // namespace
+
+Motion onInputRig(const Motion& out, const ModelBundle& model, const ModelInput& in, const InputRigOptions& o) {
+  Motion r = placeOnInputRig(out, model, in, o);
+  // The feet on the input's floor.
+  HumanoidRig rig = in.rig;
+  if (!in.retargeted) {
+    rig.skeleton = in.clip.motion.skeleton;
+    rig.map = mapHumanoid(rig.skeleton, in.clip.path, {}, &in.clip.motion);
+    if (!restStands(rig.skeleton, rig.map)) rig.standing = meanPose(in.clip.motion);
+  }
+  const Vec3 up = rigUp(rig);
+  shiftRoots(r, up * (floorHeight(in.clip.motion, rig.map, up) - floorHeight(r, rig.map, up)));
+  return r;
 }
 
 }  // namespace mocha

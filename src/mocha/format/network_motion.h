@@ -1,10 +1,18 @@
-// A BVH file onto a skeleton profile's network joints, in one step: read (units), map the
-// skeleton, extract the network joints' motion, resample.
+// A BVH file onto a model's network joints, and a characterized motion back onto the file's rig.
+//
+// Two ways in: where the model's skeleton profile fits the file (Bandai's BVH for a Bandai model),
+// its joints are taken as they are (core/profile.h: read, map, extract, resample); any other
+// humanoid (CMU, Mixamo, Unreal, Unity, Rokoko, Xsens, Rigify, ...) is found by its humanoid roles
+// (core/humanoid.h) and retargeted (core/retarget.h) onto the model's training skeleton.
 #pragma once
 
 #include <string>
 
+#include "mocha/core/humanoid.h"
 #include "mocha/core/profile.h"
+#include "mocha/core/retarget.h"
+#include "mocha/format/bvh.h"
+#include "mocha/format/model_bundle.h"
 
 namespace mocha {
 
@@ -15,5 +23,53 @@ namespace mocha {
 // than 2 frames, a frame rate outside 1-1000 fps).
 Motion loadNetworkMotion(const std::string& path, const SkeletonProfile& profile, double fps, SkeletonMap& map,
                          double metres_per_unit = 0);
+
+// The model's side of a retarget: `skeleton` (the model's training skeleton, or a character's:
+// the same joints, other offsets), its humanoid roles, and the standing pose of the model's
+// statistics: each network joint's mean rotation over the training windows (Bandai's BVH rest
+// pose is a line, so the rest says nothing of how the body stands).
+HumanoidRig modelRig(const ModelBundle& model, const Skeleton& skeleton);
+
+struct ModelInputOptions {
+  double metres_per_unit = 0;   // 0: the profile's units where the profile fits, else detected
+  double fps = 0;               // the network motion's rate; 0: the file's own
+  HumanoidMapOptions humanoid;  // role overrides (`--map FILE.json`) for files the profile does not fit
+};
+
+// A BVH file as a model's input.
+struct ModelInput {
+  BvhClip clip;             // the file as read
+  Motion net;               // on the model's network joints
+  bool retargeted = false;  // false: the profile fits (`profile_map`); true: by humanoid roles (`rig`)
+  SkeletonMap profile_map;
+  HumanoidRig rig;          // the file's rig: roles and standing pose (the rest where it stands)
+  std::string how() const;  // "profile 'bandai'" or "humanoid roles, retargeted onto the model's skeleton"
+};
+
+// Throws mocha::Error naming the file: unreadable, fewer than 2 frames, a rate outside 1-1000
+// fps, or a skeleton neither the profile fits nor a humanoid (with the roles that are missing).
+ModelInput loadModelInput(const std::string& path, const ModelBundle& model, const ModelInputOptions& options = {});
+
+// Which skeleton the characterized motion is written on.
+enum class OutputRig {
+  Character,  // the character's: the model's network joints, the character's bone lengths
+  Input,      // the input's own (onInputRig)
+};
+bool parseOutputRig(const std::string& name, OutputRig& out);  // "character", "input"
+const char* outputRigName(OutputRig r);
+
+struct InputRigOptions {
+  // Keep the input's bone lengths; false: each bone takes the character's proportions (its length
+  // on the character over its length on the model's training skeleton), on the input's offsets.
+  bool keep_proportions = false;
+};
+
+// A characterized motion (on a character's skeleton, frame for frame with the input's network
+// motion) on the input's own rig: every joint of the input, the joints without a role (and those
+// the profile drops) carrying the input's rotations, the feet on the input's floor (the hips
+// raised or lowered by one height for the clip: the median of the lowest toe's height over the
+// frames, the input's against the output's; rigs put their toe joints at other heights above
+// the sole). Write it with input.clip.channels to keep the file's channel layout.
+Motion onInputRig(const Motion& characterized, const ModelBundle& model, const ModelInput& input, const InputRigOptions& options = {});
 
 }  // namespace mocha
