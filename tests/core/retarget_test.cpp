@@ -40,7 +40,8 @@ Skeleton bandaiLike() {
 }
 
 // The same body as a CMU-like rig: other names, an A-pose (arms 40 degrees down), Z up, facing
-// -Y, 1.1x the size, an extra spine and neck joint, CMU's hip joints, and fingers.
+// -Y, 1.1x the size, an extra spine and neck joint, CMU's hip joints, forearm twist bones and
+// fingers.
 Skeleton cmuLike() {
   const double k = 1.1, a = 40 * kPi / 180;
   // Y-up offsets turned to Z up facing -Y: (x, y, z) -> (x, -z, y).
@@ -67,8 +68,9 @@ Skeleton cmuLike() {
     auto arm = [&](double len) { return Vec3{side * len * std::cos(a), -len * std::sin(a), 0}; };
     add(x + "Shoulder", "Spine1", {0.04 * side, 0.1, 0});
     add(x + "Arm", x + "Shoulder", {0.14 * side, 0, 0});
-    add(x + "ForeArm", x + "Arm", arm(0.28));
-    add(x + "Hand", x + "ForeArm", arm(0.25));
+    add(x + "ForeArm", x + "Arm", arm(0.14));
+    add(x + "ForeArmTwist", x + "ForeArm", arm(0.14));  // a twist bone halfway down the forearm
+    add(x + "Hand", x + "ForeArmTwist", arm(0.25));
     add(x + "HandIndex1", x + "Hand", arm(0.08));
   }
   return s;
@@ -249,9 +251,12 @@ TEST(Retarget, JointsWithoutARoleTakeTheCarriedRotations) {
   const Motion m = moving(b, 5);
   const Motion carry = moving(c, 5);
   const Motion out = t.apply(m, &carry);
-  const int finger = c.find("LeftHandIndex1"), hand = c.find("LeftHand");
+  const int finger = c.find("LeftHandIndex1"), twist = c.find("LeftForeArmTwist"), hand = c.find("LeftHand");
+  HumanoidRole role;
+  EXPECT_FALSE(mapHumanoid(c, "c").roleOf(twist, role)) << "the twist bone took role " << humanoidRoleName(role);
   for (int f = 0; f < 5; ++f) {
     EXPECT_LT(angleBetween(out.rotation(f, finger), carry.rotation(f, finger)), 1e-9);
+    EXPECT_LT(angleBetween(out.rotation(f, twist), carry.rotation(f, twist)), 1e-9);
     // A joint with a role is driven by the source, not carried.
     EXPECT_GT(angleBetween(out.rotation(f, hand), carry.rotation(f, hand)), 1e-6);
   }

@@ -8,6 +8,7 @@
 
 #include "mocha/core/error.h"
 #include "mocha/core/file.h"
+#include "mocha/format/bvh.h"
 #include "mocha/format/model_bundle.h"
 #include "model_fixtures.h"
 #include "test_util.h"
@@ -124,6 +125,42 @@ TEST(Evaluate, RunsTheProtocolAndWritesTheReport) {
   EXPECT_THROW(evaluate(t.cache, style, content, o), Error);
   o.characters.clear();
   o.source_style = "sleepy";
+  EXPECT_THROW(evaluate(t.cache, style, content, o), Error);
+}
+
+TEST(Evaluate, SourceFilesTakeThePlaceOfTheCachesSources) {
+  // BVH files as sources (as `mocha characterize` reads them), a content for the CRA or none.
+  torch::set_num_threads(1);
+  test::ToySetup t = test::makeToySetup();
+  Classifier style = trainToy(t, LabelKind::Style), content = trainToy(t, LabelKind::Content);
+  const std::string dir = test::tempDir("eval-files"), a = dir + "/a.bvh", b = dir + "/b.bvh";
+  writeBvh(a, test::syntheticMotion(test::mochaSkeleton(), 40, 30, 3), nullptr);
+  writeBvh(b, test::syntheticMotion(test::mochaSkeleton(), 50, 60, 4), nullptr);  // resampled to the cache's 30 fps
+  EvalOptions o;
+  o.models = {{"MOCHA", test::toyCharacterBundle(), true}};
+  o.window_stride = 8;
+  o.progress = false;
+  o.context_points = 0;
+  o.source_files = {content.classes.at(0) + "=" + a, b};
+  const EvalReport r = evaluate(t.cache, style, content, o);
+  EXPECT_EQ(r.source_clips, (std::vector<std::string>{a, b}));
+  ASSERT_EQ(r.rows.size(), 4u);  // no oracle rung: it needs a same-content clip of the cache
+  EXPECT_EQ(r.rows[1].method.rfind("Reconstruction", 0), 0u);
+  const EvalRow& mocha = r.rows.back();
+  EXPECT_EQ(mocha.outputs, 4);  // 2 files x 2 targets
+  EXPECT_GT(mocha.windows, 0);
+  writeReport(dir, r, o, "mocha eval --sources ...");
+  EXPECT_NE(readFile(dir + "/report.md").find("2 BVH files"), std::string::npos);
+  // A content the classifier does not know, a file too short for a window, are refused by name.
+  o.source_files = {"dancing=" + a};
+  try {
+    evaluate(t.cache, style, content, o);
+    ADD_FAILURE() << "an unknown content was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("'dancing'"), std::string::npos) << e.what();
+  }
+  writeBvh(dir + "/short.bvh", test::syntheticMotion(test::mochaSkeleton(), 8, 30, 5), nullptr);
+  o.source_files = {dir + "/short.bvh"};
   EXPECT_THROW(evaluate(t.cache, style, content, o), Error);
 }
 

@@ -1,5 +1,6 @@
 // mocha characterize on skeletons other than the model's: every Xia clip (the CMU skeleton, 120
-// fps) of ../shared/datasets, through the shipped model, as a user runs it.
+// fps) of ../shared/datasets, through the shipped model, as a user runs it; and --rig input on
+// the model's own (Bandai's), whose extra joints the profile drops.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -186,6 +187,36 @@ TEST(CliCharacterizeXia, RigInputKeepsTheInputSkeleton) {
 
 TEST(CliCharacterizeXia, EveryClipIntoFeminine) { characterizeEveryClip("feminine"); }
 TEST(CliCharacterizeXia, EveryClipIntoElderly) { characterizeEveryClip("elderly"); }
+
+TEST(CliCharacterizeBandai, RigInputKeepsTheJointsTheProfileDrops) {
+  const std::string clip = test::datasetsDir() + "/bandai-namco-1/data/dataset-1_walk_normal_001.bvh";
+  if (test::datasetsDir().empty() || !fs::exists(clip) || !fs::exists(shippedModel())) GTEST_SKIP() << "needs bandai-namco-1 and the shipped model: skipped";
+  const std::string dir = test::tempDir("bandai-rig"), on_char = dir + "/char.bvh", on_input = dir + "/input.bvh";
+  ASSERT_EQ(run("characterize " + clip + " --character feminine -q -o " + on_char).code, 0);
+  const test::CommandResult r = run("characterize " + clip + " --character feminine -q --rig input -o " + on_input);
+  ASSERT_EQ(r.code, 0) << r.output;
+  const BvhClip in = readBvh(clip), out = readBvh(on_input), character = readBvh(on_char);
+  ASSERT_EQ(out.motion.joints(), in.motion.joints());
+  EXPECT_EQ(out.motion.skeleton.names[0], "joint_Root");
+  for (int j = 0; j < in.motion.joints(); ++j) EXPECT_EQ(out.channels[size_t(j)].describe(), in.channels[size_t(j)].describe());
+  // The network joints move as on the character's rig (the same world rotations).
+  std::vector<Vec3> p0, p1;
+  std::vector<Quat> q0, q1;
+  double worst = 0;
+  for (int f = 0; f < out.motion.frames; f += 10) {
+    forwardKinematics(character.motion, f, p0, q0);
+    forwardKinematics(out.motion, f, p1, q1);
+    for (int k = 0; k < character.motion.joints(); ++k) {
+      const int j = out.motion.skeleton.find(character.motion.skeleton.names[size_t(k)]);
+      ASSERT_GE(j, 0);
+      worst = std::max(worst, radToDeg(angleBetween(q0[size_t(k)], q1[size_t(j)])));
+    }
+  }
+  EXPECT_LT(worst, 0.01);
+  const Look o = lookAt(on_input), c = lookAt(on_char);
+  EXPECT_NEAR(o.floor_m, lookAt(clip).floor_m, 0.01);
+  EXPECT_NEAR(o.skate, c.skate, 0.03);
+}
 
 }  // namespace
 }  // namespace mocha

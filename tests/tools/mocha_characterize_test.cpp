@@ -88,6 +88,12 @@ TEST(CliCharacterize, BadInputFailsCleanlyWithoutOutput) {
                                       " JOINT Spine\n {\n  OFFSET 0 10 0\n  CHANNELS 3 Zrotation Xrotation Yrotation\n  End Site\n  {\n   OFFSET 0 10 0\n  }\n }\n}\n"
                                       "MOTION\nFrames: 2\nFrame Time: 0.033333\n0 90 0 0 0 0 0 0 0\n0 90 0 0 0 0 0 0 0\n";
   expectFailure("characterize " + dir + "/tiny.bvh --model " + model + " --character proud -o " + out, "missing");
+  // ... nor a humanoid: the roles it lacks are named.
+  expectFailure("characterize " + dir + "/tiny.bvh --model " + model + " --character proud -o " + out, "not a humanoid skeleton");
+  expectFailure("characterize " + in + " --model " + model + " --character proud --rig sideways -o " + out, "--rig must be");
+  std::ofstream(dir + "/bad-map.json") << "{\"roles\": {\"tail\": \"Spine\"}}";
+  expectFailure("characterize " + dir + "/tiny.bvh --model " + model + " --character proud --map " + dir + "/bad-map.json -o " + out,
+                "'tail' is not a humanoid role");
   // A corrupt bundle.
   const std::string bytes = readFile(model);
   writeFileAtomic(dir + "/cut.mocha", bytes.substr(0, bytes.size() / 2));

@@ -89,6 +89,8 @@ void addEvalCommands(CLI::App& app) {
       ->delimiter(',');
   e->add_option("--source-style", a->source_style, "Style of the source clips")->capture_default_str();
   e->add_option("--max-clips", a->max_clips, "Source clips at most")->capture_default_str()->check(WholeIn(1, 1000000));
+  e->add_option("--sources", a->lib.source_files,
+                "Source BVH files instead of the cache's --source-style clips, as [CONTENT=]FILE (any humanoid skeleton, retargeted as characterize does; CONTENT labels the CRA)");
   e->add_option("--stride", a->stride, "Frames between evaluated windows")->capture_default_str()->check(WholeIn(1, 1000000));
   e->add_option("--context-points", a->context_points, "Real windows per character in the context plot (0 = no plot)")
       ->capture_default_str()

@@ -15,6 +15,7 @@
 #include "mocha/core/file.h"
 #include "mocha/core/motion_ops.h"
 #include "mocha/data/progress.h"
+#include "mocha/format/network_motion.h"
 #include "mocha/nn/generator.h"
 #include "mocha/nn/serialize.h"
 
@@ -197,7 +198,13 @@ class Evaluation {
   const EvalOptions& opt_;
   const int T_;
   EvalReport rep_;
-  std::vector<int> sources_;  // cache entries: one unmirrored test clip each
+  // The sources: cache entries (one unmirrored test clip each), or BVH files (EvalOptions::source_files).
+  struct Source {
+    int entry = -1;       // the cache entry, or -1 for a file
+    std::string content;  // "" when not known (a file without one: no CRA)
+    Motion motion;        // a file's, on the network joints at the cache's rate
+  };
+  std::vector<Source> sources_;
   std::set<std::string> seen_;
   std::map<std::string, std::string> char_style_;
   long long total_frames_ = 0, work_ = 0;
@@ -220,24 +227,62 @@ class Evaluation {
 
   Motion clipMotion(int entry) const { return motionFromClipFrames(cache_.entries[entry].frames, cache_.map.skeleton); }
 
-  // Sources: one unmirrored copy of each test-split clip of the source style.
+  Motion sourceMotion(const Source& s) const { return s.entry >= 0 ? clipMotion(s.entry) : s.motion; }
+
+  // Sources: one unmirrored copy of each test-split clip of the source style, or the files.
   void selectSources() {
+    for (const Character& c : cache_.characters) char_style_[c.name] = c.style;
+    if (!opt_.source_files.empty()) {
+      selectSourceFiles();
+      return;
+    }
+    std::vector<int> found;
     for (int e = 0; e < int(cache_.entries.size()); ++e) {
       const CacheEntry& en = cache_.entries[e];
       if (en.mirrored || en.clip.split != Split::Test || en.clip.style != opt_.source_style || en.frames.frames < T_) continue;
-      if (seen_.insert(en.clip.path).second) sources_.push_back(e);
+      if (seen_.insert(en.clip.path).second) found.push_back(e);
     }
-    if (sources_.empty()) fail("evaluate: the cache has no test-split clips of style '" + opt_.source_style + "'");
-    if (int(sources_.size()) > opt_.max_clips) {
+    if (found.empty()) fail("evaluate: the cache has no test-split clips of style '" + opt_.source_style + "'");
+    if (int(found.size()) > opt_.max_clips) {
       std::vector<int> kept;
-      for (int i = 0; i < opt_.max_clips; ++i) kept.push_back(sources_[size_t(i) * sources_.size() / opt_.max_clips]);
-      sources_ = kept;
+      for (int i = 0; i < opt_.max_clips; ++i) kept.push_back(found[size_t(i) * found.size() / opt_.max_clips]);
+      found = kept;
     }
-    for (int e : sources_) {
+    for (int e : found) {
+      sources_.push_back({e, cache_.entries[e].clip.content, {}});
       rep_.source_clips.push_back(cache_.entries[e].clip.path);
       total_frames_ += cache_.entries[e].frames.frames;
     }
-    for (const Character& c : cache_.characters) char_style_[c.name] = c.style;
+  }
+
+  // [CONTENT=]FILE: any humanoid BVH, onto the first model's network joints as `mocha characterize`
+  // takes it (format/network_motion.h), at the cache's rate.
+  void selectSourceFiles() {
+    const std::string& first = opt_.models.at(0).path;
+    if (!bundles_.count(first)) bundles_.emplace(first, readModelBundle(first));
+    ModelInputOptions mo;
+    mo.fps = cache_.features.fps;
+    for (const std::string& spec : opt_.source_files) {
+      const size_t eq = spec.find('=');
+      Source s;
+      std::string path = spec;
+      if (eq != std::string::npos && eq > 0 && spec.find('/') > eq) {
+        s.content = spec.substr(0, eq);
+        path = spec.substr(eq + 1);
+        if (classIndex(content_, s.content) < 0) {
+          std::string known;
+          for (const auto& c : content_.classes) known += (known.empty() ? "" : ", ") + c;
+          fail("evaluate: source '" + spec + "': content '" + s.content + "' is not one the content classifier knows (" + known + ")");
+        }
+      }
+      s.motion = loadModelInput(path, bundles_.at(first), mo).net;
+      if (s.motion.frames < T_)
+        fail("evaluate: source '" + path + "' has " + std::to_string(s.motion.frames) + " frames at " + std::to_string(cache_.features.fps) +
+             " fps, fewer than a window (" + std::to_string(T_) + ")");
+      total_frames_ += s.motion.frames;
+      rep_.source_clips.push_back(path);
+      sources_.push_back(std::move(s));
+    }
   }
 
   // The methods (the ladder's order: the baseline, then the matcher), each model's bundle read once.
@@ -427,7 +472,7 @@ class Evaluation {
         context_target_ = name;
         break;
       }
-    auto x = windowsOf(clipMotion(sources_[0]), cache_.map, cache_.features, opt_.window_stride);
+    auto x = windowsOf(sourceMotion(sources_[0]), cache_.map, cache_.features, opt_.window_stride);
     context_window_ = x.size(0) / 2;
     context_source_ = (*context_)(x.narrow(0, context_window_, 1));
   }
@@ -444,11 +489,11 @@ class Evaluation {
         reconstruction_[name].push_back({e, e});
         work_ += cache_.entries[e].frames.frames;
       }
-      for (int e : sources_)
+      for (const Source& s : sources_)
         for (int c : own)
-          if (opt_.oracle_rung && cache_.entries[c].clip.content == cache_.entries[e].clip.content) {
-            oracle_[name].push_back({e, c});
-            work_ += cache_.entries[e].frames.frames;
+          if (opt_.oracle_rung && s.entry >= 0 && cache_.entries[c].clip.content == s.content) {
+            oracle_[name].push_back({s.entry, c});
+            work_ += cache_.entries[s.entry].frames.frames;
             break;
           }
     }
@@ -526,9 +571,9 @@ class Evaluation {
           co.database_stride = opt_.nn_database_stride;
         }
         Characterizer ch(*bundle, co);
-        for (int e : sources_) {
-          const auto x = score(sums, ch, clipMotion(e), name, cache_.entries[e].clip.content);
-          if (first_ncm && !context_output_.defined() && name == context_target_ && e == sources_[0] && context_window_ < x.size(0))
+        for (size_t i = 0; i < sources_.size(); ++i) {
+          const auto x = score(sums, ch, sourceMotion(sources_[i]), name, sources_[i].content);
+          if (first_ncm && !context_output_.defined() && name == context_target_ && i == 0 && context_window_ < x.size(0))
             context_output_ = (*context_)(x.narrow(0, context_window_, 1));
         }
       }
@@ -621,8 +666,10 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
     md << "\nModels:\n\n";
     for (const std::string& line : rep.model_training) md << "- " << line << "\n";
   }
-  md << "\nProtocol: sources are " << rep.source_clips.size() << " `" << opt.source_style
-     << "`-style test-split takes (unmirrored); targets: " << (opt.characters.empty() ? "every character of the model" : "the characters named")
+  md << "\nProtocol: sources are " << rep.source_clips.size()
+     << (opt.source_files.empty() ? " `" + opt.source_style + "`-style test-split takes (unmirrored)"
+                                  : std::string(" BVH files (on the model's network joints as `mocha characterize` takes them; no oracle rung)"))
+     << "; targets: " << (opt.characters.empty() ? "every character of the model" : "the characters named")
      << " (" << rep.characters.size() << ":" << [&] {
           std::string l;
           for (const auto& c : rep.characters) l += " " + c;

@@ -52,6 +52,12 @@ struct EvalOptions {
   // model must hold every target (ablation models trained for a subset: name that subset).
   std::vector<std::string> characters;
   std::string source_style = "normal";
+  // Sources from BVH files instead of the cache's `source_style` test clips: "[CONTENT=]FILE",
+  // any humanoid skeleton, put on the first model's network joints as `mocha characterize` does
+  // (retargeted where the profile does not fit) at the cache's rate. CONTENT (one of the content
+  // classifier's classes) gives the CRA its label; without it the file counts for the SRA only.
+  // File sources have no oracle rung (it needs a same-content test clip of the cache).
+  std::vector<std::string> source_files;
   int max_clips = 12;
   int window_stride = 30;
   uint64_t seed = 1777;
