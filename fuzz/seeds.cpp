@@ -14,6 +14,7 @@
 #include "mocha/data/character.h"
 #include "mocha/data/dataset_cache.h"
 #include "mocha/format/bvh.h"
+#include "mocha/live/vmc.h"
 #include "mocha/format/checkpoint.h"
 #include "mocha/format/container.h"
 #include "mocha/format/model_bundle.h"
@@ -65,6 +66,15 @@ int main(int argc, char** argv) {
     const SkeletonMap map = mapSkeleton(findProfile("mocha24"), test::mochaSkeleton(), "seed");
     const Motion motion = test::syntheticMotion(map.skeleton, 6, 30);
     put("bvh", "synthetic.bvh", formatBvh(motion, nullptr));
+    {
+      // A VMC frame: a bundle of the root, two bones, OK and the time.
+      live::VmcFrame f;
+      f.has_root = true;
+      f.root = {"root", {0, 0, 0}, Quat()};
+      f.bones = {{"Hips", {0, 0.9, 0}, Quat()}, {"LeftUpperLeg", {0.1, -0.05, 0}, Quat()}};
+      f.time = 1.5;
+      put("osc", "vmc-frame.osc", live::encodeVmcFrame(f));
+    }
     for (int i = 2; i < argc; ++i) put("bvh", fs::path(argv[i]).stem().string() + "-short.bvh", shortened(readFile(argv[i]), 3));
 
     ModelBundle b;

@@ -14,7 +14,7 @@ here=$(cd "$(dirname "$0")/.." && pwd)
 build=${MOCHA_FUZZ_BUILD_DIR:-$here/build-fuzz}
 runs=${MOCHA_FUZZ_RUNS:-100000}
 seconds=${MOCHA_FUZZ_SECONDS:-0}
-targets=${MOCHA_FUZZ_TARGETS:-bvh model_bundle checkpoint dataset_cache profile_json character_json}
+targets=${MOCHA_FUZZ_TARGETS:-bvh model_bundle checkpoint dataset_cache profile_json character_json osc}
 shared=$(cd "$here/.." && pwd)/shared
 
 if [ "${MOCHA_SKIP_APT:-0}" != 1 ]; then

@@ -3,6 +3,7 @@
 #
 #   core     maths, skeletons, profiles, motion, features, foot IK, file helpers   (no torch)
 #   format   BVH, the container framing, model bundles, checkpoint headers         (no torch)
+#   live     the live protocols: OSC 1.0, VMC, UDP sockets                         (no torch)
 #   nn       the networks and their packed inference (libtorch, oneDNN)
 #   runtime  the streaming Characterizer; links nn privately: its header is torch-free
 #   capi     mocha.h, the C API, in the shared library libmocha (the installed runtime)
@@ -49,6 +50,13 @@ mocha_library(mocha_format SOURCES
   mocha/format/checkpoint.cpp
 )
 target_link_libraries(mocha_format PUBLIC mocha_core PRIVATE nlohmann_json::nlohmann_json)
+
+mocha_library(mocha_live SOURCES
+  mocha/live/osc.cpp
+  mocha/live/udp.cpp
+  mocha/live/vmc.cpp
+)
+target_link_libraries(mocha_live PUBLIC mocha_core)
 
 file(GLOB MOCHA_CHARACTER_FILES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/data/characters/*.json)
 mocha_embed_files(OUT ${CMAKE_CURRENT_BINARY_DIR}/builtin_characters.cpp FUNCTION builtinCharacterFiles

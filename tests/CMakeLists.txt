@@ -46,6 +46,7 @@ endfunction()
 
 mocha_test(core LIBS mocha_core)
 mocha_test(format LIBS mocha_format)
+mocha_test(live LIBS mocha_live)
 mocha_test(nn LIBS mocha_nn mocha_test_parity TORCH)
 mocha_test(runtime LIBS mocha_runtime mocha_model_fixtures)
 mocha_test(data LIBS mocha_data mocha_data_fixtures)
