@@ -55,6 +55,7 @@ mocha_library(mocha_live SOURCES
   mocha/live/osc.cpp
   mocha/live/udp.cpp
   mocha/live/vmc.cpp
+  mocha/live/vmc_rig.cpp
 )
 target_link_libraries(mocha_live PUBLIC mocha_core)
 

@@ -15,5 +15,6 @@ void addCharacterizeCommands(CLI::App& app);
 void addEvalCommands(CLI::App& app);
 void addPlotCommands(CLI::App& app);
 void addViewCommands(CLI::App& app);
+void addLiveCommands(CLI::App& app);
 
 }  // namespace mocha::cli

@@ -20,6 +20,7 @@ int main(int argc, char** argv) {
   mocha::cli::addEvalCommands(app);
   mocha::cli::addPlotCommands(app);
   mocha::cli::addViewCommands(app);
+  mocha::cli::addLiveCommands(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
