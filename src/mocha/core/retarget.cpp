@@ -35,13 +35,7 @@ struct Pose {
 };
 Pose pose(const Skeleton& s, const std::vector<Quat>& local) {
   Pose out;
-  out.g.resize(size_t(s.size()));
-  out.p.resize(size_t(s.size()));
-  for (int j = 0; j < s.size(); ++j) {
-    const int p = s.parents[j];
-    out.g[size_t(j)] = p < 0 ? local[size_t(j)] : out.g[size_t(p)] * local[size_t(j)];
-    out.p[size_t(j)] = p < 0 ? s.offsets[j] : out.g[size_t(p)].rotate(s.offsets[j]) + out.p[size_t(p)];
-  }
+  poseTransforms(s, local, out.p, out.g);
   return out;
 }
 

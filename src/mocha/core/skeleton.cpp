@@ -55,14 +55,20 @@ std::vector<Vec3> restPositions(const Skeleton& s) {
   return p;
 }
 
-std::vector<Vec3> posePositions(const Skeleton& s, const std::vector<Quat>& local) {
-  std::vector<Vec3> p(size_t(s.size()));
-  std::vector<Quat> g(size_t(s.size()));
+void poseTransforms(const Skeleton& s, const std::vector<Quat>& local, std::vector<Vec3>& p, std::vector<Quat>& g) {
+  p.resize(size_t(s.size()));
+  g.resize(size_t(s.size()));
   for (int j = 0; j < s.size(); ++j) {
     const int q = s.parents[j];
     g[size_t(j)] = q < 0 ? local[size_t(j)] : g[size_t(q)] * local[size_t(j)];
     p[size_t(j)] = q < 0 ? s.offsets[j] : g[size_t(q)].rotate(s.offsets[j]) + p[size_t(q)];
   }
+}
+
+std::vector<Vec3> posePositions(const Skeleton& s, const std::vector<Quat>& local) {
+  std::vector<Vec3> p;
+  std::vector<Quat> g;
+  poseTransforms(s, local, p, g);
   return p;
 }
 

@@ -55,8 +55,10 @@ struct Motion {
 
 // Rest-pose global positions of every joint (every local rotation identity).
 std::vector<Vec3> restPositions(const Skeleton& s);
-// Global positions of a pose: one local rotation per joint, the translations the rest offsets.
+// Global positions (and rotations) of a pose: one local rotation per joint, the translations the
+// rest offsets.
 std::vector<Vec3> posePositions(const Skeleton& s, const std::vector<Quat>& local);
+void poseTransforms(const Skeleton& s, const std::vector<Quat>& local, std::vector<Vec3>& gpos, std::vector<Quat>& grot);
 // Each joint's mean local rotation over the motion's frames (the roots' from the first frame: a
 // rig's heading does not matter): a standing pose for rigs whose rest pose does not stand.
 std::vector<Quat> meanPose(const Motion& m);

@@ -23,15 +23,10 @@ std::string unityBoneName(HumanoidRole r) {
 VmcPoser::VmcPoser(const HumanoidRig& rig)
     : rig_(rig), tpose_inv_(size_t(rig.skeleton.size())), parent_role_(size_t(kHumanoidRoles), -1), offset_(size_t(kHumanoidRoles)) {
   const Skeleton& s = rig.skeleton;
-  const std::vector<Quat> local = standingTPose(rig);
-  std::vector<Quat> g(size_t(s.size()));
-  std::vector<Vec3> p(size_t(s.size()));
-  for (int j = 0; j < s.size(); ++j) {
-    const int q = s.parents[j];
-    g[size_t(j)] = q < 0 ? local[size_t(j)] : g[size_t(q)] * local[size_t(j)];
-    p[size_t(j)] = q < 0 ? s.offsets[j] : g[size_t(q)].rotate(s.offsets[j]) + p[size_t(q)];
-    tpose_inv_[size_t(j)] = g[size_t(j)].inverse();
-  }
+  std::vector<Quat> g;
+  std::vector<Vec3> p;
+  poseTransforms(s, standingTPose(rig), p, g);
+  for (int j = 0; j < s.size(); ++j) tpose_inv_[size_t(j)] = g[size_t(j)].inverse();
   // The rig's world frame (left, up, forward) onto VMC's (+X, +Y, +Z).
   const Vec3 up = rigUp(rig);
   const int l = rig.map[HumanoidRole::LeftUpperLeg], r = rig.map[HumanoidRole::RightUpperLeg];
