@@ -6,6 +6,11 @@
 #include "mocha/format/bvh.h"
 #include "mocha/live/udp.h"
 #include "mocha/live/vmc.h"
+#include "mocha/live/vmc_rig.h"
+#include "mocha/format/model_bundle.h"
+#include "mocha/format/network_motion.h"
+
+#include <filesystem>
 #include "test_util.h"
 
 namespace mocha {
@@ -49,6 +54,46 @@ TEST(CliLive, SendRefusesWhatItCannotSend) {
   const test::CommandResult r = run("live send " + dir + "/missing.bvh -q");
   EXPECT_EQ(r.code, 1);
   EXPECT_NE(r.output.find("missing.bvh"), std::string::npos) << r.output;
+}
+
+TEST(CliLive, AXiaClipThroughVmcReachesTheModelAsTheFileDoes) {
+  // The clip's VMC bones, as a receiver rebuilds them, retargeted onto the shipped model's
+  // skeleton: the same network motion as `characterize` gets from the file.
+  const std::string clip = test::datasetsDir() + "/xia-subset/data/neutral_01_000.bvh", model_path = std::string(MOCHA_SOURCE_DIR) + "/models/mocha-cpu.mocha";
+  if (test::datasetsDir().empty() || !std::filesystem::exists(clip) || !std::filesystem::exists(model_path)) GTEST_SKIP() << "needs xia-subset and the shipped model: skipped";
+  const ModelBundle model = readModelBundle(model_path);
+  const ModelInput direct = loadModelInput(clip, model);
+  const Motion& m = direct.clip.motion;
+  const live::VmcPoser poser(direct.rig);
+  live::VmcFrame received;
+  live::VmcCounts counts;
+  Motion vm;
+  for (int f = 0; f < m.frames; ++f) {
+    const std::string d = live::encodeVmcFrame(poser.frame(m, f));
+    ASSERT_TRUE(live::readVmcDatagram(d.data(), d.size(), received, counts));
+    if (f == 0) {
+      vm.skeleton = live::vmcSkeleton(received);
+      vm.frame_time = m.frame_time;
+      vm.resize(m.frames);
+    }
+    live::vmcPose(received, vm.skeleton, &vm.rotations[size_t(f) * vm.joints()], &vm.positions[size_t(f) * vm.joints()]);
+  }
+  const HumanoidRig vmc{vm.skeleton, mapHumanoid(vm.skeleton, "vmc"), {}};
+  const Motion net = Retarget(vmc, modelRig(model, model.skeleton)).apply(vm);
+  double worst_deg = 0, worst_mm = 0;
+  std::vector<Vec3> p0, p1;
+  std::vector<Quat> q0, q1;
+  for (int f = 0; f < m.frames; f += 5) {
+    forwardKinematics(direct.net, f, p0, q0);
+    forwardKinematics(net, f, p1, q1);
+    for (int j = 0; j < net.joints(); ++j) {
+      worst_deg = std::max(worst_deg, radToDeg(angleBetween(q0[size_t(j)], q1[size_t(j)])));
+      worst_mm = std::max(worst_mm, 1000 * length(p0[size_t(j)] - p1[size_t(j)]));
+    }
+  }
+  std::printf("through VMC: %.3g deg, %.3g mm from the file's\n", worst_deg, worst_mm);
+  EXPECT_LT(worst_deg, 0.05);
+  EXPECT_LT(worst_mm, 1.0);
 }
 
 }  // namespace

@@ -176,11 +176,12 @@ Motion placeOnInputRig(const Motion& out, const ModelBundle& model, const ModelI
     for (int k = 0; k < K; ++k) net_of[size_t(map.source_index[size_t(k)])] = k;
     double root_scale = 1;
     if (!o.keep_proportions) {
+      // Each network joint's offset scaled as the character's is against the training skeleton's;
+      // the joints the profile drops (the fingers, a root above the hips) keep theirs.
       for (int j = 0; j < S; ++j) {
-        int k = -1;  // the joint's own network joint, else its nearest network ancestor's
-        for (int a = j; a >= 0 && k < 0; a = src.skeleton.parents[a]) k = net_of[size_t(a)];
-        const double lm = k > 0 ? length(model.skeleton.offsets[k]) : 0, lc = k > 0 ? length(out.skeleton.offsets[k]) : 0;
-        if (lm > 1e-9 && net_of[size_t(j)] > 0) r.skeleton.offsets[j] = r.skeleton.offsets[j] * (lc / lm);
+        const int k = net_of[size_t(j)];
+        const double lm = k > 0 ? length(model.skeleton.offsets[k]) : 0;
+        if (lm > 1e-9) r.skeleton.offsets[j] = r.skeleton.offsets[j] * (length(out.skeleton.offsets[k]) / lm);
       }
     } else {
       const double lo = legLength(out.skeleton, map), li = legLength(map.skeleton, map);

@@ -20,6 +20,66 @@ std::string unityBoneName(HumanoidRole r) {
   return out;
 }
 
+int unityParentRole(HumanoidRole r, const std::vector<bool>& present) {
+  using R = HumanoidRole;
+  auto first = [&](std::initializer_list<R> rs) {
+    for (R x : rs)
+      if (present[size_t(x)]) return int(x);
+    return -1;
+  };
+  switch (r) {
+    case R::Hips: return -1;
+    case R::Spine: return int(R::Hips);
+    case R::Chest: return first({R::Spine, R::Hips});
+    case R::Neck: return first({R::Chest, R::Spine, R::Hips});
+    case R::Head: return first({R::Neck, R::Chest, R::Spine, R::Hips});
+    case R::LeftShoulder: case R::RightShoulder: return first({R::Chest, R::Spine, R::Hips});
+    case R::LeftUpperArm: return first({R::LeftShoulder, R::Chest, R::Spine, R::Hips});
+    case R::RightUpperArm: return first({R::RightShoulder, R::Chest, R::Spine, R::Hips});
+    case R::LeftUpperLeg: case R::RightUpperLeg: return int(R::Hips);
+    default: return int(r) - 1;  // lower arm, hand, lower leg, foot, toes: the previous role of the limb
+  }
+}
+
+Skeleton vmcSkeleton(const VmcFrame& frame) {
+  std::vector<bool> present(size_t(kHumanoidRoles), false);
+  std::vector<const VmcBone*> bone(size_t(kHumanoidRoles), nullptr);
+  std::string missing;
+  for (int k = 0; k < kHumanoidRoles; ++k) {
+    bone[size_t(k)] = frame.bone(unityBoneName(HumanoidRole(k)));
+    present[size_t(k)] = bone[size_t(k)] != nullptr;
+    if (!present[size_t(k)] && !humanoidRoleOptional(HumanoidRole(k))) missing += (missing.empty() ? "" : ", ") + unityBoneName(HumanoidRole(k));
+  }
+  if (!missing.empty()) fail("VMC: the stream has no " + missing + " bone (a humanoid needs them)");
+  Skeleton s;
+  std::vector<int> joint(size_t(kHumanoidRoles), -1);
+  // Parents before children: the roles in an order where each parent comes first.
+  using R = HumanoidRole;
+  const R order[] = {R::Hips, R::Spine, R::Chest, R::Neck, R::Head, R::LeftShoulder, R::LeftUpperArm, R::LeftLowerArm, R::LeftHand,
+                     R::RightShoulder, R::RightUpperArm, R::RightLowerArm, R::RightHand, R::LeftUpperLeg, R::LeftLowerLeg, R::LeftFoot,
+                     R::LeftToes, R::RightUpperLeg, R::RightLowerLeg, R::RightFoot, R::RightToes};
+  for (R r : order) {
+    if (!present[size_t(r)]) continue;
+    const int p = unityParentRole(r, present);
+    joint[size_t(r)] = s.size();
+    s.addJoint(unityBoneName(r), p < 0 ? -1 : joint[size_t(p)], r == R::Hips ? Vec3{0, 0, 0} : bone[size_t(r)]->position);
+  }
+  return s;
+}
+
+void vmcPose(const VmcFrame& frame, const Skeleton& s, Quat* rot, Vec3* pos) {
+  for (int j = 0; j < s.size(); ++j) {
+    const VmcBone* b = frame.bone(s.names[size_t(j)]);
+    rot[j] = b ? b->rotation : Quat();
+    pos[j] = s.offsets[j];
+    if (s.parents[j] < 0 && b) {
+      // The hips: their position, under the root's transform where the sender gives one.
+      rot[j] = frame.has_root ? normalize(frame.root.rotation * b->rotation) : b->rotation;
+      pos[j] = frame.has_root ? frame.root.rotation.rotate(b->position) + frame.root.position : b->position;
+    }
+  }
+}
+
 VmcPoser::VmcPoser(const HumanoidRig& rig)
     : rig_(rig), tpose_inv_(size_t(rig.skeleton.size())), parent_role_(size_t(kHumanoidRoles), -1), offset_(size_t(kHumanoidRoles)) {
   const Skeleton& s = rig.skeleton;

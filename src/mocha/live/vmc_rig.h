@@ -21,6 +21,19 @@ namespace mocha::live {
 // "LeftUpperArm" for HumanoidRole::LeftUpperArm.
 std::string unityBoneName(HumanoidRole r);
 
+// The parent of a role in Unity's humanoid hierarchy among the roles `present` (the spine's
+// chest hangs from the hips where there is no spine, ...); -1 for the hips.
+int unityParentRole(HumanoidRole r, const std::vector<bool>& present);
+
+// The VMC rig of a sender: the humanoid bones `frame` names (others, such as UpperChest or
+// fingers, are not read yet), in Unity's hierarchy, each offset the bone position the sender
+// gives; at rest the T-pose (every rotation identity). Throws mocha::Error naming the bones a
+// humanoid needs that the frame lacks.
+Skeleton vmcSkeleton(const VmcFrame& frame);
+// The frame's pose on that skeleton: each bone's local rotation, the hips' position (the root's
+// transform applied), the other translations the offsets. Bones the frame lacks stay unrotated.
+void vmcPose(const VmcFrame& frame, const Skeleton& s, Quat* rot, Vec3* pos);
+
 class VmcPoser {
  public:
   explicit VmcPoser(const HumanoidRig& rig);
