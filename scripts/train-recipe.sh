@@ -19,7 +19,9 @@
 #   5. the full evaluation ladder into OUT/eval.
 # Settings (environment, defaults in brackets): MOCHA_THREADS [0 = all cores; on 2 cores, 1
 #   trains at 86 % of 2's speed and keeps it beside other work: docs/training/],
-# STAGE1_STEPS [40000], STAGE1_LR [1e-3], STAGE1_WARMUP [500], STAGE1_BATCH [16],
+# STAGE1_STEPS [16000: the 40,000-step run of 2026-12 plateaued at 0.9x the ground truth's
+#   reconstruction SRA from step 12,000 (docs/training/); the learning rate drops 10x at 80 %],
+# STAGE1_LR [1e-3], STAGE1_WARMUP [500], STAGE1_BATCH [16],
 # STAGE1_AUTOCAST [0; 1: bfloat16 autocast, auto: on where the CPU has bfloat16 units; measured
 #   1.6x the steps per second but a worse loss per step at this learning rate: docs/training/],
 # STAGE2_STEPS [9000: on the step-8,000 stage 1, feminine's matcher at 9,000 steps against 1,800
@@ -94,7 +96,7 @@ case "${STAGE1_AUTOCAST:-0}" in
   auto) grep -qw -e avx512_bf16 -e amx_bf16 /proc/cpuinfo 2>/dev/null && autocast=(--autocast) ;;
 esac
 s1=(train stage1 --data "$out/bandai2-30.mdc" -o "$out/stage1" --config cpu --batch "${STAGE1_BATCH:-16}"
-    --steps "${STAGE1_STEPS:-40000}" --lr "${STAGE1_LR:-1e-3}" --lr-warmup "${STAGE1_WARMUP:-500}" --ema-warmup
+    --steps "${STAGE1_STEPS:-16000}" --lr "${STAGE1_LR:-1e-3}" --lr-warmup "${STAGE1_WARMUP:-500}" --ema-warmup
     --checkpoint-every 250 --validate-every 1000 --snapshots --threads "$threads" -q "${autocast[@]}")
 if [ ! -f "$out/stage1/stage1.mocha" ]; then
   resume=(); [ -f "$out/stage1/checkpoint.mck" ] && resume=(--resume)

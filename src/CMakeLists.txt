@@ -3,9 +3,10 @@
 #
 #   core     maths, skeletons, profiles, motion, features, foot IK, file helpers   (no torch)
 #   format   BVH, the container framing, model bundles, checkpoint headers         (no torch)
-#   live     the live protocols: OSC 1.0, VMC, UDP sockets                         (no torch)
+#   live     the live protocols: OSC 1.0, VMC, Xsens MXTP, UDP sockets             (no torch)
 #   nn       the networks and their packed inference (libtorch, oneDNN)
 #   runtime  the streaming Characterizer; links nn privately: its header is torch-free
+#   stream   a live performer: a stream's frames through the retarget and the Characterizer
 #   capi     mocha.h, the C API, in the shared library libmocha (the installed runtime)
 #   data     datasets, characters, dataset caches, augmentation, plots, progress     (no torch)
 #   train    the trainer loop, losses, stage 1 and stage 2
@@ -56,6 +57,7 @@ mocha_library(mocha_live SOURCES
   mocha/live/udp.cpp
   mocha/live/vmc.cpp
   mocha/live/vmc_rig.cpp
+  mocha/live/mxtp.cpp
 )
 target_link_libraries(mocha_live PUBLIC mocha_core)
 
@@ -104,6 +106,11 @@ endif()
 mocha_library(mocha_runtime SOURCES mocha/runtime/characterizer.cpp)
 target_link_libraries(mocha_runtime PUBLIC mocha_format PRIVATE mocha_nn nlohmann_json::nlohmann_json)
 target_precompile_headers(mocha_runtime PRIVATE <torch/torch.h>)
+
+# A live performer: a stream's frames through the retarget and the Characterizer (no torch
+# headers: the runtime's are torch-free).
+mocha_library(mocha_stream SOURCES mocha/stream/performer.cpp mocha/stream/session.cpp)
+target_link_libraries(mocha_stream PUBLIC mocha_runtime mocha_live mocha_format)
 
 # libmocha.so: the runtime with everything it needs (core, format, nn) and the C API, for
 # applications, engines and Python (ctypes). It exports the C API (mocha_*) and the C++ API of

@@ -49,12 +49,13 @@ mocha_test(format LIBS mocha_format)
 mocha_test(live LIBS mocha_live)
 mocha_test(nn LIBS mocha_nn mocha_test_parity TORCH)
 mocha_test(runtime LIBS mocha_runtime mocha_model_fixtures)
+mocha_test(stream LIBS mocha_stream mocha_model_fixtures)
 mocha_test(data LIBS mocha_data mocha_data_fixtures)
 mocha_test(train LIBS mocha_train mocha_model_fixtures mocha_test_parity TORCH)
 mocha_test(eval LIBS mocha_eval mocha_model_fixtures TORCH)
 mocha_test(view LIBS mocha_view)
 # The command line: its programs run as a user runs them, and its flag validators in-process.
-mocha_test(tools LIBS mocha_eval mocha_view mocha_live mocha_model_fixtures CLI11::CLI11 SOURCES ${CMAKE_SOURCE_DIR}/tools/mocha/options.cpp)
+mocha_test(tools LIBS mocha_eval mocha_view mocha_stream mocha_model_fixtures CLI11::CLI11 SOURCES ${CMAKE_SOURCE_DIR}/tools/mocha/options.cpp)
 target_include_directories(mocha_tools_tests PRIVATE ${CMAKE_SOURCE_DIR}/tools)
 
 # The C API from C: a program that links libmocha.so alone, and the same calls from Python.

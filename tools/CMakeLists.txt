@@ -1,6 +1,6 @@
-add_executable(mocha mocha/main.cpp mocha/cmd_bvh.cpp mocha/cmd_dataset.cpp mocha/cmd_model.cpp mocha/cmd_train.cpp mocha/cmd_characterize.cpp mocha/cmd_eval.cpp mocha/cmd_plot.cpp mocha/cmd_view.cpp mocha/cmd_live.cpp mocha/options.cpp)
+add_executable(mocha mocha/main.cpp mocha/cmd_bvh.cpp mocha/cmd_dataset.cpp mocha/cmd_model.cpp mocha/cmd_train.cpp mocha/cmd_characterize.cpp mocha/cmd_eval.cpp mocha/cmd_plot.cpp mocha/cmd_view.cpp mocha/cmd_live.cpp mocha/characterizer_flags.cpp mocha/options.cpp)
 target_precompile_headers(mocha PRIVATE <torch/torch.h>)
 target_compile_options(mocha PRIVATE ${MOCHA_WARNINGS})
-target_link_libraries(mocha PRIVATE mocha_eval mocha_view mocha_live CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_link_libraries(mocha PRIVATE mocha_eval mocha_view mocha_stream CLI11::CLI11 nlohmann_json::nlohmann_json)
 set_target_properties(mocha PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 target_compile_definitions(mocha PRIVATE MOCHA_MODELS_DIR="${CMAKE_SOURCE_DIR}/models")

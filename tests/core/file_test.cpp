@@ -26,6 +26,20 @@ TEST(Io, AWriteThatNeverCommitsLeavesNothing) {
   EXPECT_FALSE(std::filesystem::exists(dir + "/never.bin"));
 }
 
+TEST(Io, APatchOverwritesWhatWasWrittenAndNothingElse) {
+  const std::string dir = test::tempDir("io-patch"), path = dir + "/counted.txt";
+  {
+    AtomicFile f(path);
+    f.write("count:    0\n", 12);
+    f.write("rest\n", 5);
+    f.patch(6, "   42", 5);
+    f.write("more\n", 5);
+    EXPECT_THROW(f.patch(21, "xx", 2), Error);  // past the 22 bytes written
+    f.commit();
+  }
+  EXPECT_EQ(readFile(path), "count:   42\nrest\nmore\n");
+}
+
 std::string errorOfRead(const std::string& path, uint64_t max = kMaxReadBytes) {
   try {
     readFile(path, max);

@@ -142,6 +142,28 @@ TEST(Bvh, WriterRefusesNonFiniteMotion) {
   EXPECT_THROW(formatBvh(m, nullptr), Error);
 }
 
+TEST(Bvh, ARecordingFrameByFrameReadsBackAsTheMotion) {
+  const std::string dir = test::tempDir("bvh-rec"), path = dir + "/rec.bvh";
+  const Motion m = test::syntheticMotion(test::mochaSkeleton(), 25, 60, 3);
+  {
+    BvhRecorder r(path, m.skeleton, m.frame_time);
+    for (int f = 0; f < m.frames; ++f) {
+      r.append(&m.rotations[size_t(f) * m.joints()], &m.positions[size_t(f) * m.joints()]);
+      EXPECT_FALSE(std::filesystem::exists(path));  // in place only once closed
+    }
+    std::vector<Quat> bad(m.rotations.begin(), m.rotations.begin() + m.joints());
+    bad[3].x = std::nan("");
+    EXPECT_THROW(r.append(bad.data(), m.positions.data()), Error);  // refused, nothing of it written
+    EXPECT_EQ(r.frames(), 25);
+  }  // closed by the destructor
+  const BvhClip c = readBvh(path, BvhReadOptions{0.01});  // written in centimetres
+  ASSERT_EQ(c.motion.frames, 25);
+  EXPECT_NEAR(c.motion.frame_time, m.frame_time, 1e-9);
+  for (int f = 0; f < m.frames; ++f)
+    for (int j = 0; j < m.joints(); ++j) EXPECT_LT(angleBetween(c.motion.rotation(f, j), m.rotation(f, j)), 1e-5);
+  EXPECT_LT(length(c.motion.position(7, 0) - m.position(7, 0)), 1e-6);
+}
+
 TEST(Bvh, MalformedInputsNameFileAndLine) {
   const std::string good = kSmall;
   auto replace = [&](const std::string& from, const std::string& to) {

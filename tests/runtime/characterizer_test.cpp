@@ -377,3 +377,69 @@ TEST(Characterizer, BadRequestsAreClearErrors) {
 
 }  // namespace
 }  // namespace mocha
+
+namespace mocha {
+namespace {
+
+Pose poseOf(const Motion& m, int f) {
+  Pose p;
+  p.rotations.assign(m.rotations.begin() + f * m.joints(), m.rotations.begin() + (f + 1) * m.joints());
+  p.positions.assign(m.positions.begin() + f * m.joints(), m.positions.begin() + (f + 1) * m.joints());
+  return p;
+}
+
+double poseDifference(const Pose& a, const Pose& b) {
+  double d = 0;
+  for (size_t j = 0; j < a.rotations.size(); ++j)
+    d = std::max({d, angleBetween(a.rotations[j], b.rotations[j]), length(a.positions[j] - b.positions[j])});
+  return d;
+}
+
+TEST(Characterizer, ABatchOfStreamsGivesWhatEachGivesAlone) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions po, go;
+  po.character = "proud";
+  go.character = "giant";
+  go.seed = 9;
+  Characterizer p1(b, po), g1(b, go), p2(b, po), g2(b, go);
+  ASSERT_TRUE(p1.batchesWith(g1));
+  const Motion a = toySource(b, 30, 1), c = toySource(b, 30, 2);
+  double worst = 0;
+  for (int f = 0; f < 30; ++f) {
+    const std::vector<Pose> batch = Characterizer::pushBatch({&p1, &g1}, {poseOf(a, f), poseOf(c, f)});
+    ASSERT_EQ(batch.size(), 2u);
+    worst = std::max({worst, poseDifference(batch[0], p2.push(poseOf(a, f))), poseDifference(batch[1], g2.push(poseOf(c, f)))});
+  }
+  EXPECT_LT(worst, 1e-4);
+  // What cannot be batched is refused, before any stream moves.
+  EXPECT_THROW(Characterizer::pushBatch({&p1, &p1}, {poseOf(a, 0), poseOf(a, 0)}), Error);
+  Pose bad = poseOf(a, 0);
+  bad.rotations.pop_back();
+  EXPECT_THROW(Characterizer::pushBatch({&p1, &g1}, {poseOf(a, 0), bad}), Error);
+  CharacterizerOptions lt = po;
+  lt.packed_products = false;
+  Characterizer other(b, lt);
+  EXPECT_FALSE(p1.batchesWith(other));
+  EXPECT_THROW(Characterizer::pushBatch({&p1, &other}, {poseOf(a, 0), poseOf(a, 0)}), Error);
+  // The refused batches left p1 where it was: it still follows its twin.
+  EXPECT_LT(poseDifference(p1.push(poseOf(a, 0)), p2.push(poseOf(a, 0))), 1e-4);
+}
+
+TEST(Characterizer, AnotherStreamRateIsTheCharacterizerMadeAtThatRate) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "proud";
+  Characterizer changed(b, o);
+  changed.setStreamFps(60);
+  o.stream_fps = 60;
+  Characterizer made(b, o);
+  EXPECT_EQ(changed.streamFps(), 60);
+  const Motion m = test::syntheticMotion(test::mochaSkeleton(), 40, 60, 3);
+  double worst = 0;
+  for (int f = 0; f < m.frames; ++f) worst = std::max(worst, poseDifference(changed.push(poseOf(m, f)), made.push(poseOf(m, f))));
+  EXPECT_LT(worst, 1e-9);
+  EXPECT_THROW(changed.setStreamFps(5000), Error);
+}
+
+}  // namespace
+}  // namespace mocha

@@ -16,12 +16,9 @@
 #include "mocha/format/network_motion.h"
 #include "mocha/runtime/characterizer.h"
 #include "mocha/view/page.h"
+#include "characterizer_flags.h"
 #include "commands.h"
 #include "options.h"
-
-#ifndef MOCHA_MODELS_DIR
-#define MOCHA_MODELS_DIR "models"
-#endif
 
 namespace mocha::cli {
 
@@ -29,47 +26,15 @@ namespace fs = std::filesystem;
 
 namespace {
 
-const char* kShippedModel = "mocha-cpu.mocha";
-
 struct CharacterizeArgs {
-  // Enum flags by name, their defaults the library's (CharacterizerOptions).
-  std::string input, model, character, output, method = matchMethodName(CharacterizerOptions{}.method),
-                                               root = rootScalingName(CharacterizerOptions{}.root), units = "auto",
-                                               precision = precisionName(CharacterizerOptions{}.precision),
-                                               rig = outputRigName(OutputRig::Character), map_file;
-  uint64_t seed = CharacterizerOptions{}.seed;
-  bool foot_ik = CharacterizerOptions{}.foot_ik, deterministic = CharacterizerOptions{}.deterministic, quiet = false, view = false,
-       keep_proportions = InputRigOptions{}.keep_proportions;
-  PoseFilterOptions smoothing;  // the library's defaults
+  std::string input, model, character, output, units = "auto", rig = outputRigName(OutputRig::Character), map_file;
+  CharacterizerFlags flags;
+  bool quiet = false, view = false, keep_proportions = InputRigOptions{}.keep_proportions;
   int threads = 1;
 };
 
 // The viewer page written beside an output BVH: OUT.html for OUT.bvh.
 std::string pageBeside(const std::string& bvh_path) { return fs::path(bvh_path).replace_extension(".html").string(); }
-
-std::string defaultModel() {
-  for (const std::string& dir : {std::string(MOCHA_MODELS_DIR), std::string("models")}) {
-    const std::string p = dir + "/" + kShippedModel;
-    if (fs::exists(p)) return p;
-  }
-  fail(std::string("no model given and the shipped model (models/") + kShippedModel + ") was not found; pass --model FILE");
-}
-
-CharacterizerOptions characterizerOptions(const CharacterizeArgs& a) {
-  CharacterizerOptions o;
-  o.character = a.character;
-  if (!parseMatchMethod(a.method, o.method) || o.method == MatchMethod::Oracle)
-    fail("--method must be 'ncm' (Neural Context Matcher) or 'nn' (nearest-neighbour baseline), not '" + a.method + "'");
-  if (!parseRootScaling(a.root, o.root)) fail("--root must be 'ratio' (paper), 'clamped' (reference) or 'none', not '" + a.root + "'");
-  o.seed = a.seed;
-  o.deterministic = a.deterministic;
-  o.foot_ik = a.foot_ik;
-  o.smoothing = a.smoothing;
-  if (!parsePrecision(a.precision, o.precision))
-    fail("--precision must be 'fp32', 'bf16-products' or 'bf16', not '" + a.precision + "'");
-  if (const std::string note = precisionNote(o.precision); !note.empty()) std::fprintf(stderr, "mocha: note: --precision %s\n", note.c_str());
-  return o;
-}
 
 // Reads the input on the model's network joints at its own rate (the characterizer adapts to
 // it, as to a live stream's): by the model's profile where it fits, else by humanoid roles.
@@ -101,7 +66,7 @@ CharacterizeRun characterizeFile(const std::string& input, const ModelBundle& mo
   if (!parseOutputRig(a.rig, rig)) fail("--rig must be 'character' (the character's skeleton) or 'input' (the input's own), not '" + a.rig + "'");
   const ModelInput in = loadInput(input, model, a.units, a.map_file);
   const Motion& src = in.net;
-  CharacterizerOptions o = characterizerOptions(a);
+  CharacterizerOptions o = characterizerOptions(a.flags, a.character);
   o.stream_fps = src.fps();
   Characterizer ch(model, o);
   const auto t0 = std::chrono::steady_clock::now();
@@ -141,7 +106,7 @@ void characterize(const CharacterizeArgs& a) {
   checkWritable(a.output);  // a bad output path fails before the work, leaving nothing behind
   const CharacterizeRun run = characterizeFile(a.input, model, a, a.output);
   std::printf("%s -> %s: %d frames as '%s' (%s; input by %s; on the %s's rig); %s\n", a.input.c_str(), a.output.c_str(), run.frames,
-              a.character.c_str(), a.method.c_str(), run.input_how.c_str(), a.rig.c_str(), run.timing().c_str());
+              a.character.c_str(), a.flags.method.c_str(), run.input_how.c_str(), a.rig.c_str(), run.timing().c_str());
   if (a.view) {
     ViewerOptions vo;
     vo.title = "mocha: " + fs::path(a.input).filename().string() + " as " + a.character;
@@ -215,7 +180,7 @@ void demo(const DemoArgs& a) {
   for (const auto& c : list) {
     CharacterizeArgs ca;
     ca.character = c.name;
-    ca.method = a.method;
+    ca.flags.method = a.method;
     ca.quiet = a.quiet;
     const std::string out = a.out + "/" + c.name + ".bvh";
     refuseOverwritingInput(out, "-o", clip);
@@ -240,14 +205,7 @@ void addCharacterizeCommands(CLI::App& app) {
   c->add_option("--model", a->model, "Model bundle (default: the shipped models/mocha-cpu.mocha)");
   c->add_option("--character", a->character, "Target character (see 'mocha characters')")->required();
   c->add_option("-o,--out", a->output, "Output BVH")->required();
-  c->add_option("--method", a->method, "ncm (Neural Context Matcher) or nn (nearest-neighbour baseline)")->capture_default_str();
-  c->add_option("--seed", a->seed, "Seed of the matcher's sampling")->capture_default_str()->check(Seed());
-  c->add_flag("--deterministic", a->deterministic, "Decode the prior's mean instead of sampling");
-  c->add_option("--root", a->root, "Root motion: ratio (paper), clamped (reference) or none")->capture_default_str();
-  c->add_flag("--foot-ik", a->foot_ik, "Lock the feet where the source's are in contact (two-bone leg IK)");
-  c->add_option("--smooth", a->smoothing.halflife, "Output smoothing half-life in seconds (0 = the network output as it is)")->capture_default_str()->check(RealIn(0, 2));
-  c->add_option("--precision", a->precision, "Network number format: fp32 (exact), bf16-products (bfloat16 matrix products, float32 elsewhere) or bf16 (all bfloat16; both faster on CPUs with AMX / AVX512-BF16)")
-      ->capture_default_str();
+  addCharacterizerFlags(c, a->flags);
   c->add_option("--rig", a->rig, "Output skeleton: character (the character's joints and proportions) or input (the input's own joints and channels)")->capture_default_str();
   c->add_flag("--keep-proportions", a->keep_proportions, "With --rig input: keep the input's bone lengths instead of the character's proportions");
   c->add_option("--map", a->map_file, "Humanoid roles for an input skeleton whose names are not found: JSON {\"roles\": {\"left_hand\": \"JointName\", ...}} (see 'mocha bvh info --map')");

@@ -195,6 +195,15 @@ void AtomicFile::write(const void* data, size_t bytes) {
   if (ok_ && bytes && std::fwrite(data, 1, bytes, static_cast<std::FILE*>(file_)) != bytes) ok_ = false;
 }
 
+void AtomicFile::patch(size_t offset, const void* data, size_t bytes) {
+  if (tmp_.empty()) fail(path_ + ": a device or pipe cannot be patched after writing");
+  std::FILE* f = static_cast<std::FILE*>(file_);
+  if (!f) fail(path_ + ": already committed");
+  const long end = std::ftell(f);
+  if (end < 0 || offset + bytes > size_t(end)) fail(path_ + ": patch outside what was written");
+  if (ok_ && (std::fseek(f, long(offset), SEEK_SET) != 0 || std::fwrite(data, 1, bytes, f) != bytes || std::fseek(f, end, SEEK_SET) != 0)) ok_ = false;
+}
+
 void AtomicFile::commit() {
   std::FILE* f = static_cast<std::FILE*>(file_);
   file_ = nullptr;

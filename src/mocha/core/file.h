@@ -51,6 +51,9 @@ class AtomicFile {
   AtomicFile(const AtomicFile&) = delete;
   AtomicFile& operator=(const AtomicFile&) = delete;
   void write(const void* data, size_t bytes);
+  // Overwrites `bytes` already written at `offset` (a count in a header, once known); a file
+  // written through to a device or pipe cannot be patched (throws).
+  void patch(size_t offset, const void* data, size_t bytes);
   void commit();
   const std::string& path() const { return path_; }
 

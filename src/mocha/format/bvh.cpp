@@ -485,19 +485,19 @@ void appendNumber(std::string& out, double v, int decimals) {
   out.append(buf, size_t(n));
 }
 
-void writeJoint(std::string& out, const Motion& m, const std::vector<BvhChannels>& layout,
+void writeJoint(std::string& out, const Skeleton& s, const std::vector<BvhChannels>& layout,
                 const std::vector<std::vector<int>>& children, int j, int depth, double upm, int dec) {
   std::string ind(size_t(depth), '\t');
-  out += ind + (j == 0 ? "ROOT " : "JOINT ") + m.skeleton.names[j] + "\n" + ind + "{\n";
+  out += ind + (j == 0 ? "ROOT " : "JOINT ") + s.names[j] + "\n" + ind + "{\n";
   out += ind + "\tOFFSET ";
   for (int i = 0; i < 3; ++i) {
     if (i) out += ' ';
-    appendNumber(out, m.skeleton.offsets[j][i] * upm, dec);
+    appendNumber(out, s.offsets[j][i] * upm, dec);
   }
   out += "\n" + ind + "\tCHANNELS " + std::to_string(layout[j].count) + " " + layout[j].describe() + "\n";
-  for (int c : children[j]) writeJoint(out, m, layout, children, c, depth + 1, upm, dec);
-  if (m.skeleton.has_end_site[j]) {
-    Vec3 e = m.skeleton.end_sites[j];
+  for (int c : children[j]) writeJoint(out, s, layout, children, c, depth + 1, upm, dec);
+  if (s.has_end_site[j]) {
+    Vec3 e = s.end_sites[j];
     out += ind + "\tEnd Site\n" + ind + "\t{\n" + ind + "\t\tOFFSET ";
     for (int i = 0; i < 3; ++i) {
       if (i) out += ' ';
@@ -506,6 +506,24 @@ void writeJoint(std::string& out, const Motion& m, const std::vector<BvhChannels
     out += "\n" + ind + "\t}\n";
   }
   out += ind + "}\n";
+}
+
+// One frame's channels, as one line.
+void appendFrameLine(std::string& out, const Quat* rot, const Vec3* pos, const std::vector<BvhChannels>& layout, double upm, int dec) {
+  bool first = true;
+  for (size_t j = 0; j < layout.size(); ++j) {
+    const BvhChannels& ch = layout[j];
+    Vec3 e = eulerFromQuat(rot[j], ch.rotationOrder());
+    Vec3 p = pos[j] * upm;
+    int r = 0;
+    for (int i = 0; i < ch.count; ++i) {
+      if (!first) out += ' ';
+      first = false;
+      if (ch.kind[i] < 3) appendNumber(out, p[ch.kind[i]], dec);
+      else appendNumber(out, radToDeg(e[r++]), dec);
+    }
+  }
+  out += '\n';
 }
 
 }  // namespace
@@ -547,28 +565,13 @@ std::string formatBvh(const Motion& m, const std::vector<BvhChannels>* given, co
   std::string out;
   out.reserve(size_t(m.frames) * size_t(J) * 40 + 4096);
   out += "HIERARCHY\n";
-  writeJoint(out, m, layout, m.skeleton.children(), 0, 0, upm, dec);
+  writeJoint(out, m.skeleton, layout, m.skeleton.children(), 0, 0, upm, dec);
   out += "MOTION\nFrames: " + std::to_string(m.frames) + "\nFrame Time: ";
   char buf[64];
   std::snprintf(buf, sizeof buf, "%.9g", m.frame_time);
   out += buf;
   out += "\n";
-  for (int f = 0; f < m.frames; ++f) {
-    bool first = true;
-    for (int j = 0; j < J; ++j) {
-      const BvhChannels& ch = layout[j];
-      Vec3 e = eulerFromQuat(m.rotation(f, j), ch.rotationOrder());
-      Vec3 p = m.position(f, j) * upm;
-      int r = 0;
-      for (int i = 0; i < ch.count; ++i) {
-        if (!first) out += ' ';
-        first = false;
-        if (ch.kind[i] < 3) appendNumber(out, p[ch.kind[i]], dec);
-        else appendNumber(out, radToDeg(e[r++]), dec);
-      }
-    }
-    out += '\n';
-  }
+  for (int f = 0; f < m.frames; ++f) appendFrameLine(out, &m.rotations[size_t(f) * J], &m.positions[size_t(f) * J], layout, upm, dec);
   return out;
 }
 
@@ -580,6 +583,61 @@ void writeBvh(const std::string& path, const Motion& m, const std::vector<BvhCha
     fail(path + ": " + e.what());
   }
   writeFileAtomic(path, text);
+}
+
+// ---- recorder --------------------------------------------------------------------------------
+
+namespace {
+constexpr int kFrameCountWidth = 10;  // "Frames:" then the count, right-aligned in this many characters
+}
+
+BvhRecorder::BvhRecorder(const std::string& path, const Skeleton& skeleton, double frame_time, const BvhWriteOptions& options)
+    : skeleton_(skeleton), file_(std::make_unique<AtomicFile>(path)), file_path_(path) {
+  skeleton_.validate("BVH recorder");
+  if (!(frame_time > 0) || !std::isfinite(frame_time)) fail(path + ": the frame time is " + shortNumber(frame_time));
+  if (!(options.metres_per_unit > 0)) fail(path + ": units must be positive");
+  upm_ = 1.0 / options.metres_per_unit;
+  dec_ = std::clamp(options.decimals, 1, 12);
+  EulerOrder zyx;
+  for (int j = 0; j < skeleton_.size(); ++j)
+    layout_.push_back(skeleton_.parents[j] < 0 ? BvhChannels::positionAndRotation(zyx) : BvhChannels::rotationOnly(zyx));
+  std::string head = "HIERARCHY\n";
+  writeJoint(head, skeleton_, layout_, skeleton_.children(), 0, 0, upm_, dec_);
+  head += "MOTION\nFrames:";
+  count_at_ = head.size();
+  head += std::string(size_t(kFrameCountWidth), ' ') + "0\nFrame Time: ";
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.9g\n", frame_time);
+  head += buf;
+  file_->write(head.data(), head.size());
+}
+
+BvhRecorder::~BvhRecorder() {
+  try {
+    close();
+  } catch (const Error&) {
+    // The destructor of a recording that could not be written leaves no file (AtomicFile).
+  }
+}
+
+void BvhRecorder::append(const Quat* rot, const Vec3* pos) {
+  if (!file_) fail(file_path_ + ": the recording is closed");
+  for (int j = 0; j < skeleton_.size(); ++j)
+    if (!std::isfinite(rot[j].w + rot[j].x + rot[j].y + rot[j].z + pos[j].x + pos[j].y + pos[j].z))
+      fail(file_->path() + ": frame " + std::to_string(frames_ + 1) + ", joint '" + skeleton_.names[j] + "' is not finite");
+  line_.clear();
+  appendFrameLine(line_, rot, pos, layout_, upm_, dec_);
+  file_->write(line_.data(), line_.size());
+  ++frames_;
+}
+
+void BvhRecorder::close() {
+  if (!file_) return;
+  std::unique_ptr<AtomicFile> f = std::move(file_);
+  char buf[32];
+  std::snprintf(buf, sizeof buf, " %*d", kFrameCountWidth, frames_);
+  f->patch(count_at_, buf, std::strlen(buf));
+  f->commit();
 }
 
 }  // namespace mocha

@@ -12,6 +12,7 @@
 #pragma once
 
 #include <array>
+#include <memory>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -78,5 +79,39 @@ struct BvhWriteOptions {
 std::string formatBvh(const Motion& motion, const std::vector<BvhChannels>* layout, const BvhWriteOptions& options = {});
 void writeBvh(const std::string& path, const Motion& motion, const std::vector<BvhChannels>* layout,
               const BvhWriteOptions& options = {});
+
+// A BVH written frame by frame (the recordings of `mocha live --record`): the hierarchy at
+// construction, one line per append(), the frame count filled in by close(). The file appears at
+// `path` only when closed (until then it is written to a temporary beside it, which a crash
+// leaves behind but never in place of a finished file); memory stays bounded however long it
+// runs. The root has position and rotation channels, every other joint rotations (Z Y X).
+class AtomicFile;
+
+class BvhRecorder {
+ public:
+  // Throws mocha::Error naming the path (cannot write it, a bad skeleton or frame time).
+  BvhRecorder(const std::string& path, const Skeleton& skeleton, double frame_time, const BvhWriteOptions& options = {});
+  ~BvhRecorder();  // close()s, swallowing errors
+  BvhRecorder(const BvhRecorder&) = delete;
+  BvhRecorder& operator=(const BvhRecorder&) = delete;
+
+  // One frame: skeleton.size() local rotations and translations (the root's: its world position).
+  // Throws for a non-finite value, writing nothing of the frame.
+  void append(const Quat* rot, const Vec3* pos);
+  int frames() const { return frames_; }
+  const Skeleton& skeleton() const { return skeleton_; }
+  const std::string& path() const { return file_path_; }
+  void close();  // writes the frame count and puts the file in place; again: nothing
+
+ private:
+  Skeleton skeleton_;
+  std::vector<BvhChannels> layout_;
+  std::unique_ptr<AtomicFile> file_;
+  std::string file_path_, line_;
+  size_t count_at_ = 0;  // where the frame count goes
+  double upm_ = 100;
+  int dec_ = 6;
+  int frames_ = 0;
+};
 
 }  // namespace mocha

@@ -98,4 +98,21 @@ long UdpSocket::receive(void* buffer, size_t capacity, int timeout_ms, bool* tru
   return long(std::min<size_t>(size_t(n), capacity));
 }
 
+size_t UdpSocket::setReceiveBuffer(size_t bytes) {
+  int v = int(std::min<size_t>(bytes, 1u << 30));
+  ::setsockopt(fd_, SOL_SOCKET, SO_RCVBUF, &v, sizeof v);
+  socklen_t n = sizeof v;
+  if (::getsockopt(fd_, SOL_SOCKET, SO_RCVBUF, &v, &n) != 0) return 0;
+  return size_t(v);
+}
+
+int UdpSocket::waitAny(const std::vector<UdpSocket*>& sockets, int timeout_ms) {
+  std::vector<pollfd> p;
+  for (const UdpSocket* s : sockets) p.push_back({s->fd_, POLLIN, 0});
+  if (::poll(p.data(), nfds_t(p.size()), std::max(0, timeout_ms)) <= 0) return -1;
+  for (size_t k = 0; k < p.size(); ++k)
+    if (p[k].revents & POLLIN) return int(k);
+  return -1;
+}
+
 }  // namespace mocha::live

@@ -5,6 +5,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <string>
+#include <vector>
 
 namespace mocha::live {
 
@@ -27,12 +28,18 @@ class UdpSocket {
   UdpSocket& operator=(const UdpSocket&) = delete;
 
   int port() const;  // the bound port
+  // Asks the system for a receive buffer of `bytes` (bursts wait there while the reader is busy);
+  // it may grant less (Linux: net.core.rmem_max). Returns what it granted.
+  size_t setReceiveBuffer(size_t bytes);
   // Sends one datagram; throws mocha::Error on a host that does not resolve or a send error.
   void sendTo(const UdpAddress& to, const void* data, size_t size);
   // One datagram into `buffer` (at most `capacity` bytes: longer ones are cut, `truncated` set);
   // waits at most `timeout_ms` (0: returns at once). Returns the bytes received, or -1 when
   // nothing came in time.
   long receive(void* buffer, size_t capacity, int timeout_ms, bool* truncated = nullptr);
+  // Waits at most `timeout_ms` for a datagram on any of `sockets`; returns the index of one that
+  // has one, or -1.
+  static int waitAny(const std::vector<UdpSocket*>& sockets, int timeout_ms);
 
  private:
   int fd_ = -1;

@@ -7,10 +7,12 @@
 #include <algorithm>
 #include <cmath>
 #include <deque>
+#include <thread>
 #include <nlohmann/json.hpp>
 
 #include "mocha/core/error.h"
 #include "mocha/core/features.h"
+#include "mocha/core/file.h"
 #include "mocha/core/foot_ik.h"
 #include "mocha/core/pose_filter.h"
 #include "mocha/nn/character_model.h"
@@ -99,6 +101,8 @@ std::string precisionNote(Precision p) {
          "), so its bfloat16 products are emulated and slower than fp32";
 }
 
+void setRuntimeThreads(int n) { at::set_num_threads(n > 0 ? n : int(std::max(1u, std::thread::hardware_concurrency()))); }
+
 std::vector<CharacterInfo> listCharacters(const ModelBundle& bundle) {
   std::vector<CharacterInfo> out;
   for (const auto& [name, meta] : bundle.characters) {
@@ -167,6 +171,7 @@ struct Characterizer::Impl {
   ClipFrames oracle_clip;       // MatchMethod::Oracle: the character's motion
   WindowFeatures oracle_window;
   int64_t pushed = 0;           // frames since reset()
+  uint64_t model_key = 0;       // the stage-1 weights and their number format (pushBatch)
 
   Impl(const ModelBundle& b, const CharacterizerOptions& o) : opt(o) {
     requirePrecision(o.precision);
@@ -182,13 +187,10 @@ struct Characterizer::Impl {
     features = b.features;
     map = b.skeletonMap();
     T = features.window;
-    if (o.stream_fps != 0 && !(o.stream_fps >= 1 && o.stream_fps <= 1000))
-      fail("characterize: stream rate " + std::to_string(o.stream_fps) + " Hz is out of range (1 to 1000 Hz, or 0 for the model's " +
-           std::to_string(features.fps) + ")");
-    stream_fps = o.stream_fps > 0 ? o.stream_fps : features.fps;
-    spacing = stream_fps / features.fps;
     J = map.joints();
     generator = nn::loadGenerator(b, "model");
+    const std::string& weights = b.sections.at("generator");  // loadGenerator has checked it is there
+    model_key = fnv1a(weights.data(), weights.size(), uint64_t(o.precision) * 3 + (o.packed_products ? 1 : 0) + 1);
     const nn::GeneratorOptions& gopt = generator->options;
     if (opt.method == MatchMethod::Oracle) {
       if (!opt.oracle || opt.oracle->joints() != J || opt.oracle->frames < 1)
@@ -232,9 +234,7 @@ struct Characterizer::Impl {
       generator->freeze(products);
       if (character.ncm) character.ncm->freeze(products);
     }
-    reference = std::make_unique<CausalReferenceFrame>(map, features.reference, stream_fps);
-    if (opt.foot_ik) foot_ik = std::make_unique<FootIk>(map, FootIkOptions{}, stream_fps);
-    smoother = std::make_unique<PoseFilter>(opt.smoothing, stream_fps);
+    setRate(o.stream_fps);
     fk_scratch.skeleton = map.skeleton;
     fk_scratch.resize(1);
     clip.bones = J + 1;
@@ -242,6 +242,20 @@ struct Characterizer::Impl {
     clip.parents.resize(J + 1);
     clip.parents[0] = -1;
     for (int j = 0; j < J; ++j) clip.parents[j + 1] = map.skeleton.parents[j] + 1;
+  }
+
+  // The stream's rate (0: the model's) and what depends on it; then reset().
+  void setRate(double fps) {
+    if (fps != 0 && !(fps >= 1 && fps <= 1000))
+      fail("characterize: stream rate " + std::to_string(fps) + " Hz is out of range (1 to 1000 Hz, or 0 for the model's " +
+           std::to_string(features.fps) + ")");
+    opt.stream_fps = fps;
+    stream_fps = fps > 0 ? fps : features.fps;
+    spacing = stream_fps / features.fps;
+    reference = std::make_unique<CausalReferenceFrame>(map, features.reference, stream_fps);
+    foot_ik.reset();
+    if (opt.foot_ik) foot_ik = std::make_unique<FootIk>(map, FootIkOptions{}, stream_fps);
+    smoother = std::make_unique<PoseFilter>(opt.smoothing, stream_fps);
     reset();
   }
 
@@ -290,36 +304,80 @@ struct Characterizer::Impl {
     gen = at::make_generator<at::CPUGeneratorImpl>(opt.seed);
   }
 
-  // One source pose in, its characterized pose out (the steps of the header's comment).
+  // One source pose in, its characterized pose out (the steps of the header's comment), as the
+  // phases a batch of streams shares (pushBatch): prepare, the networks, finish.
   Pose push(const Pose& src) {
-    checkSource(src);
-    Vec3 rp;
-    Quat rq;
-    appendToStream(src, rp, rq);                                      // 1.
-    const int64_t model_frames = int64_t(std::floor(double(pushed) / spacing + 1e-9)) + 1;  // model instants since the first pose
-    buildWindow(model_frames);                                        // 2.
+    const Prepared pr = prepare(src);
     c10::InferenceMode inference;  // no autograd bookkeeping at all
-    auto x = torch::from_blob(window.X.data(), {1, T, J, kJointChannels}, torch::kFloat32);
-    auto z_src = generator->encode(net((x - x_mean) / x_std));
-    advanceCharacterFeature(generator->context(z_src), model_frames);  // 3.
+    auto z_src = generator->encode(net(normalizedWindow()));
+    advanceCharacterFeature(generator->context(z_src), pr.model_frames);  // 3.
     // 4. Characterize. Only the newest frame of the output window is kept, and only it is
     // computed, with the hips over the window when the root motion is scaled by their speed.
-    const nn::HeadOutput head = generator->newestFrame(z_src, net(z_cha), opt.root != RootScaling::None ? 0 : -1);
-    auto y = (head.newest[0].to(torch::kFloat32) * y_std + y_mean).contiguous();  // (J, 15)
+    const nn::HeadOutput head = generator->newestFrame(z_src, net(z_cha), trackJoint());
+    return finish(head, 0, pr);
+  }
+
+  struct Prepared {
+    Vec3 rp;
+    Quat rq;
+    int64_t model_frames = 0;
+  };
+
+  // 1.-2. The pose onto the stream, the window's features.
+  Prepared prepare(const Pose& src) {
+    checkSource(src);
+    Prepared pr;
+    appendToStream(src, pr.rp, pr.rq);                                                   // 1.
+    pr.model_frames = int64_t(std::floor(double(pushed) / spacing + 1e-9)) + 1;  // model instants since the first pose
+    buildWindow(pr.model_frames);                                                        // 2.
+    return pr;
+  }
+
+  torch::Tensor normalizedWindow() const {
+    auto x = torch::from_blob(const_cast<float*>(window.X.data()), {1, T, J, kJointChannels}, torch::kFloat32);
+    return (x - x_mean) / x_std;
+  }
+
+  int trackJoint() const { return opt.root != RootScaling::None ? 0 : -1; }
+  void validate(const Pose& src) const { checkSource(src); }
+
+  // 4.-6. Row `row` of the networks' output: the pose, its root, smoothing and foot IK.
+  Pose finish(const nn::HeadOutput& head, int64_t row, const Prepared& pr) {
+    auto y = (head.newest[row].to(torch::kFloat32) * y_std + y_mean).contiguous();  // (J, 15)
     const float* newest = y.data_ptr<float>();
     Pose out = decodePose(newest);
-    placeRoot(out, newest, rootRatio(head, model_frames), rp, rq);     // 5.
-    if (smoother->enabled()) smooth(out, newest);                     // 6.
+    placeRoot(out, newest, rootRatio(head, row, pr.model_frames), pr.rp, pr.rq);  // 5.
+    if (smoother->enabled()) smooth(out, newest);                                  // 6.
     if (foot_ik) lockFeet(out);
     started = true;
     ++pushed;
     return out;
   }
 
- private:
-  // Network inputs in the networks' number format.
+  // Torch tensors in the networks' number format.
   torch::Tensor net(const torch::Tensor& t) const { return opt.precision == Precision::BFloat16 ? t.to(torch::kBFloat16) : t; }
 
+  // 3. The character feature, advanced once per model frame that has begun since the last push
+  // (at the model's rate: once per push; from a faster stream, not at every push).
+  void advanceCharacterFeature(const torch::Tensor& cnt, int64_t model_frames) {
+    const bool ar = character.ncm_options.autoregressive;
+    for (; ticks < model_frames; ++ticks) {
+      if (opt.method == MatchMethod::Oracle) {
+        computeWindow(oracle_clip, int(ticks % oracle_clip.frames), T, oracle_window);
+        auto xo = torch::from_blob(oracle_window.X.data(), {1, T, J, kJointChannels}, torch::kFloat32);
+        z_cha = generator->encode(net((xo - x_mean) / x_std)).to(torch::kFloat32);
+      } else if (opt.method == MatchMethod::NearestNeighbour || (ticks == 0 && ar)) {
+        const int64_t k = nn::nearestRows(search_keys, search_norms, character.norm.normSearch(cnt).reshape({1, -1}))[0].item<int64_t>();
+        z_cha = character.database_z.index({Slice(k, k + 1)});
+      } else {
+        auto c = character.norm.normSource(cnt.to(torch::kFloat32));
+        if (ar) c = torch::cat({c, character.norm.normZ(z_cha)}, 1);  // conditioned on the previous model frame's
+        z_cha = character.norm.denormZ(character.ncm->sample(net(c), opt.deterministic, &gen).to(torch::kFloat32));
+      }
+    }
+  }
+
+ private:
   void checkSource(const Pose& src) const {
     if (int(src.rotations.size()) != J || int(src.positions.size()) != J)
       fail("characterize: a pose needs " + std::to_string(J) + " joints, got " + std::to_string(src.rotations.size()) + " rotations and " +
@@ -394,26 +452,6 @@ struct Characterizer::Impl {
     computeWindow(clip, clip.frames - 1, T, window);
   }
 
-  // 3. The character feature, advanced once per model frame that has begun since the last push
-  // (at the model's rate: once per push; from a faster stream, not at every push).
-  void advanceCharacterFeature(const torch::Tensor& cnt, int64_t model_frames) {
-    const bool ar = character.ncm_options.autoregressive;
-    for (; ticks < model_frames; ++ticks) {
-      if (opt.method == MatchMethod::Oracle) {
-        computeWindow(oracle_clip, int(ticks % oracle_clip.frames), T, oracle_window);
-        auto xo = torch::from_blob(oracle_window.X.data(), {1, T, J, kJointChannels}, torch::kFloat32);
-        z_cha = generator->encode(net((xo - x_mean) / x_std)).to(torch::kFloat32);
-      } else if (opt.method == MatchMethod::NearestNeighbour || (ticks == 0 && ar)) {
-        const int64_t k = nn::nearestRows(search_keys, search_norms, character.norm.normSearch(cnt).reshape({1, -1}))[0].item<int64_t>();
-        z_cha = character.database_z.index({Slice(k, k + 1)});
-      } else {
-        auto c = character.norm.normSource(cnt.to(torch::kFloat32));
-        if (ar) c = torch::cat({c, character.norm.normZ(z_cha)}, 1);  // conditioned on the previous model frame's
-        z_cha = character.norm.denormZ(character.ncm->sample(net(c), opt.deterministic, &gen).to(torch::kFloat32));
-      }
-    }
-  }
-
   // 4. The newest output frame's rotations (6D) on the character's skeleton.
   Pose decodePose(const float* newest) const {
     Pose out;
@@ -430,10 +468,10 @@ struct Characterizer::Impl {
 
   // 5. The root's displacement scale: the output hips' mean speed over the source's, over the
   // window's frames the stream has given.
-  double rootRatio(const nn::HeadOutput& head, int64_t model_frames) const {
+  double rootRatio(const nn::HeadOutput& head, int64_t row, int64_t model_frames) const {
     if (opt.root == RootScaling::None) return 1.0;
     double out_speed = 0, src_speed = 0, ratio = 1.0;
-    auto hips = (head.track[0].to(torch::kFloat32) * y_std[0] + y_mean[0]).contiguous();  // (T, 15)
+    auto hips = (head.track[row].to(torch::kFloat32) * y_std[0] + y_mean[0]).contiguous();  // (T, 15)
     const float* yp = hips.data_ptr<float>();
     // While the stream is shorter than a window, the rest is the first pose held, where the source
     // stands still and the network's hips do not: a ratio over the whole window sent the first
@@ -505,10 +543,54 @@ double Characterizer::fps() const { return impl_->features.fps; }
 double Characterizer::streamFps() const { return impl_->stream_fps; }
 int Characterizer::window() const { return impl_->T; }
 void Characterizer::reset() { impl_->reset(); }
+void Characterizer::setStreamFps(double fps) { impl_->setRate(fps); }
 
 Pose Characterizer::push(const Pose& source) {
   try {
     return impl_->push(source);
+  } catch (const c10::Error& e) {
+    fail("characterize: " + std::string(e.what_without_backtrace()).substr(0, 300));
+  }
+}
+
+bool Characterizer::batchesWith(const Characterizer& other) const {
+  return impl_->model_key == other.impl_->model_key && impl_->J == other.impl_->J && impl_->T == other.impl_->T;
+}
+
+std::vector<Pose> Characterizer::pushBatch(const std::vector<Characterizer*>& cs, const std::vector<Pose>& sources) {
+  if (cs.size() != sources.size()) fail("characterize: a batch of " + std::to_string(cs.size()) + " characterizers and " + std::to_string(sources.size()) + " poses");
+  if (cs.empty()) return {};
+  for (Characterizer* c : cs)
+    if (!c || !c->batchesWith(*cs[0])) fail("characterize: a batch needs characterizers of one model with one precision (batchesWith)");
+  for (size_t i = 0; i < cs.size(); ++i)
+    for (size_t k = 0; k < i; ++k)
+      if (cs[i] == cs[k]) fail("characterize: one characterizer twice in a batch");
+  if (cs.size() == 1) return {cs[0]->push(sources[0])};
+  try {
+    using Prepared = Impl::Prepared;
+    std::vector<Prepared> pr;
+    std::vector<torch::Tensor> xs;
+    for (size_t i = 0; i < cs.size(); ++i) cs[i]->impl_->validate(sources[i]);  // before any stream moves
+    for (size_t i = 0; i < cs.size(); ++i) {
+      pr.push_back(cs[i]->impl_->prepare(sources[i]));
+      xs.push_back(cs[i]->impl_->normalizedWindow());
+    }
+    Impl& lead = *cs[0]->impl_;  // its networks are everyone's (the same weights)
+    c10::InferenceMode inference;
+    auto z_src = lead.generator->encode(lead.net(torch::cat(xs)));
+    auto cnt = lead.generator->context(z_src);
+    std::vector<torch::Tensor> z_cha;
+    int track = -1;
+    for (size_t i = 0; i < cs.size(); ++i) {
+      Impl& m = *cs[i]->impl_;
+      m.advanceCharacterFeature(cnt.index({Slice(int64_t(i), int64_t(i) + 1)}), pr[i].model_frames);
+      z_cha.push_back(m.z_cha);
+      track = std::max(track, m.trackJoint());
+    }
+    const nn::HeadOutput head = lead.generator->newestFrame(z_src, lead.net(torch::cat(z_cha)), track);
+    std::vector<Pose> out;
+    for (size_t i = 0; i < cs.size(); ++i) out.push_back(cs[i]->impl_->finish(head, int64_t(i), pr[i]));
+    return out;
   } catch (const c10::Error& e) {
     fail("characterize: " + std::string(e.what_without_backtrace()).substr(0, 300));
   }

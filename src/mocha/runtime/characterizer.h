@@ -123,6 +123,10 @@ struct Pose {
   std::vector<Vec3> positions;  // per joint, local translation (joint 0: world)
 };
 
+// The CPU threads the networks use (libtorch's pool; process-wide, for every Characterizer);
+// n < 1: one per core.
+void setRuntimeThreads(int n);
+
 // The character names of a bundle with their descriptions.
 struct CharacterInfo {
   std::string name, description, metadata_json;
@@ -148,8 +152,21 @@ class Characterizer {
   int window() const;                      // T
 
   void reset();                            // forget the stream (next push is a first frame)
+  // Another stream rate (CharacterizerOptions::stream_fps; 0: the model's), without loading the
+  // networks again (a live stream's rate, once measured); resets the stream. Throws mocha::Error
+  // outside 1-1000 Hz.
+  void setStreamFps(double fps);
   // Throws mocha::Error when the pose has the wrong number of joints or non-finite values.
   Pose push(const Pose& source);
+  // push() on each characterizer with its pose, the networks they share running once for the
+  // whole batch (several performers: N streams cost far less than N times one). They must be of
+  // one model with one precision (batchesWith), each at most once; each keeps its own stream,
+  // matcher and random state, and gets what push() would give it, within float rounding (a
+  // batch's matrix products sum in another order). Throws mocha::Error as push() does; a
+  // failure part-way leaves the batch's streams advanced, as a failed push() would not: reset()
+  // them.
+  static std::vector<Pose> pushBatch(const std::vector<Characterizer*>& characterizers, const std::vector<Pose>& sources);
+  bool batchesWith(const Characterizer& other) const;
   // Every frame of `source` (network joints at streamFps(), e.g. from loadNetworkMotion) through
   // push(); the result is on outputSkeleton() with as many frames, at the same rate. Throws
   // mocha::Error for a motion at another rate. Calls reset() first; `on_frame` (if given) is

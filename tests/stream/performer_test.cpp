@@ -1,0 +1,218 @@
+#include "mocha/stream/performer.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "mocha/core/error.h"
+#include "mocha/format/model_bundle.h"
+#include "model_fixtures.h"
+#include "test_util.h"
+
+namespace mocha::stream {
+namespace {
+
+// A sender on the test rig (T-pose, Y up): frame k of a synthetic motion at 30 Hz, its time on
+// the sender's clock k / 30 + offset, received `delay` later.
+struct Sender {
+  std::shared_ptr<const Skeleton> rig = std::make_shared<const Skeleton>(test::mochaSkeleton());
+  Motion m = test::syntheticMotion(*rig, 400, 30, 4);
+  InputFrame frame(int k, double time_offset = 0, double delay = 0.002) const {
+    InputFrame f;
+    f.skeleton = rig;
+    const int J = rig->size(), src = k % m.frames;
+    f.rotations.assign(m.rotations.begin() + src * J, m.rotations.begin() + (src + 1) * J);
+    f.positions.assign(m.positions.begin() + src * J, m.positions.begin() + (src + 1) * J);
+    f.time = k / 30.0 + time_offset;
+    f.received = 100 + k / 30.0 + delay;
+    return f;
+  }
+};
+
+PerformerOptions toyOptions(const std::string& character = "proud") {
+  PerformerOptions o;
+  o.characterizer.character = character;
+  return o;
+}
+
+const ModelBundle& toyModel() {
+  static const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  return b;
+}
+
+TEST(Performer, MeasuresTheRateThenGivesOnePosePerFrame) {
+  Performer p(toyModel(), toyOptions());
+  Sender s;
+  std::vector<OutputPose> out;
+  for (int k = 0; k < 40; ++k) {
+    p.receive(s.frame(k));
+    p.tick(s.frame(k).received);
+    for (OutputPose& o : p.characterize()) out.push_back(std::move(o));
+  }
+  EXPECT_NEAR(p.streamFps(), 30, 1e-6);
+  EXPECT_EQ(p.counts().warmup, 10);
+  ASSERT_EQ(out.size(), 30u);
+  for (size_t k = 0; k < out.size(); ++k) {
+    EXPECT_EQ(out[k].slot, int64_t(k));
+    EXPECT_FALSE(out[k].held);
+    ASSERT_EQ(out[k].pose.rotations.size(), size_t(p.outputSkeleton().size()));
+    for (const Quat& q : out[k].pose.rotations) EXPECT_NEAR(std::sqrt(dot(q, q)), 1, 1e-5);
+  }
+  EXPECT_EQ(p.counts().held + p.counts().late + p.counts().duplicates, 0);
+  EXPECT_EQ(p.counts().out, 30);
+  EXPECT_EQ(p.counts().skeletons, 1);
+}
+
+TEST(Performer, LostLateDuplicateAndReorderedFramesAreCountedAndTheSlotsStayInOrder) {
+  PerformerOptions o = toyOptions();
+  o.stream_fps = 30;  // known: no warm-up
+  Performer p(toyModel(), o);
+  Sender s;
+  std::vector<OutputPose> out;
+  auto give = [&](int k) {
+    p.receive(s.frame(k));
+    for (OutputPose& x : p.characterize()) out.push_back(std::move(x));
+  };
+  for (int k = 0; k < 5; ++k) give(k);
+  give(6);   // 5 lost: held
+  give(6);   // a duplicate
+  give(8);   // 7 ...
+  give(7);   // ... comes after 8: late
+  give(9);
+  EXPECT_EQ(p.counts().lost, 2);
+  EXPECT_EQ(p.counts().held, 2);
+  EXPECT_EQ(p.counts().duplicates, 1);
+  EXPECT_EQ(p.counts().late, 1);
+  ASSERT_EQ(out.size(), 10u);
+  for (size_t k = 0; k < out.size(); ++k) {
+    EXPECT_EQ(out[k].slot, int64_t(k));
+    EXPECT_EQ(out[k].held, k == 5 || k == 7) << k;
+  }
+}
+
+TEST(Performer, SilenceIsHeldThenStopsAndTheNextFrameStartsANewTake) {
+  PerformerOptions o = toyOptions();
+  o.stream_fps = 30;
+  o.silence = 0.5;
+  Performer p(toyModel(), o);
+  Sender s;
+  for (int k = 0; k < 3; ++k) p.receive(s.frame(k));
+  // Nothing for a second: held at the stream's rate for 0.5 s, then silent.
+  const double last = s.frame(2).received;
+  size_t out = 0;
+  for (double t = last; t < last + 1.0; t += 0.005) {
+    p.tick(t);
+    out += p.characterize().size();
+  }
+  EXPECT_TRUE(p.silent());
+  EXPECT_EQ(p.counts().held, 15);  // 0.5 s at 30 Hz
+  EXPECT_EQ(out, 18u);
+  EXPECT_EQ(p.counts().dropped, 0);
+  EXPECT_TRUE(std::isinf(p.nextDeadline()));
+  p.receive(s.frame(60));
+  EXPECT_FALSE(p.silent());
+  EXPECT_EQ(p.counts().resumed, 1);
+  const std::vector<OutputPose> again = p.characterize();
+  ASSERT_EQ(again.size(), 1u);
+  EXPECT_EQ(again[0].slot, 0);  // a new take
+  // A sender that restarts (its clock back to 0) begins a take too.
+  p.receive(s.frame(61));
+  p.receive(s.frame(0, -50));
+  EXPECT_EQ(p.counts().restarts, 1);
+}
+
+TEST(Performer, ASlotThatWaitsTooLongIsDropped) {
+  PerformerOptions o = toyOptions();
+  o.stream_fps = 30;
+  o.max_delay = 0.1;
+  Performer p(toyModel(), o);
+  Sender s;
+  for (int k = 0; k < 10; ++k) p.receive(s.frame(k));  // a characterizer that never had time
+  p.tick(s.frame(9).received);
+  EXPECT_EQ(p.counts().dropped, 6);  // frames 0-5 came over 0.1 s before frame 9
+  EXPECT_EQ(p.characterize().size(), 4u);
+}
+
+TEST(Performer, ASkeletonChangeRetargetsAndARigThatIsNoHumanoidIsRefused) {
+  PerformerOptions o = toyOptions();
+  o.stream_fps = 30;
+  Performer p(toyModel(), o);
+  Sender s;
+  for (int k = 0; k < 3; ++k) p.receive(s.frame(k));
+  // The same body from another sender: its bones scaled (a new rig object, other offsets).
+  Skeleton big = *s.rig;
+  for (Vec3& off : big.offsets) off = off * 1.2;
+  big.names[5] = "Spine_new";  // a rig of other names
+  Sender t;
+  t.rig = std::make_shared<const Skeleton>(big);
+  p.receive(t.frame(3));
+  EXPECT_EQ(p.counts().skeletons, 2);
+  // Legs without feet or hips: refused, counted, nothing queued, and refused once (not mapped
+  // again for every frame).
+  Skeleton stick;
+  stick.addJoint("root", -1, {0, 1, 0});
+  stick.addJoint("tip", 0, {0, 0.5, 0});
+  Sender u;
+  u.rig = std::make_shared<const Skeleton>(stick);
+  u.m = test::syntheticMotion(stick, 10, 30, 1);
+  const size_t before = p.characterize().size();
+  (void)before;
+  for (int k = 4; k < 8; ++k) p.receive(u.frame(k));
+  EXPECT_EQ(p.counts().unmappable, 4);
+  EXPECT_FALSE(p.counts().last_error.empty());
+  EXPECT_TRUE(p.characterize().empty());
+  // A frame whose pose does not fit its skeleton.
+  InputFrame bad = s.frame(9);
+  bad.rotations.pop_back();
+  p.receive(bad);
+  EXPECT_EQ(p.counts().unmappable, 5);
+}
+
+TEST(Performer, PerformersBatchedGiveWhatEachGivesAlone) {
+  // Three performers (two characters) through characterizeAll, against three alone.
+  Sender s;
+  std::vector<std::unique_ptr<Performer>> together, alone;
+  for (const char* c : {"proud", "giant", "proud"}) {
+    PerformerOptions o = toyOptions(c);
+    o.stream_fps = 30;
+    together.push_back(std::make_unique<Performer>(toyModel(), o));
+    alone.push_back(std::make_unique<Performer>(toyModel(), o));
+  }
+  std::vector<Performer*> ps;
+  for (auto& p : together) ps.push_back(p.get());
+  double worst = 0;
+  size_t outputs = 0;
+  for (int k = 0; k < 24; ++k) {
+    for (size_t i = 0; i < 3; ++i) {
+      together[i]->receive(s.frame(k + int(i) * 50));
+      alone[i]->receive(s.frame(k + int(i) * 50));
+    }
+    auto batched = characterizeAll(ps);
+    ASSERT_EQ(batched.size(), 3u);
+    for (auto& [i, o] : batched) {
+      const std::vector<OutputPose> one = alone[i]->characterize();
+      ASSERT_EQ(one.size(), 1u);
+      for (size_t j = 0; j < o.pose.rotations.size(); ++j) {
+        worst = std::max(worst, angleBetween(o.pose.rotations[j], one[0].pose.rotations[j]));
+        worst = std::max(worst, length(o.pose.positions[j] - one[0].pose.positions[j]));
+      }
+      ++outputs;
+    }
+  }
+  EXPECT_EQ(outputs, 72u);
+  EXPECT_LT(worst, 1e-3);
+}
+
+TEST(LatencyStats, PercentilesOverTheNewest) {
+  LatencyStats l;
+  EXPECT_TRUE(std::isnan(l.percentile(0.5)));
+  for (int k = 1; k <= 100; ++k) l.add(k);
+  EXPECT_NEAR(l.percentile(0.5), 50, 1);
+  EXPECT_NEAR(l.percentile(0.99), 99, 1);
+  for (int k = 0; k < 10000; ++k) l.add(1);
+  EXPECT_EQ(l.size(), 4096u);
+  EXPECT_EQ(l.percentile(0.99), 1);
+}
+
+}  // namespace
+}  // namespace mocha::stream

@@ -1,0 +1,51 @@
+#include "characterizer_flags.h"
+
+#include <cstdio>
+#include <filesystem>
+
+#include "mocha/core/error.h"
+#include "options.h"
+
+#ifndef MOCHA_MODELS_DIR
+#define MOCHA_MODELS_DIR "models"
+#endif
+
+namespace mocha::cli {
+
+void addCharacterizerFlags(CLI::App* c, CharacterizerFlags& f) {
+  c->add_option("--method", f.method, "ncm (Neural Context Matcher) or nn (nearest-neighbour baseline)")->capture_default_str();
+  c->add_option("--seed", f.seed, "Seed of the matcher's sampling")->capture_default_str()->check(Seed());
+  c->add_flag("--deterministic", f.deterministic, "Decode the prior's mean instead of sampling");
+  c->add_option("--root", f.root, "Root motion: ratio (paper), clamped (reference) or none")->capture_default_str();
+  c->add_flag("--foot-ik", f.foot_ik, "Lock the feet where the source's are in contact (two-bone leg IK)");
+  c->add_option("--smooth", f.smoothing.halflife, "Output smoothing half-life in seconds (0 = the network output as it is)")->capture_default_str()->check(RealIn(0, 2));
+  c->add_option("--precision", f.precision, "Network number format: fp32 (exact), bf16-products (bfloat16 matrix products, float32 elsewhere) or bf16 (all bfloat16; both faster on CPUs with AMX / AVX512-BF16)")
+      ->capture_default_str();
+}
+
+CharacterizerOptions characterizerOptions(const CharacterizerFlags& f, const std::string& character) {
+  CharacterizerOptions o;
+  o.character = character;
+  if (!parseMatchMethod(f.method, o.method) || o.method == MatchMethod::Oracle)
+    fail("--method must be 'ncm' (Neural Context Matcher) or 'nn' (nearest-neighbour baseline), not '" + f.method + "'");
+  if (!parseRootScaling(f.root, o.root)) fail("--root must be 'ratio' (paper), 'clamped' (reference) or 'none', not '" + f.root + "'");
+  o.seed = f.seed;
+  o.deterministic = f.deterministic;
+  o.foot_ik = f.foot_ik;
+  o.smoothing = f.smoothing;
+  if (!parsePrecision(f.precision, o.precision))
+    fail("--precision must be 'fp32', 'bf16-products' or 'bf16', not '" + f.precision + "'");
+  if (const std::string note = precisionNote(o.precision); !note.empty()) std::fprintf(stderr, "mocha: note: --precision %s\n", note.c_str());
+  return o;
+}
+
+std::string defaultModel() {
+  const char* shipped = "mocha-cpu.mocha";
+  for (const std::string& dir : {std::string(MOCHA_MODELS_DIR), std::string("models")}) {
+    const std::string p = dir + "/" + shipped;
+    if (std::filesystem::exists(p)) return p;
+  }
+  fail(std::string("no model given and the shipped model (models/") + shipped + ") was not found; pass --model FILE");
+}
+
+}  // namespace mocha::cli

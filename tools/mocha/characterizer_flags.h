@@ -1,0 +1,29 @@
+// The characterizer's flags, shared by `mocha characterize` and `mocha live`: bound to
+// CharacterizerOptions, whose defaults they show (one place for each default).
+#pragma once
+
+#include <string>
+
+#include <CLI/CLI.hpp>
+
+#include "mocha/runtime/characterizer.h"
+
+namespace mocha::cli {
+
+struct CharacterizerFlags {
+  // Enum flags by name, their defaults the library's.
+  std::string method = matchMethodName(CharacterizerOptions{}.method), root = rootScalingName(CharacterizerOptions{}.root),
+              precision = precisionName(CharacterizerOptions{}.precision);
+  uint64_t seed = CharacterizerOptions{}.seed;
+  bool foot_ik = CharacterizerOptions{}.foot_ik, deterministic = CharacterizerOptions{}.deterministic;
+  PoseFilterOptions smoothing;
+};
+
+// --method --seed --deterministic --root --foot-ik --smooth --precision
+void addCharacterizerFlags(CLI::App* command, CharacterizerFlags& flags);
+// The options they give for `character`; fails naming the flag whose value is not known.
+CharacterizerOptions characterizerOptions(const CharacterizerFlags& flags, const std::string& character);
+// The shipped model (models/mocha-cpu.mocha, installed or in the checkout); fails when missing.
+std::string defaultModel();
+
+}  // namespace mocha::cli
