@@ -20,3 +20,7 @@ target_link_libraries(stream_jitter_bench PRIVATE mocha_eval)
 add_executable(viewer_load_bench viewer_load_bench.cpp)
 target_compile_options(viewer_load_bench PRIVATE ${MOCHA_WARNINGS})
 target_link_libraries(viewer_load_bench PRIVATE mocha_data mocha_view nlohmann_json::nlohmann_json)
+
+add_executable(live_bench live_bench.cpp)
+target_compile_options(live_bench PRIVATE ${MOCHA_WARNINGS})
+target_link_libraries(live_bench PRIVATE mocha_stream)

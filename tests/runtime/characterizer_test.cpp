@@ -401,14 +401,17 @@ TEST(Characterizer, ABatchOfStreamsGivesWhatEachGivesAlone) {
   po.character = "proud";
   go.character = "giant";
   go.seed = 9;
-  Characterizer p1(b, po), g1(b, go), p2(b, po), g2(b, go);
+  CharacterizerOptions qo = po;  // a second 'proud' stream: the two share their matcher's batch
+  qo.seed = 21;
+  Characterizer p1(b, po), g1(b, go), q1(b, qo), p2(b, po), g2(b, go), q2(b, qo);
   ASSERT_TRUE(p1.batchesWith(g1));
-  const Motion a = toySource(b, 30, 1), c = toySource(b, 30, 2);
+  const Motion a = toySource(b, 30, 1), c = toySource(b, 30, 2), d = toySource(b, 30, 3);
   double worst = 0;
   for (int f = 0; f < 30; ++f) {
-    const std::vector<Pose> batch = Characterizer::pushBatch({&p1, &g1}, {poseOf(a, f), poseOf(c, f)});
-    ASSERT_EQ(batch.size(), 2u);
-    worst = std::max({worst, poseDifference(batch[0], p2.push(poseOf(a, f))), poseDifference(batch[1], g2.push(poseOf(c, f)))});
+    const std::vector<Pose> batch = Characterizer::pushBatch({&p1, &g1, &q1}, {poseOf(a, f), poseOf(c, f), poseOf(d, f)});
+    ASSERT_EQ(batch.size(), 3u);
+    worst = std::max({worst, poseDifference(batch[0], p2.push(poseOf(a, f))), poseDifference(batch[1], g2.push(poseOf(c, f))),
+                      poseDifference(batch[2], q2.push(poseOf(d, f)))});
   }
   EXPECT_LT(worst, 1e-4);
   // What cannot be batched is refused, before any stream moves.
@@ -439,6 +442,38 @@ TEST(Characterizer, AnotherStreamRateIsTheCharacterizerMadeAtThatRate) {
   for (int f = 0; f < m.frames; ++f) worst = std::max(worst, poseDifference(changed.push(poseOf(m, f)), made.push(poseOf(m, f))));
   EXPECT_LT(worst, 1e-9);
   EXPECT_THROW(changed.setStreamFps(5000), Error);
+}
+
+TEST(Characterizer, NetworksAtTheModelsRateExtrapolateThePosesBetween) {
+  // A 60 Hz stream into the 30 fps toy: with the networks at the model's rate, every other pose
+  // is the networks' (the same as at every pose: the same windows, the same matcher steps) and
+  // the ones between are extrapolated, close to what the networks would have said.
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "proud";
+  o.stream_fps = 60;
+  o.root = RootScaling::None;
+  o.smoothing.halflife = 0;  // the filter's state would carry the extrapolated frames on
+  Characterizer every(b, o);
+  o.networks_at_model_rate = true;
+  Characterizer model_rate(b, o);
+  const Motion m = test::syntheticMotion(test::mochaSkeleton(), 40, 60, 8);
+  double same = 0, between = 0;
+  for (int f = 0; f < m.frames; ++f) {
+    const double d = poseDifference(every.push(poseOf(m, f)), model_rate.push(poseOf(m, f)));
+    (f % 2 == 0 ? same : between) = std::max(f % 2 == 0 ? same : between, d);
+  }
+  EXPECT_LT(same, 1e-6);
+  EXPECT_GT(between, 1e-6);  // really extrapolated
+  EXPECT_LT(between, 0.5);   // radians or metres: near
+  // At the model's own rate nothing is extrapolated.
+  o.stream_fps = 0;
+  Characterizer at_model(b, o);
+  o.networks_at_model_rate = false;
+  Characterizer plain(b, o);
+  double d30 = 0;
+  for (int f = 0; f < 20; ++f) d30 = std::max(d30, poseDifference(at_model.push(poseOf(m, f)), plain.push(poseOf(m, f))));
+  EXPECT_LT(d30, 1e-9);
 }
 
 }  // namespace

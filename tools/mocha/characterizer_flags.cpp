@@ -21,6 +21,8 @@ void addCharacterizerFlags(CLI::App* c, CharacterizerFlags& f) {
   c->add_option("--smooth", f.smoothing.halflife, "Output smoothing half-life in seconds (0 = the network output as it is)")->capture_default_str()->check(RealIn(0, 2));
   c->add_option("--precision", f.precision, "Network number format: fp32 (exact), bf16-products (bfloat16 matrix products, float32 elsewhere) or bf16 (all bfloat16; both faster on CPUs with AMX / AVX512-BF16)")
       ->capture_default_str();
+  c->add_option("--network-rate", f.network_rate, "For an input faster than the model: run the networks at every frame (stream) or at the model's rate, the frames between extrapolated from the network's velocities (model: half the compute at 60 Hz into a 30 fps model)")
+      ->capture_default_str();
 }
 
 CharacterizerOptions characterizerOptions(const CharacterizerFlags& f, const std::string& character) {
@@ -33,6 +35,8 @@ CharacterizerOptions characterizerOptions(const CharacterizerFlags& f, const std
   o.deterministic = f.deterministic;
   o.foot_ik = f.foot_ik;
   o.smoothing = f.smoothing;
+  if (f.network_rate != "stream" && f.network_rate != "model") fail("--network-rate must be 'stream' or 'model', not '" + f.network_rate + "'");
+  o.networks_at_model_rate = f.network_rate == "model";
   if (!parsePrecision(f.precision, o.precision))
     fail("--precision must be 'fp32', 'bf16-products' or 'bf16', not '" + f.precision + "'");
   if (const std::string note = precisionNote(o.precision); !note.empty()) std::fprintf(stderr, "mocha: note: --precision %s\n", note.c_str());

@@ -14,12 +14,13 @@ struct CharacterizerFlags {
   // Enum flags by name, their defaults the library's.
   std::string method = matchMethodName(CharacterizerOptions{}.method), root = rootScalingName(CharacterizerOptions{}.root),
               precision = precisionName(CharacterizerOptions{}.precision);
+  std::string network_rate = CharacterizerOptions{}.networks_at_model_rate ? "model" : "stream";
   uint64_t seed = CharacterizerOptions{}.seed;
   bool foot_ik = CharacterizerOptions{}.foot_ik, deterministic = CharacterizerOptions{}.deterministic;
   PoseFilterOptions smoothing;
 };
 
-// --method --seed --deterministic --root --foot-ik --smooth --precision
+// --method --seed --deterministic --root --foot-ik --smooth --precision --network-rate
 void addCharacterizerFlags(CLI::App* command, CharacterizerFlags& flags);
 // The options they give for `character`; fails naming the flag whose value is not known.
 CharacterizerOptions characterizerOptions(const CharacterizerFlags& flags, const std::string& character);

@@ -35,7 +35,7 @@ sockaddr_in resolve(const UdpAddress& a) {
 
 std::string UdpAddress::str() const { return host + ":" + std::to_string(port); }
 
-bool parseUdpAddress(const std::string& text, UdpAddress& out, std::string& error, std::string* scheme) {
+bool parseUdpAddress(const std::string& text, UdpAddress& out, std::string& error, std::string* scheme, bool any_port) {
   std::string rest = text;
   const size_t sep = text.find("://");
   if (sep != std::string::npos) {
@@ -50,8 +50,9 @@ bool parseUdpAddress(const std::string& text, UdpAddress& out, std::string& erro
     return false;
   }
   const std::string port = rest.substr(colon + 1);
-  if (port.size() > 5 || port.find_first_not_of("0123456789") != std::string::npos || std::stoi(port) < 1 || std::stoi(port) > 65535) {
-    error = "'" + text + "': port '" + port + "' is not 1-65535";
+  const int lowest = any_port ? 0 : 1;
+  if (port.size() > 5 || port.find_first_not_of("0123456789") != std::string::npos || std::stoi(port) < lowest || std::stoi(port) > 65535) {
+    error = "'" + text + "': port '" + port + "' is not " + std::to_string(lowest) + "-65535";
     return false;
   }
   out.host = rest.substr(0, colon);

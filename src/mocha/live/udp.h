@@ -16,8 +16,9 @@ struct UdpAddress {
 };
 
 // "vmc://HOST:PORT" (also "HOST:PORT"; the scheme is checked by the caller). False with `error`
-// naming the part that is wrong (no port, a port outside 1-65535).
-bool parseUdpAddress(const std::string& text, UdpAddress& out, std::string& error, std::string* scheme = nullptr);
+// naming the part that is wrong (no port, a port outside 1-65535; `any_port`: 0-65535, 0 for an
+// address to listen on at any free port).
+bool parseUdpAddress(const std::string& text, UdpAddress& out, std::string& error, std::string* scheme = nullptr, bool any_port = false);
 
 class UdpSocket {
  public:

@@ -284,4 +284,17 @@ torch::Tensor NeuralContextMatcherImpl::sample(const torch::Tensor& c, bool dete
   return decode(s, c);
 }
 
+torch::Tensor NeuralContextMatcherImpl::sampleRows(const torch::Tensor& c, bool deterministic, const std::vector<torch::Generator*>& gens) {
+  auto [mu, logvar] = prior(c);
+  torch::Tensor s = mu;
+  if (!deterministic) {
+    std::vector<torch::Tensor> eps;
+    std::vector<int64_t> row(mu.sizes().begin(), mu.sizes().end());
+    row[0] = 1;
+    for (torch::Generator* g : gens) eps.push_back(torch::randn(row, *g, mu.options()));
+    s = mu + (0.5 * logvar).exp() * torch::cat(eps);
+  }
+  return decode(s, c);
+}
+
 }  // namespace mocha::nn

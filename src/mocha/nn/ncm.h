@@ -116,6 +116,8 @@ class NeuralContextMatcherImpl : public torch::nn::Module {
   torch::Tensor decode(const torch::Tensor& s, const torch::Tensor& c);
   // Inference: s = mu (deterministic) or mu + exp(logvar / 2) * eps with eps drawn from `gen`.
   torch::Tensor sample(const torch::Tensor& c, bool deterministic, torch::Generator* gen = nullptr);
+  // sample() of a batch whose row b draws from gens[b] (the draws of sample() on that row alone).
+  torch::Tensor sampleRows(const torch::Tensor& c, bool deterministic, const std::vector<torch::Generator*>& gens);
   // For inference with fixed weights: precomputes the decoder's first self-attention block,
   // whose input is the positional encoding alone (the same for every frame). Call after the
   // weights are loaded; train() drops it, and it is not used on another device than the input.

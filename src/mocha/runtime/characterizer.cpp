@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <deque>
+#include <map>
 #include <thread>
 #include <nlohmann/json.hpp>
 
@@ -172,6 +173,12 @@ struct Characterizer::Impl {
   WindowFeatures oracle_window;
   int64_t pushed = 0;           // frames since reset()
   uint64_t model_key = 0;       // the stage-1 weights and their number format (pushBatch)
+  uint64_t character_key = 0;   // the matcher's weights, with model_key and `deterministic`
+  // networks_at_model_rate: the last network output (J x 15, denormalised), its root ratio, the
+  // model frame it was for and the pushes since.
+  std::vector<float> last_newest;
+  double last_ratio = 1.0;
+  int64_t network_frames = -1, since_network = 0;
 
   Impl(const ModelBundle& b, const CharacterizerOptions& o) : opt(o) {
     requirePrecision(o.precision);
@@ -201,7 +208,9 @@ struct Characterizer::Impl {
       character.name = o.character;
       character.skeleton = opt.oracle->skeleton;
     } else {
-      character = nn::CharacterModel::fromBundle(o.character, it->second, b.sections.at("character/" + o.character), "model");
+      const std::string& section = b.sections.at("character/" + o.character);
+      character = nn::CharacterModel::fromBundle(o.character, it->second, section, "model");
+      character_key = fnv1a(section.data(), section.size(), model_key + (o.deterministic ? 1 : 2));
       if (character.ncm_options.channels != gopt.channels || character.ncm_options.tokens != gopt.tokens())
         fail("model: character '" + o.character + "' was trained for another network size");
       if (character.skeleton.size() != J) fail("model: character '" + o.character + "' has a skeleton of another size");
@@ -300,6 +309,8 @@ struct Characterizer::Impl {
     started = false;
     pushed = 0;
     ticks = 0;
+    network_frames = -1;
+    since_network = 0;
     z_cha = torch::Tensor();
     gen = at::make_generator<at::CPUGeneratorImpl>(opt.seed);
   }
@@ -308,6 +319,7 @@ struct Characterizer::Impl {
   // phases a batch of streams shares (pushBatch): prepare, the networks, finish.
   Pose push(const Pose& src) {
     const Prepared pr = prepare(src);
+    if (!pr.networks) return extrapolate(pr);
     c10::InferenceMode inference;  // no autograd bookkeeping at all
     auto z_src = generator->encode(net(normalizedWindow()));
     advanceCharacterFeature(generator->context(z_src), pr.model_frames);  // 3.
@@ -321,16 +333,37 @@ struct Characterizer::Impl {
     Vec3 rp;
     Quat rq;
     int64_t model_frames = 0;
+    bool networks = true;  // false: a pose between model frames, extrapolated (networks_at_model_rate)
   };
 
-  // 1.-2. The pose onto the stream, the window's features.
+  // 1.-2. The pose onto the stream, the window's features (where the networks run).
   Prepared prepare(const Pose& src) {
     checkSource(src);
     Prepared pr;
     appendToStream(src, pr.rp, pr.rq);                                                   // 1.
     pr.model_frames = int64_t(std::floor(double(pushed) / spacing + 1e-9)) + 1;  // model instants since the first pose
-    buildWindow(pr.model_frames);                                                        // 2.
+    pr.networks = !(opt.networks_at_model_rate && started && pr.model_frames == network_frames);
+    if (pr.networks) buildWindow(pr.model_frames);                                       // 2.
     return pr;
+  }
+
+  // A pose between model frames (networks_at_model_rate): the last network pose, each joint
+  // turned on by its own angular velocity for the time since, the hips where the network put
+  // them relative to the root, the root moved by the source's displacement at the last ratio.
+  Pose extrapolate(const Prepared& pr) {
+    ++since_network;
+    const double dt = double(since_network) / stream_fps;
+    const float* newest = last_newest.data();
+    Pose out = decodePose(newest);
+    for (int j = 1; j < J; ++j) {
+      const float* w = newest + size_t(j) * kJointChannels + 12;
+      out.rotations[j] = normalize(fromRotationVector(Vec3{w[0], w[1], w[2]} * dt) * out.rotations[j]);
+    }
+    placeRoot(out, newest, last_ratio, pr.rp, pr.rq);
+    if (smoother->enabled()) smooth(out, newest);
+    if (foot_ik) lockFeet(out);  // the contacts of the last window
+    ++pushed;
+    return out;
   }
 
   torch::Tensor normalizedWindow() const {
@@ -346,9 +379,15 @@ struct Characterizer::Impl {
     auto y = (head.newest[row].to(torch::kFloat32) * y_std + y_mean).contiguous();  // (J, 15)
     const float* newest = y.data_ptr<float>();
     Pose out = decodePose(newest);
-    placeRoot(out, newest, rootRatio(head, row, pr.model_frames), pr.rp, pr.rq);  // 5.
+    last_ratio = rootRatio(head, row, pr.model_frames);
+    placeRoot(out, newest, last_ratio, pr.rp, pr.rq);                              // 5.
     if (smoother->enabled()) smooth(out, newest);                                  // 6.
     if (foot_ik) lockFeet(out);
+    if (opt.networks_at_model_rate) {
+      last_newest.assign(newest, newest + size_t(J) * kJointChannels);
+      network_frames = pr.model_frames;
+      since_network = 0;
+    }
     started = true;
     ++pushed;
     return out;
@@ -356,6 +395,18 @@ struct Characterizer::Impl {
 
   // Torch tensors in the networks' number format.
   torch::Tensor net(const torch::Tensor& t) const { return opt.precision == Precision::BFloat16 ? t.to(torch::kBFloat16) : t; }
+
+  // Whether this push's character feature is one step of the matcher (the usual case: at or
+  // above the model's rate, after the first frame), which a batch can share.
+  bool oneMatcherStep(int64_t model_frames) const {
+    return opt.method == MatchMethod::Ncm && ticks + 1 == model_frames && !(ticks == 0 && character.ncm_options.autoregressive);
+  }
+  // The matcher's condition for the context `cnt` (1, N, C).
+  torch::Tensor matcherCondition(const torch::Tensor& cnt) const {
+    auto c = character.norm.normSource(cnt.to(torch::kFloat32));
+    if (character.ncm_options.autoregressive) c = torch::cat({c, character.norm.normZ(z_cha)}, 1);  // conditioned on the previous model frame's
+    return c;
+  }
 
   // 3. The character feature, advanced once per model frame that has begun since the last push
   // (at the model's rate: once per push; from a faster stream, not at every push).
@@ -370,9 +421,7 @@ struct Characterizer::Impl {
         const int64_t k = nn::nearestRows(search_keys, search_norms, character.norm.normSearch(cnt).reshape({1, -1}))[0].item<int64_t>();
         z_cha = character.database_z.index({Slice(k, k + 1)});
       } else {
-        auto c = character.norm.normSource(cnt.to(torch::kFloat32));
-        if (ar) c = torch::cat({c, character.norm.normZ(z_cha)}, 1);  // conditioned on the previous model frame's
-        z_cha = character.norm.denormZ(character.ncm->sample(net(c), opt.deterministic, &gen).to(torch::kFloat32));
+        z_cha = character.norm.denormZ(character.ncm->sample(net(matcherCondition(cnt)), opt.deterministic, &gen).to(torch::kFloat32));
       }
     }
   }
@@ -569,27 +618,58 @@ std::vector<Pose> Characterizer::pushBatch(const std::vector<Characterizer*>& cs
   try {
     using Prepared = Impl::Prepared;
     std::vector<Prepared> pr;
+    std::vector<Pose> out(cs.size());
+    std::vector<size_t> run;  // the streams whose networks run (the others extrapolate)
     std::vector<torch::Tensor> xs;
     for (size_t i = 0; i < cs.size(); ++i) cs[i]->impl_->validate(sources[i]);  // before any stream moves
     for (size_t i = 0; i < cs.size(); ++i) {
       pr.push_back(cs[i]->impl_->prepare(sources[i]));
-      xs.push_back(cs[i]->impl_->normalizedWindow());
+      if (pr[i].networks) {
+        run.push_back(i);
+        xs.push_back(cs[i]->impl_->normalizedWindow());
+      } else {
+        out[i] = cs[i]->impl_->extrapolate(pr[i]);
+      }
     }
-    Impl& lead = *cs[0]->impl_;  // its networks are everyone's (the same weights)
+    if (run.empty()) return out;
+    Impl& lead = *cs[run[0]]->impl_;  // its networks are everyone's (the same weights)
     c10::InferenceMode inference;
     auto z_src = lead.generator->encode(lead.net(torch::cat(xs)));
     auto cnt = lead.generator->context(z_src);
+    // 3. One matcher step per stream, as one batch per character; the streams whose step is
+    // another (the first frame, several model frames at once, nearest neighbour) step alone.
+    std::map<uint64_t, std::vector<size_t>> steps;  // character_key -> rows of `run`
+    for (size_t r = 0; r < run.size(); ++r) {
+      Impl& m = *cs[run[r]]->impl_;
+      const torch::Tensor row = cnt.index({Slice(int64_t(r), int64_t(r) + 1)});
+      if (m.oneMatcherStep(pr[run[r]].model_frames)) steps[m.character_key].push_back(r);
+      else m.advanceCharacterFeature(row, pr[run[r]].model_frames);
+    }
+    for (const auto& [key, rows] : steps) {
+      std::vector<torch::Tensor> conds;
+      std::vector<torch::Generator*> gens;
+      for (size_t r : rows) {
+        Impl& m = *cs[run[r]]->impl_;
+        conds.push_back(m.matcherCondition(cnt.index({Slice(int64_t(r), int64_t(r) + 1)})));
+        gens.push_back(&m.gen);
+      }
+      Impl& first = *cs[run[rows[0]]]->impl_;
+      const torch::Tensor z = first.character.ncm->sampleRows(first.net(torch::cat(conds)), first.opt.deterministic, gens).to(torch::kFloat32);
+      for (size_t k = 0; k < rows.size(); ++k) {
+        Impl& m = *cs[run[rows[k]]]->impl_;
+        m.z_cha = m.character.norm.denormZ(z.index({Slice(int64_t(k), int64_t(k) + 1)}));
+        ++m.ticks;
+      }
+    }
     std::vector<torch::Tensor> z_cha;
     int track = -1;
-    for (size_t i = 0; i < cs.size(); ++i) {
-      Impl& m = *cs[i]->impl_;
-      m.advanceCharacterFeature(cnt.index({Slice(int64_t(i), int64_t(i) + 1)}), pr[i].model_frames);
+    for (size_t r = 0; r < run.size(); ++r) {
+      Impl& m = *cs[run[r]]->impl_;
       z_cha.push_back(m.z_cha);
       track = std::max(track, m.trackJoint());
     }
     const nn::HeadOutput head = lead.generator->newestFrame(z_src, lead.net(torch::cat(z_cha)), track);
-    std::vector<Pose> out;
-    for (size_t i = 0; i < cs.size(); ++i) out.push_back(cs[i]->impl_->finish(head, int64_t(i), pr[i]));
+    for (size_t r = 0; r < run.size(); ++r) out[run[r]] = cs[run[r]]->impl_->finish(head, int64_t(r), pr[run[r]]);
     return out;
   } catch (const c10::Error& e) {
     fail("characterize: " + std::string(e.what_without_backtrace()).substr(0, 300));

@@ -108,6 +108,12 @@ struct CharacterizerOptions {
   bool packed_products = true;
   // The rate poses are pushed at, in Hz (1 to 1000); 0 = the model's (Characterizer::fps()).
   double stream_fps = 0;
+  // A stream faster than the model: false, the networks run at every pose (each computed for its
+  // own instant); true, only when a model frame begins, and the poses between are the last
+  // network pose turned on by the network's own angular velocities and carried by the source's
+  // root (extrapolated: no delay). The networks then cost the model's rate, not the stream's
+  // (a 60 Hz stream into a 30 fps model: half; 120 Hz: a quarter).
+  bool networks_at_model_rate = false;
   // The nearest-neighbour search (MatchMethod::NearestNeighbour and the matcher's first frame)
   // goes over the bundle's database, a few hundred of the character's training windows, unless
   // motions are given here: the character's own motion (network joints, the character's

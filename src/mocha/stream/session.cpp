@@ -90,7 +90,7 @@ struct LiveSession::Impl {
       in.url = o.inputs[k];
       std::string error;
       live::UdpAddress addr;
-      if (!live::parseUdpAddress(in.url, addr, error, &in.scheme)) fail("--in: " + error);
+      if (!live::parseUdpAddress(in.url, addr, error, &in.scheme, true)) fail("--in: " + error);
       if (in.scheme != "vmc" && in.scheme != "mxtp") fail("--in: '" + in.url + "': the inputs are vmc://HOST:PORT and mxtp://HOST:PORT");
       in.character = o.characters.size() == 1 ? o.characters[0] : o.characters[k];
       in.socket = std::make_unique<live::UdpSocket>(addr);

@@ -20,7 +20,8 @@
 namespace mocha::stream {
 
 struct LiveSessionOptions {
-  // "vmc://HOST:PORT" or "mxtp://HOST:PORT" (0.0.0.0: every interface; port 0: any free one).
+  // "vmc://HOST:PORT" or "mxtp://HOST:PORT" (0.0.0.0: every interface; port 0: any free one,
+  // inputPorts() says which).
   std::vector<std::string> inputs{"vmc://0.0.0.0:39539"};
   // "vmc://HOST:PORT": one (performer k goes to PORT + k) or one per input.
   std::vector<std::string> outputs;
