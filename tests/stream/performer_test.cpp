@@ -119,6 +119,11 @@ TEST(Performer, SilenceIsHeldThenStopsAndTheNextFrameStartsANewTake) {
   p.receive(s.frame(61));
   p.receive(s.frame(0, -50));
   EXPECT_EQ(p.counts().restarts, 1);
+  // A clock that jumps to a time no take reaches (hostile or broken): a restart too, no overflow.
+  p.receive(s.frame(1, 1e300));
+  EXPECT_EQ(p.counts().restarts, 2);
+  p.receive(s.frame(2, -1e300));
+  EXPECT_EQ(p.counts().restarts, 3);
 }
 
 TEST(Performer, ASlotThatWaitsTooLongIsDropped) {

@@ -104,7 +104,9 @@ void Performer::receive(const InputFrame& f) {
   if (!in_take_) {
     startTake(t, f.received);
     queue(0, src, false, f.received, in);
-  } else if (t < last_time_ - opt_.restart_gap) {
+  } else if (t < last_time_ - opt_.restart_gap || !(std::abs(t - t0_) < 1e9)) {
+    // The sender's clock went back (it restarted), or to a time no take reaches (a clock that
+    // jumped by decades would count slots past any integer).
     ++counts_.restarts;
     startTake(t, f.received);
     queue(0, src, false, f.received, in);
