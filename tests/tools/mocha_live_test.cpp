@@ -217,6 +217,44 @@ TEST(CliLive, AVmcStreamIsCharacterizedFrameByFrameSentOnAndRecorded) {
   EXPECT_EQ(ro.motion.joints(), readModelBundle(test::toyCharacterBundle()).skeleton.size());
 }
 
+TEST(CliLive, TheLiveOutputIsTheFilesOutput) {
+  // The same clip characterized from its file and from its VMC stream (at its rate, nothing lost):
+  // the recorded live output is `mocha characterize`'s, frame for frame, within float32 on the wire.
+  // The root without the speed ratio: this synthetic clip's hips move near its threshold
+  // (min_hip_speed), where float32 on the wire can tip a frame's ratio one way or the other.
+  const std::string dir = test::tempDir("live-parity"), clip = dir + "/walk.bvh", rec = dir + "/rec";
+  writeBvh(clip, test::syntheticMotion(test::mochaSkeleton(), 60, 30, 12), nullptr);
+  live::UdpSocket rx({"127.0.0.1", 0});
+  rx.setReceiveBuffer(4 << 20);
+  const int in = freePort();
+  const std::string model = test::toyCharacterBundle();
+  Background live(dir, "--in vmc://127.0.0.1:" + std::to_string(in) + " --out vmc://127.0.0.1:" + std::to_string(rx.port()) + " --model " + model +
+                           " --character proud --root none --rate 30 --silence 0.05 --record " + rec + " --duration 20 --threads 1");
+  ASSERT_TRUE(live.ready()) << live.output();
+  ASSERT_EQ(run("live send " + clip + " --to vmc://127.0.0.1:" + std::to_string(in) + " -q").code, 0);
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  live.interrupt();
+  ASSERT_EQ(live.wait(), 0) << live.output();
+  ASSERT_NE(live.output().find("(lost 0)"), std::string::npos) << live.output();  // nothing lost on the way
+  const test::CommandResult file = run("characterize " + clip + " --model " + model + " --character proud --root none -o " + dir + "/file.bvh -q --threads 1");
+  ASSERT_EQ(file.code, 0) << file.output;
+  const BvhClip a = readBvh(rec + "/performer1-output.bvh", BvhReadOptions{0.01}), b = readBvh(dir + "/file.bvh", BvhReadOptions{0.01});
+  ASSERT_GE(a.motion.frames, 60);  // and the held ones after
+  ASSERT_EQ(b.motion.frames, 60);
+  ASSERT_EQ(a.motion.joints(), b.motion.joints());
+  double worst_deg = 0, worst_mm = 0;
+  for (int f = 0; f < 60; ++f)
+    for (int j = 0; j < a.motion.joints(); ++j) {
+      worst_deg = std::max(worst_deg, radToDeg(angleBetween(a.motion.rotation(f, j), b.motion.rotation(f, j))));
+      if (j == 0) worst_mm = std::max(worst_mm, 1000 * length(a.motion.position(f, 0) - b.motion.position(f, 0)));
+    }
+  std::printf("live against the file: %.3g deg, hips %.3g mm at most (frame 0: %.3g mm, 30: %.3g, 59: %.3g)\n", worst_deg, worst_mm,
+              1000 * length(a.motion.position(0, 0) - b.motion.position(0, 0)), 1000 * length(a.motion.position(30, 0) - b.motion.position(30, 0)),
+              1000 * length(a.motion.position(59, 0) - b.motion.position(59, 0)));
+  EXPECT_LT(worst_deg, 0.05);
+  EXPECT_LT(worst_mm, 0.5);
+}
+
 TEST(CliLive, AnXsensStreamComesOutAsVmc) {
   const std::string dir = test::tempDir("live-mxtp"), clip = dir + "/walk.bvh";
   writeBvh(clip, test::syntheticMotion(test::mochaSkeleton(), 40, 30, 5), nullptr);
