@@ -75,16 +75,7 @@ struct LiveSession::Impl {
       if (scheme != "vmc") fail("--out: '" + url + "': the output is a VMC stream (vmc://HOST:PORT)");
       outs.push_back(addr);
     }
-    for (const std::string& c : o.characters) {
-      PerformerOptions po = o.performer;
-      po.characterizer.character = c;
-      Performer check(model, po);  // an unknown character fails here, before anything listens
-    }
-    if (!o.record_dir.empty()) {
-      std::error_code ec;
-      std::filesystem::create_directories(o.record_dir, ec);
-      if (!std::filesystem::is_directory(o.record_dir)) fail("--record: cannot make the folder " + o.record_dir);
-    }
+    std::vector<live::UdpAddress> addrs;
     for (size_t k = 0; k < o.inputs.size(); ++k) {
       Input in;
       in.url = o.inputs[k];
@@ -93,10 +84,30 @@ struct LiveSession::Impl {
       if (!live::parseUdpAddress(in.url, addr, error, &in.scheme, true)) fail("--in: " + error);
       if (in.scheme != "vmc" && in.scheme != "mxtp") fail("--in: '" + in.url + "': the inputs are vmc://HOST:PORT and mxtp://HOST:PORT");
       in.character = o.characters.size() == 1 ? o.characters[0] : o.characters[k];
-      in.socket = std::make_unique<live::UdpSocket>(addr);
-      in.socket->setReceiveBuffer(o.receive_buffer);
       inputs.push_back(std::move(in));
-      if (inputs.back().scheme == "vmc") addSeat(k, -1);  // MXTP: a performer per character id, as they come
+      addrs.push_back(addr);
+    }
+    // Every character is loaded before anything listens (an unknown one fails here): a VMC input's
+    // performer now; an MXTP input's performers come with their character ids, so its character
+    // is checked alone where no performer has loaded it.
+    for (size_t k = 0; k < inputs.size(); ++k)
+      if (inputs[k].scheme == "vmc") addSeat(k, -1);
+    for (const Input& in : inputs) {
+      bool loaded = false;
+      for (const Seat& s : seats) loaded = loaded || inputs[s.input].character == in.character;
+      if (loaded) continue;
+      PerformerOptions po = o.performer;
+      po.characterizer.character = in.character;
+      Performer check(model, po);
+    }
+    if (!o.record_dir.empty()) {
+      std::error_code ec;
+      std::filesystem::create_directories(o.record_dir, ec);
+      if (!std::filesystem::is_directory(o.record_dir)) fail("--record: cannot make the folder " + o.record_dir);
+    }
+    for (size_t k = 0; k < inputs.size(); ++k) {
+      inputs[k].socket = std::make_unique<live::UdpSocket>(addrs[k]);
+      inputs[k].socket->setReceiveBuffer(o.receive_buffer);
     }
   }
 
