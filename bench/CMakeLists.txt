@@ -24,3 +24,8 @@ target_link_libraries(viewer_load_bench PRIVATE mocha_data mocha_view nlohmann_j
 add_executable(live_bench live_bench.cpp)
 target_compile_options(live_bench PRIVATE ${MOCHA_WARNINGS})
 target_link_libraries(live_bench PRIVATE mocha_stream)
+
+add_executable(distributed_train_bench distributed_train_bench.cpp)
+target_compile_options(distributed_train_bench PRIVATE ${MOCHA_WARNINGS})
+target_link_libraries(distributed_train_bench PRIVATE mocha_train)
+target_precompile_headers(distributed_train_bench PRIVATE <torch/torch.h>)

@@ -11,6 +11,7 @@ build=${MOCHA_BUILD_DIR:-$here/build}
 packages=(
   build-essential cmake ninja-build pkg-config
   libtorch-dev            # neural networks (PyTorch 1.13 C++ API)
+  libgloo-dev             # Gloo's headers: distributed training through libtorch's c10d
   libopenblas0-openmp     # fast BLAS for libtorch: the reference BLAS is ~18x slower
   libdnnl-dev             # oneDNN: the runtime's packed matrix products (1.4-3x libtorch's here);
                           # optional: without it the configure warns and uses libtorch's

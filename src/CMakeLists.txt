@@ -154,11 +154,18 @@ target_link_libraries(mocha_view PUBLIC mocha_format PRIVATE nlohmann_json::nloh
 mocha_library(mocha_train SOURCES
   mocha/train/losses.cpp
   mocha/train/trainer.cpp
+  mocha/train/distributed.cpp
+  mocha/train/launch.cpp
   mocha/train/stage1.cpp
   mocha/train/stage2.cpp
 )
 target_precompile_headers(mocha_train PRIVATE <torch/torch.h>)
-target_link_libraries(mocha_train PUBLIC mocha_data mocha_nn PRIVATE nlohmann_json::nlohmann_json)
+# Gloo (Debian: libgloo-dev, the library libtorch's c10d was built with): its headers for
+# ProcessGroupGloo's, its library for the transport devices they name.
+find_path(MOCHA_GLOO_INCLUDE gloo/algorithm.h REQUIRED)
+find_library(MOCHA_GLOO_LIBRARY gloo REQUIRED)
+target_include_directories(mocha_train PRIVATE ${MOCHA_GLOO_INCLUDE})
+target_link_libraries(mocha_train PUBLIC mocha_data mocha_nn PRIVATE nlohmann_json::nlohmann_json ${MOCHA_GLOO_LIBRARY})
 
 mocha_library(mocha_eval SOURCES
   mocha/eval/metrics.cpp

@@ -1,6 +1,9 @@
 #include <torch/torch.h>
 
+#include <array>
 #include <cctype>
+#include <cstdlib>
+#include <cstring>
 #include <cstdio>
 #include <filesystem>
 #include <memory>
@@ -14,6 +17,8 @@
 #include "mocha/core/file.h"
 #include "mocha/eval/classifier.h"
 #include "mocha/nn/packed.h"
+#include "mocha/train/distributed.h"
+#include "mocha/train/launch.h"
 #include "mocha/train/stage1.h"
 #include "mocha/train/stage2.h"
 #include "commands.h"
@@ -31,6 +36,8 @@ struct TrainArgs {
   int batch = 16, threads = 0;
   bool quiet = false;
   train::TrainerOptions t;
+  train::DistributedOptions dist;  // --world-size, --rank, --master (the library's defaults)
+  int nproc = 0;
   TrainArgs() { t.steps = 0; }
 };
 
@@ -56,15 +63,54 @@ void addTrainerOptions(CLI::App* s, TrainArgs& a) {
   s->add_flag("-q,--quiet", a.quiet, "No progress bar");
 }
 
+void addDistributedOptions(CLI::App* s, TrainArgs& a) {
+  const char* group = "Distributed (data-parallel over processes and machines; README 'Training on several machines')";
+  s->add_option("--world-size", a.dist.world_size, "Processes in all, on every machine; --batch is per process")
+      ->capture_default_str()->check(WholeIn(1, 4096))->group(group);
+  s->add_option("--rank", a.dist.rank, "This process's rank, 0 .. world size - 1 (rank 0 writes the files)")
+      ->capture_default_str()->check(WholeIn(0, 4095))->group(group);
+  s->add_option("--master", a.dist.master, "HOST:PORT of rank 0 (where its rendezvous listens)")->capture_default_str()->group(group);
+  s->add_option("--address", a.dist.address, "This machine's address for the ranks' connections (default: the one that reaches --master)")
+      ->group(group);
+  s->add_option("--dist-timeout", a.dist.timeout_s, "Seconds a rank waits for the others (rendezvous, each collective) before failing")
+      ->capture_default_str()->check(RealIn(1, 1e7))->group(group);
+  s->add_option("--bucket-mb", a.dist.bucket_mb, "Megabytes of gradients per all-reduce, started while the backward pass goes on")
+      ->capture_default_str()->check(RealIn(0.001, 4096))->group(group);
+  s->add_option("--nproc", a.nproc, "Start this many local worker processes (ranks 0 .. N-1 on a loopback port) and wait for them")
+      ->check(WholeIn(1, 256))->group(group);
+}
+
 void setThreads(const TrainArgs& a) {
-  // libtorch's default can be a single thread; use every core unless told otherwise.
-  torch::set_num_threads(a.threads > 0 ? a.threads : int(std::max(1u, std::thread::hardware_concurrency())));
+  // libtorch's default can be a single thread; use every core unless told otherwise (a worker
+  // of --nproc N: its share of them).
+  int cores = int(std::max(1u, std::thread::hardware_concurrency()));
+  if (const char* local = std::getenv(train::kLocalWorldEnv)) cores = std::max(1, cores / std::max(1, std::atoi(local)));
+  torch::set_num_threads(a.threads > 0 ? a.threads : cores);
+}
+
+// `--nproc N`: this command again as N local workers (true: they ran, this process is done).
+bool launchedWorkers(const TrainArgs& a) {
+  if (a.nproc <= 0) return false;
+  if (a.dist.world_size != 1) fail("--nproc starts the workers itself: give it without --world-size and --rank");
+  train::launchLocalWorkers(train::commandLineWithout("--nproc"), a.nproc);
+  return true;
+}
+
+// Joins the ranks (alone without --world-size); a rank other than 0 prints nothing on standard
+// output from here on (its errors still go to standard error).
+std::shared_ptr<train::ProcessGroup> joinGroup(const TrainArgs& a) {
+  auto group = train::ProcessGroup::connect(a.dist);
+  if (group->rank() > 0) {
+    std::fflush(stdout);
+    if (!std::freopen("/dev/null", "w", stdout)) fail("cannot silence rank " + std::to_string(group->rank()) + "'s output");
+  }
+  return group;
 }
 
 train::TrainerOptions trainerOptions(const TrainArgs& a, const std::string& dir) {
   train::TrainerOptions t = a.t;
   t.out_dir = dir;
-  t.progress = !a.quiet;
+  t.progress = !a.quiet && a.dist.rank == 0;
   return t;
 }
 
@@ -80,14 +126,18 @@ bool report(const train::TrainResult& r, const TrainArgs& a, const std::string& 
 struct Stage1Args : TrainArgs {
   std::string config = "cpu", context = "code", negatives = "minibatch", pairs = "different";
   bool normalize_6d = false, no_adain = false, no_contrastive = false, sum_pairs = false, snapshots = false, autocast = false;
+  double dropout = -1;  // < 0: the configuration's
   Stage1Args() { t.steps = 6000; }
 };
 
 void stage1(const Stage1Args& a) {
   if (a.batch < 2) fail("--batch: stage 1 needs at least 2 windows per batch (contrastive negatives)");
+  if (launchedWorkers(a)) return;
+  const auto group = joinGroup(a);
   setThreads(a);
   train::Stage1Options o;
   o.generator = nn::GeneratorOptions::preset(a.config);
+  if (a.dropout >= 0) o.generator.dropout = a.dropout;
   if (a.context == "paper") o.generator.context = nn::ContextMapping::MlpInstanceNorm;
   else if (a.context != "code") fail("--context must be 'code' or 'paper'");
   o.generator.adain = !a.no_adain;
@@ -114,11 +164,13 @@ void stage1(const Stage1Args& a) {
   torch::manual_seed(a.t.seed);  // the initial weights follow --seed
   train::Stage1Task task(data, o);
   train::TrainerOptions t = trainerOptions(a, a.t.out_dir);
+  t.group = group;
   auto metadata = [&](const std::map<std::string, double>& validation) {
     return nlohmann::json{{"stage1", {{"data", a.data}, {"config", a.config}, {"steps", a.t.steps}, {"batch", a.batch}, {"lr", a.t.lr},
                                       {"lr_warmup", a.t.lr_warmup}, {"ema_warmup", a.t.ema_warmup}, {"seed", a.t.seed}, {"context", a.context}, {"pairs", a.pairs},
                                       {"negatives", a.negatives}, {"adain", !a.no_adain}, {"normalize_6d", a.normalize_6d},
-                                      {"contrastive", !a.no_contrastive}, {"autocast", a.autocast}, {"validation", validation}}}};
+                                      {"contrastive", !a.no_contrastive}, {"autocast", a.autocast}, {"dropout", o.generator.dropout},
+                                      {"ranks", group->size()}, {"validation", validation}}}};
   };
   if (a.snapshots) {
     // The EMA generator at each validation, as a model bundle: `mocha eval --rungs` measures it
@@ -136,8 +188,9 @@ void stage1(const Stage1Args& a) {
   std::printf("stage 1: %zu training windows, %zu validation windows, %lld generator parameters, config %s, batch %d, %lld steps\n",
               data.train().size(), data.validation().size(), nn::countParameters(*task.generator()).total(), a.config.c_str(),
               a.batch, (long long)a.t.steps);
+  if (group->distributed()) std::printf("%d ranks at batch %d: a global batch of %d\n", group->size(), a.batch, group->size() * a.batch);
   train::TrainResult r = train::Trainer(t).run(task);
-  if (report(r, a, a.t.out_dir)) {
+  if (report(r, a, a.t.out_dir) && group->rank() == 0) {
     const nlohmann::json meta = metadata(r.last_validation);
     const std::string model = a.t.out_dir + "/stage1.mocha";
     train::exportStage1Bundle(model, task, cache, o, meta.dump());
@@ -156,10 +209,11 @@ struct Stage2Args : TrainArgs {
   }
 };
 
-// One character's stage 2 in `dir`; returns false when interrupted or stopped early.
+// One character's stage 2 in `dir`, data-parallel over `group` (null: this process alone);
+// returns false when interrupted or stopped early. Rank 0 adds the character to `target`.
 bool stage2One(const Stage2Args& a, const train::Stage2Options& o, const DatasetCache& cache, const ModelBundle& stage1,
                nn::Generator& generator, const std::string& dir, const std::string& target, const train::Stage2Data* shared,
-               std::unique_ptr<train::Stage2Data>& data_out) {
+               std::unique_ptr<train::Stage2Data>& data_out, const std::shared_ptr<train::ProcessGroup>& group) {
   data_out = std::make_unique<train::Stage2Data>(cache, stage1, generator, o, shared);
   const train::Stage2Data& data = *data_out;
   torch::manual_seed(a.t.seed);  // the initial weights follow --seed
@@ -169,16 +223,21 @@ bool stage2One(const Stage2Args& a, const train::Stage2Options& o, const Dataset
               o.character.c_str(), data.source.sequences(), o.source_style.c_str(), data.character.sequences(),
               data.validation.sequences(), data.actions.size(), o.rollout, a.batch, (long long)a.t.steps, (long long)task.iterations());
   train::TrainerOptions t = trainerOptions(a, dir);
-  t.resume = a.t.resume && std::filesystem::exists(dir + "/checkpoint.mck");
+  t.group = group;
+  // Rank 0's folder decides whether there is a run to resume.
+  bool resume = a.t.resume && std::filesystem::exists(dir + "/checkpoint.mck");
+  if (group) resume = group->broadcastBytes(resume ? "1" : "0", "agreeing on the resume") == "1";
+  t.resume = resume;
   train::TrainResult r = train::Trainer(t).run(task);
   if (!report(r, a, dir)) return false;
+  if (group && group->rank() != 0) return true;
   nlohmann::json meta = {{"data", a.data},   {"steps", a.t.steps}, {"batch", a.batch}, {"lr", a.t.lr}, {"seed", a.t.seed},
                          {"rollout", o.rollout}, {"sequence_stride", o.sequence_stride}, {"paper", a.paper},
                          {"prior", o.prior}, {"autoregressive", o.autoregressive}, {"decode", o.decode_posterior ? "posterior" : "prior"},
                          {"noise", o.context_noise}, {"condition_dropout", o.condition_dropout}, {"lambda_kl", o.lambda_kl},
                          {"lambda_dist", o.lambda_dist}, {"teacher", o.teacher_fraction}, {"ramp", o.ramp_fraction},
                          {"temporal_weight", o.temporal_weight_max}, {"database_windows", o.database_windows},
-                         {"seconds", r.seconds}, {"validation", r.last_validation}};
+                         {"ranks", group ? group->size() : 1}, {"seconds", r.seconds}, {"validation", r.last_validation}};
   nn::CharacterModel character = train::makeCharacterModel(task, data, o, meta.dump());
   train::addCharacterToBundle(target, stage1, character);
   std::printf("character '%s' added to %s\n", o.character.c_str(), target.c_str());
@@ -196,7 +255,85 @@ std::optional<std::string> finishedCharacter(const std::string& dir) {
   return m.rfind("done ", 0) == 0 ? m.substr(5) : std::string();
 }
 
+// Characters as one rank sends them to rank 0: per character its name, header JSON and section,
+// each as a u64 length and the bytes.
+void appendField(std::string& out, const std::string& field) {
+  const uint64_t n = field.size();
+  out.append(reinterpret_cast<const char*>(&n), sizeof n);
+  out += field;
+}
+std::vector<std::array<std::string, 3>> parseCharacters(const std::string& bytes, int rank) {
+  std::vector<std::array<std::string, 3>> out;
+  size_t at = 0;
+  auto field = [&]() {
+    uint64_t n = 0;
+    if (bytes.size() - at < sizeof n) fail("stage 2: rank " + std::to_string(rank) + " sent a truncated character");
+    std::memcpy(&n, bytes.data() + at, sizeof n);
+    at += sizeof n;
+    if (n > bytes.size() - at) fail("stage 2: rank " + std::to_string(rank) + " sent a truncated character");
+    std::string f = bytes.substr(at, size_t(n));
+    at += size_t(n);
+    return f;
+  };
+  while (at < bytes.size()) {
+    std::array<std::string, 3> c;
+    for (auto& f : c) f = field();
+    out.push_back(std::move(c));
+  }
+  return out;
+}
+
+// Several characters on several ranks: rank r trains characters r, r + W, ... alone, each into
+// OUT/<name>/ (with a one-character bundle there), then every rank sends its characters to rank
+// 0, which adds them all to the target bundle.
+void stage2Spread(const Stage2Args& a, train::Stage2Options o, const DatasetCache& cache, const ModelBundle& stage1,
+                  nn::Generator& generator, const std::vector<std::string>& names, const std::string& target,
+                  train::ProcessGroup& group) {
+  std::string mine;
+  bool complete = true;
+  std::unique_ptr<train::Stage2Data> shared, data;
+  std::printf("stage 2: %zu characters over %d ranks, one character per rank at a time\n", names.size(), group.size());
+  for (size_t i = size_t(group.rank()); i < names.size(); i += size_t(group.size())) {
+    const std::string& name = names[i];
+    o.character = name;
+    const std::string dir = a.t.out_dir + "/" + name, local = dir + "/model.mocha";
+    const std::optional<std::string> own = finishedCharacter(dir);
+    const bool finished = own && *own == name && std::filesystem::exists(local) && readModelBundle(local).characters.count(name);
+    if (!(a.t.resume && finished)) {
+      if (!stage2One(a, o, cache, stage1, generator, dir, local, shared.get(), data, nullptr)) {
+        complete = false;
+        break;
+      }
+      writeFileAtomic(dir + "/" + kStage2Done, "done " + name + "\n");
+      if (!shared) shared = std::move(data);
+    }
+    const ModelBundle b = readModelBundle(local);
+    appendField(mine, name);
+    appendField(mine, b.characters.at(name));
+    appendField(mine, b.sections.at("character/" + name));
+  }
+  // Waits for the slowest rank's characters (a rank that dies still stops it at once).
+  const auto all = group.allGatherBytes(std::string(complete ? "1" : "0") + mine, "collecting the trained characters", 1e7);
+  if (group.rank() != 0) return;
+  std::vector<int> unfinished;
+  for (int r = 0; r < group.size(); ++r) {
+    const std::string& bytes = all[size_t(r)];
+    if (bytes.empty() || bytes[0] != '1') unfinished.push_back(r);
+    for (const auto& [name, header, section] : parseCharacters(bytes.substr(std::min<size_t>(1, bytes.size())), r)) {
+      train::addCharacterToBundle(target, stage1, name, header, section);
+      std::printf("character '%s' (rank %d) added to %s\n", name.c_str(), r, target.c_str());
+    }
+  }
+  if (!unfinished.empty()) {
+    std::string list;
+    for (int r : unfinished) list += (list.empty() ? "" : ", ") + std::to_string(r);
+    std::printf("interrupted on rank(s) %s: their remaining characters are not trained (continue with --resume)\n", list.c_str());
+  }
+}
+
 void stage2(Stage2Args a) {
+  if (launchedWorkers(a)) return;
+  const auto group = joinGroup(a);
   setThreads(a);
   train::Stage2Options o = a.s2;
   if (a.paper) {
@@ -210,7 +347,7 @@ void stage2(Stage2Args a) {
   o.batch = a.batch;
   o.decode_posterior = !a.decode_prior;
   o.feature_cache_dir = a.feature_cache.empty() ? a.t.out_dir + "/features" : a.feature_cache;
-  o.progress = !a.quiet;
+  o.progress = !a.quiet && group->rank() == 0;
   const ModelBundle stage1 = readModelBundle(a.model);
   const DatasetCache cache = readDatasetCache(a.data);
   // Characters: a name, a comma-separated list, or "all" (every character of the cache).
@@ -227,6 +364,12 @@ void stage2(Stage2Args a) {
   for (auto& p : generator->parameters()) p.set_requires_grad(false);
   generator->to(train::Trainer::pickDevice(a.t.device));
   const std::string target = a.add_to.empty() ? a.t.out_dir + "/model.mocha" : a.add_to;
+  if (group->distributed() && names.size() > 1) {
+    group->requireSame("characters", a.character + " from " + std::to_string(cache.entries.size()) + " cache entries");
+    stage2Spread(a, o, cache, stage1, generator, names, target, *group);
+    return;
+  }
+  std::shared_ptr<train::ProcessGroup> ranks = group->distributed() ? group : nullptr;
   std::unique_ptr<train::Stage2Data> shared, data;
   for (const std::string& name : names) {
     o.character = name;
@@ -234,19 +377,25 @@ void stage2(Stage2Args a) {
     // Finished before: a marker naming this character in its folder, or in OUT itself where a
     // one-character run with the same -o left it (so a recipe can grow from one character to
     // several without training the first again); an unnamed marker (older runs) only in its folder.
-    const std::optional<std::string> own = finishedCharacter(dir), top = finishedCharacter(a.t.out_dir);
+    // Rank 0's folder decides.
+    std::string skip = "train";
+    if (group->rank() == 0) {
+      const std::optional<std::string> own = finishedCharacter(dir), top = finishedCharacter(a.t.out_dir);
+      if (a.t.resume && own && !own->empty() && *own != name)
+        skip = dir + ": holds the finished stage-2 run of character '" + *own + "', not '" + name +
+               "'; resume it with that character or give another -o";
+      const bool finished = own ? (own->empty() || *own == name) : (top && *top == name);
+      if (a.t.resume && finished && std::filesystem::exists(target) && readModelBundle(target).characters.count(name)) skip = "done";
+    }
+    if (ranks) skip = ranks->broadcastBytes(skip, "agreeing on the characters to train");
     // Refused here, before minutes of encoding (the trainer would refuse its checkpoint too).
-    if (a.t.resume && own && !own->empty() && *own != name)
-      fail(dir + ": holds the finished stage-2 run of character '" + *own + "', not '" + name +
-           "'; resume it with that character or give another -o");
-    const bool finished = own ? (own->empty() || *own == name) : (top && *top == name);
-    if (a.t.resume && finished && std::filesystem::exists(target) &&
-        readModelBundle(target).characters.count(name)) {
+    if (skip != "train" && skip != "done") fail(group->rank() == 0 ? skip : "rank 0 refused the resume: " + skip);
+    if (skip == "done") {
       std::printf("stage 2, character %s: already trained and in %s\n", name.c_str(), target.c_str());
       continue;
     }
-    if (!stage2One(a, o, cache, stage1, generator, dir, target, shared.get(), data)) return;
-    writeFileAtomic(dir + "/" + kStage2Done, "done " + name + "\n");
+    if (!stage2One(a, o, cache, stage1, generator, dir, target, shared.get(), data, ranks)) return;
+    if (group->rank() == 0) writeFileAtomic(dir + "/" + kStage2Done, "done " + name + "\n");
     if (!shared) shared = std::move(data);  // later characters reuse its encoded source set
   }
 }
@@ -298,6 +447,9 @@ void addTrainCommands(CLI::App& app) {
   s->add_flag("--autocast", a->autocast,
               "bfloat16 autocast of the networks (float32 master weights and losses): 1.6x the steps per second on 2 cores "
               "with AVX512-BF16 (bench/stage1_train_bench --autocast), but a worse loss per step at lr 1e-3 (docs/training/)");
+  s->add_option("--dropout", a->dropout, "Dropout in the generator's attention and feed-forward layers (default: the configuration's, 0.1)")
+      ->check(RealIn(0, 0.9));
+  addDistributedOptions(s, *a);
   s->add_flag("--snapshots", a->snapshots, "At each validation, write the EMA model to OUT/snapshots/stage1-<step>.mocha");
   s->add_flag("--sum-pairs", a->sum_pairs, "Sum the two identity (and cycle) terms as the paper, instead of averaging as the reference");
   s->callback([a] { stage1(*a); });
@@ -327,6 +479,7 @@ void addTrainCommands(CLI::App& app) {
   s2->add_flag("--no-prior", b->no_prior, "Ablation: without the prior net (s ~ N(0, I))");
   s2->add_flag("--no-autoregression", b->no_autoregression, "Ablation: without the previous character feature");
   s2->add_option("--feature-cache", b->feature_cache, "Folder of the encoded feature sets (default OUT/features; share it between runs)");
+  addDistributedOptions(s2, *b);
   s2->add_option("--database-windows", b->s2.database_windows, "Character features kept in the bundle (nearest-neighbour baseline)")->capture_default_str()->check(WholeIn(1, 1000000));
   s2->callback([b] { stage2(*b); });
 

@@ -165,12 +165,20 @@ torch::Tensor ProjectorImpl::forward(const torch::Tensor& features, const torch:
 }
 
 torch::Tensor patchNceLoss(const torch::Tensor& q_in, const torch::Tensor& k_in, double temperature, NceNegatives negatives,
-                           int patches_per_sample) {
+                           int patches_per_sample, const torch::Tensor& all_keys, int64_t first_row) {
   // Rows are L2-normalised here (the projector's output is not), keys detached.
-  auto q = q_in / (q_in.norm(2, 1, true) + 1e-7);
-  auto k = k_in.detach() / (k_in.detach().norm(2, 1, true) + 1e-7);
+  auto unit = [](const torch::Tensor& t) { return t / (t.norm(2, 1, true) + 1e-7); };
+  auto q = unit(q_in);
+  auto k = unit(k_in.detach());
   const int64_t M = q.size(0), D = q.size(1);
   auto l_pos = (q * k).sum(1, true);  // (M, 1)
+  auto target = torch::zeros({M}, torch::TensorOptions().dtype(torch::kLong).device(q.device()));
+  if (negatives == NceNegatives::Minibatch && all_keys.defined()) {
+    auto l_neg = torch::mm(q, unit(all_keys.detach()).t());  // (M, every rank's rows)
+    auto own = (torch::arange(M, target.options()) + first_row).unsqueeze(1);
+    auto mask = torch::zeros_like(l_neg, torch::TensorOptions().dtype(torch::kBool)).scatter_(1, own, true);
+    return F::cross_entropy(torch::cat({l_pos, l_neg.masked_fill(mask, -10.0)}, 1) / temperature, target);
+  }
   const int64_t groups = negatives == NceNegatives::Minibatch ? 1 : M / patches_per_sample;
   auto qg = q.view({groups, -1, D}), kg = k.view({groups, -1, D});
   const int64_t n = qg.size(1);
@@ -178,7 +186,6 @@ torch::Tensor patchNceLoss(const torch::Tensor& q_in, const torch::Tensor& k_in,
   auto diagonal = torch::eye(n, torch::TensorOptions().dtype(torch::kBool).device(q.device())).unsqueeze(0);
   l_neg = l_neg.masked_fill(diagonal, -10.0).view({-1, n});
   auto logits = torch::cat({l_pos, l_neg}, 1) / temperature;
-  auto target = torch::zeros({M}, torch::TensorOptions().dtype(torch::kLong).device(q.device()));
   return F::cross_entropy(logits, target);
 }
 

@@ -66,7 +66,10 @@ enum class NceNegatives {
 // InfoNCE over patches: query q (M, D) and key k (M, D) rows, L2-normalised here, positives on
 // the diagonal; keys are detached; the positive's own slot among the negatives is filled with -10; logits / temperature;
 // cross-entropy with target 0, averaged. `patches_per_sample` groups rows for SameMotion.
+//
+// Data-parallel (Minibatch negatives): `all_keys` holds every rank's key rows (this rank's `k` at
+// rows first_row ..), so that the negatives are those of the whole global batch, as in one process.
 torch::Tensor patchNceLoss(const torch::Tensor& q, const torch::Tensor& k, double temperature, NceNegatives negatives,
-                           int patches_per_sample);
+                           int patches_per_sample, const torch::Tensor& all_keys = {}, int64_t first_row = 0);
 
 }  // namespace mocha::train

@@ -1,6 +1,7 @@
 #include "mocha/train/stage1.h"
 
 #include <map>
+#include <sstream>
 
 #include "mocha/core/error.h"
 #include "mocha/nn/serialize.h"
@@ -129,9 +130,27 @@ torch::Tensor Stage1Task::toX(const torch::Tensor& y_denorm, const torch::Tensor
   return normaliseX(x25.index({Slice(), Slice(), Slice(1, torch::indexing::None)}));
 }
 
+std::string Stage1Task::fingerprint() const {
+  const DatasetCache& c = data_.cache();
+  long long frames = 0;
+  for (const CacheEntry& e : c.entries) frames += e.frames.frames;
+  std::ostringstream f;
+  f << identity() << " generator " << opt_.generator.toJson() << " batch " << opt_.batch << " lambdas " << opt_.lambda_id << ' '
+    << opt_.lambda_cyc << ' ' << opt_.lambda_ctr << " negatives " << int(opt_.negatives) << " pairs " << int(opt_.sampling)
+    << " autocast " << opt_.autocast << " data: " << c.entries.size() << " entries, " << frames << " frames, " << data_.train().size()
+    << " training windows, " << data_.validation().size() << " validation windows";
+  return f.str();
+}
+
 std::map<std::string, torch::Tensor> Stage1Task::step(std::mt19937_64& rng, int64_t) {
   std::vector<WindowRef> src, cha;
-  data_.samplePairs(rng, opt_.batch, src, cha);
+  // Every rank draws the global batch and keeps its slice.
+  const int ranks = group_ ? group_->size() : 1, rank = group_ ? group_->rank() : 0;
+  data_.samplePairs(rng, opt_.batch * ranks, src, cha);
+  if (ranks > 1) {
+    src = std::vector<WindowRef>(src.begin() + rank * opt_.batch, src.begin() + (rank + 1) * opt_.batch);
+    cha = std::vector<WindowRef>(cha.begin() + rank * opt_.batch, cha.begin() + (rank + 1) * opt_.batch);
+  }
   torch::Tensor xs, ys, xc, yc;
   data_.batch(src, xs, ys, device_);
   data_.batch(cha, xc, yc, device_);
@@ -157,7 +176,10 @@ std::map<std::string, torch::Tensor> Stage1Task::step(std::mt19937_64& rng, int6
     auto ids = torch::arange(z_s.size(1), torch::TensorOptions().dtype(torch::kLong).device(device_));
     auto q = f32(projector_->forward(G->context(z_s), ids));
     auto k = f32(projector_->forward(G->context(z_t), ids));
-    auto l_nce = withoutAutocast([&] { return patchNceLoss(q, k, opt_.temperature, opt_.negatives, int(z_s.size(1))); });
+    torch::Tensor all_keys;
+    if (ranks > 1 && opt_.negatives == NceNegatives::Minibatch) all_keys = group_->allGather(k.detach(), "gathering the contrastive keys");
+    auto l_nce = withoutAutocast(
+        [&] { return patchNceLoss(q, k, opt_.temperature, opt_.negatives, int(z_s.size(1)), all_keys, int64_t(rank) * k.size(0)); });
     total = total + opt_.lambda_ctr * l_nce;
     out["nce"] = l_nce.detach();
   }

@@ -84,6 +84,13 @@ class Stage1Task : public TrainingTask {
   // Mean joint position error (cm) of identity reconstruction and of a translate-and-back cycle on
   // test-split windows, with the EMA generator.
   std::map<std::string, double> validate() override;
+  // Each rank computes its slice of the global batch (--batch windows of batch x ranks); the
+  // contrastive loss's negatives are gathered from every rank.
+  bool shard(ProcessGroup& group) override {
+    group_ = &group;
+    return true;
+  }
+  std::string fingerprint() const override;
 
   nn::Generator& generator() { return generator_; }
   nn::Generator& ema() { return ema_; }
@@ -98,6 +105,7 @@ class Stage1Task : public TrainingTask {
   Projector projector_{nullptr};
   torch::Device device_ = torch::kCPU;
   torch::Tensor x_mean_, x_std_, y_mean_, y_std_;
+  ProcessGroup* group_ = nullptr;  // data-parallel ranks (shard), or this process alone
 };
 
 // Writes the EMA generator with everything needed to run it (configuration, profile, skeleton,

@@ -316,9 +316,12 @@ void Stage2Task::drawBatch(std::mt19937_64& rng) {
   const int B = opt_.batch, R = opt_.rollout;
   const int a = usable_actions_[std::uniform_int_distribution<size_t>(0, usable_actions_.size() - 1)(rng)];
   const auto& pool = src_by_action_[a];
+  // Every rank draws the global batch (B per rank) and keeps its slice.
+  const int ranks = group_ ? group_->size() : 1, rank = group_ ? group_->rank() : 0;
   std::vector<int64_t> idx;
-  for (int b = 0; b < B; ++b) {
+  for (int b = 0; b < B * ranks; ++b) {
     const int s = pool[std::uniform_int_distribution<size_t>(0, pool.size() - 1)(rng)];
+    if (b / B != rank) continue;
     for (int k = 0; k < R; ++k) idx.push_back(data_.source.seq_start[s] + k);
   }
   const int64_t N = generator_->options.tokens(), C = generator_->options.channels;
@@ -430,26 +433,46 @@ std::map<std::string, double> Stage2Task::validate() {
   return out;
 }
 
+std::string Stage2Task::fingerprint() const {
+  std::ostringstream f;
+  f << identity() << " batch " << opt_.batch << " rollout " << opt_.rollout << " stride " << opt_.sequence_stride << " noise "
+    << opt_.context_noise << " dropout " << opt_.condition_dropout << " kl " << opt_.lambda_kl << ' ' << opt_.kl_warmup << " dist "
+    << opt_.lambda_dist << " teacher " << opt_.teacher_fraction << ' ' << opt_.ramp_fraction << " prior " << opt_.prior << " ar "
+    << opt_.autoregressive << " posterior " << opt_.decode_posterior << " data: " << data_.source.sequences() << " source, "
+    << data_.character.sequences() << " character, " << data_.validation.sequences() << " validation sequences";
+  return f.str();
+}
+
+// The rollout in progress, of the global batch: with several ranks each one's slice gathered.
 void Stage2Task::saveState(torch::serialize::OutputArchive& ar) {
   const bool have = z_gt_.defined();
   ar.write("have_rollout", torch::tensor(int64_t(have)));
   if (!have) return;
-  ar.write("src_cn", src_cn_.cpu());
-  ar.write("z_gt", z_gt_.cpu());
-  ar.write("c_hat_s", c_hat_s_.cpu());
-  ar.write("c_gt_s", c_gt_s_.cpu());
-  ar.write("prev", prev_.cpu());
+  auto whole = [&](const torch::Tensor& t) { return group_ ? group_->allGather(t.cpu(), "saving the rollout in progress") : t.cpu(); };
+  ar.write("src_cn", whole(src_cn_));
+  ar.write("z_gt", whole(z_gt_));
+  ar.write("c_hat_s", whole(c_hat_s_));
+  ar.write("c_gt_s", whole(c_gt_s_));
+  ar.write("prev", whole(prev_));
 }
 
 void Stage2Task::loadState(torch::serialize::InputArchive& ar) {
   torch::Tensor have;
   ar.read("have_rollout", have);
   if (have.item<int64_t>() == 0) return;
+  const int ranks = group_ ? group_->size() : 1, rank = group_ ? group_->rank() : 0;
   for (auto [name, t] : std::vector<std::pair<const char*, torch::Tensor*>>{
            {"src_cn", &src_cn_}, {"z_gt", &z_gt_}, {"c_hat_s", &c_hat_s_}, {"c_gt_s", &c_gt_s_}, {"prev", &prev_}}) {
     ar.read(name, *t);
     *t = t->to(device_);
   }
+  // This rank's slice; a global batch of another size (other --batch or ranks) is dropped, and
+  // the next step draws a new one.
+  if (z_gt_.size(0) != int64_t(opt_.batch) * ranks) {
+    for (torch::Tensor* t : {&src_cn_, &z_gt_, &c_hat_s_, &c_gt_s_, &prev_}) *t = torch::Tensor();
+    return;
+  }
+  for (torch::Tensor* t : {&src_cn_, &z_gt_, &c_hat_s_, &c_gt_s_, &prev_}) *t = t->narrow(0, int64_t(rank) * opt_.batch, opt_.batch).contiguous();
 }
 
 nn::CharacterModel makeCharacterModel(Stage2Task& task, const Stage2Data& data, const Stage2Options& opt, const std::string& training_json) {
@@ -482,6 +505,11 @@ nn::CharacterModel makeCharacterModel(Stage2Task& task, const Stage2Data& data, 
 }
 
 void addCharacterToBundle(const std::string& path, const ModelBundle& stage1, nn::CharacterModel& character) {
+  addCharacterToBundle(path, stage1, character.name, character.headerJson(), character.sectionBytes());
+}
+
+void addCharacterToBundle(const std::string& path, const ModelBundle& stage1, const std::string& name, const std::string& header_json,
+                          const std::string& section) {
   ModelBundle b;
   if (std::filesystem::exists(path)) {
     b = readModelBundle(path);
@@ -490,8 +518,8 @@ void addCharacterToBundle(const std::string& path, const ModelBundle& stage1, nn
   } else {
     b = stage1;
   }
-  b.sections["character/" + character.name] = character.sectionBytes();
-  b.characters[character.name] = character.headerJson();
+  b.sections["character/" + name] = section;
+  b.characters[name] = header_json;
   writeModelBundle(path, b);
 }
 

@@ -105,6 +105,13 @@ class Stage2Task : public TrainingTask {
   std::map<std::string, double> validate() override;
   void saveState(torch::serialize::OutputArchive& ar) override;
   void loadState(torch::serialize::InputArchive& ar) override;
+  // Each rank rolls out its slice of the global batch (--batch sequences of batch x ranks, one
+  // action for all).
+  bool shard(ProcessGroup& group) override {
+    group_ = &group;
+    return true;
+  }
+  std::string fingerprint() const override;
 
   nn::NeuralContextMatcher& ema() { return ema_; }
   // Student probability and KL weight at an iteration.
@@ -128,6 +135,7 @@ class Stage2Task : public TrainingTask {
   // The rollout in progress.
   torch::Tensor src_cn_, z_gt_, c_hat_s_, c_gt_s_, prev_;  // (B, R, N, C) / (B, N, C)
   nn::FeatureNorm norm_;  // data_.norm on the training device
+  ProcessGroup* group_ = nullptr;  // data-parallel ranks (shard), or this process alone
 };
 
 // The trained character as the runtime stores it (EMA matcher, statistics, a database of
@@ -137,5 +145,9 @@ nn::CharacterModel makeCharacterModel(Stage2Task& task, const Stage2Data& data, 
 // Adds (or replaces) the character in the bundle at `bundle_path`, creating it from `stage1`
 // when absent. Refuses a bundle whose generator differs from `stage1`'s.
 void addCharacterToBundle(const std::string& bundle_path, const ModelBundle& stage1, nn::CharacterModel& character);
+// The same for a character already serialised (CharacterModel::headerJson and sectionBytes, as
+// another rank sends it).
+void addCharacterToBundle(const std::string& bundle_path, const ModelBundle& stage1, const std::string& name,
+                          const std::string& header_json, const std::string& section);
 
 }  // namespace mocha::train

@@ -43,8 +43,9 @@ struct SigintScope {
   ~SigintScope() { sigaction(SIGINT, &old, nullptr); }
 };
 
+// Every rank calls it (the task's state and the random states are gathered); rank 0 writes.
 void saveCheckpoint(const std::string& path, TrainingTask& task, torch::optim::Optimizer& optim, int64_t step,
-                    const std::mt19937_64& rng, const TrainerOptions& opt, double seconds) {
+                    const std::mt19937_64& rng, const TrainerOptions& opt, double seconds, ProcessGroup& group) {
   // Never a checkpoint with NaN or infinite weights: the previous one stays.
   for (torch::nn::Module* m : {&task.model(), &task.emaModel()})
     for (const auto& p : m->named_parameters())
@@ -52,6 +53,22 @@ void saveCheckpoint(const std::string& path, TrainingTask& task, torch::optim::O
         fail(path + ": weights not finite after step " + std::to_string(step) + " ('" + p.key() +
              "'); training stopped, the last checkpoint is unchanged (try a lower --lr)");
   torch::serialize::OutputArchive ar;
+  {
+    torch::serialize::OutputArchive state;
+    task.saveState(state);
+    ar.write("task_state", state);
+  }
+  {
+    torch::Tensor state;
+    {
+      auto gen = at::detail::getDefaultCPUGenerator();
+      std::lock_guard<std::mutex> lock(gen.mutex());
+      state = gen.get_state();
+    }
+    ar.write("torch_rng", state);  // rank 0's
+    if (group.distributed()) ar.write("torch_rng_ranks", group.allGather(state.unsqueeze(0), "saving the ranks' random states"));
+  }
+  if (group.rank() != 0) return;
   torch::serialize::OutputArchive model_ar, ema_ar, optim_ar;
   task.model().save(model_ar);
   task.emaModel().save(ema_ar);
@@ -63,16 +80,6 @@ void saveCheckpoint(const std::string& path, TrainingTask& task, torch::optim::O
     torch::serialize::OutputArchive extra;
     m->save(extra);
     ar.write("extra." + name, extra);
-  }
-  {
-    torch::serialize::OutputArchive state;
-    task.saveState(state);
-    ar.write("task_state", state);
-  }
-  {
-    auto gen = at::detail::getDefaultCPUGenerator();
-    std::lock_guard<std::mutex> lock(gen.mutex());
-    ar.write("torch_rng", gen.get_state());
   }
   std::ostringstream blob;
   ar.save_to(blob);
@@ -88,9 +95,10 @@ void saveCheckpoint(const std::string& path, TrainingTask& task, torch::optim::O
 }
 
 // Returns the step stored; restores everything else in place (`seconds`: the time trained).
-int64_t loadCheckpoint(const std::string& path, TrainingTask& task, torch::optim::Optimizer& optim, std::mt19937_64& rng,
-                       const torch::Device& device, double& seconds) {
-  const Container c = readContainer(path, kCheckpointMagic, kCheckpointVersion, "checkpoint");
+// `bytes`: the file's (read by rank 0 and sent to every rank).
+int64_t loadCheckpoint(const std::string& path, const std::string& bytes, TrainingTask& task, torch::optim::Optimizer& optim,
+                       std::mt19937_64& rng, const torch::Device& device, double& seconds, const ProcessGroup& group, uint64_t seed) {
+  const Container c = parseContainer(bytes, path, kCheckpointMagic, kCheckpointVersion, "checkpoint");
   // The header is validated whole before the body touches the task.
   const CheckpointHeader h = CheckpointHeader::fromJson(c.header, path);
   if (h.task != task.name()) fail(path + ": checkpoint of task '" + h.task + "', not '" + task.name() + "'");
@@ -115,11 +123,18 @@ int64_t loadCheckpoint(const std::string& path, TrainingTask& task, torch::optim
       torch::serialize::InputArchive state;  // absent in checkpoints of tasks without state
       if (ar.try_read("task_state", state)) task.loadState(state);
     }
-    torch::Tensor state;
+    // Each rank's own random state when the checkpoint has it (written by as many ranks);
+    // otherwise rank 0 takes the stored one and the others a seed of their own.
+    torch::Tensor state, ranks;
     ar.read("torch_rng", state);
-    auto gen = at::detail::getDefaultCPUGenerator();
-    std::lock_guard<std::mutex> lock(gen.mutex());
-    gen.set_state(state.to(torch::kCPU));
+    if (group.rank() > 0) state = ar.try_read("torch_rng_ranks", ranks) && ranks.size(0) == group.size() ? ranks[group.rank()] : torch::Tensor();
+    if (state.defined()) {
+      auto gen = at::detail::getDefaultCPUGenerator();
+      std::lock_guard<std::mutex> lock(gen.mutex());
+      gen.set_state(state.to(torch::kCPU));
+    } else {
+      torch::manual_seed(seed + uint64_t(group.rank()) * 1000003u + uint64_t(h.step));
+    }
   } catch (const c10::Error& e) {
     fail(path + ": checkpoint does not fit this model (" + std::string(e.what_without_backtrace()).substr(0, 300) + ")");
   }
@@ -169,6 +184,27 @@ Trainer::Trainer(TrainerOptions options) : opt_(std::move(options)) {}
 
 namespace {
 
+// The settings every rank must share (each is a collective's schedule or the update's maths).
+std::string settingsText(const TrainerOptions& o, TrainingTask& task, int world) {
+  std::ostringstream t;
+  t << "ranks " << world << " task " << task.identity() << " steps " << o.steps << " lr " << o.lr << " weight_decay " << o.weight_decay
+    << " grad_clip " << o.grad_clip << " ema " << o.ema_decay << (o.ema_warmup ? " ema_warmup" : "") << " lr_drop " << o.lr_drop_at << ' '
+    << o.lr_gamma << " warmup " << o.lr_warmup << " decay " << o.lr_decay_every << ' ' << o.lr_decay_gamma << " log " << o.log_every
+    << " checkpoint " << o.checkpoint_every << " validate " << o.validate_every << " seed " << o.seed << " device " << o.device
+    << (o.resume ? " resume" : "") << " stop_after " << o.stop_after << " | " << task.fingerprint();
+  return t.str();
+}
+
+// Every tensor of the modules (parameters and buffers), for broadcasting.
+std::vector<torch::Tensor> moduleTensors(const std::vector<torch::nn::Module*>& modules) {
+  std::vector<torch::Tensor> out;
+  for (torch::nn::Module* m : modules) {
+    for (auto& p : m->parameters()) out.push_back(p);
+    for (auto& b : m->buffers()) out.push_back(b);
+  }
+  return out;
+}
+
 // One call of Trainer::run: the output folder, the optimiser and the EMA, a resume, then the
 // steps, each optimised, logged, checkpointed and validated as the options say.
 class TrainingRun {
@@ -176,16 +212,28 @@ class TrainingRun {
   TrainingRun(const TrainerOptions& opt, TrainingTask& task)
       : opt_(opt), task_(task), ckpt_(opt.out_dir + "/checkpoint.mck"), csv_(opt.out_dir + "/losses.csv"),
         vcsv_(opt.out_dir + "/validation.csv"), rng_(opt.seed) {
+    group_ = opt_.group ? opt_.group : ProcessGroup::connect(DistributedOptions{});
+    rank0_ = group_->rank() == 0;
     if (opt_.out_dir.empty()) fail("training: no output folder given");
     std::error_code ec;
-    fs::create_directories(opt_.out_dir, ec);
+    if (rank0_) fs::create_directories(opt_.out_dir, ec);
     if (ec) fail(opt_.out_dir + ": cannot create output folder (" + ec.message() + ")");
     const torch::Device device = Trainer::pickDevice(opt_.device);
     task_.to(device);
     torch::manual_seed(opt_.seed);
+    if (group_->distributed()) {
+      if (!task_.shard(*group_)) fail(task_.name() + ": this task cannot be trained on several ranks (--world-size 1)");
+      group_->requireSame("training settings", settingsText(opt_, task_, group_->size()));
+    }
     params_ = task_.parameters();
     optim_ = std::make_unique<torch::optim::AdamW>(
         params_, torch::optim::AdamWOptions(opt_.lr).betas({0.9, 0.999}).weight_decay(opt_.weight_decay));
+    if (!opt_.resume) {
+      // The same initial weights on every rank: rank 0's.
+      std::vector<torch::nn::Module*> modules = {&task_.model()};
+      for (auto& [name, m] : task_.extraModules()) modules.push_back(m);
+      group_->broadcast(moduleTensors(modules), "sending rank 0's initial weights");
+    }
     {
       // The EMA starts as a copy of the model.
       torch::NoGradGuard ng;
@@ -193,52 +241,39 @@ class TrainingRun {
       for (auto& kv : src) dst[kv.key()].copy_(kv.value());
     }
     if (opt_.resume) {
-      if (!fs::exists(ckpt_)) fail(ckpt_ + ": no checkpoint to resume from");
-      start_ = loadCheckpoint(ckpt_, task_, *optim_, rng_, device, seconds_before_);
-      truncateCsv(csv_, start_);
-      truncateCsv(vcsv_, start_);
+      // Rank 0 reads the checkpoint and sends it: the other ranks' machines need no copy.
+      std::string bytes;
+      if (rank0_ && fs::exists(ckpt_)) bytes = readFile(ckpt_);
+      bytes = group_->broadcastBytes(bytes, "sending the checkpoint");
+      if (bytes.empty())
+        fail(rank0_ ? ckpt_ + ": no checkpoint to resume from" : "--resume: rank 0 has no checkpoint to resume from (" + ckpt_ + " there)");
+      start_ = loadCheckpoint(ckpt_, bytes, task_, *optim_, rng_, device, seconds_before_, *group_, opt_.seed);
+      if (rank0_) {
+        truncateCsv(csv_, start_);
+        truncateCsv(vcsv_, start_);
+      }
     } else {
-      fs::remove(csv_, ec);
-      fs::remove(vcsv_, ec);
+      if (rank0_) {
+        fs::remove(csv_, ec);
+        fs::remove(vcsv_, ec);
+      }
+      // Each rank its own dropout masks and noise (rank 0 keeps the single process's stream).
+      if (group_->rank() > 0) torch::manual_seed(opt_.seed + uint64_t(group_->rank()) * 1000003u);
     }
+    if (group_->distributed()) reducer_ = std::make_unique<GradientReducer>(group_, params_, group_->bucketMb());
     end_ = opt_.stop_after > 0 ? std::min(opt_.steps, start_ + opt_.stop_after) : opt_.steps;
   }
 
   TrainResult run() {
-    SigintScope sigint;
-    ProgressBar bar(task_.name(), opt_.steps - start_, opt_.progress);
-    t0_ = std::chrono::steady_clock::now();
-    ema_params_ = task_.emaModel().named_parameters();
-    model_params_ = task_.model().named_parameters();
-    clipped_ = task_.clippedParameters();
-    int64_t step = start_;
-    for (; step < end_; ++step) {
-      const double lr = learningRate(opt_, step);
-      for (auto& g : optim_->param_groups()) static_cast<torch::optim::AdamWOptions&>(g.options()).lr(lr);
-      const auto losses = optimise(step);
-      for (const auto& [k, v] : losses) sums_[k] += v.item<double>();
-      sums_["lr"] += lr;
-      ++in_window_;
-      bar.add();
-      if (in_window_ == opt_.log_every || step + 1 == end_) logLosses(step + 1, bar);
-      const bool last = step + 1 == end_;
-      if (g_interrupted || last || (opt_.checkpoint_every > 0 && (step + 1) % opt_.checkpoint_every == 0)) {
-        saveCheckpoint(ckpt_, task_, *optim_, step + 1, rng_, opt_, trained());
-        writeLossPlot(csv_, opt_.out_dir + "/losses.svg", task_.name() + " losses");  // curves while it runs
-      }
-      if (!last && opt_.validate_every > 0 && (step + 1) % opt_.validate_every == 0) validate(step + 1);
-      if (g_interrupted) {
-        ++step;
-        result_.interrupted = true;
-        break;
-      }
+    try {
+      return loop();
+    } catch (...) {
+      // A rank that fails leaves the others' collectives unfinished: its group must not wait for
+      // them at destruction (the process's exit closes the connections, which stops the others).
+      ProcessGroup::abandon(group_);
+      if (reducer_) reducer_.release();  // NOLINT: kept to the exit with the group it points into
+      throw;
     }
-    bar.finish();
-    if (!result_.interrupted && step == opt_.steps) validate(step);
-    writeLossPlot(csv_, opt_.out_dir + "/losses.svg", task_.name() + " losses");
-    result_.steps_done = step;
-    result_.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count();
-    return result_;
   }
 
  private:
@@ -246,6 +281,9 @@ class TrainingRun {
   TrainingTask& task_;
   const std::string ckpt_, csv_, vcsv_;
   std::mt19937_64 rng_;
+  std::shared_ptr<ProcessGroup> group_;
+  bool rank0_ = true;
+  std::unique_ptr<GradientReducer> reducer_;
   std::vector<torch::Tensor> params_, clipped_;
   std::unique_ptr<torch::optim::AdamW> optim_;
   torch::OrderedDict<std::string, torch::Tensor> ema_params_, model_params_;
@@ -257,22 +295,87 @@ class TrainingRun {
   std::map<std::string, double> sums_;  // losses over the steps since the last CSV row
   int in_window_ = 0;
   int skipped_in_a_row_ = 0;
+  bool stop_ = false;  // Ctrl-C on this rank or any other: stop after this step
 
   double trained() const { return seconds_before_ + std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count(); }
 
+  TrainResult loop() {
+    SigintScope sigint;
+    ProgressBar bar(task_.name(), opt_.steps - start_, opt_.progress && rank0_);
+    t0_ = std::chrono::steady_clock::now();
+    ema_params_ = task_.emaModel().named_parameters();
+    model_params_ = task_.model().named_parameters();
+    clipped_ = task_.clippedParameters();
+    int64_t step = start_;
+    for (; step < end_; ++step) {
+      const double lr = learningRate(opt_, step);
+      for (auto& g : optim_->param_groups()) static_cast<torch::optim::AdamWOptions&>(g.options()).lr(lr);
+      const auto losses = optimise(step);
+      for (const auto& [k, v] : losses) sums_[k] += v;
+      sums_["lr"] += lr;
+      ++in_window_;
+      bar.add();
+      if (in_window_ == opt_.log_every || step + 1 == end_) logLosses(step + 1, bar);
+      const bool last = step + 1 == end_;
+      if (stop_ || last || (opt_.checkpoint_every > 0 && (step + 1) % opt_.checkpoint_every == 0)) {
+        if (group_->distributed()) {
+          // Rank 0's weights on every rank again: ranks on machines that round differently
+          // (another instruction set) would otherwise drift apart.
+          group_->broadcast(moduleTensors({&task_.model(), &task_.emaModel()}), "sending rank 0's weights");
+        }
+        saveCheckpoint(ckpt_, task_, *optim_, step + 1, rng_, opt_, trained(), *group_);
+        if (rank0_) writeLossPlot(csv_, opt_.out_dir + "/losses.svg", task_.name() + " losses");  // curves while it runs
+      }
+      if (!last && opt_.validate_every > 0 && (step + 1) % opt_.validate_every == 0) validate(step + 1);
+      if (stop_) {
+        ++step;
+        result_.interrupted = true;
+        break;
+      }
+    }
+    bar.finish();
+    if (!result_.interrupted && step == opt_.steps) validate(step);
+    if (rank0_) writeLossPlot(csv_, opt_.out_dir + "/losses.svg", task_.name() + " losses");
+    result_.steps_done = step;
+    result_.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count();
+    return result_;
+  }
+
+  // The losses' values averaged over the ranks (with several), and whether any rank was
+  // interrupted (one sum for both).
+  std::map<std::string, double> rankMeans(const std::map<std::string, torch::Tensor>& losses) {
+    std::map<std::string, double> out;
+    if (!group_->distributed()) {
+      for (const auto& [k, v] : losses) out[k] = v.item<double>();
+      stop_ = g_interrupted != 0;
+      return out;
+    }
+    auto packed = torch::empty({int64_t(losses.size()) + 1}, torch::kDouble);
+    int64_t i = 0;
+    for (const auto& [k, v] : losses) packed[i++] = v.detach().to(torch::kCPU, torch::kDouble).reshape({});
+    packed[i] = g_interrupted ? 1.0 : 0.0;
+    group_->allReduceSum(packed, "averaging the losses");
+    i = 0;
+    for (const auto& [k, v] : losses) out[k] = packed[i++].item<double>() / group_->size();
+    stop_ = packed[i].item<double>() > 0;
+    return out;
+  }
+
   // One optimisation step's losses, backward pass and update (with the EMA), or a skipped step.
-  std::map<std::string, torch::Tensor> optimise(int64_t step) {
+  std::map<std::string, double> optimise(int64_t step) {
     task_.model().train();
     const bool detect = opt_.detect_anomaly_from > 0 && step + 1 >= opt_.detect_anomaly_from;
     if (detect) torch::autograd::AnomalyMode::set_enabled(true);
     auto losses = task_.step(rng_, step);
+    const std::map<std::string, double> means = rankMeans(losses);
     // A diverged loss would carry NaN into the weights, the checkpoint and any bundle made from
     // it: stop before the step, keeping the last checkpoint as it was.
-    const double total = losses.at("total").item<double>();
+    const double total = means.at("total");
     if (!std::isfinite(total))
       fail(opt_.out_dir + ": the loss is not finite at step " + std::to_string(step + 1) + " (" + std::to_string(total) +
            "); training stopped, the last checkpoint is unchanged (try a lower --lr)");
     optim_->zero_grad();
+    if (reducer_) reducer_->prepare();
     try {
       losses.at("total").backward();
     } catch (const std::exception& e) {
@@ -281,13 +384,15 @@ class TrainingRun {
       what = what.substr(0, what.find('\n'));
       fail(opt_.out_dir + ": anomaly detection at step " + std::to_string(step + 1) + " (loss " + std::to_string(total) + "): " + what);
     }
+    if (reducer_) reducer_->finish();  // every rank's gradient is now the ranks' mean
     // A finite loss can still give a gradient that is not (one batch's numerical accident, such as
     // a square root at zero): that step would put NaN into every weight, so it is skipped, and
     // kMaxSkippedInARow such steps in a row stop the run.
     if (!gradientsFinite(params_)) {
       ++result_.skipped_steps;
-      std::fprintf(stderr, "\n%s: step %lld skipped: its gradient is not finite (loss %.6g; %lld skipped so far)\n", opt_.out_dir.c_str(),
-                   (long long)(step + 1), total, (long long)result_.skipped_steps);
+      if (rank0_)
+        std::fprintf(stderr, "\n%s: step %lld skipped: its gradient is not finite (loss %.6g; %lld skipped so far)\n", opt_.out_dir.c_str(),
+                     (long long)(step + 1), total, (long long)result_.skipped_steps);
       if (++skipped_in_a_row_ >= kMaxSkippedInARow)
         fail(opt_.out_dir + ": the gradient is not finite at " + std::to_string(kMaxSkippedInARow) + " steps in a row (up to step " +
              std::to_string(step + 1) + "); training stopped, the last checkpoint is unchanged (try a lower --lr)");
@@ -300,25 +405,19 @@ class TrainingRun {
       const double decay = emaDecay(opt_, step);
       for (auto& kv : model_params_) ema_params_[kv.key()].mul_(decay).add_(kv.value(), 1.0 - decay);
     }
-    return losses;
+    return means;
   }
 
   // A row of losses.csv (the mean of each loss since the last row) and the progress bar's status.
   void logLosses(int64_t steps_done, ProgressBar& bar) {
-    const bool fresh = !fs::exists(csv_);
     if (columns_.empty())
       for (const auto& [k, v] : sums_) columns_.push_back(k);
-    std::ofstream out(csv_, std::ios::app);
-    if (fresh) {
-      out << "step";
-      for (const auto& c : columns_) out << "," << c;
-      out << "\n";
-    }
-    out << steps_done;
-    std::string status;
+    std::string status, row = std::to_string(steps_done);
     for (const auto& c : columns_) {
       const double avg = sums_[c] / in_window_;
-      out << "," << avg;
+      std::ostringstream v;
+      v << "," << avg;
+      row += v.str();
       result_.last_losses[c] = avg;
       if (c == "total" || (c != "lr" && status.size() < 60)) {
         char b[64];
@@ -326,14 +425,24 @@ class TrainingRun {
         status += b;
       }
     }
-    out << "\n";
-    bar.setStatus(status);
     sums_.clear();
     in_window_ = 0;
+    if (!rank0_) return;
+    const bool fresh = !fs::exists(csv_);
+    std::ofstream out(csv_, std::ios::app);
+    if (fresh) {
+      out << "step";
+      for (const auto& c : columns_) out << "," << c;
+      out << "\n";
+    }
+    out << row << "\n";
+    bar.setStatus(status);
   }
 
-  // Validation with the EMA model: a row of validation.csv (step, hours, the task's figures).
+  // Validation with the EMA model, on rank 0: a row of validation.csv (step, hours, the task's
+  // figures). The other ranks go on to the next step and wait there.
   void validate(int64_t step) {
+    if (!rank0_) return;
     task_.emaModel().eval();
     auto v = task_.validate();
     result_.last_validation = v;

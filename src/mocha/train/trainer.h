@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "mocha/format/checkpoint.h"
+#include "mocha/train/distributed.h"
 
 namespace mocha::train {
 
@@ -52,6 +53,10 @@ struct TrainerOptions {
   // Called after each validation with the step and the hours trained (e.g. to write a snapshot
   // of the EMA model).
   std::function<void(int64_t step, double hours)> on_validated;
+  // Data-parallel training over this group's ranks (distributed.h; null = this process alone).
+  // Every rank runs Trainer::run with the same options; rank 0 alone writes files, logs,
+  // validates and calls on_validated. The task must support sharding (TrainingTask::shard).
+  std::shared_ptr<ProcessGroup> group;
 };
 
 // The learning rate of step `step` (from 0) under `o`'s schedule: warm-up, then the step drop or
@@ -83,6 +88,13 @@ class TrainingTask {
   virtual void loadState(torch::serialize::InputArchive&) {}
   // Validation figures with the EMA model (names become CSV columns).
   virtual std::map<std::string, double> validate() = 0;
+  // Data parallelism: from now on, step() computes this rank's slice of the global batch (the
+  // same sampler state on every rank draws the same global batch), and saveState() gathers the
+  // slices (a collective: every rank calls it). false: the task cannot be spread.
+  virtual bool shard(ProcessGroup&) { return false; }
+  // What every rank must agree on besides the trainer's options (the data, the shapes); the
+  // ranks compare it before the first step.
+  virtual std::string fingerprint() const { return identity(); }
 };
 
 // Steps whose gradient is not finite are skipped (Trainer::run); this many in a row stop the run.
@@ -109,6 +121,12 @@ class Trainer {
   TrainerOptions opt_;
 };
 
+// With several ranks (TrainerOptions::group) the losses logged are the ranks' means, a step is
+// skipped on every rank or none, Ctrl-C on any rank stops every rank after the same step, and the
+// weights are broadcast from rank 0 at the start, after a resume and at each checkpoint (so
+// machines whose instruction sets round differently cannot drift apart). A checkpoint written by
+// W ranks resumes with any number of ranks; with the same number, exactly.
+//
 // validation.csv: step, hours (wall-clock hours trained up to that step, over every resume,
 // validation included), then the task's figures.
 // Checkpoint file: checkpoint.h's container and header (a checkpoint without "identity" is
