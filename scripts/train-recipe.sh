@@ -19,6 +19,9 @@
 #   5. the full evaluation ladder into OUT/eval.
 # Settings (environment, defaults in brackets): MOCHA_THREADS [0 = all cores; on 2 cores, 1
 #   trains at 86 % of 2's speed and keeps it beside other work: docs/training/],
+# MOCHA_RANKS [1; 2 on 2 cores: stage 1 as two processes of one thread at half the batch each,
+#   1.08x the windows per second of one process with two threads (bench/distributed_train_bench);
+#   stage 2 trains two characters at once. MOCHA_THREADS is then per process (0 = its share)],
 # STAGE1_STEPS [16000: the 40,000-step run of 2026-12 plateaued at 0.9x the ground truth's
 #   reconstruction SRA from step 12,000 (docs/training/); the learning rate drops 10x at 80 %],
 # STAGE1_LR [1e-3], STAGE1_WARMUP [500], STAGE1_BATCH [16],
@@ -95,7 +98,15 @@ case "${STAGE1_AUTOCAST:-0}" in
   1) autocast=(--autocast) ;;
   auto) grep -qw -e avx512_bf16 -e amx_bf16 /proc/cpuinfo 2>/dev/null && autocast=(--autocast) ;;
 esac
-s1=(train stage1 --data "$out/bandai2-30.mdc" -o "$out/stage1" --config cpu --batch "${STAGE1_BATCH:-16}"
+# MOCHA_RANKS > 1: data-parallel over that many local processes (--nproc), the same global batch.
+ranks=${MOCHA_RANKS:-1}
+batch=${STAGE1_BATCH:-16}
+nproc=()
+if [ "$ranks" -gt 1 ]; then
+  [ $((batch % ranks)) -eq 0 ] || { say "STAGE1_BATCH ($batch) must be a multiple of MOCHA_RANKS ($ranks)"; exit 2; }
+  batch=$((batch / ranks)); nproc=(--nproc "$ranks")
+fi
+s1=(train stage1 --data "$out/bandai2-30.mdc" -o "$out/stage1" --config cpu --batch "$batch" "${nproc[@]}"
     --steps "${STAGE1_STEPS:-16000}" --lr "${STAGE1_LR:-1e-3}" --lr-warmup "${STAGE1_WARMUP:-500}" --ema-warmup
     --checkpoint-every 250 --validate-every 1000 --snapshots --threads "$threads" -q "${autocast[@]}")
 if [ ! -f "$out/stage1/stage1.mocha" ]; then
@@ -114,7 +125,7 @@ if [ ! -f "$out/stage2/done" ]; then
   resume=(); [ -d "$out/stage2" ] && resume=(--resume)
   s2=(train stage2 --data "$out/bandai2-30.mdc" --model "$out/stage1/stage1.mocha" --character "$characters" -o "$out/stage2"
       --add-to "$out/model.mocha" --steps "${STAGE2_STEPS:-9000}" --batch 16 --database-windows "${STAGE2_DB:-256}"
-      --threads "$threads" -q)
+      --threads "$threads" -q "${nproc[@]}")
   say "stage 2: ${s2[*]} ${resume[*]}"
   "$mocha" "${s2[@]}" "${resume[@]}"
   touch "$out/stage2/done"

@@ -132,6 +132,24 @@ TEST(CliTrainDistributed, ARankThatDiesStopsTheOtherWithAMessage) {
   EXPECT_TRUE(contains(log, "another rank has stopped")) << log;
 }
 
+TEST(CliTrainDistributed, CtrlCStopsEveryRankAfterTheSameStepWithACheckpoint) {
+  const std::string dir = test::tempDir("cli-dist-int");
+  const std::string base = "train stage1 --config cpu --steps 100000 --validate-every 0 --threads 1 --batch 4 --data " + toyCache() +
+                           " -o " + dir + "/run --nproc 2";
+  const pid_t launcher = spawn(base, dir + "/run.log");
+  std::this_thread::sleep_for(std::chrono::seconds(10));
+  kill(launcher, SIGINT);
+  const int code = waitFor(launcher, 120);
+  const std::string log = textOf(dir + "/run.log");
+  EXPECT_EQ(code, 0) << log;
+  EXPECT_EQ(countOf(log, "interrupted after "), 1u) << log;  // rank 0's report alone
+  ASSERT_TRUE(std::filesystem::exists(dir + "/run/checkpoint.mck")) << log;
+  // It goes on from there, on two ranks or one.
+  test::CommandResult r = run("train stage1 -q --config cpu --steps 100000 --validate-every 0 --threads 1 --batch 8 --data " + toyCache() +
+                              " -o " + dir + "/run --resume --stop-after 2");
+  EXPECT_EQ(r.code, 0) << r.output;
+}
+
 TEST(CliTrainDistributed, ARankThatNeverComesAndMismatchedRanksAreRefused) {
   const std::string dir = test::tempDir("cli-dist-refuse");
   const std::string base = "train stage1 -q --config cpu --steps 5 --threads 1 --batch 4 --data " + toyCache();
