@@ -64,7 +64,7 @@ void addTrainerOptions(CLI::App* s, TrainArgs& a) {
 }
 
 void addDistributedOptions(CLI::App* s, TrainArgs& a) {
-  const char* group = "Distributed (data-parallel over processes and machines; README 'Training on several machines')";
+  const char* group = "Distributed (data-parallel over processes and machines; README 'Training on several processes and machines')";
   s->add_option("--world-size", a.dist.world_size, "Processes in all, on every machine; --batch is per process")
       ->capture_default_str()->check(WholeIn(1, 4096))->group(group);
   s->add_option("--rank", a.dist.rank, "This process's rank, 0 .. world size - 1 (rank 0 writes the files)")
