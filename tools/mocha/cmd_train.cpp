@@ -283,51 +283,59 @@ std::vector<std::array<std::string, 3>> parseCharacters(const std::string& bytes
   return out;
 }
 
-// Several characters on several ranks: rank r trains characters r, r + W, ... alone, each into
-// OUT/<name>/ (with a one-character bundle there), then every rank sends its characters to rank
-// 0, which adds them all to the target bundle.
+// Several characters on several ranks, in rounds: in round k rank r trains character k x W + r
+// alone into OUT/<name>/ (with a one-character bundle there); then every rank sends what it
+// trained to rank 0, which adds it to the target bundle. A round waits for its slowest rank up to
+// --dist-timeout, so a rank that dies or freezes stops the others at the end of the round at the
+// latest; one that was interrupted stops every rank there.
 void stage2Spread(const Stage2Args& a, train::Stage2Options o, const DatasetCache& cache, const ModelBundle& stage1,
                   nn::Generator& generator, const std::vector<std::string>& names, const std::string& target,
                   train::ProcessGroup& group) {
-  std::string mine;
-  bool complete = true;
   std::unique_ptr<train::Stage2Data> shared, data;
-  std::printf("stage 2: %zu characters over %d ranks, one character per rank at a time\n", names.size(), group.size());
-  for (size_t i = size_t(group.rank()); i < names.size(); i += size_t(group.size())) {
-    const std::string& name = names[i];
-    o.character = name;
-    const std::string dir = a.t.out_dir + "/" + name, local = dir + "/model.mocha";
-    const std::optional<std::string> own = finishedCharacter(dir);
-    const bool finished = own && *own == name && std::filesystem::exists(local) && readModelBundle(local).characters.count(name);
-    if (!(a.t.resume && finished)) {
-      if (!stage2One(a, o, cache, stage1, generator, dir, local, shared.get(), data, nullptr)) {
-        complete = false;
-        break;
+  const size_t W = size_t(group.size()), rounds = (names.size() + W - 1) / W;
+  std::printf("stage 2: %zu characters over %d ranks in %zu rounds, one character per rank at a time\n", names.size(), group.size(), rounds);
+  for (size_t round = 0; round < rounds; ++round) {
+    std::string mine = "1";  // then the character, if this rank has one in this round
+    const size_t i = round * W + size_t(group.rank());
+    if (i < names.size()) {
+      const std::string& name = names[i];
+      o.character = name;
+      const std::string dir = a.t.out_dir + "/" + name, local = dir + "/model.mocha";
+      const std::optional<std::string> own = finishedCharacter(dir);
+      const bool finished = own && *own == name && std::filesystem::exists(local) && readModelBundle(local).characters.count(name);
+      bool trained = a.t.resume && finished;
+      if (!trained && stage2One(a, o, cache, stage1, generator, dir, local, shared.get(), data, nullptr)) {
+        writeFileAtomic(dir + "/" + kStage2Done, "done " + name + "\n");
+        if (!shared) shared = std::move(data);
+        trained = true;
       }
-      writeFileAtomic(dir + "/" + kStage2Done, "done " + name + "\n");
-      if (!shared) shared = std::move(data);
+      if (trained) {
+        const ModelBundle b = readModelBundle(local);
+        appendField(mine, name);
+        appendField(mine, b.characters.at(name));
+        appendField(mine, b.sections.at("character/" + name));
+      } else {
+        mine = "0";
+      }
     }
-    const ModelBundle b = readModelBundle(local);
-    appendField(mine, name);
-    appendField(mine, b.characters.at(name));
-    appendField(mine, b.sections.at("character/" + name));
-  }
-  // Waits for the slowest rank's characters (a rank that dies still stops it at once).
-  const auto all = group.allGatherBytes(std::string(complete ? "1" : "0") + mine, "collecting the trained characters", 1e7);
-  if (group.rank() != 0) return;
-  std::vector<int> unfinished;
-  for (int r = 0; r < group.size(); ++r) {
-    const std::string& bytes = all[size_t(r)];
-    if (bytes.empty() || bytes[0] != '1') unfinished.push_back(r);
-    for (const auto& [name, header, section] : parseCharacters(bytes.substr(std::min<size_t>(1, bytes.size())), r)) {
-      train::addCharacterToBundle(target, stage1, name, header, section);
-      std::printf("character '%s' (rank %d) added to %s\n", name.c_str(), r, target.c_str());
+    const auto all = group.allGatherBytes(mine, "collecting round " + std::to_string(round + 1) + "'s characters");
+    std::vector<int> interrupted;
+    for (int r = 0; r < group.size(); ++r) {
+      const std::string& bytes = all[size_t(r)];
+      if (bytes.empty() || bytes[0] != '1') interrupted.push_back(r);
+      if (group.rank() != 0 || bytes.empty()) continue;
+      for (const auto& [name, header, section] : parseCharacters(bytes.substr(1), r)) {
+        train::addCharacterToBundle(target, stage1, name, header, section);
+        std::printf("character '%s' (rank %d) added to %s\n", name.c_str(), r, target.c_str());
+      }
     }
-  }
-  if (!unfinished.empty()) {
-    std::string list;
-    for (int r : unfinished) list += (list.empty() ? "" : ", ") + std::to_string(r);
-    std::printf("interrupted on rank(s) %s: their remaining characters are not trained (continue with --resume)\n", list.c_str());
+    if (!interrupted.empty()) {
+      std::string list;
+      for (int r : interrupted) list += (list.empty() ? "" : ", ") + std::to_string(r);
+      std::printf("interrupted on rank(s) %s: the characters not yet in %s are not trained (continue with --resume)\n", list.c_str(),
+                  target.c_str());
+      return;
+    }
   }
 }
 
