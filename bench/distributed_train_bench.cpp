@@ -4,10 +4,11 @@
 // Prints windows per second side by side and their ratio.
 //
 //   build/bench/distributed_train_bench --data CACHE.mdc [--config cpu|paper] [--batch 16 (global)]
-//        [--steps 20] [--procs 2] [--threads T (default: all cores)] [--device cpu|cuda]
+//        [--steps 20] [--procs 2] [--threads T (default: all cores)] [--rounds 2] [--device cpu|cuda]
 //
 // Each run is a child process (forked before libtorch starts its threads), timed from its first
-// step to its last (the loading and the rendezvous left out), the first 2 steps as a warm-up.
+// step to its last (the loading and the rendezvous left out), the first 2 steps as a warm-up;
+// the two kinds alternate for --rounds rounds and the faster run of each counts.
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -28,7 +29,7 @@ namespace {
 
 struct Setup {
   std::string data, config = "cpu", device = "cpu";
-  int batch = 16, steps = 20, procs = 2, threads = 0, port = 0;
+  int batch = 16, steps = 20, procs = 2, threads = 0, port = 0, rounds = 2;
 };
 
 // Trains `steps` (+ 2 warm-up) steps as rank `rank` of `world`; the steps' seconds.
@@ -73,7 +74,8 @@ double trainRank(const Setup& s, const DatasetCache& cache, int rank, int world,
 // Runs `world` children with `threads` each; rank 0's seconds (every rank waits for the slowest).
 double measure(const Setup& base, const DatasetCache& cache, int world, int threads) {
   Setup s = base;
-  s.port = 20000 + int(getpid() % 20000) + world;
+  static int runs = 0;
+  s.port = 20000 + int(getpid() % 20000) + 2 * (++runs);
   int fds[2];
   if (pipe(fds) != 0) fail("pipe");
   std::vector<pid_t> kids;
@@ -115,23 +117,32 @@ int main(int argc, char** argv) {
     else if (a == "--steps") s.steps = std::atoi(next().c_str());
     else if (a == "--procs") s.procs = std::atoi(next().c_str());
     else if (a == "--threads") s.threads = std::atoi(next().c_str());
+    else if (a == "--rounds") s.rounds = std::atoi(next().c_str());
     else {
-      std::fprintf(stderr, "usage: %s --data CACHE.mdc [--config cpu|paper] [--batch 16] [--steps 20] [--procs 2] [--threads T] [--device cpu|cuda]\n", argv[0]);
+      std::fprintf(stderr, "usage: %s --data CACHE.mdc [--config cpu|paper] [--batch 16] [--steps 20] [--procs 2] [--threads T] [--rounds 2] [--device cpu|cuda]\n", argv[0]);
       return 2;
     }
   }
   const int cores = int(std::max(1u, std::thread::hardware_concurrency()));
   if (s.threads <= 0) s.threads = cores;
-  if (s.data.empty() || s.procs < 2 || s.batch % s.procs != 0 || s.steps < 1 || s.threads < s.procs) {
+  if (s.data.empty() || s.procs < 2 || s.batch % s.procs != 0 || s.steps < 1 || s.threads < s.procs || s.rounds < 1) {
     std::fprintf(stderr, "--data is required; --procs >= 2 must divide --batch and be at most --threads\n");
     return 2;
   }
   try {
     const DatasetCache cache = readDatasetCache(s.data);
     std::printf("stage 1, config %s, global batch %d, %d timed steps, %s, %d cores\n", s.config.c_str(), s.batch, s.steps, s.device.c_str(), cores);
-    const double one = measure(s, cache, 1, s.threads);
+    // Interleaved, twice each, the faster run of each kept (a slower machine for a moment
+    // touches both kinds alike).
+    double one = 1e30, many = 1e30;
+    for (int round = 0; round < s.rounds; ++round) {
+      const double a = measure(s, cache, 1, s.threads), b = measure(s, cache, s.procs, s.threads / s.procs);
+      std::printf("round %d: 1 x %d threads %.2f s/step, %d x %d threads %.2f s/step\n", round + 1, s.threads, a / s.steps, s.procs,
+                  s.threads / s.procs, b / s.steps);
+      one = std::min(one, a);
+      many = std::min(many, b);
+    }
     std::printf("1 process  x %d threads: %6.2f s/step  %6.2f windows/s\n", s.threads, one / s.steps, s.batch * s.steps / one);
-    const double many = measure(s, cache, s.procs, s.threads / s.procs);
     std::printf("%d processes x %d threads: %6.2f s/step  %6.2f windows/s\n", s.procs, s.threads / s.procs, many / s.steps,
                 s.batch * s.steps / many);
     std::printf("processes / threads: %.2fx the windows per second\n", one / many);
