@@ -128,6 +128,10 @@ if [ ! -f "$out/stage2/done" ]; then
       --threads "$threads" -q "${nproc[@]}")
   say "stage 2: ${s2[*]} ${resume[*]}"
   "$mocha" "${s2[@]}" "${resume[@]}"
+  # Ctrl-C stops training with exit status 0: done only when every character is in the bundle.
+  missing=$(comm -13 <("$mocha" characters --model "$out/model.mocha" 2>/dev/null | awk '/^  [a-z]/ {print $1}' | sort) \
+                      <(tr , '\n' <<< "$characters" | sort) | tr '\n' ' ')
+  [ -z "$missing" ] || { say "stage 2 stopped before these characters were trained: $missing; run this again to continue"; exit 1; }
   touch "$out/stage2/done"
 fi
 
