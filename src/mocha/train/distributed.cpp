@@ -304,7 +304,8 @@ GradientReducer::GradientReducer(std::shared_ptr<ProcessGroup> group, std::vecto
     : s_(std::make_unique<State>()) {
   State& s = *s_;
   s.group = std::move(group);
-  s.params = std::move(params);
+  for (auto& p : params)
+    if (p.requires_grad()) s.params.push_back(p);  // frozen ones never have a gradient
   const size_t n = s.params.size();
   s.bucket_of.assign(n, 0);
   s.offset_of.assign(n, 0);
@@ -377,8 +378,16 @@ void GradientReducer::finish() {
     s.launchReady();
     s.armed = false;
   }
+  // Which parameters any rank reached: one that none did keeps its gradient as one process
+  // would (undefined or zero), so that the optimiser treats it alike.
+  auto reached = torch::empty({int64_t(s.params.size())}, torch::kFloat);
+  for (size_t k = 0; k < s.params.size(); ++k) reached[int64_t(k)] = s.seen[k] ? 1.f : 0.f;
+  std::vector<torch::Tensor> one = {reached};
+  auto mask_work = guarded(s.group->impl()->who, "averaging the gradients", [&] { return s.group->impl()->pg->allreduce(one); });
   for (auto& b : s.buckets) waitFor(b.work, s.group->impl()->who, "averaging the gradients", s.group->timeoutSeconds());
+  waitFor(mask_work, s.group->impl()->who, "averaging the gradients", s.group->timeoutSeconds());
   for (size_t k = 0; k < s.params.size(); ++k) {
+    if (reached[int64_t(k)].item<float>() == 0.f) continue;
     torch::Tensor& p = s.params[k];
     auto mean = s.buckets[s.bucket_of[k]].flat.narrow(0, s.offset_of[k], p.numel()).view_as(p);
     if (p.grad().defined()) p.mutable_grad().copy_(mean);

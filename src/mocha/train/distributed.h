@@ -97,7 +97,8 @@ class GradientReducer {
   GradientReducer& operator=(const GradientReducer&) = delete;
   void prepare();
   // Starts the buckets the backward pass did not complete (parameters it did not reach count
-  // zero), waits for all, and writes the mean into each parameter's .grad.
+  // zero), waits for all, and writes the mean into each parameter's .grad; one that no rank's
+  // backward pass reached keeps its .grad as it was.
   void finish();
   size_t buckets() const;
 
