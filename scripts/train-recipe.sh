@@ -19,9 +19,11 @@
 #   5. the full evaluation ladder into OUT/eval.
 # Settings (environment, defaults in brackets): MOCHA_THREADS [0 = all cores; on 2 cores, 1
 #   trains at 86 % of 2's speed and keeps it beside other work: docs/training/],
-# MOCHA_RANKS [1; 2 on 2 cores: stage 1 as two processes of one thread at half the batch each,
-#   1.08x the windows per second of one process with two threads (bench/distributed_train_bench);
-#   stage 2 trains two characters at once. MOCHA_THREADS is then per process (0 = its share)],
+# MOCHA_RANKS [1; 2 on an idle 2-core machine: stage 1 as two processes of one thread at half
+#   the batch each, 1.08-1.22x the windows per second of one process with two threads
+#   (bench/distributed_train_bench); stage 2 trains two characters at once. MOCHA_THREADS is then
+#   per process (0 = its share). Beside other work keep 1 rank with MOCHA_THREADS=1. A checkpoint
+#   resumes with either, so a run can switch between sessions],
 # STAGE1_STEPS [16000: the 40,000-step run of 2026-12 plateaued at 0.9x the ground truth's
 #   reconstruction SRA from step 12,000 (docs/training/); the learning rate drops 10x at 80 %],
 # STAGE1_LR [1e-3], STAGE1_WARMUP [500], STAGE1_BATCH [16],
