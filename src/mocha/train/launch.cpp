@@ -78,8 +78,16 @@ void launchLocalWorkers(const std::vector<std::string>& args, int nproc, double 
   sigaction(SIGTERM, &sa, &old_term);
   std::fflush(stdout);
   std::fflush(stderr);
+  // The workers' argv[0] is this program's path, so that ps and pkill -f name them as they
+  // name this process.
+  std::string self = "mocha";
+  {
+    char path[4096];
+    const ssize_t n = readlink("/proc/self/exe", path, sizeof path - 1);
+    if (n > 0) self.assign(path, size_t(n));
+  }
   for (int r = 0; r < nproc; ++r) {
-    std::vector<std::string> a = {"mocha"};
+    std::vector<std::string> a = {self};
     a.insert(a.end(), args.begin(), args.end());
     for (const std::string& s : {std::string("--world-size"), std::to_string(nproc), std::string("--rank"), std::to_string(r),
                                  std::string("--master"), "127.0.0.1:" + std::to_string(port)})
