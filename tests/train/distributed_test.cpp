@@ -154,7 +154,9 @@ TEST(Distributed, TheReducerAveragesGradientsAsOneProcessWithTheWholeBatch) {
       reducer.finish();
       auto got = net.parameters();
       for (size_t i = 0; i < got.size(); ++i)
-        if (i < 4) EXPECT_TRUE(torch::allclose(got[i].grad(), expected[i], 1e-5, 1e-6)) << "parameter " << i << " step " << step;
+        if (i < 4) {
+          EXPECT_TRUE(torch::allclose(got[i].grad(), expected[i], 1e-5, 1e-6)) << "parameter " << i << " step " << step;
+        }
       // No rank reached `unused`: no gradient, as in one process.
       EXPECT_FALSE(net.unused->weight.grad().defined());
     }
