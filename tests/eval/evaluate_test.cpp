@@ -25,6 +25,20 @@ Classifier trainToy(const test::ToySetup& t, LabelKind label) {
   return task.result();
 }
 
+// The report's training line: a snapshot's own step, the global batch of several ranks.
+TEST(Evaluate, TrainingSummaryGivesASnapshotsStepAndTheGlobalBatch) {
+  ModelBundle b;
+  b.metadata_json = R"({"stage1": {"config": "cpu", "steps": 16000, "batch": 8, "ranks": 2, "snapshot": {"step": 8000, "hours": 5.1}}})";
+  b.characters["feminine"] = R"({"training": {"steps": 9000, "batch": 16, "ranks": 1}})";
+  EXPECT_EQ(trainingSummary("MOCHA", "m.mocha", b),
+            "MOCHA (`m.mocha`): stage 1 cpu, 8000 of 16000 steps at batch 16 (2 ranks of 8); stage 2 9000 steps at batch 16: feminine");
+  b.metadata_json = R"({"stage1": {"config": "paper", "steps": 4000, "batch": 16}})";  // before ranks were recorded
+  b.characters.clear();
+  EXPECT_EQ(trainingSummary("M", "p", b), "M (`p`): stage 1 paper, 4000 steps at batch 16");
+  b.metadata_json = "{";
+  EXPECT_NE(trainingSummary("M", "p", b).find("metadata unreadable"), std::string::npos);
+}
+
 TEST(Evaluate, MotionFromClipFramesRebuildsTheClip) {
   test::ToySetup t = test::makeToySetup();
   const CacheEntry& e = t.cache.entries[0];

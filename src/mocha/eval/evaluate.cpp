@@ -112,6 +112,15 @@ struct ContextEncoder {
   }
 };
 
+}  // namespace
+
+// The global batch of a training run's metadata ("batch" is per rank): "16", or "16 (2 ranks of 8)".
+static std::string batchSummary(const json& t) {
+  const int64_t batch = t.value("batch", int64_t(0)), ranks = std::max<int64_t>(1, t.value("ranks", int64_t(1)));
+  if (ranks == 1) return std::to_string(batch);
+  return std::to_string(batch * ranks) + " (" + std::to_string(ranks) + " ranks of " + std::to_string(batch) + ")";
+}
+
 // One line on how a bundle was trained, from its metadata.
 std::string trainingSummary(const std::string& name, const std::string& path, const ModelBundle& b) {
   std::ostringstream o;
@@ -120,8 +129,12 @@ std::string trainingSummary(const std::string& name, const std::string& path, co
     const json m = json::parse(b.metadata_json);
     if (m.contains("stage1")) {
       const json& s = m["stage1"];
-      o << "stage 1 " << s.value("config", std::string("?")) << ", " << s.value("steps", 0) << " steps at batch " << s.value("batch", 0)
-        << (s.value("adain", true) ? "" : ", without AdaIN") << (s.value("contrastive", true) ? "" : ", without the contrastive loss");
+      // A snapshot taken while it trained: the steps it had then, of the run's planned steps.
+      const int64_t planned = s.value("steps", int64_t(0));
+      const bool snapshot = s.contains("snapshot") && s["snapshot"].contains("step");
+      o << "stage 1 " << s.value("config", std::string("?")) << ", "
+        << (snapshot ? std::to_string(s["snapshot"].value("step", int64_t(0))) + " of " + std::to_string(planned) : std::to_string(planned))
+        << " steps at batch " << batchSummary(s) << (s.value("adain", true) ? "" : ", without AdaIN") << (s.value("contrastive", true) ? "" : ", without the contrastive loss");
     } else {
       o << "stage 1 not recorded";
     }
@@ -131,7 +144,7 @@ std::string trainingSummary(const std::string& name, const std::string& path, co
       std::ostringstream r;
       if (c.contains("training")) {
         const json& t = c["training"];
-        r << t.value("steps", 0) << " steps at batch " << t.value("batch", 0) << (t.value("prior", true) ? "" : ", without the prior net")
+        r << t.value("steps", 0) << " steps at batch " << batchSummary(t) << (t.value("prior", true) ? "" : ", without the prior net")
           << (t.value("autoregressive", true) ? "" : ", without autoregression") << (t.value("paper", false) ? ", paper recipe" : "");
       } else {
         r << "not recorded";
@@ -147,8 +160,6 @@ std::string trainingSummary(const std::string& name, const std::string& path, co
   }
   return o.str();
 }
-
-}  // namespace
 
 namespace {
 

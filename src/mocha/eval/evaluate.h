@@ -125,6 +125,11 @@ Motion motionFromClipFrames(const ClipFrames& frames, const Skeleton& skeleton);
 
 EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& content, const EvalOptions& options);
 
+// The report's line on how a bundle was trained, from its metadata: "NAME (`PATH`): stage 1 cpu,
+// 8000 of 16000 steps at batch 16 (2 ranks of 8); stage 2 9000 steps at batch 16: feminine"
+// (a snapshot's own step of the run's planned steps; the global batch of a data-parallel run).
+std::string trainingSummary(const std::string& name, const std::string& path, const ModelBundle& bundle);
+
 // report.md (a table and the protocol), report.json and, with a context plot, context.svg.
 void writeReport(const std::string& dir, const EvalReport& report, const EvalOptions& options, const std::string& command);
 
