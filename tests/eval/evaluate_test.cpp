@@ -121,6 +121,15 @@ TEST(Evaluate, RunsTheProtocolAndWritesTheReport) {
   const EvalReport one = evaluate(t.cache, style, content, o);
   EXPECT_EQ(one.characters, (std::vector<std::string>{"proud"}));
   EXPECT_EQ(one.rows.back().outputs, 2);
+  // Foot IK, as `characterize --foot-ik`: the same rows, the protocol says so.
+  EXPECT_EQ(readFile(dir + "/report.md").find("foot IK"), std::string::npos);
+  o.foot_ik = true;
+  const EvalReport ik = evaluate(t.cache, style, content, o);
+  ASSERT_EQ(ik.rows.size(), one.rows.size());
+  EXPECT_EQ(ik.rows.back().outputs, 2);
+  writeReport(dir, ik, o, "mocha eval --foot-ik ...");
+  EXPECT_NE(readFile(dir + "/report.md").find("foot IK on"), std::string::npos);
+  o.foot_ik = false;
   ModelBundle partial = readModelBundle(test::toyCharacterBundle());
   partial.characters.erase("proud");
   partial.sections.erase("character/proud");
