@@ -16,7 +16,8 @@
 #   2. stage 1 (snapshots of the EMA model at every validation, for the time-to-quality curve);
 #   3. the quality curve: `mocha eval --rungs reconstruction` on each snapshot not yet measured;
 #   4. stage 2 for every character, into OUT/model.mocha;
-#   5. the full evaluation ladder into OUT/eval.
+#   5. the full evaluation ladder into OUT/eval, and its matching rows with --foot-ik into
+#      OUT/eval-foot-ik.
 # Settings (environment, defaults in brackets): MOCHA_THREADS [0 = all cores; on 2 cores, 1
 #   trains at 86 % of 2's speed and keeps it beside other work: docs/training/],
 # MOCHA_RANKS [1; 2 on an idle 2-core machine: stage 1 as two processes of one thread at half
@@ -143,4 +144,10 @@ if [ ! -f "$out/eval/report.md" ]; then
   "$mocha" eval --model "$out/model.mocha" --data "$out/bandai2-60.mdc" --context-points 0 \
     --style-classifier "$classifiers/style.mcl" --content-classifier "$classifiers/content.mcl" -o "$out/eval" --threads "$threads" -q
 fi
-say "recipe done: $out/model.mocha, $out/eval/report.md"
+# ... and the matching rows again with foot IK (the skate target is measured with it).
+if [ ! -f "$out/eval-foot-ik/report.md" ]; then
+  say "evaluation with --foot-ik"
+  "$mocha" eval --model "$out/model.mocha" --data "$out/bandai2-60.mdc" --context-points 0 --rungs matching --foot-ik \
+    --style-classifier "$classifiers/style.mcl" --content-classifier "$classifiers/content.mcl" -o "$out/eval-foot-ik" --threads "$threads" -q
+fi
+say "recipe done: $out/model.mocha, $out/eval/report.md, $out/eval-foot-ik/report.md"
