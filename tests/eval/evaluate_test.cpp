@@ -151,6 +151,50 @@ TEST(Evaluate, RunsTheProtocolAndWritesTheReport) {
   EXPECT_THROW(evaluate(t.cache, style, content, o), Error);
 }
 
+TEST(Evaluate, TheNearestNeighbourGetsOneRowPerDatabase) {
+  torch::set_num_threads(1);
+  test::ToySetup t = test::makeToySetup();
+  Classifier style = trainToy(t, LabelKind::Style), content = trainToy(t, LabelKind::Content);
+  EvalOptions o;
+  o.models = {{"MOCHA", test::toyCharacterBundle(), true}};
+  o.window_stride = 8;
+  o.progress = false;
+  o.context_points = 0;
+  o.reconstruction_rung = o.oracle_rung = false;
+  o.nn_databases = {NnDatabase::Training, NnDatabase::Reference, NnDatabase::Bundle};
+  const EvalReport r = evaluate(t.cache, style, content, o);
+  ASSERT_EQ(r.rows.size(), 5u);  // the ground truth, three baselines, the matcher
+  EXPECT_EQ(r.rows[1].method, "Nearest neighbour (training split)");
+  EXPECT_EQ(r.rows[2].method, "Nearest neighbour (same-content reference)");
+  EXPECT_EQ(r.rows[3].method, "Nearest neighbour (bundle database)");
+  for (int i = 1; i <= 4; ++i) EXPECT_EQ(r.rows[i].outputs, 4) << r.rows[i].method;  // 2 sources x 2 targets each
+  const std::string dir = test::tempDir("eval-nn-rows");
+  writeReport(dir, r, o, "mocha eval --nn-database training,reference,bundle");
+  const std::string md = readFile(dir + "/report.md");
+  EXPECT_NE(md.find("same-content reference: for each source only the target's training clips of the source's content"), std::string::npos) << md;
+  // The reference holds the source's content only: without a target's training clips of one
+  // source's content it is refused by name, while the whole training split still serves.
+  DatasetCache few = t.cache;
+  for (CacheEntry& e : few.entries)
+    if (e.character == "proud" && e.clip.split == Split::Train && e.clip.content == "run") e.clip.content = "walk";
+  o.nn_databases = {NnDatabase::Training};
+  EXPECT_EQ(evaluate(few, style, content, o).rows.size(), 3u);
+  o.nn_databases = {NnDatabase::Reference};
+  try {
+    evaluate(few, style, content, o);
+    ADD_FAILURE() << "a reference without clips of the source's content was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("no training clips of 'proud' of content 'run'"), std::string::npos) << e.what();
+  }
+  // One database: the row keeps its plain name.
+  o.nn_databases = {NnDatabase::Reference};
+  EXPECT_EQ(evaluate(t.cache, style, content, o).rows[1].method, "Nearest neighbour");
+  NnDatabase d;
+  EXPECT_TRUE(parseNnDatabase("reference", d));
+  EXPECT_EQ(d, NnDatabase::Reference);
+  EXPECT_FALSE(parseNnDatabase("everything", d));
+}
+
 TEST(Evaluate, SourceFilesTakeThePlaceOfTheCachesSources) {
   // BVH files as sources (as `mocha characterize` reads them), a content for the CRA or none.
   torch::set_num_threads(1);
@@ -182,6 +226,16 @@ TEST(Evaluate, SourceFilesTakeThePlaceOfTheCachesSources) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("'dancing'"), std::string::npos) << e.what();
   }
+  // The same-content reference needs each file's content.
+  o.source_files = {content.classes.at(0) + "=" + a, b};
+  o.nn_databases = {NnDatabase::Reference};
+  try {
+    evaluate(t.cache, style, content, o);
+    ADD_FAILURE() << "a source without a content was accepted for a same-content reference";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("source '" + b + "' has none"), std::string::npos) << e.what();
+  }
+  o.nn_databases = {NnDatabase::Training};
   writeBvh(dir + "/short.bvh", test::syntheticMotion(test::mochaSkeleton(), 8, 30, 5), nullptr);
   o.source_files = {dir + "/short.bvh"};
   EXPECT_THROW(evaluate(t.cache, style, content, o), Error);

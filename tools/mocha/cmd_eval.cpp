@@ -1,6 +1,7 @@
 // mocha eval: the paper's Table 1 protocol on a dataset cache (see eval/evaluate.h).
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <memory>
@@ -24,16 +25,21 @@ struct EvalArgs {
   int max_clips = 12, stride = 30, threads = 0, context_points = 150;
   uint64_t seed = 1777;
   bool quiet = false, no_nn = false;
-  std::string nn_database;  // "" = the library's default
+  std::vector<std::string> nn_databases;  // empty = the library's default
   eval::EvalOptions lib;    // options bound to flags directly (their defaults are the library's)
 };
 
 void runEval(const EvalArgs& a, const std::string& command) {
   torch::set_num_threads(a.threads > 0 ? a.threads : int(std::max(1u, std::thread::hardware_concurrency())));
   eval::EvalOptions o = a.lib;
-  if (a.nn_database == "training") o.nn_training_set = true;
-  else if (a.nn_database == "bundle") o.nn_training_set = false;
-  else if (!a.nn_database.empty()) fail("--nn-database must be 'training' or 'bundle', not '" + a.nn_database + "'");
+  if (!a.nn_databases.empty()) {
+    o.nn_databases.clear();
+    for (const std::string& name : a.nn_databases) {
+      eval::NnDatabase d;
+      if (!eval::parseNnDatabase(name, d)) fail("--nn-database must be training, bundle or reference (comma-separated), not '" + name + "'");
+      if (std::find(o.nn_databases.begin(), o.nn_databases.end(), d) == o.nn_databases.end()) o.nn_databases.push_back(d);
+    }
+  }
   o.models.push_back({"MOCHA", a.model, !a.no_nn});
   for (const std::string& s : a.ablations) {
     const size_t eq = s.find('=');
@@ -111,10 +117,17 @@ void addEvalCommands(CLI::App& app) {
                 "Append this evaluation as a row (step, hours trained, each rung's figures) to a quality-curve CSV "
                 "(for 'mocha plot'); step and hours come from a training snapshot ('mocha train stage1 --snapshots')");
   e->add_flag("--no-nn", a->no_nn, "Leave out the nearest-neighbour baseline row");
-  e->add_option("--nn-database", a->nn_database,
-                std::string("What the nearest-neighbour baseline searches: 'training' (each target's whole training split, as the paper's) or "
-                            "'bundle' (the model's small database, as 'mocha characterize --method nn'); default: ") +
-                    (a->lib.nn_training_set ? "training" : "bundle"));
+  e->add_option("--nn-database", a->nn_databases,
+                std::string("What the nearest-neighbour baseline searches, one row each (comma-separated): 'training' (each target's "
+                            "whole training split), 'bundle' (the model's small database, as 'mocha characterize --method nn'), "
+                            "'reference' (per source, the target's training clips of the source's content: the paper's comparison "
+                            "gives the baseline a reference of the most similar action); default: ") +
+                    [&] {
+                      std::string l;
+                      for (eval::NnDatabase d : a->lib.nn_databases) l += (l.empty() ? "" : ",") + std::string(eval::nnDatabaseName(d));
+                      return l;
+                    }())
+      ->delimiter(',');
   e->add_option("--nn-stride", a->lib.nn_database_stride, "Frames between the training-split windows the nearest-neighbour baseline searches")
       ->capture_default_str()
       ->check(WholeIn(1, 1000));

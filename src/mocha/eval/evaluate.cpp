@@ -41,7 +41,35 @@ Motion motionFromClipFrames(const ClipFrames& c, const Skeleton& sk) {
   return m;
 }
 
+const char* nnDatabaseName(NnDatabase d) {
+  switch (d) {
+    case NnDatabase::Training: return "training";
+    case NnDatabase::Bundle: return "bundle";
+    case NnDatabase::Reference: return "reference";
+  }
+  return "?";
+}
+
+bool parseNnDatabase(const std::string& name, NnDatabase& out) {
+  for (NnDatabase d : {NnDatabase::Training, NnDatabase::Bundle, NnDatabase::Reference})
+    if (name == nnDatabaseName(d)) {
+      out = d;
+      return true;
+    }
+  return false;
+}
+
 namespace {
+
+// A nearest-neighbour row's label when the report has several.
+std::string nnDatabaseLabel(NnDatabase d) {
+  switch (d) {
+    case NnDatabase::Training: return "training split";
+    case NnDatabase::Bundle: return "bundle database";
+    case NnDatabase::Reference: return "same-content reference";
+  }
+  return "?";
+}
 
 // Raw X windows of a motion every `stride` frames (full windows only; at least one).
 torch::Tensor windowsOf(const Motion& m, const SkeletonMap& map, const FeatureOptions& features, int stride) {
@@ -198,6 +226,7 @@ class Evaluation {
   struct Run {
     std::string name, path;
     MatchMethod method;
+    NnDatabase database = NnDatabase::Training;  // MatchMethod::NearestNeighbour: what it searches
   };
   // Which real clip of a target plays the character for which source (the ladder's rungs).
   struct OracleRun {
@@ -305,7 +334,17 @@ class Evaluation {
         break;
       }
       if (m.nearest_neighbour_row)
-        runs.push_back({"Nearest neighbour" + (opt_.models.size() > 1 ? " (" + m.name + ")" : std::string()), m.path, MatchMethod::NearestNeighbour});
+        for (NnDatabase db : opt_.nn_databases) {
+          std::string label;
+          if (opt_.nn_databases.size() > 1) label = nnDatabaseLabel(db);
+          if (opt_.models.size() > 1) label += (label.empty() ? "" : ", ") + m.name;
+          runs.push_back({"Nearest neighbour" + (label.empty() ? "" : " (" + label + ")"), m.path, MatchMethod::NearestNeighbour, db});
+          if (db == NnDatabase::Reference)
+            for (size_t i = 0; i < sources_.size(); ++i)
+              if (sources_[i].content.empty())
+                fail("evaluate: the nearest-neighbour baseline with a same-content reference (--nn-database reference) needs each source's "
+                     "content; source '" + rep_.source_clips[i] + "' has none (give it as CONTENT=FILE)");
+        }
       runs.push_back({m.name, m.path, MatchMethod::Ncm});
     }
     for (const Run& r : runs) {
@@ -572,21 +611,31 @@ class Evaluation {
       const bool first_ncm = r.method == MatchMethod::Ncm && r.path == opt_.models[0].path;  // MOCHA: its output in the plot
       RowSums sums;
       for (const std::string& name : rep_.characters) {
-        CharacterizerOptions co = characterizerOptions(name, r.method);
-        if (r.method == MatchMethod::NearestNeighbour && opt_.nn_training_set) {
-          for (int e = 0; e < int(cache_.entries.size()); ++e) {
-            const CacheEntry& en = cache_.entries[e];
-            if (!en.mirrored && en.clip.split == Split::Train && en.character == name)
-              co.database.push_back(std::make_shared<const Motion>(atRate(clipMotion(e), bundle->features.fps)));
+        const bool nn = r.method == MatchMethod::NearestNeighbour;
+        // The sources in groups that share one characterizer: all of them, or (a same-content
+        // reference) those of each content.
+        std::map<std::string, std::vector<size_t>> groups;
+        for (size_t i = 0; i < sources_.size(); ++i)
+          groups[nn && r.database == NnDatabase::Reference ? sources_[i].content : std::string()].push_back(i);
+        for (const auto& [content, members] : groups) {
+          CharacterizerOptions co = characterizerOptions(name, r.method);
+          if (nn && r.database != NnDatabase::Bundle) {
+            for (int e = 0; e < int(cache_.entries.size()); ++e) {
+              const CacheEntry& en = cache_.entries[e];
+              if (!en.mirrored && en.clip.split == Split::Train && en.character == name && (content.empty() || en.clip.content == content))
+                co.database.push_back(std::make_shared<const Motion>(atRate(clipMotion(e), bundle->features.fps)));
+            }
+            if (co.database.empty())
+              fail("evaluate: the cache has no training clips of '" + name + "'" + (content.empty() ? "" : " of content '" + content + "'") +
+                   " for the nearest-neighbour baseline's database");
+            co.database_stride = opt_.nn_database_stride;
           }
-          if (co.database.empty()) fail("evaluate: the cache has no training clips of '" + name + "' for the nearest-neighbour baseline's database");
-          co.database_stride = opt_.nn_database_stride;
-        }
-        Characterizer ch(*bundle, co);
-        for (size_t i = 0; i < sources_.size(); ++i) {
-          const auto x = score(sums, ch, sourceMotion(sources_[i]), name, sources_[i].content);
-          if (first_ncm && !context_output_.defined() && name == context_target_ && i == 0 && context_window_ < x.size(0))
-            context_output_ = (*context_)(x.narrow(0, context_window_, 1));
+          Characterizer ch(*bundle, co);
+          for (size_t i : members) {
+            const auto x = score(sums, ch, sourceMotion(sources_[i]), name, sources_[i].content);
+            if (first_ncm && !context_output_.defined() && name == context_target_ && i == 0 && context_window_ < x.size(0))
+              context_output_ = (*context_)(x.narrow(0, context_window_, 1));
+          }
         }
       }
       finish(r.name, sums, true, true);
@@ -697,9 +746,22 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
      << "The ladder (where the style is lost): Ground truth = the targets' real test clips; Reconstruction = each target's own test "
      << "clips (at most " << opt.max_clips << ") through the stage-1 networks with themselves as the character, the decoder's ceiling; "
      << "Oracle = every source into every target with a real test clip of the target of the same content as the character, "
-     << "the characterizer's ceiling without matching; then the nearest-neighbour baseline (searching "
-     << (opt.nn_training_set ? "each target's whole training split, windows every " + std::to_string(opt.nn_database_stride) + " frames, as the paper's"
-                             : std::string("the bundle's database of each target, as `mocha characterize --method nn`"))
+     << "the characterizer's ceiling without matching; then the nearest-neighbour baseline (searching " << [&] {
+          std::string l;
+          for (size_t i = 0; i < opt.nn_databases.size(); ++i) {
+            if (i > 0) l += i + 1 == opt.nn_databases.size() ? "; or " : "; ";
+            if (opt.nn_databases.size() > 1) l += nnDatabaseLabel(opt.nn_databases[i]) + ": ";
+            switch (opt.nn_databases[i]) {
+              case NnDatabase::Training: l += "each target's whole training split, windows every " + std::to_string(opt.nn_database_stride) + " frames"; break;
+              case NnDatabase::Bundle: l += "the bundle's database of each target, as `mocha characterize --method nn`"; break;
+              case NnDatabase::Reference:
+                l += "for each source only the target's training clips of the source's content, windows every " + std::to_string(opt.nn_database_stride) +
+                     " frames: the paper's comparison, which gives the baseline a reference of the target performing the most similar action";
+                break;
+            }
+          }
+          return l;
+        }()
      << ") and the Neural Context Matcher (its first frame from the bundle's database). Every row "
      << "runs through the streaming characterizer at the dataset's rate: each output frame is the newest frame of its window, as a user gets it.\n";
   json j;

@@ -40,6 +40,18 @@
 
 namespace mocha::eval {
 
+// What the nearest-neighbour baseline searches (EvalOptions::nn_databases: one row each).
+enum class NnDatabase {
+  Training,   // each target's whole training split: its unmirrored training clips, windows
+              // ending every EvalOptions::nn_database_stride frames
+  Bundle,     // the bundle's small database, what `mocha characterize --method nn` searches
+  Reference,  // per source, only the target's training clips of the source's content: the paper's
+              // comparison, whose baseline is given "a reference from each target character
+              // performing the most similar action" (MOCHA needs none)
+};
+const char* nnDatabaseName(NnDatabase d);  // "training", "bundle", "reference"
+bool parseNnDatabase(const std::string& name, NnDatabase& out);
+
 struct EvalModel {
   std::string name;  // row label, e.g. "MOCHA" or "without AdaIN"
   std::string path;  // model bundle
@@ -73,11 +85,10 @@ struct EvalOptions {
   // oracle rungs, while it trains; its targets are then EvalOptions::characters, by default every
   // character of the cache.
   bool reconstruction_rung = true, oracle_rung = true, matching_rungs = true;
-  // The nearest-neighbour rung searches each target's whole training split (its unmirrored
-  // training clips in the cache, windows ending every `nn_database_stride` frames), as the
-  // paper's baseline; false: the bundle's small database, what `mocha characterize --method nn`
-  // searches. The matcher's first frame always searches the bundle's, as a user's does.
-  bool nn_training_set = true;
+  // The nearest-neighbour rung: one row per database searched (NnDatabase), named "Nearest
+  // neighbour" when there is one, "Nearest neighbour (<database>)" when there are several. The
+  // matcher's first frame always searches the bundle's, as a user's does.
+  std::vector<NnDatabase> nn_databases = {NnDatabase::Training};
   int nn_database_stride = CharacterizerOptions{}.database_stride;
   bool progress = true;
 };
