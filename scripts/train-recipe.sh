@@ -15,9 +15,10 @@
 #      60 fps cache the evaluation's classifiers read;
 #   2. stage 1 (snapshots of the EMA model at every validation, for the time-to-quality curve);
 #   3. the quality curve: `mocha eval --rungs reconstruction` on each snapshot not yet measured;
-#   4. stage 2 for every character, into OUT/model.mocha;
-#   5. the full evaluation ladder into OUT/eval, and its matching rows with --foot-ik into
-#      OUT/eval-foot-ik.
+#   4. stage 2 for every character, into OUT/model.mocha, then that bundle packed with float16
+#      parameters into OUT/model-packed.mocha (the file to ship);
+#   5. the full evaluation ladder of the packed file into OUT/eval, and its matching rows with
+#      --foot-ik into OUT/eval-foot-ik.
 # Settings (environment, defaults in brackets): MOCHA_THREADS [0 = all cores; on 2 cores, 1
 #   trains at 86 % of 2's speed and keeps it beside other work: docs/training/],
 # MOCHA_RANKS [1; 2 on an idle 2-core machine: stage 1 as two processes of one thread at half
@@ -138,16 +139,24 @@ if [ ! -f "$out/stage2/done" ]; then
   touch "$out/stage2/done"
 fi
 
-# 5. The evaluation ladder.
+# 4b. The file to ship: the bundle with its networks' parameters in float16 (`mocha model pack`);
+# the evaluation measures this file.
+if [ ! -f "$out/model-packed.mocha" ]; then
+  say "packing the bundle (float16 parameters)"
+  "$mocha" model pack "$out/model.mocha" -o "$out/model-packed.mocha"
+fi
+
+# 5. The evaluation ladder (the baseline searching the whole training split, and the target's
+# clips of each source's content as the paper's comparison).
 if [ ! -f "$out/eval/report.md" ]; then
   say "evaluation"
-  "$mocha" eval --model "$out/model.mocha" --data "$out/bandai2-60.mdc" --context-points 0 \
+  "$mocha" eval --model "$out/model-packed.mocha" --data "$out/bandai2-60.mdc" --context-points 0 --nn-database training,reference \
     --style-classifier "$classifiers/style.mcl" --content-classifier "$classifiers/content.mcl" -o "$out/eval" --threads "$threads" -q
 fi
 # ... and the matching rows again with foot IK (the skate target is measured with it).
 if [ ! -f "$out/eval-foot-ik/report.md" ]; then
   say "evaluation with --foot-ik"
-  "$mocha" eval --model "$out/model.mocha" --data "$out/bandai2-60.mdc" --context-points 0 --rungs matching --foot-ik \
+  "$mocha" eval --model "$out/model-packed.mocha" --data "$out/bandai2-60.mdc" --context-points 0 --rungs matching --foot-ik \
     --style-classifier "$classifiers/style.mcl" --content-classifier "$classifiers/content.mcl" -o "$out/eval-foot-ik" --threads "$threads" -q
 fi
-say "recipe done: $out/model.mocha, $out/eval/report.md, $out/eval-foot-ik/report.md"
+say "recipe done: $out/model-packed.mocha (to ship), $out/eval/report.md, $out/eval-foot-ik/report.md"

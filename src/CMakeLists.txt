@@ -92,6 +92,7 @@ mocha_library(mocha_nn SOURCES
   mocha/nn/generator.cpp
   mocha/nn/ncm.cpp
   mocha/nn/character_model.cpp
+  mocha/nn/bundle_storage.cpp
   mocha/nn/reference_names.cpp
   mocha/nn/packed.cpp
 )

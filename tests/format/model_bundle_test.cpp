@@ -49,8 +49,8 @@ TEST(ModelBundle, VersionOneFilesStillLoad) {
   b.sections["character/a"] = std::string(7, 'a');
   b.characters["a"] = R"({"description": "first"})";
   const std::string dir = test::tempDir("bundle-v1");
-  writeModelBundle(dir + "/v2.mocha", b);
-  const std::string v1 = test::legacyFraming(test::containerParts(readFile(dir + "/v2.mocha")), false);
+  writeModelBundle(dir + "/current.mocha", b);
+  const std::string v1 = test::legacyFraming(test::containerParts(readFile(dir + "/current.mocha")), false);
   writeFileAtomic(dir + "/v1.mocha", v1);
   const ModelBundle r = readModelBundle(dir + "/v1.mocha");
   EXPECT_EQ(r.sections, b.sections);
@@ -64,14 +64,14 @@ TEST(ModelBundle, VersionOneFilesStillLoad) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("checksum"), std::string::npos) << e.what();
   }
-  std::string future = readFile(dir + "/v2.mocha");
+  std::string future = readFile(dir + "/current.mocha");
   future[8] = 7;
   writeFileAtomic(dir + "/future.mocha", future);
   try {
     readModelBundle(dir + "/future.mocha");
     FAIL() << "a version-7 bundle was accepted";
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("format version 7, this mocha reads versions 1 to 2"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("format version 7, this mocha reads versions 1 to 3"), std::string::npos) << e.what();
   }
 }
 

@@ -46,6 +46,36 @@ int motionsInPage(const std::string& page) {
   return n;
 }
 
+// `mocha model pack`: a float16 copy of a bundle that characterizes as the original does, to
+// float16's rounding; bad flags and files are refused without output.
+TEST(CliCharacterize, ModelPackWritesAFloat16BundleThatCharacterizesTheSame) {
+  const std::string dir = test::tempDir("pack");
+  const std::string& model = test::toyCharacterBundle();
+  test::CommandResult r = run("model pack " + model + " -o " + dir + "/half.mocha");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, "parameters in float16")) << r.output;
+  EXPECT_LT(std::filesystem::file_size(dir + "/half.mocha"), std::filesystem::file_size(model));
+  const std::string in = toyInput(dir, 30, 40);
+  for (const char* m : {"full", "half"}) {
+    r = run("characterize " + in + " --model " + (std::string(m) == "full" ? model : dir + "/half.mocha") +
+            " --character giant --deterministic -q -o " + dir + "/" + m + ".bvh");
+    ASSERT_EQ(r.code, 0) << r.output;
+  }
+  const Motion full = readBvh(dir + "/full.bvh").motion, half = readBvh(dir + "/half.bvh").motion;
+  ASSERT_EQ(full.frames, half.frames);
+  double worst = 0;
+  for (int f = 0; f < full.frames; ++f)
+    for (int j = 0; j < full.joints(); ++j) worst = std::max(worst, 1.0 - std::abs(dot(full.rotation(f, j), half.rotation(f, j))));
+  EXPECT_LT(worst, 1e-3);  // 1 - |q.q'| < 1e-3: within about 5 degrees at the worst joint and frame
+  r = run("model pack " + model + " -o " + dir + "/x.mocha --precision int4");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_TRUE(contains(r.output, "--precision must be float16 or float32")) << r.output;
+  r = run("model pack " + dir + "/missing.mocha -o " + dir + "/x.mocha");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_TRUE(contains(r.output, "missing.mocha")) << r.output;
+  EXPECT_FALSE(std::filesystem::exists(dir + "/x.mocha"));
+}
+
 TEST(CliCharacterize, ViewWritesAPageOfTheSourceAndTheOutput) {
   const std::string dir = test::tempDir("chz-view");
   const std::string in = toyInput(dir, 30, 40);

@@ -1,7 +1,11 @@
 #include <cstdio>
+#include <filesystem>
 #include <memory>
 
 #include "mocha/core/error.h"
+#include "mocha/core/file.h"
+#include "mocha/format/model_bundle.h"
+#include "mocha/nn/bundle_storage.h"
 #include "mocha/nn/cost.h"
 #include "mocha/nn/generator.h"
 #include "commands.h"
@@ -35,6 +39,19 @@ void summary(const std::string& config, const std::string& skeleton, const std::
   std::printf("one runtime frame: %.3f GFLOP (without the context matcher)\n", 2.0 * f.total() / 1e9);
 }
 
+void pack(const std::string& in, const std::string& out, const std::string& precision) {
+  nn::StoredPrecision p;
+  if (precision == "float16") p = nn::StoredPrecision::Float16;
+  else if (precision == "float32") p = nn::StoredPrecision::Float32;
+  else fail("--precision must be float16 or float32, not '" + precision + "'");
+  checkWritable(out);
+  const ModelBundle b = readModelBundle(in);
+  writeModelBundle(out, nn::withStoredPrecision(b, p, in));
+  readModelBundle(out);  // what was written reads back
+  std::printf("%s (%.1f MB) -> %s (%.1f MB): the generator and %zu character%s, parameters in %s\n", in.c_str(), std::filesystem::file_size(in) / 1e6, out.c_str(),
+              std::filesystem::file_size(out) / 1e6, b.characters.size(), b.characters.size() == 1 ? "" : "s", precision.c_str());
+}
+
 }  // namespace
 
 void addModelCommands(CLI::App& app) {
@@ -51,6 +68,16 @@ void addModelCommands(CLI::App& app) {
   s->add_option("--context", a->context, "Context mapping: code (instance norm) or paper (MLP + instance norm)")->capture_default_str();
   s->add_flag("--no-adain", a->no_adain, "The 'without AdaIN' ablation");
   s->callback([a] { summary(a->config, a->skeleton, a->context, a->no_adain); });
+
+  struct PackArgs {
+    std::string in, out, precision = "float16";
+  };
+  auto pa = std::make_shared<PackArgs>();
+  auto* p = model->add_subcommand("pack", "Rewrite a model bundle with its networks' parameters in another number format (float16: a smaller file to ship)");
+  p->add_option("model", pa->in, "Model bundle to read")->required();
+  p->add_option("-o,--out", pa->out, "Model bundle to write (atomically; may be the same file)")->required();
+  p->add_option("--precision", pa->precision, "Parameters' format: float16 (about 3 significant digits) or float32")->capture_default_str();
+  p->callback([pa] { pack(pa->in, pa->out, pa->precision); });
 }
 
 }  // namespace mocha::cli

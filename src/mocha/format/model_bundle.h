@@ -24,7 +24,9 @@
 
 namespace mocha {
 
-constexpr uint32_t kModelBundleVersion = 2;  // version 1 (before the container framing) is read too
+// Version 3: sections may hold float16 parameters (`mocha model pack`), which a reader of version 2
+// would load without converting them. Versions 1 (before the container framing) and 2 are read too.
+constexpr uint32_t kModelBundleVersion = 3;
 
 struct NormStats {
   std::vector<float> x_mean, x_std, y_mean, y_std;  // [joints][15]

@@ -35,10 +35,10 @@ namespace {
 const char* kTensorNames[] = {"src_cnt_mean", "src_cnt_std", "z_mean", "z_std", "search_mean", "search_std", "database_z", "database_action"};
 }
 
-std::string CharacterModel::sectionBytes() {
+std::string CharacterModel::sectionBytes(StoredPrecision precision) {
   torch::serialize::OutputArchive ar, ncm_ar;
   ncm->to(torch::kCPU);
-  ncm->save(ncm_ar);
+  saveModule(*ncm, ncm_ar, precision);
   ar.write("ncm", ncm_ar);
   const torch::Tensor* ts[] = {&norm.src_cnt_mean, &norm.src_cnt_std, &norm.z_mean,  &norm.z_std,
                                &norm.search_mean,  &norm.search_std,  &database_z, &database_action};

@@ -20,6 +20,7 @@
 
 #include "mocha/core/skeleton.h"
 #include "mocha/nn/ncm.h"
+#include "mocha/nn/serialize.h"
 
 namespace mocha::nn {
 
@@ -57,8 +58,9 @@ struct CharacterModel {
   Skeleton skeleton;                              // network joints with the character's proportions
   std::string metadata_json = "{}";               // everything else (clips, training record, figures)
 
-  // Section bytes and header metadata (with the configuration and skeleton), and back.
-  std::string sectionBytes();
+  // Section bytes and header metadata (with the configuration and skeleton), and back. The
+  // matcher's parameters in `precision`; the database is float16 either way.
+  std::string sectionBytes(StoredPrecision precision = StoredPrecision::Float32);
   std::string headerJson() const;
   static CharacterModel fromBundle(const std::string& name, const std::string& header_json, const std::string& section_bytes,
                                    const std::string& source);
