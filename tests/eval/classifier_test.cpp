@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <map>
 #include <set>
 
@@ -34,7 +35,9 @@ TEST(Classifier, LearnsSeparableStylesAndRoundTripsThroughItsFile) {
   o.label = LabelKind::Style;
   ClassifierTask task(t.cache, o, 16, 4);
   EXPECT_EQ(task.classes(), (std::vector<std::string>{"normal", "proud"}));
-  train::TrainerOptions to = test::toyTrainerOptions(test::tempDir("cls"), 120);
+  // 400 steps: at 120 the classifier passed only while it saw proud clips on giant's 1.3x body
+  // (body size was the cue); on their own body it must learn the tilt itself.
+  train::TrainerOptions to = test::toyTrainerOptions(test::tempDir("cls"), 400);
   to.lr = 1e-3;
   to.ema_decay = 0.9;
   train::TrainResult r = train::Trainer(to).run(task);
@@ -71,6 +74,21 @@ TEST(Classifier, EveryCopyTrainsOnEachCharactersProportions) {
   for (const CacheEntry& e : t.cache.entries) users[{e.clip.path, e.mirrored}].insert(e.character);
   for (const auto& [clip, characters] : users) shared += characters.size() - 1;
   EXPECT_GT(shared, 0u);
+  // One copy is the clip at its own proportions: `proud`'s, never `giant`'s (proud clips on a
+  // 1.3x body), although `giant` comes first.
+  ASSERT_FALSE(one.entries().empty());
+  std::map<std::pair<std::string, bool>, std::string> first;  // the character of each clip's first copy in the cache
+  for (const CacheEntry& e : t.cache.entries) first.emplace(std::make_pair(e.clip.path, e.mirrored), e.character);
+  EXPECT_NE(std::count_if(first.begin(), first.end(), [](const auto& f) { return f.second == "giant"; }), 0);
+  bool any_proud = false;
+  for (int e : one.entries()) {
+    EXPECT_NE(t.cache.entries[e].character, "giant") << t.cache.entries[e].clip.path;
+    any_proud |= t.cache.entries[e].character == "proud";
+  }
+  EXPECT_TRUE(any_proud);
+  bool any_giant = false;
+  for (int e : every.entries()) any_giant |= t.cache.entries[e].character == "giant";
+  EXPECT_TRUE(any_giant);
 }
 
 TEST(Classifier, TopKAccuracy) {

@@ -118,10 +118,24 @@ ClassifierTask::ClassifierTask(const DatasetCache& cache, const ClassifierOption
   for (size_t i = 0; i < classes_.size(); ++i) index[classes_[i]] = int(i);
   const int T = opt.net.window;
   if (T != cache.features.window) fail("classifier: the window must equal the cache's (" + std::to_string(cache.features.window) + ")");
-  std::set<std::tuple<std::string, bool, std::string>> seen;  // one copy of each clip, or of each (clip, character)
+  // One copy of each clip (and of its mirror image): the copy at the data's own proportions where
+  // there is one (a character without bone scales, or none), so that a style is learnt on the
+  // body it was captured on; with every_copy, every character's copy.
+  std::map<std::string, bool> scaled;
+  for (const Character& c : cache.characters) scaled[c.name] = c.hasProportions();
+  auto ownBody = [&](int e) {
+    auto it = scaled.find(cache.entries[e].character);
+    return it == scaled.end() || !it->second;
+  };
+  std::map<std::pair<std::string, bool>, int> chosen;
+  for (int e = 0; e < int(cache.entries.size()); ++e) {
+    auto [it, fresh] = chosen.emplace(std::make_pair(cache.entries[e].clip.path, cache.entries[e].mirrored), e);
+    if (!fresh && !ownBody(it->second) && ownBody(e)) it->second = e;
+  }
   for (int e = 0; e < int(cache.entries.size()); ++e) {
     const CacheEntry& en = cache.entries[e];
-    if (!seen.insert({en.clip.path, en.mirrored, opt.every_copy ? en.character : std::string()}).second) continue;
+    if (!opt.every_copy && chosen.at({en.clip.path, en.mirrored}) != e) continue;
+    entries_.push_back(e);
     const int label = index.at(opt.label == LabelKind::Style ? en.clip.style : en.clip.content);
     for (int s : windowStarts(en.frames.frames, T, stride)) {
       if (en.clip.split == Split::Train) train_.push_back({e, s + T - 1, label});

@@ -31,10 +31,11 @@ struct ClassifierOptions {
   nn::GeneratorOptions net = smallNet();  // only the embedding and encoder settings are used
   LabelKind label = LabelKind::Style;
   // Windows of every character's copy of a clip (each with its proportions), not one copy per
-  // clip. With one copy, whichever character comes first in the cache decides the body a style is
-  // seen on (the shipped classifiers read real `ogre` and `youthful` clips as `normal`); with every
-  // copy, a body only one style has becomes a cue for it (`ogre`'s reads as `masculine` whatever
-  // the motion). docs/eval/README.md has both measured.
+  // clip. One copy is the clip at the data's own proportions where a character has it so (before
+  // 2026-12-20 it was whichever character came first in the cache, and the shipped classifiers
+  // saw `youthful` clips on `sprite`'s 0.7x body: they read real `youthful` clips as `normal`);
+  // with every copy, a body only one style has becomes a cue for it (`ogre`'s reads as
+  // `masculine` whatever the motion). docs/eval/README.md has both measured.
   bool every_copy = false;
   static nn::GeneratorOptions smallNet();  // C = 64, 2 layers, 4 heads, head size 32, MLP 128
 };
@@ -84,6 +85,7 @@ class ClassifierTask : public train::TrainingTask {
   Classifier result();  // the EMA model with its class names and statistics (on the CPU)
   const std::vector<std::string>& classes() const { return classes_; }
   size_t trainingWindows() const { return train_.size(); }
+  const std::vector<int>& entries() const { return entries_; }  // the cache entries its windows come from
   size_t testWindows() const { return test_.size(); }
 
  private:
@@ -96,6 +98,7 @@ class ClassifierTask : public train::TrainingTask {
   int batch_;
   std::vector<std::string> classes_;
   std::vector<Ref> train_, test_;
+  std::vector<int> entries_;
   MotionClassifier model_{nullptr}, ema_{nullptr};
   torch::Tensor x_mean_, x_std_;
   torch::Device device_ = torch::kCPU;
