@@ -158,6 +158,27 @@ TEST(Stage1, BadCheckpointsAreRejected) {
   expectResumeFails(data, t.opt, dir, "checkpoint.mck: truncated");
 }
 
+// --checkpoint-minutes: a checkpoint as soon as the minutes have passed, whatever the step count
+// (here a minute's billionth: after every step), and none before the steps call for it without.
+TEST(Trainer, ACheckpointIsWrittenWhenItsMinutesHavePassed) {
+  Toy t = makeToy();
+  Stage1Data data(t.cache, t.opt);
+  for (const double minutes : {0.0, 1e-9}) {
+    const std::string dir = test::tempDir(minutes > 0 ? "s1m" : "s1n");
+    Stage1Task task(data, t.opt);
+    TrainerOptions o = trainerOptions(dir, 4);
+    o.checkpoint_minutes = minutes;
+    o.validate_every = 2;
+    bool written_by_step_2 = false;
+    o.on_validated = [&](int64_t step, double) {
+      if (step == 2) written_by_step_2 = std::filesystem::exists(dir + "/checkpoint.mck");
+    };
+    Trainer(o).run(task);
+    EXPECT_EQ(written_by_step_2, minutes > 0) << "checkpoint minutes " << minutes;
+    EXPECT_TRUE(std::filesystem::exists(dir + "/checkpoint.mck"));  // the last step's, always
+  }
+}
+
 // A diverging run (a learning rate far too high) stops at the first non-finite weights or loss with
 // the step in the message, and no checkpoint holds them.
 TEST(Stage1, ANonFiniteLossStopsTrainingBeforeTheCheckpoint) {

@@ -51,6 +51,9 @@ void addTrainerOptions(CLI::App* s, TrainArgs& a) {
   s->add_option("--device", a.t.device, "auto, cpu or cuda")->capture_default_str();
   s->add_option("--threads", a.threads, "CPU threads for libtorch (0 = all cores)")->capture_default_str()->check(WholeIn(0, 256));
   s->add_option("--checkpoint-every", a.t.checkpoint_every, "Steps between checkpoints")->capture_default_str()->check(WholeIn(1, 1000000000));
+  s->add_option("--checkpoint-minutes", a.t.checkpoint_minutes,
+                "Also a checkpoint whenever this many minutes have passed since the last one (0 = by steps only)")
+      ->capture_default_str()->check(RealIn(0, 1e6));
   s->add_option("--validate-every", a.t.validate_every, "Steps between validations (0 = only at the end)")->capture_default_str()->check(WholeIn(0, 1000000000));
   s->add_option("--log-every", a.t.log_every, "Steps per loss-log row")->capture_default_str()->check(WholeIn(1, 1000000000));
   s->add_option("--stop-after", a.t.stop_after, "Stop (with a checkpoint) after this many steps of this run")->check(WholeIn(0, 1000000000));

@@ -296,13 +296,15 @@ class TrainingRun {
   int in_window_ = 0;
   int skipped_in_a_row_ = 0;
   bool stop_ = false;  // Ctrl-C on this rank or any other: stop after this step
+  bool checkpoint_due_ = false;  // --checkpoint-minutes have passed (on rank 0): checkpoint after this step
+  std::chrono::steady_clock::time_point last_checkpoint_;
 
   double trained() const { return seconds_before_ + std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count(); }
 
   TrainResult loop() {
     SigintScope sigint;
     ProgressBar bar(task_.name(), opt_.steps - start_, opt_.progress && rank0_);
-    t0_ = std::chrono::steady_clock::now();
+    t0_ = last_checkpoint_ = std::chrono::steady_clock::now();
     ema_params_ = task_.emaModel().named_parameters();
     model_params_ = task_.model().named_parameters();
     clipped_ = task_.clippedParameters();
@@ -317,13 +319,14 @@ class TrainingRun {
       bar.add();
       if (in_window_ == opt_.log_every || step + 1 == end_) logLosses(step + 1, bar);
       const bool last = step + 1 == end_;
-      if (stop_ || last || (opt_.checkpoint_every > 0 && (step + 1) % opt_.checkpoint_every == 0)) {
+      if (stop_ || last || checkpoint_due_ || (opt_.checkpoint_every > 0 && (step + 1) % opt_.checkpoint_every == 0)) {
         if (group_->distributed()) {
           // Rank 0's weights on every rank again: ranks on machines that round differently
           // (another instruction set) would otherwise drift apart.
           group_->broadcast(moduleTensors({&task_.model(), &task_.emaModel()}), "sending rank 0's weights");
         }
         saveCheckpoint(ckpt_, task_, *optim_, step + 1, rng_, opt_, trained(), *group_);
+        last_checkpoint_ = std::chrono::steady_clock::now();
         if (rank0_) writeLossPlot(csv_, opt_.out_dir + "/losses.svg", task_.name() + " losses");  // curves while it runs
       }
       if (!last && opt_.validate_every > 0 && (step + 1) % opt_.validate_every == 0) validate(step + 1);
@@ -341,23 +344,28 @@ class TrainingRun {
     return result_;
   }
 
-  // The losses' values averaged over the ranks (with several), and whether any rank was
-  // interrupted (one sum for both).
+  // The losses' values averaged over the ranks (with several), whether any rank was
+  // interrupted and whether rank 0's clock calls for a checkpoint (one sum for all three).
   std::map<std::string, double> rankMeans(const std::map<std::string, torch::Tensor>& losses) {
     std::map<std::string, double> out;
+    const bool due = rank0_ && opt_.checkpoint_minutes > 0 &&
+                     std::chrono::duration<double>(std::chrono::steady_clock::now() - last_checkpoint_).count() >= 60.0 * opt_.checkpoint_minutes;
     if (!group_->distributed()) {
       for (const auto& [k, v] : losses) out[k] = v.item<double>();
       stop_ = g_interrupted != 0;
+      checkpoint_due_ = due;
       return out;
     }
-    auto packed = torch::empty({int64_t(losses.size()) + 1}, torch::kDouble);
+    auto packed = torch::empty({int64_t(losses.size()) + 2}, torch::kDouble);
     int64_t i = 0;
     for (const auto& [k, v] : losses) packed[i++] = v.detach().to(torch::kCPU, torch::kDouble).reshape({});
     packed[i] = g_interrupted ? 1.0 : 0.0;
+    packed[i + 1] = due ? 1.0 : 0.0;
     group_->allReduceSum(packed, "averaging the losses");
     i = 0;
     for (const auto& [k, v] : losses) out[k] = packed[i++].item<double>() / group_->size();
     stop_ = packed[i].item<double>() > 0;
+    checkpoint_due_ = packed[i + 1].item<double>() > 0;
     return out;
   }
 

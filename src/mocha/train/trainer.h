@@ -41,6 +41,10 @@ struct TrainerOptions {
   double lr_decay_gamma = 0.99;
   int log_every = 10;           // steps per CSV row (losses averaged over them)
   int checkpoint_every = 250;   // steps (a few minutes of stage 1 on two cores)
+  // Also a checkpoint whenever this many minutes of wall clock have passed since the last one
+  // (0 = by steps only): for machines whose speed is not known in advance, or a lease that may
+  // end at any minute. With several ranks rank 0's clock decides, for all of them.
+  double checkpoint_minutes = 0;
   int validate_every = 1000;    // steps (0 = only at the end)
   uint64_t seed = 1777;         // the reference's seed
   std::string device = "auto";  // auto (CUDA when available), cpu, cuda
