@@ -9,10 +9,10 @@
 #                                            alone; beside a running stage 1 on a 2-core machine,
 #                                            give each one thread: MOCHA_THREADS=1, for both)
 #
-# The binary is copied to OUT/bin/mocha on the first run, so rebuilding the checkout never
-# changes a run in progress (MOCHA_REFRESH_BINARY=1 copies it again). Steps:
-#   1. dataset caches: the training cache at the data's own 30 fps (32-frame windows), and the
-#      60 fps cache the evaluation's classifiers read;
+# The binary (MOCHA_BIN, default build/mocha) is copied to OUT/bin/mocha on the first run, so
+# rebuilding the checkout never changes a run in progress (MOCHA_REFRESH_BINARY=1 copies it again). Steps:
+#   1. the training cache at the data's own 30 fps (32-frame windows); the 60 fps cache the
+#      evaluation's classifiers read is built after stage 1, before its first use;
 #   2. stage 1 (snapshots of the EMA model at every validation, for the time-to-quality curve);
 #   3. the quality curve: `mocha eval --rungs reconstruction` on each snapshot not yet measured;
 #   4. stage 2 for every character, into OUT/model.mocha, then that bundle packed with float16
@@ -35,7 +35,9 @@
 #   reads 50 % of its outputs as feminine against 43 %, FMD 138 against 206; about 30 min a
 #   character on one thread], STAGE2_DB [256 windows per character in the bundle, 3 MB each: the
 #   matcher's first frame and --method nn; the evaluation's baseline searches the whole training
-#   set], CURVE_CLIPS [4], STOP_AFTER_STAGE1 [0],
+#   set], CURVE_CLIPS [4], STOP_AFTER_STAGE1 [0], MOCHA_CHECKPOINT_MINUTES [0: stage 1's
+#   checkpoints every 250 steps only; also one each N minutes], STAGE1_STOP_MINUTES [0: stage 1
+#   stops, with a checkpoint, after N minutes of this run (a lease's length: scripts/train-gpu.sh)],
 # CHARACTERS [the shipped eight: ogre,elderly,feminine,masculine,active,exhausted,youthful,normal].
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
@@ -65,21 +67,24 @@ data=${MOCHA_DATA:-bandai-namco-2}
 classifiers=${MOCHA_CLASSIFIERS:-$here/models/classifiers}
 characters=${CHARACTERS:-ogre,elderly,feminine,masculine,active,exhausted,youthful,normal}
 mkdir -p "$out/bin"
+bin=${MOCHA_BIN:-$here/build/mocha}
 if [ ! -x "$out/bin/mocha" ] || [ "${MOCHA_REFRESH_BINARY:-0}" = 1 ]; then
-  [ -x "$here/build/mocha" ] || { echo "train-recipe: build/mocha is missing; run scripts/setup.sh first" >&2; exit 1; }
-  cp "$here/build/mocha" "$out/bin/mocha.tmp" && mv "$out/bin/mocha.tmp" "$out/bin/mocha"
+  [ -x "$bin" ] || { echo "train-recipe: $bin is missing; run scripts/setup.sh first" >&2; exit 1; }
+  cp "$bin" "$out/bin/mocha.tmp" && mv "$out/bin/mocha.tmp" "$out/bin/mocha"
 fi
 mocha="$out/bin/mocha"
 say() { echo "[$(date -u '+%F %T')] $*"; }
 
 # 1. Caches (each built to a temporary name, then renamed: an interrupted build starts again).
 [ -f "$out/bandai2-30.mdc" ] || { say "dataset cache, 30 fps"; "$mocha" dataset build -q --data "$data" --fps 30 --window 32 -o "$out/bandai2-30.mdc"; }
-[ -f "$out/bandai2-60.mdc" ] || { say "dataset cache, 60 fps (evaluation)"; "$mocha" dataset build -q --data "$data" -o "$out/bandai2-60.mdc"; }
+# The 60 fps cache the evaluation reads (built before its first use, after stage 1).
+cache60() { [ -f "$out/bandai2-60.mdc" ] || { say "dataset cache, 60 fps (evaluation)"; "$mocha" dataset build -q --data "$data" -o "$out/bandai2-60.mdc"; }; }
 
 # 3 (defined here, run after stage 1, or alone with --curve): the quality curve over the
 # snapshots (the reconstruction rung, through the streaming path, without output smoothing: the
 # network's own output, comparable across the whole curve).
 curve() {
+  cache60
   for snap in "$out"/stage1/snapshots/stage1-*.mocha; do
     [ -f "$snap" ] || continue
     step=$(basename "$snap" .mocha); step=$((10#${step#stage1-}))
@@ -112,7 +117,8 @@ if [ "$ranks" -gt 1 ]; then
 fi
 s1=(train stage1 --data "$out/bandai2-30.mdc" -o "$out/stage1" --config cpu --batch "$batch" "${nproc[@]}"
     --steps "${STAGE1_STEPS:-16000}" --lr "${STAGE1_LR:-1e-3}" --lr-warmup "${STAGE1_WARMUP:-500}" --ema-warmup
-    --checkpoint-every 250 --validate-every 1000 --snapshots --threads "$threads" -q "${autocast[@]}")
+    --checkpoint-every 250 --checkpoint-minutes "${MOCHA_CHECKPOINT_MINUTES:-0}" --stop-after-minutes "${STAGE1_STOP_MINUTES:-0}"
+    --validate-every 1000 --snapshots --threads "$threads" -q "${autocast[@]}")
 if [ ! -f "$out/stage1/stage1.mocha" ]; then
   resume=(); [ -f "$out/stage1/checkpoint.mck" ] && resume=(--resume)
   say "stage 1: ${s1[*]} ${resume[*]}"
@@ -146,6 +152,7 @@ if [ ! -f "$out/model-packed.mocha" ]; then
   "$mocha" model pack "$out/model.mocha" -o "$out/model-packed.mocha"
 fi
 
+cache60
 # 5. The evaluation ladder (the baseline searching the whole training split, and the target's
 # clips of each source's content as the paper's comparison).
 if [ ! -f "$out/eval/report.md" ]; then

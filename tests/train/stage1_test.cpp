@@ -179,6 +179,30 @@ TEST(Trainer, ACheckpointIsWrittenWhenItsMinutesHavePassed) {
   }
 }
 
+// --stop-after-minutes: the run stops after the step in which its minutes ran out, with a
+// checkpoint that --resume continues to the end.
+TEST(Trainer, ARunOutOfMinutesStopsWithACheckpoint) {
+  Toy t = makeToy();
+  Stage1Data data(t.cache, t.opt);
+  const std::string dir = test::tempDir("s1t");
+  {
+    Stage1Task task(data, t.opt);
+    TrainerOptions o = trainerOptions(dir, 4);
+    o.stop_after_minutes = 1e-9;
+    const TrainResult r = Trainer(o).run(task);
+    EXPECT_EQ(r.steps_done, 1);
+    EXPECT_TRUE(r.interrupted);
+    EXPECT_TRUE(r.out_of_time);
+  }
+  Stage1Task task(data, t.opt);
+  TrainerOptions o = trainerOptions(dir, 4);
+  o.resume = true;
+  const TrainResult r = Trainer(o).run(task);
+  EXPECT_EQ(r.steps_done, 4);
+  EXPECT_FALSE(r.interrupted);
+  EXPECT_EQ(test::csvRows(dir + "/losses.csv").size(), 5u);  // header and one row a step
+}
+
 // A diverging run (a learning rate far too high) stops at the first non-finite weights or loss with
 // the step in the message, and no checkpoint holds them.
 TEST(Stage1, ANonFiniteLossStopsTrainingBeforeTheCheckpoint) {

@@ -57,6 +57,9 @@ void addTrainerOptions(CLI::App* s, TrainArgs& a) {
   s->add_option("--validate-every", a.t.validate_every, "Steps between validations (0 = only at the end)")->capture_default_str()->check(WholeIn(0, 1000000000));
   s->add_option("--log-every", a.t.log_every, "Steps per loss-log row")->capture_default_str()->check(WholeIn(1, 1000000000));
   s->add_option("--stop-after", a.t.stop_after, "Stop (with a checkpoint) after this many steps of this run")->check(WholeIn(0, 1000000000));
+  s->add_option("--stop-after-minutes", a.t.stop_after_minutes,
+                "Stop (with a checkpoint, as on Ctrl-C) once this run has trained this many minutes (0 = no limit)")
+      ->capture_default_str()->check(RealIn(0, 1e7));
   s->add_option("--detect-anomaly-from", a.t.detect_anomaly_from,
                 "From this step on, autograd's anomaly detection names the operation whose backward makes a NaN (slow; 0 = off)")
       ->capture_default_str()
@@ -119,7 +122,8 @@ train::TrainerOptions trainerOptions(const TrainArgs& a, const std::string& dir)
 
 // Prints the run's outcome; true when it ran to the last step.
 bool report(const train::TrainResult& r, const TrainArgs& a, const std::string& dir) {
-  std::printf("%s after %lld steps (%.0f s): ", r.interrupted ? "interrupted" : "done", (long long)r.steps_done, r.seconds);
+  std::printf("%s after %lld steps (%.0f s): ", r.out_of_time ? "out of time (--stop-after-minutes)" : r.interrupted ? "interrupted" : "done",
+              (long long)r.steps_done, r.seconds);
   for (const auto& [k, v] : r.last_losses) std::printf("%s %.4g  ", k.c_str(), v);
   for (const auto& [k, v] : r.last_validation) std::printf("%s %.4g  ", k.c_str(), v);
   std::printf("\ncheckpoint, losses.csv, validation.csv and losses.svg in %s%s\n", dir.c_str(), r.interrupted ? " (continue with --resume)" : "");

@@ -191,7 +191,7 @@ std::string settingsText(const TrainerOptions& o, TrainingTask& task, int world)
     << " grad_clip " << o.grad_clip << " ema " << o.ema_decay << (o.ema_warmup ? " ema_warmup" : "") << " lr_drop " << o.lr_drop_at << ' '
     << o.lr_gamma << " warmup " << o.lr_warmup << " decay " << o.lr_decay_every << ' ' << o.lr_decay_gamma << " log " << o.log_every
     << " checkpoint " << o.checkpoint_every << " validate " << o.validate_every << " seed " << o.seed << " device " << o.device
-    << (o.resume ? " resume" : "") << " stop_after " << o.stop_after << " | " << task.fingerprint();
+    << (o.resume ? " resume" : "") << " stop_after " << o.stop_after << ' ' << o.stop_after_minutes << " | " << task.fingerprint();
   return t.str();
 }
 
@@ -330,7 +330,7 @@ class TrainingRun {
         if (rank0_) writeLossPlot(csv_, opt_.out_dir + "/losses.svg", task_.name() + " losses");  // curves while it runs
       }
       if (!last && opt_.validate_every > 0 && (step + 1) % opt_.validate_every == 0) validate(step + 1);
-      if (stop_) {
+      if (stop_ && !last) {
         ++step;
         result_.interrupted = true;
         break;
@@ -345,26 +345,32 @@ class TrainingRun {
   }
 
   // The losses' values averaged over the ranks (with several), whether any rank was
-  // interrupted and whether rank 0's clock calls for a checkpoint (one sum for all three).
+  // interrupted and whether rank 0's clock calls for a checkpoint or the end of the run (one sum
+  // for all).
   std::map<std::string, double> rankMeans(const std::map<std::string, torch::Tensor>& losses) {
     std::map<std::string, double> out;
-    const bool due = rank0_ && opt_.checkpoint_minutes > 0 &&
-                     std::chrono::duration<double>(std::chrono::steady_clock::now() - last_checkpoint_).count() >= 60.0 * opt_.checkpoint_minutes;
+    const auto now = std::chrono::steady_clock::now();
+    const auto minutesSince = [&](std::chrono::steady_clock::time_point t) { return std::chrono::duration<double>(now - t).count() / 60.0; };
+    const bool due = rank0_ && opt_.checkpoint_minutes > 0 && minutesSince(last_checkpoint_) >= opt_.checkpoint_minutes;
+    const bool time_up = rank0_ && opt_.stop_after_minutes > 0 && minutesSince(t0_) >= opt_.stop_after_minutes;
     if (!group_->distributed()) {
       for (const auto& [k, v] : losses) out[k] = v.item<double>();
-      stop_ = g_interrupted != 0;
+      stop_ = g_interrupted != 0 || time_up;
       checkpoint_due_ = due;
+      result_.out_of_time = time_up;
       return out;
     }
-    auto packed = torch::empty({int64_t(losses.size()) + 2}, torch::kDouble);
+    auto packed = torch::empty({int64_t(losses.size()) + 3}, torch::kDouble);
     int64_t i = 0;
     for (const auto& [k, v] : losses) packed[i++] = v.detach().to(torch::kCPU, torch::kDouble).reshape({});
     packed[i] = g_interrupted ? 1.0 : 0.0;
     packed[i + 1] = due ? 1.0 : 0.0;
+    packed[i + 2] = time_up ? 1.0 : 0.0;
     group_->allReduceSum(packed, "averaging the losses");
     i = 0;
     for (const auto& [k, v] : losses) out[k] = packed[i++].item<double>() / group_->size();
-    stop_ = packed[i].item<double>() > 0;
+    result_.out_of_time = packed[i + 2].item<double>() > 0;
+    stop_ = packed[i].item<double>() > 0 || result_.out_of_time;
     checkpoint_due_ = packed[i + 1].item<double>() > 0;
     return out;
   }

@@ -51,6 +51,10 @@ struct TrainerOptions {
   bool resume = false;          // continue from out_dir/checkpoint.mck
   bool progress = true;
   int64_t stop_after = 0;       // stop (with a checkpoint) after this many steps in this run; 0 = run to the end
+  // Stop (with a checkpoint, as on Ctrl-C) after the step during which this many minutes of this
+  // run's wall clock have passed (stage 2: each character's run); 0 = no limit. A lease of
+  // fixed length, say. Rank 0's clock.
+  double stop_after_minutes = 0;
   // From this step (counted from 1) on, autograd's anomaly detection runs: a backward pass that
   // makes a NaN stops the run naming the operation (slow: for diagnosing a skipped step; 0 = off).
   int64_t detect_anomaly_from = 0;
@@ -107,7 +111,8 @@ constexpr int kMaxSkippedInARow = 5;
 struct TrainResult {
   int64_t steps_done = 0;
   int64_t skipped_steps = 0;  // steps of this run whose gradient was not finite (not applied)
-  bool interrupted = false;
+  bool interrupted = false;   // stopped before its last step (Ctrl-C or the time limit): resume it
+  bool out_of_time = false;   // ... by TrainerOptions::stop_after_minutes
   std::map<std::string, double> last_losses, last_validation;
   double seconds = 0;
 };
