@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <string>
 #include <vector>
@@ -24,7 +25,11 @@ namespace fs = std::filesystem;
 
 test::CommandResult run(const std::string& args) { return test::runCommand(std::string(MOCHA_TOOL_PATH) + " " + args); }
 
-std::string shippedModel() { return std::string(MOCHA_SOURCE_DIR) + "/models/mocha-cpu.mocha"; }
+// The shipped model, or MOCHA_TEST_MODEL's (to measure a model before it ships).
+std::string shippedModel() {
+  if (const char* m = std::getenv("MOCHA_TEST_MODEL"); m && *m) return m;
+  return std::string(MOCHA_SOURCE_DIR) + "/models/mocha-cpu.mocha";
+}
 
 std::vector<std::string> xiaClips() {
   std::vector<std::string> clips;
@@ -90,7 +95,7 @@ void characterizeEveryClip(const std::string& character) {
   const std::string dir = test::tempDir("xia-" + character);
   for (const std::string& clip : clips) {
     const std::string out = dir + "/" + name(clip) + ".bvh";
-    const test::CommandResult r = run("characterize " + clip + " --character " + character + " -q -o " + out);
+    const test::CommandResult r = run("characterize " + clip + " --model " + shippedModel() + " --character " + character + " -q -o " + out);
     ASSERT_EQ(r.code, 0) << r.output;
     const Look s = lookAt(clip), o = lookAt(out);
     std::printf("%-18s %-9s floor %6.3f (source %6.3f) m, path %5.2f (%5.2f) m, skate %.2f (%.2f), bones %.2f mm\n", name(clip).c_str(),
@@ -147,7 +152,7 @@ TEST(CliCharacterizeXia, RigInputKeepsTheInputSkeleton) {
   for (const std::string& clip : some) {
     const std::string on_char = dir + "/char.bvh", on_input = dir + "/input.bvh", kept = dir + "/kept.bvh";
     for (const auto& [out, flags] : {std::pair{on_char, ""}, std::pair{on_input, " --rig input"}, std::pair{kept, " --rig input --keep-proportions"}}) {
-      const test::CommandResult r = run("characterize " + clip + " --character feminine -q -o " + out + flags);
+      const test::CommandResult r = run("characterize " + clip + " --model " + shippedModel() + " --character feminine -q -o " + out + flags);
       ASSERT_EQ(r.code, 0) << r.output;
     }
     const BvhClip in = readBvh(clip), out = readBvh(on_input), same = readBvh(kept);
@@ -192,8 +197,8 @@ TEST(CliCharacterizeBandai, RigInputKeepsTheJointsTheProfileDrops) {
   const std::string clip = test::datasetsDir() + "/bandai-namco-1/data/dataset-1_walk_normal_001.bvh";
   if (test::datasetsDir().empty() || !fs::exists(clip) || !fs::exists(shippedModel())) GTEST_SKIP() << "needs bandai-namco-1 and the shipped model: skipped";
   const std::string dir = test::tempDir("bandai-rig"), on_char = dir + "/char.bvh", on_input = dir + "/input.bvh";
-  ASSERT_EQ(run("characterize " + clip + " --character feminine -q -o " + on_char).code, 0);
-  const test::CommandResult r = run("characterize " + clip + " --character feminine -q --rig input -o " + on_input);
+  ASSERT_EQ(run("characterize " + clip + " --model " + shippedModel() + " --character feminine -q -o " + on_char).code, 0);
+  const test::CommandResult r = run("characterize " + clip + " --model " + shippedModel() + " --character feminine -q --rig input -o " + on_input);
   ASSERT_EQ(r.code, 0) << r.output;
   const BvhClip in = readBvh(clip), out = readBvh(on_input), character = readBvh(on_char);
   ASSERT_EQ(out.motion.joints(), in.motion.joints());

@@ -33,6 +33,23 @@ TEST(Cli, BvhInfoPrintsTheDetectedProfile) {
   EXPECT_TRUE(contains(r.output, "profile:    mocha24 (detected)"));
 }
 
+// The motion line: the hips' path and speed, the toes' height, the sliding and the jerk.
+TEST(Cli, BvhInfoPrintsWhatTheMotionDoes) {
+  const std::string dir = test::tempDir("cli");
+  Motion m = test::syntheticMotion(test::mochaSkeleton(), 61, 60);
+  const Vec3 start = m.position(0, 0);
+  for (int f = 0; f < m.frames; ++f) {  // the rest pose, gliding at 1 m/s along x
+    for (int j = 0; j < m.joints(); ++j) m.rotation(f, j) = Quat{};
+    m.position(f, 0) = start + Vec3{f / 60.0, 0, 0};
+  }
+  writeBvh(dir + "/glide.bvh", m, nullptr, {});
+  const test::CommandResult r = run("bvh info " + dir + "/glide.bvh");
+  EXPECT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, "motion:     hips path 1.00 m (1.00 m/s)")) << r.output;
+  // Gliding at 1 m/s, a toe near its lowest is always sliding.
+  EXPECT_TRUE(contains(r.output, "skate 100.0 % of frames")) << r.output;
+}
+
 TEST(Cli, BvhInfoSaysWhichRolesAreMissing) {
   const std::string dir = test::tempDir("cli");
   Skeleton sk = test::mochaSkeleton();

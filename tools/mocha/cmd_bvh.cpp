@@ -1,3 +1,5 @@
+#include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <memory>
 
@@ -6,6 +8,7 @@
 #include "mocha/core/humanoid.h"
 #include "mocha/core/motion_ops.h"
 #include "mocha/data/augment.h"
+#include "mocha/eval/metrics.h"
 #include "mocha/format/bvh.h"
 #include "commands.h"
 #include "options.h"
@@ -32,6 +35,30 @@ void printHumanoid(const Motion& m, const std::string& file, const std::string& 
     if (!map_file.empty() && std::string(e.what()).rfind(map_file, 0) == 0) throw;  // a bad map file is the user's error
     std::printf("humanoid roles: none (%s)\n", e.what());
   }
+}
+
+// What a person checks in a (characterized) clip, on the profile's joints: how far the hips
+// travel, how high the toes sit, how often a grounded toe slides, how smooth it is.
+void printMotionLook(const Motion& net, const SkeletonMap& map) {
+  if (net.frames < 2) return;
+  std::vector<Vec3> p;
+  std::vector<Quat> q;
+  std::vector<double> lowest;
+  double path = 0;
+  Vec3 last{0, 0, 0};
+  for (int f = 0; f < net.frames; ++f) {
+    forwardKinematics(net, f, p, q);
+    if (f > 0) path += std::hypot(p[0].x - last.x, p[0].z - last.z);
+    last = p[0];
+    lowest.push_back(std::min(p[size_t(map.left_toe)].y, p[size_t(map.right_toe)].y));
+  }
+  std::nth_element(lowest.begin(), lowest.begin() + long(lowest.size() / 2), lowest.end());
+  const eval::PlausibilityOptions po;
+  const eval::Plausibility pl = eval::plausibility(net, map, po);
+  std::printf("motion:     hips path %.2f m (%.2f m/s); lower toe's median height %.3f m; skate %.1f %% of frames "
+              "(a toe within %.0f cm of its lowest moving over %.2f m/s); jerk %.0f m/s^3\n",
+              path, path / std::max(net.duration(), 1e-9), lowest[lowest.size() / 2], 100 * pl.skate_ratio, 100 * po.contact_height,
+              po.skate_speed, pl.jerk);
 }
 
 void info(const std::string& file, const std::string& units, const std::string& profile_name, const std::string& map_file) {
@@ -79,6 +106,7 @@ void info(const std::string& file, const std::string& units, const std::string& 
   std::printf(")\n");
   Motion net = extractMotion(m, map);
   std::printf("mirror frames (image of each local axis): %s\n", detectMirrorFrames(map, {&net}).describe(map.skeleton).c_str());
+  printMotionLook(net, map);
 }
 
 void convert(const std::string& file, const std::string& out, double fps, double scale, const std::string& units,
