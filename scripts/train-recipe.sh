@@ -153,11 +153,12 @@ if [ ! -f "$out/model-packed.mocha" ]; then
 fi
 
 cache60
-# 5. The evaluation ladder (the baseline searching the whole training split, and the target's
+# 5. The evaluation ladder (the baseline searching the whole training split, the bundle's
+# database as `mocha characterize --method nn` does, and the target's
 # clips of each source's content as the paper's comparison).
 if [ ! -f "$out/eval/report.md" ]; then
   say "evaluation"
-  "$mocha" eval --model "$out/model-packed.mocha" --data "$out/bandai2-60.mdc" --context-points 0 --nn-database training,reference \
+  "$mocha" eval --model "$out/model-packed.mocha" --data "$out/bandai2-60.mdc" --context-points 0 --nn-database training,bundle,reference \
     --style-classifier "$classifiers/style.mcl" --content-classifier "$classifiers/content.mcl" -o "$out/eval" --threads "$threads" -q
 fi
 # ... and the matching rows again with foot IK (the skate target is measured with it).
