@@ -17,8 +17,8 @@
 #   3. the quality curve: `mocha eval --rungs reconstruction` on each snapshot not yet measured;
 #   4. stage 2 for every character, into OUT/model.mocha, then that bundle packed with float16
 #      parameters into OUT/model-packed.mocha (the file to ship);
-#   5. the full evaluation ladder of the packed file into OUT/eval, and its matching rows with
-#      --foot-ik into OUT/eval-foot-ik.
+#   5. the full evaluation ladder of the packed file into OUT/eval (foot IK on, the default), and
+#      its matching rows with --no-foot-ik into OUT/eval-no-foot-ik.
 # Settings (environment, defaults in brackets): MOCHA_THREADS [0 = all cores; on 2 cores, 1
 #   trains at 86 % of 2's speed and keeps it beside other work: docs/training/],
 # MOCHA_RANKS [1; 2 on an idle 2-core machine: stage 1 as two processes of one thread at half
@@ -81,8 +81,8 @@ say() { echo "[$(date -u '+%F %T')] $*"; }
 cache60() { [ -f "$out/bandai2-60.mdc" ] || { say "dataset cache, 60 fps (evaluation)"; "$mocha" dataset build -q --data "$data" -o "$out/bandai2-60.mdc"; }; }
 
 # 3 (defined here, run after stage 1, or alone with --curve): the quality curve over the
-# snapshots (the reconstruction rung, through the streaming path, without output smoothing: the
-# network's own output, comparable across the whole curve).
+# snapshots (the reconstruction rung, through the streaming path, without output smoothing or
+# foot IK: the network's own output, comparable across the whole curve).
 curve() {
   cache60
   for snap in "$out"/stage1/snapshots/stage1-*.mocha; do
@@ -90,7 +90,7 @@ curve() {
     step=$(basename "$snap" .mocha); step=$((10#${step#stage1-}))
     if [ -f "$out/stage1/quality.csv" ] && cut -d, -f1 "$out/stage1/quality.csv" | grep -qx "$step"; then continue; fi
     say "quality curve: step $step"
-    "$mocha" eval --model "$snap" --data "$out/bandai2-60.mdc" --rungs reconstruction --context-points 0 --smooth 0 \
+    "$mocha" eval --model "$snap" --data "$out/bandai2-60.mdc" --rungs reconstruction --context-points 0 --smooth 0 --no-foot-ik \
       --characters "$characters" --max-clips "${CURVE_CLIPS:-4}" --style-classifier "$classifiers/style.mcl" --content-classifier "$classifiers/content.mcl" \
       -o "$out/stage1/quality/$step" --curve "$out/stage1/quality.csv" --threads "$threads" -q > /dev/null
   done
@@ -161,10 +161,10 @@ if [ ! -f "$out/eval/report.md" ]; then
   "$mocha" eval --model "$out/model-packed.mocha" --data "$out/bandai2-60.mdc" --context-points 0 --nn-database training,bundle,reference \
     --style-classifier "$classifiers/style.mcl" --content-classifier "$classifiers/content.mcl" -o "$out/eval" --threads "$threads" -q
 fi
-# ... and the matching rows again with foot IK (the skate target is measured with it).
-if [ ! -f "$out/eval-foot-ik/report.md" ]; then
-  say "evaluation with --foot-ik"
-  "$mocha" eval --model "$out/model-packed.mocha" --data "$out/bandai2-60.mdc" --context-points 0 --rungs matching --foot-ik \
-    --style-classifier "$classifiers/style.mcl" --content-classifier "$classifiers/content.mcl" -o "$out/eval-foot-ik" --threads "$threads" -q
+# ... and the matching rows again without foot IK (on by default, as in `mocha characterize`).
+if [ ! -f "$out/eval-no-foot-ik/report.md" ]; then
+  say "evaluation with --no-foot-ik"
+  "$mocha" eval --model "$out/model-packed.mocha" --data "$out/bandai2-60.mdc" --context-points 0 --rungs matching --no-foot-ik \
+    --style-classifier "$classifiers/style.mcl" --content-classifier "$classifiers/content.mcl" -o "$out/eval-no-foot-ik" --threads "$threads" -q
 fi
-say "recipe done: $out/model-packed.mocha (to ship), $out/eval/report.md, $out/eval-foot-ik/report.md"
+say "recipe done: $out/model-packed.mocha (to ship), $out/eval/report.md, $out/eval-no-foot-ik/report.md"

@@ -53,6 +53,8 @@ TEST(Evaluate, RunsTheProtocolAndWritesTheReport) {
   test::ToySetup t = test::makeToySetup();
   Classifier style = trainToy(t, LabelKind::Style), content = trainToy(t, LabelKind::Content);
   EvalOptions o;
+  EXPECT_TRUE(o.foot_ik);  // as characterize's default; this test turns it on below
+  o.foot_ik = false;
   o.models = {{"MOCHA", test::toyCharacterBundle(), true}};
   o.window_stride = 8;
   o.progress = false;
@@ -121,7 +123,7 @@ TEST(Evaluate, RunsTheProtocolAndWritesTheReport) {
   const EvalReport one = evaluate(t.cache, style, content, o);
   EXPECT_EQ(one.characters, (std::vector<std::string>{"proud"}));
   EXPECT_EQ(one.rows.back().outputs, 2);
-  // Foot IK, as `characterize --foot-ik`: the same rows, the protocol says so.
+  // Foot IK, as `characterize` by default: the same rows, the protocol says so.
   EXPECT_EQ(readFile(dir + "/report.md").find("foot IK"), std::string::npos);
   o.foot_ik = true;
   const EvalReport ik = evaluate(t.cache, style, content, o);

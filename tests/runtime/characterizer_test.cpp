@@ -123,7 +123,9 @@ TEST(Characterizer, FootIkChangesOnlyTheLegs) {
   CharacterizerOptions o;
   o.character = "proud";
   o.deterministic = true;
+  EXPECT_TRUE(o.foot_ik);  // the default
   const Motion src = toySource(b, 40);
+  o.foot_ik = false;
   const Motion plain = Characterizer(b, o).run(src);
   o.foot_ik = true;
   const Motion ik = Characterizer(b, o).run(src);
@@ -234,6 +236,7 @@ TEST(Characterizer, AStreamAtTwiceTheModelsRateGetsAnOutputPerPose) {
     o.method = method;
     o.root = RootScaling::None;  // the hip-speed ratio is measured over each pose's own window
     o.smoothing.halflife = 0;    // the filter runs on the stream's frames
+    o.foot_ik = false;           // so does foot IK, its contacts from each rate's own velocities
     const Motion fast = test::syntheticMotion(test::mochaSkeleton(), 61, 2 * b.features.fps, 9);
     const Motion slow = everyNth(fast, 2);
     const Motion at_model = Characterizer(b, o).run(slow);
@@ -454,6 +457,7 @@ TEST(Characterizer, NetworksAtTheModelsRateExtrapolateThePosesBetween) {
   o.stream_fps = 60;
   o.root = RootScaling::None;
   o.smoothing.halflife = 0;  // the filter's state would carry the extrapolated frames on
+  o.foot_ik = false;         // and foot IK's locks would too
   Characterizer every(b, o);
   o.networks_at_model_rate = true;
   Characterizer model_rate(b, o);

@@ -17,7 +17,7 @@ void addCharacterizerFlags(CLI::App* c, CharacterizerFlags& f) {
   c->add_option("--seed", f.seed, "Seed of the matcher's sampling")->capture_default_str()->check(Seed());
   c->add_flag("--deterministic", f.deterministic, "Decode the prior's mean instead of sampling");
   c->add_option("--root", f.root, "Root motion: ratio (paper), clamped (reference) or none")->capture_default_str();
-  c->add_flag("--foot-ik", f.foot_ik, "Lock the feet where the source's are in contact (two-bone leg IK)");
+  c->add_flag("--foot-ik,!--no-foot-ik", f.foot_ik, "Lock the feet where the source's are in contact (two-bone leg IK; on unless --no-foot-ik)");
   c->add_option("--smooth", f.smoothing.halflife, "Output smoothing half-life in seconds (0 = the network output as it is)")->capture_default_str()->check(RealIn(0, 2));
   c->add_option("--precision", f.precision, "Network number format: fp32 (exact), bf16-products (bfloat16 matrix products, float32 elsewhere) or bf16 (all bfloat16; both faster on CPUs with AMX / AVX512-BF16)")
       ->capture_default_str();

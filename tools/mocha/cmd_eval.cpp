@@ -102,7 +102,7 @@ void addEvalCommands(CLI::App& app) {
       ->capture_default_str()
       ->check(WholeIn(0, 2000));
   e->add_option("--seed", a->seed, "Seed of the matcher's sampling")->capture_default_str()->check(Seed());
-  e->add_flag("--foot-ik", a->lib.foot_ik, "Every characterized row with foot IK, as 'mocha characterize --foot-ik' (the skate column's figure with it)");
+  e->add_flag("--foot-ik,!--no-foot-ik", a->lib.foot_ik, "Every characterized row with foot IK, as 'mocha characterize' does by default (--no-foot-ik: without, as --no-foot-ik there)");
   e->add_flag("--deterministic", a->lib.deterministic, "The matcher decodes its prior's mean instead of sampling it");
   e->add_option("--threads", a->threads, "CPU threads (0 = all cores)")->capture_default_str()->check(WholeIn(0, 256));
   e->add_option("--smooth", a->lib.smoothing.halflife, "The characterizer's output smoothing half-life in seconds (0 = off)")

@@ -85,7 +85,7 @@ typedef struct mocha_options {
   int method;               /* enum mocha_method */
   uint64_t seed;            /* the matcher's random samples (the same seed, the same output) */
   int deterministic;        /* non-zero: the matcher decodes its prior's mean, not a sample */
-  int foot_ik;              /* non-zero: lock the feet the source has in contact */
+  int foot_ik;              /* non-zero (the default): lock the feet the source has in contact */
   double smoothing_halflife; /* seconds; 0 = the network's output as it is */
   double stream_fps;        /* the rate poses are pushed at, 1 to 1000 Hz; 0 = the model's */
 } mocha_options;

@@ -90,7 +90,10 @@ struct CharacterizerOptions {
   uint64_t seed = 1777;             // the prior's samples (reproducible for a given seed)
   bool deterministic = false;       // decode the prior's mean instead of a sample
   RootScaling root = RootScaling::Ratio;
-  bool foot_ik = false;             // lock feet the source has in contact (two-bone leg IK)
+  // Lock the feet the source has in contact (two-bone leg IK). On by default: on the shipped
+  // model's evaluation it takes the skate from 1.89x real motion's to 1.11x and the jerk from 1.53x
+  // to 1.41x, for 0.8 points of style recognition (docs/eval/README.md).
+  bool foot_ik = true;
   double min_hip_speed = 0.05;      // m/s: below this mean source hip speed the ratio is 1
   // Output smoothing (runtime/pose_filter.h; not in the paper or the reference): each frame is
   // predicted from the previous output moved by the network's own velocities for it, then blended
