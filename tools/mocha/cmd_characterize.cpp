@@ -105,8 +105,9 @@ void characterize(const CharacterizeArgs& a) {
   }
   checkWritable(a.output);  // a bad output path fails before the work, leaving nothing behind
   const CharacterizeRun run = characterizeFile(a.input, model, a, a.output);
-  std::printf("%s -> %s: %d frames as '%s' (%s; input by %s; on the %s's rig); %s\n", a.input.c_str(), a.output.c_str(), run.frames,
-              a.character.c_str(), a.flags.method.c_str(), run.input_how.c_str(), a.rig.c_str(), run.timing().c_str());
+  std::printf("%s -> %s: %d frames as '%s' (%s%s; input by %s; on the %s's rig); %s\n", a.input.c_str(), a.output.c_str(), run.frames,
+              a.character.c_str(), a.flags.method.c_str(), a.flags.foot_ik ? ", foot IK" : "", run.input_how.c_str(), a.rig.c_str(),
+              run.timing().c_str());
   if (a.view) {
     ViewerOptions vo;
     vo.title = "mocha: " + fs::path(a.input).filename().string() + " as " + a.character;
