@@ -1,5 +1,5 @@
-// A bundle's networks stored in float16 (`mocha model pack`), and the checked loading that reads
-// either format.
+// A bundle's networks stored in float16 (`mocha model pack`) or on another generator (`mocha model
+// rebase`), and the checked loading that reads either format.
 #include "mocha/nn/bundle_storage.h"
 
 #include <gtest/gtest.h>
@@ -114,6 +114,65 @@ TEST(BundleStorage, Float16HalvesTheWeightsAndLoadsIntoFloat32Networks) {
   Generator g32 = loadGenerator(back, "back");
   EXPECT_EQ(maxRelativeDifference(*g, *g32), 0.0);
   EXPECT_NE(back.metadata_json.find("\"weights\":\"float32\""), std::string::npos);
+}
+
+// A generator with `s`'s weights and its decoder's moved (what a --freeze-encoder run yields),
+// as a stage-1 bundle.
+ModelBundle withNewDecoder(const SmallBundle& s, Generator& g) {
+  g = loadGenerator(s.bundle, "small");
+  torch::NoGradGuard ng;
+  for (auto& p : g->decoder->parameters()) p.add_(0.1);
+  ModelBundle b = s.bundle;
+  b.characters.clear();
+  b.sections = {{"generator", moduleToBytes(*g)}};
+  b.metadata_json = R"({"stage1": {"steps": 3}})";
+  return b;
+}
+
+TEST(BundleStorage, ABundleTakesAGeneratorThatSharesItsEncoder) {
+  SmallBundle s = smallBundle();
+  Generator g{nullptr};
+  const ModelBundle stage1 = withNewDecoder(s, g);
+  const ModelBundle out = withGenerator(s.bundle, "model.mocha", stage1, "fine.mocha");
+  EXPECT_EQ(out.characters, s.bundle.characters);
+  EXPECT_EQ(out.sections.at("character/tall"), s.bundle.sections.at("character/tall"));
+  EXPECT_NE(out.metadata_json.find("\"generator_from\""), std::string::npos) << out.metadata_json;
+  EXPECT_NE(out.metadata_json.find("fine.mocha"), std::string::npos);
+  Generator got = loadGenerator(out, "out");
+  EXPECT_EQ(maxRelativeDifference(*g, *got), 0.0);  // the new decoder, in float32 as the bundle was
+
+  // A packed bundle: the encoder compared within float16 rounding, the new generator packed too.
+  const ModelBundle packed = withStoredPrecision(s.bundle, StoredPrecision::Float16, "model.mocha");
+  const ModelBundle out16 = withGenerator(packed, "packed.mocha", stage1, "fine.mocha");
+  EXPECT_LT(out16.sections.at("generator").size(), 0.85 * out.sections.at("generator").size());
+  EXPECT_LT(maxRelativeDifference(*g, *loadGenerator(out16, "out16")), 1e-3);
+
+  auto expectRefused = [&](const ModelBundle& other, const std::string& needle) {
+    try {
+      withGenerator(s.bundle, "model.mocha", other, "other.mocha");
+      ADD_FAILURE() << needle;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("other.mocha"), std::string::npos) << e.what();
+    }
+  };
+  // An encoder trained on: the matchers would read features they never saw.
+  Generator moved = loadGenerator(stage1, "stage1");
+  {
+    torch::NoGradGuard ng;
+    moved->encoder->parameters()[0].add_(0.01);
+  }
+  ModelBundle other = stage1;
+  other.sections["generator"] = moduleToBytes(*moved);
+  expectRefused(other, "its encoder differs");
+  other = stage1;
+  other.stats.x_std[3] *= 2;
+  expectRefused(other, "normalisation");
+  other = stage1;
+  GeneratorOptions wider = GeneratorOptions::fromJson(stage1.generator_json, "t");
+  wider.depth = 2;
+  other.generator_json = wider.toJson();
+  expectRefused(other, "configuration differs");
 }
 
 TEST(BundleStorage, CheckedLoadingNamesAMissingOrMisshapenTensor) {

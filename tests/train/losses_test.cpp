@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include "mocha/core/error.h"
 #include "mocha/nn/reference_names.h"
 #include "parity_data.h"
 #include "test_util.h"
@@ -47,6 +48,27 @@ TEST(Losses, ReconstructionOfTheTruthIsZero) {
   auto loss = reconstructionLoss(y.index({torch::indexing::Slice(), torch::indexing::Slice(), torch::indexing::Slice(1, 25)}), y,
                                  parents25(), 60);
   EXPECT_LT(loss.item<float>(), 1e-6);
+}
+
+TEST(Losses, MomentsLossComparesPostureAndLivelinessWhateverThePhase) {
+  torch::manual_seed(2);
+  auto y = torch::randn({3, 16, 24, 15});
+  EXPECT_NEAR(momentsLoss(y, y).item<float>(), 0.f, 1e-5f);
+  // The same frames in another order: the same moments.
+  auto shuffled = y.index({torch::indexing::Slice(), torch::randperm(16)});
+  EXPECT_NEAR(momentsLoss(shuffled, y).item<float>(), 0.f, 1e-5f);
+  // Half as lively about the same posture: the deviations' gap, nothing from the means.
+  auto mean = y.mean(1, true);
+  auto calm = mean + 0.5 * (y - mean);
+  const float sd = torch::sqrt(y.var(1, false) + 1e-6).mean().item<float>();
+  EXPECT_NEAR(momentsLoss(calm, y).item<float>(), 0.5f * sd, 0.01f * sd);
+  // Shifted posture: the shift.
+  EXPECT_NEAR(momentsLoss(y + 0.25, y).item<float>(), 0.25f, 1e-4f);
+  // A still prediction keeps a finite gradient.
+  auto still = torch::zeros({1, 4, 2, 3}, torch::requires_grad());
+  momentsLoss(still, torch::randn({1, 4, 2, 3})).backward();
+  EXPECT_TRUE(torch::isfinite(still.grad()).all().item<bool>());
+  EXPECT_THROW(momentsLoss(y, y.index({torch::indexing::Slice(), torch::indexing::Slice(0, 8)})), Error);
 }
 
 TEST(Losses, NceRanksThePositiveFirst) {

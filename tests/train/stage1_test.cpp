@@ -5,8 +5,10 @@
 #include <filesystem>
 #include <functional>
 #include <fstream>
+#include <set>
 
 #include "mocha/core/error.h"
+#include "mocha/nn/generator.h"
 #include "model_fixtures.h"
 #include "test_util.h"
 
@@ -43,6 +45,73 @@ TEST(Stage1, SamplingPairsDifferentCharacters) {
   EXPECT_EQ(x.sizes(), (std::vector<int64_t>{4, 16, 24, 15}));
   EXPECT_EQ(y.sizes(), (std::vector<int64_t>{4, 16, 25, 15}));
   EXPECT_EQ(y[0][0][0][3].item<float>(), 1.f);  // root bone: identity rotation
+}
+
+TEST(Stage1, SameContentPairsShareTheSourcesAction) {
+  Toy t = makeToy();
+  t.opt.sampling = PairSampling::SameContent;
+  Stage1Data data(t.cache, t.opt);
+  std::mt19937_64 rng(4);
+  std::vector<WindowRef> src, cha;
+  std::set<std::string> characters;
+  for (int i = 0; i < 20; ++i) {
+    data.samplePairs(rng, 4, src, cha);
+    for (int b = 0; b < 4; ++b) {
+      const CacheEntry &s = t.cache.entries[src[b].entry], &c = t.cache.entries[cha[b].entry];
+      EXPECT_NE(s.character, c.character);
+      EXPECT_EQ(s.clip.content, c.clip.content);
+      characters.insert(c.character);
+    }
+  }
+  EXPECT_EQ(characters.size(), 3u);  // every character serves
+}
+
+// A fine-tune of the decoder: from a stage-1 model, the encoder frozen, with the style loss.
+TEST(Stage1, AFrozenEncoderStartsFromItsModelAndStaysThere) {
+  torch::set_num_threads(1);
+  Toy t = makeToy();
+  const ModelBundle init = readModelBundle(test::toyStage1Bundle());
+  t.opt.freeze_encoder = true;
+  t.opt.lambda_style = 1.0;
+  t.opt.sampling = PairSampling::SameContent;
+  Stage1Data data(t.cache, t.opt);
+  Stage1Task task(data, t.opt);
+  task.initFrom(init, "toy.mocha");
+  nn::Generator before = nn::loadGenerator(init, "toy");
+  auto expectSame = [](torch::nn::Module& a, torch::nn::Module& b, bool same, const char* what) {
+    const auto pb = b.named_parameters();
+    bool all_equal = true;
+    for (const auto& p : a.named_parameters()) all_equal = all_equal && torch::equal(p.value(), pb[p.key()]);
+    EXPECT_EQ(all_equal, same) << what;
+  };
+  expectSame(*task.generator(), *before, true, "the initial weights are the model's");
+  EXPECT_EQ(task.parameters().size(), task.generator()->decoder->parameters().size() +
+                                          task.generator()->output_head->parameters().size() + 4 /* projector */);
+  TrainerOptions o = trainerOptions(test::tempDir("s1-frozen"), 3);
+  o.lr = 3e-3;
+  TrainResult r = Trainer(o).run(task);
+  EXPECT_EQ(r.steps_done, 3);
+  const auto rows = test::csvRows(o.out_dir + "/losses.csv");
+  ASSERT_FALSE(rows.empty());
+  EXPECT_NE(rows[0].find("style"), std::string::npos) << rows[0];
+  for (auto* g : {&task.generator(), &task.ema()}) {
+    expectSame(*(*g)->embedding, *before->embedding, true, "embedding");
+    expectSame(*(*g)->encoder, *before->encoder, true, "encoder");
+    expectSame(*(*g)->context_map, *before->context_map, true, "context mapping");
+    EXPECT_TRUE(torch::equal((*g)->pos_emb, before->pos_emb));
+    expectSame(*(*g)->decoder, *before->decoder, false, "decoder");
+  }
+  // Another configuration's model is refused by name.
+  Toy wide = makeToy();
+  wide.opt.generator.channels = 32;
+  Stage1Data wide_data(wide.cache, wide.opt);
+  Stage1Task wide_task(wide_data, wide.opt);
+  try {
+    wide_task.initFrom(init, "toy.mocha");
+    ADD_FAILURE() << "a model of another configuration was taken";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("toy.mocha: its generator's configuration differs"), std::string::npos) << e.what();
+  }
 }
 
 TEST(Stage1, ResumeContinuesExactlyWhereItStopped) {

@@ -52,6 +52,15 @@ void pack(const std::string& in, const std::string& out, const std::string& prec
               std::filesystem::file_size(out) / 1e6, b.characters.size(), b.characters.size() == 1 ? "" : "s", precision.c_str());
 }
 
+void rebase(const std::string& in, const std::string& generator, const std::string& out) {
+  checkWritable(out);
+  const ModelBundle b = readModelBundle(in);
+  writeModelBundle(out, nn::withGenerator(b, in, readModelBundle(generator), generator));
+  readModelBundle(out);  // what was written reads back
+  std::printf("%s: %s's %zu character%s on the generator of %s\n", out.c_str(), in.c_str(), b.characters.size(),
+              b.characters.size() == 1 ? "" : "s", generator.c_str());
+}
+
 }  // namespace
 
 void addModelCommands(CLI::App& app) {
@@ -78,6 +87,18 @@ void addModelCommands(CLI::App& app) {
   p->add_option("-o,--out", pa->out, "Model bundle to write (atomically; may be the same file)")->required();
   p->add_option("--precision", pa->precision, "Parameters' format: float16 (about 3 significant digits) or float32")->capture_default_str();
   p->callback([pa] { pack(pa->in, pa->out, pa->precision); });
+
+  struct RebaseArgs {
+    std::string in, generator, out;
+  };
+  auto ra = std::make_shared<RebaseArgs>();
+  auto* r = model->add_subcommand("rebase",
+                                  "Put a bundle's characters on another generator that shares its encoder (from `mocha train stage1 "
+                                  "--init BUNDLE --freeze-encoder`): a new decoder without training stage 2 again");
+  r->add_option("model", ra->in, "Model bundle whose characters to keep")->required();
+  r->add_option("--generator", ra->generator, "Stage-1 model (or bundle) whose generator to use")->required();
+  r->add_option("-o,--out", ra->out, "Model bundle to write (atomically; may be the same file)")->required();
+  r->callback([ra] { rebase(ra->in, ra->generator, ra->out); });
 }
 
 }  // namespace mocha::cli

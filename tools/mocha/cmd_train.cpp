@@ -131,7 +131,9 @@ bool report(const train::TrainResult& r, const TrainArgs& a, const std::string& 
 }
 
 struct Stage1Args : TrainArgs {
-  std::string config = "cpu", context = "code", negatives = "minibatch", pairs = "different";
+  std::string config = "cpu", context = "code", negatives = "minibatch", pairs = "different", init;
+  double lambda_style = 0;
+  bool freeze_encoder = false;
   bool normalize_6d = false, no_adain = false, no_contrastive = false, sum_pairs = false, snapshots = false, autocast = false;
   double dropout = -1;  // < 0: the configuration's
   Stage1Args() { t.steps = 6000; }
@@ -143,17 +145,30 @@ void stage1(const Stage1Args& a) {
   const auto group = joinGroup(a);
   setThreads(a);
   train::Stage1Options o;
-  o.generator = nn::GeneratorOptions::preset(a.config);
+  std::unique_ptr<ModelBundle> init;
+  if (!a.init.empty()) {
+    // The configuration is the model's own (--config, --context and --no-adain are refused with --init).
+    init = std::make_unique<ModelBundle>(readModelBundle(a.init));
+    o.generator = nn::GeneratorOptions::fromJson(init->generator_json, a.init);
+  } else {
+    o.generator = nn::GeneratorOptions::preset(a.config);
+    if (a.context == "paper") o.generator.context = nn::ContextMapping::MlpInstanceNorm;
+    else if (a.context != "code") fail("--context must be 'code' or 'paper'");
+    o.generator.adain = !a.no_adain;
+  }
   if (a.dropout >= 0) o.generator.dropout = a.dropout;
-  if (a.context == "paper") o.generator.context = nn::ContextMapping::MlpInstanceNorm;
-  else if (a.context != "code") fail("--context must be 'code' or 'paper'");
-  o.generator.adain = !a.no_adain;
+  if (a.freeze_encoder && !init) fail("--freeze-encoder keeps the encoder of --init's model; give --init MODEL");
+  o.freeze_encoder = a.freeze_encoder;
+  o.lambda_style = a.lambda_style;
   o.normalize_6d = a.normalize_6d;
   if (a.no_contrastive) o.lambda_ctr = 0;
   if (a.negatives == "same-motion") o.negatives = train::NceNegatives::SameMotion;
   else if (a.negatives != "minibatch") fail("--negatives must be 'minibatch' (reference) or 'same-motion' (paper)");
   if (a.pairs == "independent") o.sampling = train::PairSampling::Independent;
-  else if (a.pairs != "different") fail("--pairs must be 'different' (paper) or 'independent' (reference)");
+  else if (a.pairs == "same-content") o.sampling = train::PairSampling::SameContent;
+  else if (a.pairs != "different") fail("--pairs must be 'different' (paper), 'independent' (reference) or 'same-content'");
+  if (a.lambda_style > 0 && o.sampling != train::PairSampling::SameContent)
+    fail("--lambda-style compares the translation with a character window of the source's content; add --pairs same-content");
   o.average_pairs = !a.sum_pairs;
   o.batch = a.batch;
   o.autocast = a.autocast;
@@ -166,10 +181,15 @@ void stage1(const Stage1Args& a) {
   }
   o.projector_dim = o.projector_hidden = 1024;
   const DatasetCache cache = readDatasetCache(a.data);
+  if (init && o.generator.window != cache.features.window)
+    fail(a.init + ": its window is " + std::to_string(o.generator.window) + " frames, the dataset cache's " +
+         std::to_string(cache.features.window) + " (" + a.data + ")");
   o.generator.window = cache.features.window;
   train::Stage1Data data(cache, o);
   torch::manual_seed(a.t.seed);  // the initial weights follow --seed
   train::Stage1Task task(data, o);
+  if (init) task.initFrom(*init, a.init);
+  init.reset();
   train::TrainerOptions t = trainerOptions(a, a.t.out_dir);
   t.group = group;
   auto metadata = [&](const std::map<std::string, double>& validation) {
@@ -177,6 +197,7 @@ void stage1(const Stage1Args& a) {
                                       {"lr_warmup", a.t.lr_warmup}, {"ema_warmup", a.t.ema_warmup}, {"seed", a.t.seed}, {"context", a.context}, {"pairs", a.pairs},
                                       {"negatives", a.negatives}, {"adain", !a.no_adain}, {"normalize_6d", a.normalize_6d},
                                       {"contrastive", !a.no_contrastive}, {"autocast", a.autocast}, {"dropout", o.generator.dropout},
+                                      {"init", a.init}, {"freeze_encoder", a.freeze_encoder}, {"lambda_style", a.lambda_style},
                                       {"ranks", group->size()}, {"validation", validation}}}};
   };
   if (a.snapshots) {
@@ -452,12 +473,23 @@ void addTrainCommands(CLI::App& app) {
   auto* s = tr->add_subcommand("stage1", "Stage 1: encoder, context mapping and characterizer (identity, cycle, contrastive losses)");
   s->add_option("--data", a->data, "Dataset cache from 'mocha dataset build'")->required();
   addTrainerOptions(s, *a);
-  s->add_option("--config", a->config, "Network configuration: cpu or paper")->capture_default_str();
-  s->add_option("--context", a->context, "Context mapping: code (instance norm, reference) or paper (MLP + instance norm)")->capture_default_str();
+  auto* init = s->add_option("--init", a->init,
+                              "Start from this model's generator (a stage-1 model or a bundle), with its configuration, instead of random weights");
+  s->add_option("--config", a->config, "Network configuration: cpu or paper")->capture_default_str()->excludes(init);
+  s->add_option("--context", a->context, "Context mapping: code (instance norm, reference) or paper (MLP + instance norm)")
+      ->capture_default_str()->excludes(init);
   s->add_option("--negatives", a->negatives, "Contrastive negatives: minibatch (reference) or same-motion (paper)")->capture_default_str();
-  s->add_option("--pairs", a->pairs, "Source/character windows: different (characters, paper) or independent (reference)")->capture_default_str();
+  s->add_option("--pairs", a->pairs,
+                "Source/character windows: different (characters, paper), independent (reference) or same-content (a different "
+                "character's window of the source's action, where there is one)")->capture_default_str();
+  s->add_option("--lambda-style", a->lambda_style,
+                "Weight of the translation's style loss: each channel's mean and deviation over the window against the character "
+                "window's (needs --pairs same-content; 0 = off, as the paper)")->capture_default_str()->check(RealIn(0, 1000));
+  s->add_flag("--freeze-encoder", a->freeze_encoder,
+              "Train only the decoder and output head, keeping --init's encoder and context mapping: the matchers of its bundle "
+              "stay valid (mocha model rebase)");
   s->add_flag("--normalize-6d", a->normalize_6d, "Normalise the predicted 6D's first column in the losses' FK (the reference does not)");
-  s->add_flag("--no-adain", a->no_adain, "Ablation: without AdaIN");
+  s->add_flag("--no-adain", a->no_adain, "Ablation: without AdaIN")->excludes(init);
   s->add_flag("--no-contrastive", a->no_contrastive, "Ablation: without the contrastive loss");
   s->add_flag("--autocast", a->autocast,
               "bfloat16 autocast of the networks (float32 master weights and losses): 1.6x the steps per second on 2 cores "

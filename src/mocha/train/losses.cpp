@@ -95,6 +95,15 @@ torch::Tensor xFromY(const torch::Tensor& y, const std::vector<int>& parents, bo
   return torch::cat({Xp, sixDFromMatrix(matrixFromQuat(Xq)), Xv, Xa}, -1);
 }
 
+torch::Tensor momentsLoss(const torch::Tensor& y_pred, const torch::Tensor& y_target) {
+  if (y_pred.dim() != 4 || y_pred.sizes() != y_target.sizes())
+    fail("momentsLoss: prediction and target must be (B, T, J, C) of one shape");
+  // Population variances; the small floor keeps the deviation's gradient finite on a still channel.
+  auto [var_p, mean_p] = torch::var_mean(y_pred, {1}, /*unbiased=*/false);
+  auto [var_t, mean_t] = torch::var_mean(y_target, {1}, /*unbiased=*/false);
+  return (mean_p - mean_t).abs().mean() + ((var_p + 1e-6).sqrt() - (var_t + 1e-6).sqrt()).abs().mean();
+}
+
 torch::Tensor reconstructionLoss(const torch::Tensor& y_pred, const torch::Tensor& y_true, const std::vector<int>& parents, double fps,
                                  const ReconstructionWeights& w, bool normalize_6d, std::map<std::string, torch::Tensor>* terms) {
   auto yp = torch::cat({y_true.index({Slice(), Slice(), Slice(0, 1)}), y_pred}, 2);

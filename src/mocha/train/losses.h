@@ -47,6 +47,12 @@ torch::Tensor reconstructionLoss(const torch::Tensor& y_pred, const torch::Tenso
                                  double fps, const ReconstructionWeights& w = {}, bool normalize_6d = false,
                                  std::map<std::string, torch::Tensor>* terms = nullptr);
 
+// The translation's style loss: each channel's mean and standard deviation over the window's
+// frames, per sample and bone, of the prediction against those of a target window of the same
+// content (posture and liveliness, whatever the phase). Both (B, T, J, C), normalised; the mean
+// absolute difference of the means plus that of the deviations.
+torch::Tensor momentsLoss(const torch::Tensor& y_pred, const torch::Tensor& y_target);
+
 // Projection head of the patch contrastive loss: Linear(C, hidden) -> ReLU -> Linear(hidden, out),
 // applied per token (not normalised: patchNceLoss normalises).
 class ProjectorImpl : public torch::nn::Module {

@@ -32,6 +32,8 @@ Stage1Data::Stage1Data(const DatasetCache& cache, const Stage1Options& opt) : ca
       if (fresh) by_character_.emplace_back();
       for (int s : starts) {
         by_character_[it->second].push_back(int(train_.size()));
+        by_character_content_[{it->second, entry.clip.content}].push_back(int(train_.size()));
+        character_of_.push_back(it->second);
         train_.push_back({e, s + T - 1});
       }
     } else if (!entry.mirrored) {
@@ -39,7 +41,7 @@ Stage1Data::Stage1Data(const DatasetCache& cache, const Stage1Options& opt) : ca
     }
   }
   if (train_.empty()) fail("stage 1: the dataset cache has no training windows of " + std::to_string(T) + " frames");
-  if (opt.sampling == PairSampling::DifferentCharacters && by_character_.size() < 2)
+  if (opt.sampling != PairSampling::Independent && by_character_.size() < 2)
     fail("stage 1: source and character windows must come from different characters, but the cache has only one; "
          "use --pairs independent or add characters");
   // Validation: an evenly spread, fixed subset.
@@ -55,23 +57,34 @@ void Stage1Data::samplePairs(std::mt19937_64& rng, int batch, std::vector<Window
   cha.clear();
   std::uniform_int_distribution<size_t> any(0, train_.size() - 1);
   for (int b = 0; b < batch; ++b) {
-    const WindowRef s = train_[any(rng)];
+    const WindowRef& s = train_[any(rng)];
     src.push_back(s);
     if (opt_.sampling == PairSampling::Independent) {
       cha.push_back(train_[any(rng)]);
       continue;
     }
     // A different character: pick among the others uniformly, then a window of it.
-    const std::string& own = cache_->entries[s.entry].character;
-    int own_index = -1;
-    for (int c = 0; c < int(by_character_.size()); ++c)
-      if (cache_->entries[train_[by_character_[c][0]].entry].character == own) own_index = c;
-    std::uniform_int_distribution<int> other(0, int(by_character_.size()) - 2);
-    int c = other(rng);
-    if (c >= own_index) ++c;
-    const auto& pool = by_character_[c];
-    std::uniform_int_distribution<size_t> pick(0, pool.size() - 1);
-    cha.push_back(train_[pool[pick(rng)]]);
+    const int own_index = character_of_[size_t(&s - train_.data())];
+    const std::vector<int>* pool = nullptr;
+    if (opt_.sampling == PairSampling::SameContent) {
+      // Among the other characters that have windows of this content.
+      const std::string& content = cache_->entries[s.entry].clip.content;
+      std::vector<const std::vector<int>*> pools;
+      for (int c = 0; c < int(by_character_.size()); ++c) {
+        if (c == own_index) continue;
+        auto it = by_character_content_.find({c, content});
+        if (it != by_character_content_.end()) pools.push_back(&it->second);
+      }
+      if (!pools.empty()) pool = pools[std::uniform_int_distribution<size_t>(0, pools.size() - 1)(rng)];
+    }
+    if (!pool) {
+      std::uniform_int_distribution<int> other(0, int(by_character_.size()) - 2);
+      int c = other(rng);
+      if (c >= own_index) ++c;
+      pool = &by_character_[c];
+    }
+    std::uniform_int_distribution<size_t> pick(0, pool->size() - 1);
+    cha.push_back(train_[(*pool)[pick(rng)]]);
   }
 }
 
@@ -102,12 +115,47 @@ Stage1Task::Stage1Task(const Stage1Data& data, const Stage1Options& opt) : data_
   x_std_ = data.x_std;
   y_mean_ = data.y_mean;
   y_std_ = data.y_std;
+  if (opt.freeze_encoder) {
+    for (torch::nn::Module* m : std::initializer_list<torch::nn::Module*>{generator_->embedding.get(), generator_->encoder.get(),
+                                                                          generator_->context_map.get()})
+      for (auto& p : m->parameters()) p.requires_grad_(false);
+    generator_->pos_emb.requires_grad_(false);
+  }
+}
+
+std::vector<torch::Tensor> Stage1Task::clippedParameters() {
+  std::vector<torch::Tensor> p;
+  for (auto& t : generator_->parameters())
+    if (t.requires_grad()) p.push_back(t);
+  return p;
 }
 
 std::vector<torch::Tensor> Stage1Task::parameters() {
-  auto p = generator_->parameters();
+  auto p = clippedParameters();
   for (auto& t : projector_->parameters()) p.push_back(t);
   return p;
+}
+
+void Stage1Task::initFrom(const ModelBundle& b, const std::string& what) {
+  const nn::GeneratorOptions theirs = nn::GeneratorOptions::fromJson(b.generator_json, what);
+  if (theirs.toJson() != opt_.generator.toJson())
+    fail(what + ": its generator's configuration differs from this run's (" + theirs.toJson() + " against " + opt_.generator.toJson() + ")");
+  const FeatureStats& mine = data_.cache().stats;
+  auto same = [](const std::vector<float>& a, const std::vector<float>& c) {
+    if (a.size() != c.size()) return false;
+    for (size_t i = 0; i < a.size(); ++i)
+      if (std::abs(a[i] - c[i]) > 1e-5f * (1.f + std::abs(c[i]))) return false;
+    return true;
+  };
+  if (!same(b.stats.x_mean, mine.x_mean) || !same(b.stats.x_std, mine.x_std) || !same(b.stats.y_mean, mine.y_mean) ||
+      !same(b.stats.y_std, mine.y_std))
+    fail(what + ": its normalisation statistics differ from the dataset cache's; build the cache with the options of the model's own");
+  auto it = b.sections.find("generator");
+  if (it == b.sections.end()) fail(what + ": no generator weights");
+  torch::NoGradGuard ng;
+  // Loading replaces the tensors' values, not their requires-grad flags (the frozen parts stay frozen).
+  nn::moduleFromBytes(*generator_, it->second, what + " (generator)");
+  init_ = what;
 }
 
 void Stage1Task::to(const torch::Device& device) {
@@ -137,7 +185,11 @@ std::string Stage1Task::fingerprint() const {
   std::ostringstream f;
   f << identity() << " generator " << opt_.generator.toJson() << " batch " << opt_.batch << " lambdas " << opt_.lambda_id << ' '
     << opt_.lambda_cyc << ' ' << opt_.lambda_ctr << " negatives " << int(opt_.negatives) << " pairs " << int(opt_.sampling)
-    << " autocast " << opt_.autocast << " data: " << c.entries.size() << " entries, " << frames << " frames, " << data_.train().size()
+    << " autocast " << opt_.autocast;
+  if (opt_.lambda_style > 0) f << " style " << opt_.lambda_style;
+  if (opt_.freeze_encoder) f << " frozen encoder";
+  if (!init_.empty()) f << " init " << init_;
+  f << " data: " << c.entries.size() << " entries, " << frames << " frames, " << data_.train().size()
     << " training windows, " << data_.validation().size() << " validation windows";
   return f.str();
 }
@@ -172,6 +224,12 @@ std::map<std::string, torch::Tensor> Stage1Task::step(std::mt19937_64& rng, int6
   auto l_cyc = pair * (rec(G->head(G->decode(z_t, z_s)), ys) + rec(G->head(G->decode(z_c, z_t)), yc));
   std::map<std::string, torch::Tensor> out;
   auto total = opt_.lambda_id * l_id + opt_.lambda_cyc * l_cyc;
+  if (opt_.lambda_style > 0) {
+    auto y_cha = (yc.index({Slice(), Slice(), Slice(1, torch::indexing::None)}) - y_mean_) / y_std_;
+    auto l_style = withoutAutocast([&] { return momentsLoss(y_tra, y_cha); });
+    total = total + opt_.lambda_style * l_style;
+    out["style"] = l_style.detach();
+  }
   if (opt_.lambda_ctr > 0) {
     auto ids = torch::arange(z_s.size(1), torch::TensorOptions().dtype(torch::kLong).device(device_));
     auto q = f32(projector_->forward(G->context(z_s), ids));
@@ -195,8 +253,8 @@ std::map<std::string, double> Stage1Task::validate() {
   const auto& refs = data_.validation();
   std::map<std::string, double> out;
   if (refs.empty()) return out;
-  double id_err = 0, cyc_err = 0;
-  long long id_n = 0, cyc_n = 0;
+  double id_err = 0, cyc_err = 0, style_err = 0;
+  long long id_n = 0, cyc_n = 0, style_n = 0;
   const auto& entries = data_.cache().entries;
   auto mpjpeCm = [&](const torch::Tensor& x_pred_norm, const torch::Tensor& x_true_norm) {
     auto a = x_pred_norm * x_std_ + x_mean_, b = x_true_norm * x_std_ + x_mean_;
@@ -224,18 +282,45 @@ std::map<std::string, double> Stage1Task::validate() {
         }
       }
     }
-    if (src.empty()) continue;
-    torch::Tensor xs2, ys2, xc, yc;
-    data_.batch(src, xs2, ys2, device_);
-    data_.batch(cha, xc, yc, device_);
-    auto zs = ema_->encode(xs2), zc = ema_->encode(xc);
-    auto x_tra = toX(denormY(ema_->head(ema_->decode(zs, zc))), ys2);
-    auto x_back = toX(denormY(ema_->head(ema_->decode(ema_->encode(x_tra), zs))), ys2);
-    cyc_err += mpjpeCm(x_back, xs2) * double(src.size());
-    cyc_n += (long long)src.size();
+    if (!src.empty()) {
+      torch::Tensor xs2, ys2, xc, yc;
+      data_.batch(src, xs2, ys2, device_);
+      data_.batch(cha, xc, yc, device_);
+      auto zs = ema_->encode(xs2), zc = ema_->encode(xc);
+      auto x_tra = toX(denormY(ema_->head(ema_->decode(zs, zc))), ys2);
+      auto x_back = toX(denormY(ema_->head(ema_->decode(ema_->encode(x_tra), zs))), ys2);
+      cyc_err += mpjpeCm(x_back, xs2) * double(src.size());
+      cyc_n += (long long)src.size();
+    }
+    // Style: 'normal' windows translated with another character's window of the same content,
+    // the translation's moments against that window's (the style loss, on held-out windows).
+    src.clear();
+    cha.clear();
+    for (size_t k = 0; k < part.size(); ++k) {
+      const CacheEntry& e = entries[part[k].entry];
+      if (e.clip.style != "normal") continue;
+      for (size_t o = 1; o < refs.size(); ++o) {
+        const WindowRef& c = refs[(i + k + o * 7) % refs.size()];
+        if (entries[c.entry].character != e.character && entries[c.entry].clip.content == e.clip.content) {
+          src.push_back(part[k]);
+          cha.push_back(c);
+          break;
+        }
+      }
+    }
+    if (!src.empty()) {
+      torch::Tensor xs3, ys3, xc3, yc3;
+      data_.batch(src, xs3, ys3, device_);
+      data_.batch(cha, xc3, yc3, device_);
+      auto y_tra = ema_->head(ema_->decode(ema_->encode(xs3), ema_->encode(xc3)));
+      auto y_cha = (yc3.index({Slice(), Slice(), Slice(1, torch::indexing::None)}) - y_mean_) / y_std_;
+      style_err += momentsLoss(y_tra, y_cha).item<double>() * double(src.size());
+      style_n += (long long)src.size();
+    }
   }
   out["identity_mpjpe_cm"] = id_err / double(id_n);
   if (cyc_n) out["cycle_mpjpe_cm"] = cyc_err / double(cyc_n);
+  if (style_n) out["style_moments"] = style_err / double(style_n);
   return out;
 }
 

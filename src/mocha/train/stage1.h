@@ -12,6 +12,7 @@
 // of three distinct inputs); here each is encoded once, which is the same function.
 #pragma once
 
+#include <map>
 #include <memory>
 
 #include "mocha/data/dataset_cache.h"
@@ -25,12 +26,23 @@ namespace mocha::train {
 enum class PairSampling {
   DifferentCharacters,  // paper (Figure 4): source and character windows of different characters
   Independent,          // reference: two independent random windows
+  SameContent,          // a different character's window of the source's content (action label), where
+                        // one exists, else any of a different character's: what the style loss compares
 };
 
 struct Stage1Options {
   nn::GeneratorOptions generator;  // its window must equal the cache's
   int batch = 16;
   double lambda_id = 1.0, lambda_cyc = 1.0, lambda_ctr = 0.1;  // paper = reference
+  // Weight of the translation's style loss (momentsLoss of G(z_s, z_c) against the character
+  // window; not in the paper or the reference: 0 = off). It asks the translation to take the
+  // character's posture and liveliness, which identity and cycle terms leave to the source; it
+  // needs windows of one content, so it goes with PairSampling::SameContent.
+  double lambda_style = 0.0;
+  // Train only the characterizer decoder and the output head: the body-patch embedding, the
+  // encoder and the context mapping keep their initial weights (Stage1Task::initFrom), so the
+  // context matchers of a bundle trained on them stay valid (`mocha model rebase`).
+  bool freeze_encoder = false;
   bool average_pairs = true;       // reference: L_id and L_cyc are means of their two terms (paper: sums)
   double temperature = 0.07;
   NceNegatives negatives = NceNegatives::Minibatch;
@@ -68,6 +80,8 @@ class Stage1Data {
   Stage1Options opt_;
   std::vector<WindowRef> train_, validation_;
   std::vector<std::vector<int>> by_character_;  // indices into train_ per character
+  std::vector<int> character_of_;               // per training window, its index into by_character_
+  std::map<std::pair<int, std::string>, std::vector<int>> by_character_content_;  // (character, content) -> windows
 };
 
 class Stage1Task : public TrainingTask {
@@ -75,14 +89,15 @@ class Stage1Task : public TrainingTask {
   Stage1Task(const Stage1Data& data, const Stage1Options& options);
   std::string name() const override { return "stage1"; }
   std::vector<torch::Tensor> parameters() override;
-  std::vector<torch::Tensor> clippedParameters() override { return generator_->parameters(); }
+  std::vector<torch::Tensor> clippedParameters() override;  // the generator's trainable ones
   torch::nn::Module& model() override { return *generator_; }
   torch::nn::Module& emaModel() override { return *ema_; }
   std::vector<std::pair<std::string, torch::nn::Module*>> extraModules() override { return {{"projector", projector_.get()}}; }
   void to(const torch::Device& device) override;
   std::map<std::string, torch::Tensor> step(std::mt19937_64& rng, int64_t step) override;
   // Mean joint position error (cm) of identity reconstruction and of a translate-and-back cycle on
-  // test-split windows, with the EMA generator.
+  // test-split windows, with the EMA generator; and the style loss (momentsLoss) of 'normal'
+  // windows translated with another character's window of the same content ("style_moments").
   std::map<std::string, double> validate() override;
   // Each rank computes its slice of the global batch (--batch windows of batch x ranks); the
   // contrastive loss's negatives are gathered from every rank.
@@ -91,6 +106,9 @@ class Stage1Task : public TrainingTask {
     return true;
   }
   std::string fingerprint() const override;
+  // Starts from `bundle`'s generator (a stage-1 model or a full bundle) instead of random weights;
+  // `what` names it in messages. Its configuration and normalisation must be this task's.
+  void initFrom(const ModelBundle& bundle, const std::string& what);
 
   nn::Generator& generator() { return generator_; }
   nn::Generator& ema() { return ema_; }
@@ -106,6 +124,7 @@ class Stage1Task : public TrainingTask {
   torch::Device device_ = torch::kCPU;
   torch::Tensor x_mean_, x_std_, y_mean_, y_std_;
   ProcessGroup* group_ = nullptr;  // data-parallel ranks (shard), or this process alone
+  std::string init_;               // the bundle initFrom read ("" = random weights)
 };
 
 // Writes the EMA generator with everything needed to run it (configuration, profile, skeleton,

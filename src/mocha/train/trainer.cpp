@@ -306,7 +306,10 @@ class TrainingRun {
     ProgressBar bar(task_.name(), opt_.steps - start_, opt_.progress && rank0_);
     t0_ = last_checkpoint_ = std::chrono::steady_clock::now();
     ema_params_ = task_.emaModel().named_parameters();
-    model_params_ = task_.model().named_parameters();
+    // Frozen parameters keep their values in the average too (x d + x (1 - d) rounds off x).
+    model_params_.clear();
+    for (const auto& kv : task_.model().named_parameters())
+      if (kv.value().requires_grad()) model_params_.insert(kv.key(), kv.value());
     clipped_ = task_.clippedParameters();
     int64_t step = start_;
     for (; step < end_; ++step) {
