@@ -269,6 +269,35 @@ TEST(CliCharacterize, TrainStage2ForSeveralCharactersThenCharacterizeAndEvaluate
   r = run("train stage2 -q --data " + dir + "/toy.mdc --model " + dir + "/missing.mocha --character proud -o " + dir + "/s3");
   EXPECT_EQ(r.code, 1);
   EXPECT_TRUE(contains(r.output, "missing.mocha")) << r.output;
+
+  // The decoder fine-tuned with the style loss on the bundle's frozen encoder, then the bundle's
+  // characters put on it: no stage 2 again.
+  const std::string ft = "train stage1 -q --data " + dir + "/toy.mdc --steps 2 --batch 2 --threads 1 --validate-every 0 --init " + dir +
+                         "/s2/model.mocha ";
+  r = run(ft + "-o " + dir + "/ft --freeze-encoder --pairs same-content --lambda-style 2");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(readFile(dir + "/ft/losses.csv"), "style")) << readFile(dir + "/ft/losses.csv");
+  r = run("model rebase " + dir + "/s2/model.mocha --generator " + dir + "/ft/stage1.mocha -o " + dir + "/rebased.mocha");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, "2 characters on the generator of")) << r.output;
+  r = run("characterize " + toyInput(dir, 30, 20) + " -q --model " + dir + "/rebased.mocha --character proud -o " + dir + "/o2.bvh");
+  EXPECT_EQ(r.code, 0) << r.output;
+  // Another stage 1 (other initial weights): the bundle's matchers would read features they never saw.
+  r = run("train stage1 -q --data " + dir + "/toy.mdc -o " + dir + "/other --steps 1 --batch 2 --threads 1 --validate-every 0 --seed 9");
+  ASSERT_EQ(r.code, 0) << r.output;
+  r = run("model rebase " + dir + "/s2/model.mocha --generator " + dir + "/other/stage1.mocha -o " + dir + "/bad.mocha");
+  EXPECT_EQ(r.code, 1) << r.output;
+  EXPECT_TRUE(contains(r.output, "its encoder differs")) << r.output;
+  EXPECT_FALSE(std::filesystem::exists(dir + "/bad.mocha"));
+  r = run(ft + "-o " + dir + "/ft2 --lambda-style 2");
+  EXPECT_EQ(r.code, 1) << r.output;
+  EXPECT_TRUE(contains(r.output, "add --pairs same-content")) << r.output;
+  r = run(ft + "-o " + dir + "/ft3 --config paper");
+  EXPECT_NE(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, "excludes")) << r.output;
+  r = run("train stage1 -q --data " + dir + "/toy.mdc -o " + dir + "/ft4 --steps 2 --freeze-encoder");
+  EXPECT_EQ(r.code, 1) << r.output;
+  EXPECT_TRUE(contains(r.output, "give --init MODEL")) << r.output;
 }
 
 }  // namespace
