@@ -66,6 +66,28 @@ TEST(Stage1, SameContentPairsShareTheSourcesAction) {
   EXPECT_EQ(characters.size(), 3u);  // every character serves
 }
 
+TEST(Stage1, StyleTargetsAreTheCharactersWindowsOfTheSourcesContent) {
+  Toy t = makeToy();
+  Stage1Data data(t.cache, t.opt);  // pairs of different characters, any content
+  std::mt19937_64 rng(6);
+  std::vector<WindowRef> src, cha, style;
+  int other_content = 0;
+  for (int i = 0; i < 20; ++i) {
+    data.samplePairs(rng, 4, src, cha);
+    data.sampleStyleTargets(rng, src, cha, style);
+    ASSERT_EQ(style.size(), src.size());
+    for (int b = 0; b < 4; ++b) {
+      ASSERT_GE(style[b].entry, 0);  // every toy character has both contents
+      const CacheEntry &s = t.cache.entries[src[b].entry], &c = t.cache.entries[cha[b].entry], &r = t.cache.entries[style[b].entry];
+      EXPECT_EQ(r.character, c.character);
+      EXPECT_EQ(r.clip.content, s.clip.content);
+      EXPECT_EQ(r.clip.split, Split::Train);
+      other_content += c.clip.content != s.clip.content;
+    }
+  }
+  EXPECT_GT(other_content, 0);  // the character input itself often shows another content
+}
+
 // A fine-tune of the decoder: from a stage-1 model, the encoder frozen, with the style loss.
 TEST(Stage1, AFrozenEncoderStartsFromItsModelAndStaysThere) {
   torch::set_num_threads(1);
@@ -73,7 +95,7 @@ TEST(Stage1, AFrozenEncoderStartsFromItsModelAndStaysThere) {
   const ModelBundle init = readModelBundle(test::toyStage1Bundle());
   t.opt.freeze_encoder = true;
   t.opt.lambda_style = 1.0;
-  t.opt.sampling = PairSampling::SameContent;
+  t.opt.style_target = StyleTarget::SourceContent;
   Stage1Data data(t.cache, t.opt);
   Stage1Task task(data, t.opt);
   task.initFrom(init, "toy.mocha");

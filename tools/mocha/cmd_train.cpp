@@ -131,7 +131,7 @@ bool report(const train::TrainResult& r, const TrainArgs& a, const std::string& 
 }
 
 struct Stage1Args : TrainArgs {
-  std::string config = "cpu", context = "code", negatives = "minibatch", pairs = "different", init;
+  std::string config = "cpu", context = "code", negatives = "minibatch", pairs = "different", init, style_target = "window";
   double lambda_style = 0;
   bool freeze_encoder = false;
   bool normalize_6d = false, no_adain = false, no_contrastive = false, sum_pairs = false, snapshots = false, autocast = false;
@@ -167,8 +167,11 @@ void stage1(const Stage1Args& a) {
   if (a.pairs == "independent") o.sampling = train::PairSampling::Independent;
   else if (a.pairs == "same-content") o.sampling = train::PairSampling::SameContent;
   else if (a.pairs != "different") fail("--pairs must be 'different' (paper), 'independent' (reference) or 'same-content'");
-  if (a.lambda_style > 0 && o.sampling != train::PairSampling::SameContent)
-    fail("--lambda-style compares the translation with a character window of the source's content; add --pairs same-content");
+  if (a.style_target == "content") o.style_target = train::StyleTarget::SourceContent;
+  else if (a.style_target != "window") fail("--style-target must be 'window' (the character input) or 'content' (another window of its character)");
+  if (a.lambda_style > 0 && o.style_target == train::StyleTarget::CharacterWindow && o.sampling != train::PairSampling::SameContent)
+    fail("--lambda-style with --style-target window compares the translation with the character window, which must show the source's "
+         "content: add --pairs same-content (or --style-target content)");
   o.average_pairs = !a.sum_pairs;
   o.batch = a.batch;
   o.autocast = a.autocast;
@@ -197,7 +200,7 @@ void stage1(const Stage1Args& a) {
                                       {"lr_warmup", a.t.lr_warmup}, {"ema_warmup", a.t.ema_warmup}, {"seed", a.t.seed}, {"context", a.context}, {"pairs", a.pairs},
                                       {"negatives", a.negatives}, {"adain", !a.no_adain}, {"normalize_6d", a.normalize_6d},
                                       {"contrastive", !a.no_contrastive}, {"autocast", a.autocast}, {"dropout", o.generator.dropout},
-                                      {"init", a.init}, {"freeze_encoder", a.freeze_encoder}, {"lambda_style", a.lambda_style},
+                                      {"init", a.init}, {"freeze_encoder", a.freeze_encoder}, {"lambda_style", a.lambda_style}, {"style_target", a.style_target},
                                       {"ranks", group->size()}, {"validation", validation}}}};
   };
   if (a.snapshots) {
@@ -485,6 +488,9 @@ void addTrainCommands(CLI::App& app) {
   s->add_option("--lambda-style", a->lambda_style,
                 "Weight of the translation's style loss: each channel's mean and deviation over the window against the character "
                 "window's (needs --pairs same-content; 0 = off, as the paper)")->capture_default_str()->check(RealIn(0, 1000));
+  s->add_option("--style-target", a->style_target,
+                "What the style loss compares the translation with: window (the character input; with --pairs same-content) or "
+                "content (another training window of the character, of the source's content)")->capture_default_str();
   s->add_flag("--freeze-encoder", a->freeze_encoder,
               "Train only the decoder and output head, keeping --init's encoder and context mapping: the matchers of its bundle "
               "stay valid (mocha model rebase)");

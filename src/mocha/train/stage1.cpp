@@ -40,6 +40,7 @@ Stage1Data::Stage1Data(const DatasetCache& cache, const Stage1Options& opt) : ca
       for (int s : starts) validation_.push_back({e, s + T - 1});
     }
   }
+  character_index_ = char_index;
   if (train_.empty()) fail("stage 1: the dataset cache has no training windows of " + std::to_string(T) + " frames");
   if (opt.sampling != PairSampling::Independent && by_character_.size() < 2)
     fail("stage 1: source and character windows must come from different characters, but the cache has only one; "
@@ -85,6 +86,21 @@ void Stage1Data::samplePairs(std::mt19937_64& rng, int batch, std::vector<Window
     }
     std::uniform_int_distribution<size_t> pick(0, pool->size() - 1);
     cha.push_back(train_[(*pool)[pick(rng)]]);
+  }
+}
+
+void Stage1Data::sampleStyleTargets(std::mt19937_64& rng, const std::vector<WindowRef>& src, const std::vector<WindowRef>& cha,
+                                    std::vector<WindowRef>& out) const {
+  out.clear();
+  for (size_t b = 0; b < src.size(); ++b) {
+    const auto c = character_index_.find(cache_->entries[cha[b].entry].character);
+    const auto pool = c == character_index_.end() ? by_character_content_.end()
+                                                  : by_character_content_.find({c->second, cache_->entries[src[b].entry].clip.content});
+    if (pool == by_character_content_.end()) {
+      out.push_back({-1, 0});
+      continue;
+    }
+    out.push_back(train_[pool->second[std::uniform_int_distribution<size_t>(0, pool->second.size() - 1)(rng)]]);
   }
 }
 
@@ -186,7 +202,7 @@ std::string Stage1Task::fingerprint() const {
   f << identity() << " generator " << opt_.generator.toJson() << " batch " << opt_.batch << " lambdas " << opt_.lambda_id << ' '
     << opt_.lambda_cyc << ' ' << opt_.lambda_ctr << " negatives " << int(opt_.negatives) << " pairs " << int(opt_.sampling)
     << " autocast " << opt_.autocast;
-  if (opt_.lambda_style > 0) f << " style " << opt_.lambda_style;
+  if (opt_.lambda_style > 0) f << " style " << opt_.lambda_style << " target " << int(opt_.style_target);
   if (opt_.freeze_encoder) f << " frozen encoder";
   if (!init_.empty()) f << " init " << init_;
   f << " data: " << c.entries.size() << " entries, " << frames << " frames, " << data_.train().size()
@@ -199,10 +215,14 @@ std::map<std::string, torch::Tensor> Stage1Task::step(std::mt19937_64& rng, int6
   // Every rank draws the global batch and keeps its slice.
   const int ranks = group_ ? group_->size() : 1, rank = group_ ? group_->rank() : 0;
   data_.samplePairs(rng, opt_.batch * ranks, src, cha);
-  if (ranks > 1) {
-    src = std::vector<WindowRef>(src.begin() + rank * opt_.batch, src.begin() + (rank + 1) * opt_.batch);
-    cha = std::vector<WindowRef>(cha.begin() + rank * opt_.batch, cha.begin() + (rank + 1) * opt_.batch);
-  }
+  std::vector<WindowRef> style;  // (drawn for the global batch too, so the ranks' generators agree)
+  if (opt_.lambda_style > 0 && opt_.style_target == StyleTarget::SourceContent) data_.sampleStyleTargets(rng, src, cha, style);
+  auto slice = [&](std::vector<WindowRef>& v) {
+    if (ranks > 1 && !v.empty()) v = std::vector<WindowRef>(v.begin() + rank * opt_.batch, v.begin() + (rank + 1) * opt_.batch);
+  };
+  slice(src);
+  slice(cha);
+  slice(style);
   torch::Tensor xs, ys, xc, yc;
   data_.batch(src, xs, ys, device_);
   data_.batch(cha, xc, yc, device_);
@@ -225,8 +245,29 @@ std::map<std::string, torch::Tensor> Stage1Task::step(std::mt19937_64& rng, int6
   std::map<std::string, torch::Tensor> out;
   auto total = opt_.lambda_id * l_id + opt_.lambda_cyc * l_cyc;
   if (opt_.lambda_style > 0) {
-    auto y_cha = (yc.index({Slice(), Slice(), Slice(1, torch::indexing::None)}) - y_mean_) / y_std_;
-    auto l_style = withoutAutocast([&] { return momentsLoss(y_tra, y_cha); });
+    torch::Tensor pred = y_tra, target_y25 = yc;
+    if (opt_.style_target == StyleTarget::SourceContent) {
+      std::vector<WindowRef> refs;
+      std::vector<int64_t> rows;
+      for (size_t b = 0; b < style.size(); ++b)
+        if (style[b].entry >= 0) {
+          refs.push_back(style[b]);
+          rows.push_back(int64_t(b));
+        }
+      if (refs.empty()) {
+        pred = torch::Tensor();
+      } else {
+        torch::Tensor xr;
+        data_.batch(refs, xr, target_y25, device_);
+        pred = y_tra.index_select(0, torch::tensor(rows, torch::TensorOptions().dtype(torch::kLong).device(device_)));
+      }
+    }
+    // A batch without a target keeps the term at zero (its log stays comparable).
+    torch::Tensor l_style = torch::zeros({}, y_tra.options());
+    if (pred.defined()) {
+      auto target = (target_y25.index({Slice(), Slice(), Slice(1, torch::indexing::None)}) - y_mean_) / y_std_;
+      l_style = withoutAutocast([&] { return momentsLoss(pred, target); });
+    }
     total = total + opt_.lambda_style * l_style;
     out["style"] = l_style.detach();
   }

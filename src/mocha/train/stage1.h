@@ -30,15 +30,23 @@ enum class PairSampling {
                         // one exists, else any of a different character's: what the style loss compares
 };
 
+// What the style loss compares the translation G(z_s, z_c) with.
+enum class StyleTarget {
+  CharacterWindow,  // the character input itself (with PairSampling::SameContent: of the source's content)
+  SourceContent,    // another training window of the character input's character, of the source's
+                    // content (samples without one are left out): the character input may show any
+                    // content, so the decoder must carry the style over instead of copying the window
+};
+
 struct Stage1Options {
   nn::GeneratorOptions generator;  // its window must equal the cache's
   int batch = 16;
   double lambda_id = 1.0, lambda_cyc = 1.0, lambda_ctr = 0.1;  // paper = reference
-  // Weight of the translation's style loss (momentsLoss of G(z_s, z_c) against the character
-  // window; not in the paper or the reference: 0 = off). It asks the translation to take the
-  // character's posture and liveliness, which identity and cycle terms leave to the source; it
-  // needs windows of one content, so it goes with PairSampling::SameContent.
+  // Weight of the translation's style loss (momentsLoss of G(z_s, z_c) against a window of the
+  // character; not in the paper or the reference: 0 = off). It asks the translation to take the
+  // character's posture and liveliness, which identity and cycle terms leave to the source.
   double lambda_style = 0.0;
+  StyleTarget style_target = StyleTarget::CharacterWindow;
   // Train only the characterizer decoder and the output head: the body-patch embedding, the
   // encoder and the context mapping keep their initial weights (Stage1Task::initFrom), so the
   // context matchers of a bundle trained on them stay valid (`mocha model rebase`).
@@ -69,6 +77,10 @@ class Stage1Data {
   const std::vector<WindowRef>& validation() const { return validation_; }
   // A batch pair (source, character) drawn with `rng`.
   void samplePairs(std::mt19937_64& rng, int batch, std::vector<WindowRef>& src, std::vector<WindowRef>& cha) const;
+  // Per pair, a training window of cha[b]'s character with src[b]'s content, drawn with `rng`
+  // (entry -1 where the character has none).
+  void sampleStyleTargets(std::mt19937_64& rng, const std::vector<WindowRef>& src, const std::vector<WindowRef>& cha,
+                          std::vector<WindowRef>& out) const;
   // Normalised X (B, T, J, 15) and raw Y with the root prepended (B, T, J + 1, 15), on `device`.
   void batch(const std::vector<WindowRef>& refs, torch::Tensor& x_norm, torch::Tensor& y25,
              const torch::Device& device = torch::kCPU) const;
@@ -81,6 +93,7 @@ class Stage1Data {
   std::vector<WindowRef> train_, validation_;
   std::vector<std::vector<int>> by_character_;  // indices into train_ per character
   std::vector<int> character_of_;               // per training window, its index into by_character_
+  std::map<std::string, int> character_index_;  // character name -> index into by_character_
   std::map<std::pair<int, std::string>, std::vector<int>> by_character_content_;  // (character, content) -> windows
 };
 
