@@ -46,8 +46,9 @@ TEST(Cli, BvhInfoPrintsWhatTheMotionDoes) {
   const test::CommandResult r = run("bvh info " + dir + "/glide.bvh");
   EXPECT_EQ(r.code, 0) << r.output;
   EXPECT_TRUE(contains(r.output, "motion:     hips path 1.00 m (1.00 m/s)")) << r.output;
-  // Gliding at 1 m/s, a toe near its lowest is always sliding.
+  // Gliding at 1 m/s, a toe near its lowest is always sliding, the planted one at the glide's speed.
   EXPECT_TRUE(contains(r.output, "skate 100.0 % of frames")) << r.output;
+  EXPECT_TRUE(contains(r.output, "horizontal speed 1.000 m/s (75th percentile 1.000)")) << r.output;
 }
 
 TEST(Cli, BvhInfoSaysWhichRolesAreMissing) {

@@ -38,27 +38,35 @@ void printHumanoid(const Motion& m, const std::string& file, const std::string& 
 }
 
 // What a person checks in a (characterized) clip, on the profile's joints: how far the hips
-// travel, how high the toes sit, how often a grounded toe slides, how smooth it is.
+// travel, how high the toes sit, how fast the planted foot moves, how often a grounded toe
+// slides, how smooth it is. The skate share also counts a swing that stays low (a shuffle: real
+// Bandai walks score 35-58 %); the lower toe's speed is the stance's own (real walks: a median of
+// 0.01 m/s).
 void printMotionLook(const Motion& net, const SkeletonMap& map) {
   if (net.frames < 2) return;
   std::vector<Vec3> p;
   std::vector<Quat> q;
-  std::vector<double> lowest;
+  std::vector<double> lowest, planted;
   double path = 0;
-  Vec3 last{0, 0, 0};
+  Vec3 last{0, 0, 0}, last_toes[2];
+  const size_t toes[2] = {size_t(map.left_toe), size_t(map.right_toe)};
   for (int f = 0; f < net.frames; ++f) {
     forwardKinematics(net, f, p, q);
     if (f > 0) path += std::hypot(p[0].x - last.x, p[0].z - last.z);
     last = p[0];
-    lowest.push_back(std::min(p[size_t(map.left_toe)].y, p[size_t(map.right_toe)].y));
+    const int low = p[toes[0]].y <= p[toes[1]].y ? 0 : 1;
+    lowest.push_back(p[toes[low]].y);
+    if (f > 0) planted.push_back(std::hypot(p[toes[low]].x - last_toes[low].x, p[toes[low]].z - last_toes[low].z) * net.fps());
+    for (int s = 0; s < 2; ++s) last_toes[s] = p[toes[s]];
   }
   std::nth_element(lowest.begin(), lowest.begin() + long(lowest.size() / 2), lowest.end());
+  std::sort(planted.begin(), planted.end());
   const eval::PlausibilityOptions po;
   const eval::Plausibility pl = eval::plausibility(net, map, po);
-  std::printf("motion:     hips path %.2f m (%.2f m/s); lower toe's median height %.3f m; skate %.1f %% of frames "
-              "(a toe within %.0f cm of its lowest moving over %.2f m/s); jerk %.0f m/s^3\n",
-              path, path / std::max(net.duration(), 1e-9), lowest[lowest.size() / 2], 100 * pl.skate_ratio, 100 * po.contact_height,
-              po.skate_speed, pl.jerk);
+  std::printf("motion:     hips path %.2f m (%.2f m/s); lower toe's median height %.3f m, horizontal speed %.3f m/s (75th "
+              "percentile %.3f); skate %.1f %% of frames (a toe within %.0f cm of its lowest moving over %.2f m/s); jerk %.0f m/s^3\n",
+              path, path / std::max(net.duration(), 1e-9), lowest[lowest.size() / 2], planted[planted.size() / 2],
+              planted[planted.size() * 3 / 4], 100 * pl.skate_ratio, 100 * po.contact_height, po.skate_speed, pl.jerk);
 }
 
 void info(const std::string& file, const std::string& units, const std::string& profile_name, const std::string& map_file) {
