@@ -310,19 +310,27 @@ std::map<std::string, double> Stage1Task::validate() {
     auto x_id = toX(denormY(ema_->head(ema_->decode(z_s, z_s))), ys);
     id_err += mpjpeCm(x_id, xs) * double(part.size());
     id_n += (long long)part.size();
-    // Cycle: 'normal' windows translated to another character's window and back.
+    // Each 'normal' window of the part with a fixed other window of another character (of its
+    // content, with same_content).
     std::vector<WindowRef> src, cha;
-    for (size_t k = 0; k < part.size(); ++k) {
-      if (entries[part[k].entry].clip.style != "normal") continue;
-      for (size_t o = 1; o < refs.size(); ++o) {
-        const WindowRef& c = refs[(i + k + o * 7) % refs.size()];
-        if (entries[c.entry].character != entries[part[k].entry].character) {
-          src.push_back(part[k]);
-          cha.push_back(c);
-          break;
+    auto pairNormal = [&](bool same_content) {
+      src.clear();
+      cha.clear();
+      for (size_t k = 0; k < part.size(); ++k) {
+        const CacheEntry& e = entries[part[k].entry];
+        if (e.clip.style != "normal") continue;
+        for (size_t o = 1; o < refs.size(); ++o) {
+          const WindowRef& c = refs[(i + k + o * 7) % refs.size()];
+          if (entries[c.entry].character != e.character && (!same_content || entries[c.entry].clip.content == e.clip.content)) {
+            src.push_back(part[k]);
+            cha.push_back(c);
+            break;
+          }
         }
       }
-    }
+    };
+    // Cycle: 'normal' windows translated to another character's window and back.
+    pairNormal(false);
     if (!src.empty()) {
       torch::Tensor xs2, ys2, xc, yc;
       data_.batch(src, xs2, ys2, device_);
@@ -335,20 +343,7 @@ std::map<std::string, double> Stage1Task::validate() {
     }
     // Style: 'normal' windows translated with another character's window of the same content,
     // the translation's moments against that window's (the style loss, on held-out windows).
-    src.clear();
-    cha.clear();
-    for (size_t k = 0; k < part.size(); ++k) {
-      const CacheEntry& e = entries[part[k].entry];
-      if (e.clip.style != "normal") continue;
-      for (size_t o = 1; o < refs.size(); ++o) {
-        const WindowRef& c = refs[(i + k + o * 7) % refs.size()];
-        if (entries[c.entry].character != e.character && entries[c.entry].clip.content == e.clip.content) {
-          src.push_back(part[k]);
-          cha.push_back(c);
-          break;
-        }
-      }
-    }
+    pairNormal(true);
     if (!src.empty()) {
       torch::Tensor xs3, ys3, xc3, yc3;
       data_.batch(src, xs3, ys3, device_);
