@@ -274,7 +274,7 @@ TEST(CliCharacterize, TrainStage2ForSeveralCharactersThenCharacterizeAndEvaluate
   // characters put on it: no stage 2 again.
   const std::string ft = "train stage1 -q --data " + dir + "/toy.mdc --steps 2 --batch 2 --threads 1 --validate-every 0 --init " + dir +
                          "/s2/model.mocha ";
-  r = run(ft + "-o " + dir + "/ft --freeze-encoder --pairs same-content --lambda-style 2");
+  r = run(ft + "-o " + dir + "/ft --freeze-encoder --pairs same-content --style-target window --lambda-style 2");
   ASSERT_EQ(r.code, 0) << r.output;
   EXPECT_TRUE(contains(readFile(dir + "/ft/losses.csv"), "style")) << readFile(dir + "/ft/losses.csv");
   r = run("model rebase " + dir + "/s2/model.mocha --generator " + dir + "/ft/stage1.mocha -o " + dir + "/rebased.mocha");
@@ -289,7 +289,7 @@ TEST(CliCharacterize, TrainStage2ForSeveralCharactersThenCharacterizeAndEvaluate
   EXPECT_EQ(r.code, 1) << r.output;
   EXPECT_TRUE(contains(r.output, "its encoder differs")) << r.output;
   EXPECT_FALSE(std::filesystem::exists(dir + "/bad.mocha"));
-  r = run(ft + "-o " + dir + "/ft2 --lambda-style 2");
+  r = run(ft + "-o " + dir + "/ft2 --lambda-style 2 --style-target window");
   EXPECT_EQ(r.code, 1) << r.output;
   EXPECT_TRUE(contains(r.output, "add --pairs same-content")) << r.output;
   r = run(ft + "-o " + dir + "/ft3 --config paper");

@@ -131,7 +131,7 @@ bool report(const train::TrainResult& r, const TrainArgs& a, const std::string& 
 }
 
 struct Stage1Args : TrainArgs {
-  std::string config = "cpu", context = "code", negatives = "minibatch", pairs = "different", init, style_target = "window";
+  std::string config = "cpu", context = "code", negatives = "minibatch", pairs = "different", init, style_target = "content";
   double lambda_style = 0;
   bool freeze_encoder = false;
   bool normalize_6d = false, no_adain = false, no_contrastive = false, sum_pairs = false, snapshots = false, autocast = false;
@@ -168,7 +168,8 @@ void stage1(const Stage1Args& a) {
   else if (a.pairs == "same-content") o.sampling = train::PairSampling::SameContent;
   else if (a.pairs != "different") fail("--pairs must be 'different' (paper), 'independent' (reference) or 'same-content'");
   if (a.style_target == "content") o.style_target = train::StyleTarget::SourceContent;
-  else if (a.style_target != "window") fail("--style-target must be 'window' (the character input) or 'content' (another window of its character)");
+  else if (a.style_target == "window") o.style_target = train::StyleTarget::CharacterWindow;
+  else fail("--style-target must be 'window' (the character input) or 'content' (another window of its character)");
   if (a.lambda_style > 0 && o.style_target == train::StyleTarget::CharacterWindow && o.sampling != train::PairSampling::SameContent)
     fail("--lambda-style with --style-target window compares the translation with the character window, which must show the source's "
          "content: add --pairs same-content (or --style-target content)");
@@ -486,11 +487,11 @@ void addTrainCommands(CLI::App& app) {
                 "Source/character windows: different (characters, paper), independent (reference) or same-content (a different "
                 "character's window of the source's action, where there is one)")->capture_default_str();
   s->add_option("--lambda-style", a->lambda_style,
-                "Weight of the translation's style loss: each channel's mean and deviation over the window against the character "
-                "window's (needs --pairs same-content; 0 = off, as the paper)")->capture_default_str()->check(RealIn(0, 1000));
+                "Weight of the translation's style loss: each channel's mean and deviation over the window against a window of "
+                "the character (--style-target; 0 = off, as the paper)")->capture_default_str()->check(RealIn(0, 1000));
   s->add_option("--style-target", a->style_target,
-                "What the style loss compares the translation with: window (the character input; with --pairs same-content) or "
-                "content (another training window of the character, of the source's content)")->capture_default_str();
+                "What the style loss compares the translation with: content (another training window of the character, of the "
+                "source's action) or window (the character input itself; with --pairs same-content)")->capture_default_str();
   s->add_flag("--freeze-encoder", a->freeze_encoder,
               "Train only the decoder and output head, keeping --init's encoder and context mapping: the matchers of its bundle "
               "stay valid (mocha model rebase)");

@@ -46,7 +46,7 @@ struct Stage1Options {
   // character; not in the paper or the reference: 0 = off). It asks the translation to take the
   // character's posture and liveliness, which identity and cycle terms leave to the source.
   double lambda_style = 0.0;
-  StyleTarget style_target = StyleTarget::CharacterWindow;
+  StyleTarget style_target = StyleTarget::SourceContent;  // (the better of the two on the shipped model: docs/training/)
   // Train only the characterizer decoder and the output head: the body-patch embedding, the
   // encoder and the context mapping keep their initial weights (Stage1Task::initFrom), so the
   // context matchers of a bundle trained on them stay valid (`mocha model rebase`).
