@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <functional>
 #include <fstream>
@@ -183,6 +184,34 @@ TEST(Stage1, ResumeContinuesExactlyWhereItStopped) {
   EXPECT_EQ(va[0].rfind("step,hours,", 0), 0u) << va[0];
   EXPECT_EQ(va[1].rfind("6,", 0), 0u) << va[1];
   EXPECT_GT(std::atof(va[1].c_str() + 2), 0.0) << va[1];
+}
+
+TEST(Stage1, AResumedRunKeepsItsValidationColumns) {
+  torch::set_num_threads(1);
+  Toy t = makeToy();
+  Stage1Data data(t.cache, t.opt);
+  const std::string dir = test::tempDir("s1cols");
+  {
+    Stage1Task task(data, t.opt);
+    TrainerOptions o = trainerOptions(dir, 4);
+    o.validate_every = 2;
+    o.stop_after = 2;
+    Trainer(o).run(task);
+  }
+  // As a file written by a build that computed fewer figures: the first two columns only.
+  std::ofstream(dir + "/validation.csv") << "step,hours,cycle_mpjpe_cm\n2,0.001,3.5\n";
+  {
+    Stage1Task task(data, t.opt);
+    TrainerOptions o = trainerOptions(dir, 4);
+    o.validate_every = 2;
+    o.resume = true;
+    Trainer(o).run(task);
+  }
+  const auto rows = test::csvRows(dir + "/validation.csv");
+  ASSERT_EQ(rows.size(), 3u);
+  EXPECT_EQ(rows[0], "step,hours,cycle_mpjpe_cm");
+  EXPECT_EQ(std::count(rows[2].begin(), rows[2].end(), ','), 2) << rows[2];
+  EXPECT_EQ(rows[2].rfind("4,", 0), 0u) << rows[2];
 }
 
 TEST(Trainer, EmaWarmsUpToItsDecay) {

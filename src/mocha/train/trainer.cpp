@@ -464,15 +464,33 @@ class TrainingRun {
     auto v = task_.validate();
     result_.last_validation = v;
     const bool fresh = !fs::exists(vcsv_);
+    // A resumed run keeps its file's columns (a figure added by a newer build is left out, one it
+    // no longer computes is nan), so every row matches the header.
+    std::vector<std::string> columns;
+    if (!fresh) {
+      std::ifstream in(vcsv_);
+      std::string header, name;
+      std::getline(in, header);
+      std::istringstream names(header);
+      for (int i = 0; std::getline(names, name, ','); ++i)
+        if (i >= 2) columns.push_back(name);
+    } else {
+      for (const auto& [k, x] : v) columns.push_back(k);
+    }
     std::ofstream out(vcsv_, std::ios::app);
     if (fresh) {
       out << "step,hours";
-      for (const auto& [k, x] : v) out << "," << k;
+      for (const auto& k : columns) out << "," << k;
       out << "\n";
     }
     const double hours = trained() / 3600.0;
     out << step << "," << hours;
-    for (const auto& [k, x] : v) out << "," << x;
+    for (const auto& k : columns) {
+      auto it = v.find(k);
+      out << ",";
+      if (it == v.end()) out << "nan";
+      else out << it->second;
+    }
     out << "\n";
     out.close();
     if (opt_.on_validated) opt_.on_validated(step, hours);
