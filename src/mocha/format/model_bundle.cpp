@@ -1,5 +1,7 @@
 #include "mocha/format/model_bundle.h"
 
+#include <cmath>
+
 #include <nlohmann/json.hpp>
 
 #include "mocha/core/error.h"
@@ -20,6 +22,17 @@ SkeletonMap ModelBundle::skeletonMap() const {
   SkeletonMap m = mapSkeleton(profile, skeleton, "model skeleton");
   m.skeleton = skeleton;
   return m;
+}
+
+bool nearlyEqual(const NormStats& a, const NormStats& b) {
+  auto same = [](const std::vector<float>& x, const std::vector<float>& y) {
+    if (x.size() != y.size()) return false;
+    for (size_t i = 0; i < x.size(); ++i)
+      if (std::abs(x[i] - y[i]) > 1e-5f * (1.f + std::abs(y[i]))) return false;
+    return true;
+  };
+  return same(a.x_mean, b.x_mean) && same(a.x_std, b.x_std) && same(a.y_mean, b.y_mean) && same(a.y_std, b.y_std) &&
+         same(a.root_mean, b.root_mean) && same(a.root_std, b.root_std);
 }
 
 void writeModelBundle(const std::string& path, const ModelBundle& b) {

@@ -33,6 +33,10 @@ struct NormStats {
   std::vector<float> root_mean, root_std;           // [6]
 };
 
+// Every statistic within 1e-5 relative of the other's (the same dataset cache's, whatever
+// rounding a file format added).
+bool nearlyEqual(const NormStats& a, const NormStats& b);
+
 struct ModelBundle {
   std::string generator_json;   // nn::GeneratorOptions as JSON (see nn/generator_options.h)
   FeatureOptions features;

@@ -1,6 +1,5 @@
 #include "mocha/nn/bundle_storage.h"
 
-#include <cmath>
 #include <cstdio>
 
 #include <nlohmann/json.hpp>
@@ -48,15 +47,7 @@ ModelBundle withGenerator(const ModelBundle& in, const std::string& what, const 
   theirs.dropout = mine.dropout;  // training only
   if (mine.toJson() != theirs.toJson())
     fail(stage1_what + ": its generator's configuration differs from " + what + "'s (" + theirs.toJson() + " against " + mine.toJson() + ")");
-  auto sameStats = [](const std::vector<float>& a, const std::vector<float>& b) {
-    if (a.size() != b.size()) return false;
-    for (size_t i = 0; i < a.size(); ++i)
-      if (std::abs(a[i] - b[i]) > 1e-5f * (1.f + std::abs(b[i]))) return false;
-    return true;
-  };
-  const NormStats &s = in.stats, &t = stage1.stats;
-  if (!sameStats(s.x_mean, t.x_mean) || !sameStats(s.x_std, t.x_std) || !sameStats(s.y_mean, t.y_mean) || !sameStats(s.y_std, t.y_std) ||
-      !sameStats(s.root_mean, t.root_mean) || !sameStats(s.root_std, t.root_std))
+  if (!nearlyEqual(in.stats, stage1.stats))
     fail(stage1_what + ": its normalisation statistics differ from " + what + "'s (another dataset cache)");
   if (in.skeleton.names != stage1.skeleton.names || in.profile.name != stage1.profile.name)
     fail(stage1_what + ": its skeleton differs from " + what + "'s");
@@ -64,8 +55,7 @@ ModelBundle withGenerator(const ModelBundle& in, const std::string& what, const 
   auto params_b = b->named_parameters();
   for (const auto& p : a->named_parameters()) {
     const std::string& name = p.key();
-    if (name.rfind("embedding.", 0) != 0 && name != "pos_emb" && name.rfind("encoder.", 0) != 0 && name.rfind("context_map.", 0) != 0)
-      continue;
+    if (!feedsTheMatchers(name)) continue;
     const torch::Tensor* other = params_b.find(name);
     if (!other || other->sizes() != p.value().sizes()) fail(stage1_what + ": its generator has no tensor '" + name + "' of " + what + "'s shape");
     // Float16 rounding (a packed bundle against the float32 run that kept its values) is 2^-11 relative.

@@ -73,6 +73,10 @@ ParameterCounts countParameters(GeneratorImpl& g) {
   return c;
 }
 
+bool feedsTheMatchers(const std::string& n) {
+  return n.rfind("embedding.", 0) == 0 || n == "pos_emb" || n.rfind("encoder.", 0) == 0 || n.rfind("context_map.", 0) == 0;
+}
+
 Generator loadGenerator(const ModelBundle& b, const std::string& what) {
   Generator g(GeneratorOptions::fromJson(b.generator_json, what), b.skeletonMap());
   auto it = b.sections.find("generator");

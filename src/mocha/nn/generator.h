@@ -49,6 +49,11 @@ class GeneratorImpl : public torch::nn::Module {
 };
 TORCH_MODULE(Generator);
 
+// Whether a generator parameter (by its name in named_parameters()) is one the context matchers
+// depend on: the body-patch embedding, the positional embedding, the encoder and the context
+// mapping. A decoder fine-tune keeps these (stage-1 --freeze-encoder; `mocha model rebase`).
+bool feedsTheMatchers(const std::string& parameter_name);
+
 // Parameter counts per component (embedding, pos_emb, encoder, decoder, context, head, total).
 struct ParameterCounts {
   long long embedding = 0, pos_emb = 0, encoder = 0, decoder = 0, context = 0, head = 0;

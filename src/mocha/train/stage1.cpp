@@ -131,12 +131,9 @@ Stage1Task::Stage1Task(const Stage1Data& data, const Stage1Options& opt) : data_
   x_std_ = data.x_std;
   y_mean_ = data.y_mean;
   y_std_ = data.y_std;
-  if (opt.freeze_encoder) {
-    for (torch::nn::Module* m : std::initializer_list<torch::nn::Module*>{generator_->embedding.get(), generator_->encoder.get(),
-                                                                          generator_->context_map.get()})
-      for (auto& p : m->parameters()) p.requires_grad_(false);
-    generator_->pos_emb.requires_grad_(false);
-  }
+  if (opt.freeze_encoder)
+    for (auto& p : generator_->named_parameters())
+      if (nn::feedsTheMatchers(p.key())) p.value().requires_grad_(false);
 }
 
 std::vector<torch::Tensor> Stage1Task::clippedParameters() {
@@ -157,14 +154,7 @@ void Stage1Task::initFrom(const ModelBundle& b, const std::string& what) {
   if (theirs.toJson() != opt_.generator.toJson())
     fail(what + ": its generator's configuration differs from this run's (" + theirs.toJson() + " against " + opt_.generator.toJson() + ")");
   const FeatureStats& mine = data_.cache().stats;
-  auto same = [](const std::vector<float>& a, const std::vector<float>& c) {
-    if (a.size() != c.size()) return false;
-    for (size_t i = 0; i < a.size(); ++i)
-      if (std::abs(a[i] - c[i]) > 1e-5f * (1.f + std::abs(c[i]))) return false;
-    return true;
-  };
-  if (!same(b.stats.x_mean, mine.x_mean) || !same(b.stats.x_std, mine.x_std) || !same(b.stats.y_mean, mine.y_mean) ||
-      !same(b.stats.y_std, mine.y_std))
+  if (!nearlyEqual(b.stats, {mine.x_mean, mine.x_std, mine.y_mean, mine.y_std, mine.root_mean, mine.root_std}))
     fail(what + ": its normalisation statistics differ from the dataset cache's; build the cache with the options of the model's own");
   auto it = b.sections.find("generator");
   if (it == b.sections.end()) fail(what + ": no generator weights");
