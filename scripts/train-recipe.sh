@@ -16,9 +16,12 @@
 #   2. stage 1 (snapshots of the EMA model at every validation, for the time-to-quality curve);
 #   3. the quality curve: `mocha eval --rungs reconstruction` on each snapshot not yet measured;
 #   4. stage 2 for every character, into OUT/model.mocha, then that bundle packed with float16
-#      parameters into OUT/model-packed.mocha (the file to ship);
-#   5. the full evaluation ladder of the packed file into OUT/eval (foot IK on, the default), and
-#      its matching rows with --no-foot-ik into OUT/eval-no-foot-ik.
+#      parameters into OUT/model-packed.mocha, and each character's amplitude gain fitted on the
+#      training split (`mocha model calibrate`, about 10 min) into OUT/model-ship.mocha (the file
+#      to ship);
+#   5. the full evaluation ladder of the file to ship into OUT/eval (foot IK and the calibrated
+#      gains on, the defaults), and its matching rows with --no-foot-ik into OUT/eval-no-foot-ik
+#      and with --amplitude off into OUT/eval-no-amplitude.
 # Settings (environment, defaults in brackets): MOCHA_THREADS [0 = all cores; on 2 cores, 1
 #   trains at 86 % of 2's speed and keeps it beside other work: docs/training/],
 # MOCHA_RANKS [1; 2 on an idle 2-core machine: stage 1 as two processes of one thread at half
@@ -153,18 +156,31 @@ if [ ! -f "$out/model-packed.mocha" ]; then
 fi
 
 cache60
+# 4c. Each character's amplitude gain (the output moving as much as the character's real motion),
+# fitted on the training split of the 60 fps cache the evaluation streams at.
+if [ ! -f "$out/model-ship.mocha" ]; then
+  say "amplitude calibration"
+  "$mocha" model calibrate "$out/model-packed.mocha" --data "$out/bandai2-60.mdc" -o "$out/model-ship.mocha" --threads "$(( threads > 0 ? threads : $(nproc) ))" -q
+fi
 # 5. The evaluation ladder (the baseline searching the whole training split, the bundle's
 # database as `mocha characterize --method nn` does, and the target's
 # clips of each source's content as the paper's comparison).
 if [ ! -f "$out/eval/report.md" ]; then
   say "evaluation"
-  "$mocha" eval --model "$out/model-packed.mocha" --data "$out/bandai2-60.mdc" --context-points 0 --nn-database training,bundle,reference \
+  "$mocha" eval --model "$out/model-ship.mocha" --data "$out/bandai2-60.mdc" --context-points 0 --nn-database training,bundle,reference \
     --style-classifier "$classifiers/style.mcl" --content-classifier "$classifiers/content.mcl" -o "$out/eval" --threads "$threads" -q
 fi
-# ... and the matching rows again without foot IK (on by default, as in `mocha characterize`).
+# ... and the matching rows again without foot IK, and without the amplitude gains (both on by
+# default, as in `mocha characterize`).
 if [ ! -f "$out/eval-no-foot-ik/report.md" ]; then
   say "evaluation with --no-foot-ik"
-  "$mocha" eval --model "$out/model-packed.mocha" --data "$out/bandai2-60.mdc" --context-points 0 --rungs matching --no-foot-ik \
+  "$mocha" eval --model "$out/model-ship.mocha" --data "$out/bandai2-60.mdc" --context-points 0 --rungs matching --no-foot-ik \
     --style-classifier "$classifiers/style.mcl" --content-classifier "$classifiers/content.mcl" -o "$out/eval-no-foot-ik" --threads "$threads" -q
 fi
-say "recipe done: $out/model-packed.mocha (to ship), $out/eval/report.md, $out/eval-no-foot-ik/report.md"
+if [ ! -f "$out/eval-no-amplitude/report.md" ]; then
+  say "evaluation with --amplitude off"
+  "$mocha" eval --model "$out/model-ship.mocha" --data "$out/bandai2-60.mdc" --context-points 0 --rungs matching --amplitude off \
+    --nn-database training,bundle,reference --style-classifier "$classifiers/style.mcl" --content-classifier "$classifiers/content.mcl" \
+    -o "$out/eval-no-amplitude" --threads "$threads" -q
+fi
+say "recipe done: $out/model-ship.mocha (to ship), $out/eval/report.md, $out/eval-no-foot-ik/report.md, $out/eval-no-amplitude/report.md"

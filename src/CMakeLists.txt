@@ -171,6 +171,7 @@ target_link_libraries(mocha_train PUBLIC mocha_data mocha_nn PRIVATE nlohmann_js
 mocha_library(mocha_eval SOURCES
   mocha/eval/metrics.cpp
   mocha/eval/classifier.cpp
+  mocha/eval/calibrate.cpp
   mocha/eval/evaluate.cpp
   mocha/eval/tsne.cpp
 )
@@ -186,7 +187,7 @@ install(TARGETS mocha_shared EXPORT mochaTargets
   RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 install(FILES mocha/capi/mocha.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 foreach(h core/error.h core/math.h core/skeleton.h core/profile.h core/motion_ops.h core/features.h
-          core/pose_filter.h core/humanoid.h core/retarget.h format/bvh.h format/model_bundle.h format/network_motion.h runtime/characterizer.h)
+          core/foot_ik.h core/pose_filter.h core/humanoid.h core/retarget.h format/bvh.h format/model_bundle.h format/network_motion.h runtime/characterizer.h)
   get_filename_component(dir ${h} DIRECTORY)
   install(FILES mocha/${h} DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/mocha/${dir})
 endforeach()

@@ -10,7 +10,7 @@ import sys
 class Options(C.Structure):
     _fields_ = [("struct_size", C.c_uint32), ("character", C.c_char_p), ("method", C.c_int),
                 ("seed", C.c_uint64), ("deterministic", C.c_int), ("foot_ik", C.c_int),
-                ("smoothing_halflife", C.c_double), ("stream_fps", C.c_double)]
+                ("smoothing_halflife", C.c_double), ("stream_fps", C.c_double), ("amplitude_gain", C.c_double)]
 
 
 def bind(lib):

@@ -33,7 +33,9 @@ TEST(FootIk, TwoBoneIkReachesAReachableTarget) {
 TEST(FootIk, ALockedToeStaysPutWhileTheBodySlidesAndIsReleasedAfter) {
   const Skeleton sk = test::mochaSkeleton();
   const SkeletonMap map = mapSkeleton(findProfile("mocha24"), sk, "t");
-  FootIk ik(map, FootIkOptions{}, 60.0);
+  FootIkOptions o;
+  o.contacts = FootContacts::Source;  // the pose's own toe stays low and still after the slide
+  FootIk ik(map, o, 60.0);
   std::vector<Quat> rot(size_t(sk.size()));
   std::vector<Vec3> pos = sk.offsets;
   // Slightly bent knees so the leg can reach.
@@ -69,6 +71,62 @@ TEST(FootIk, ALockedToeStaysPutWhileTheBodySlidesAndIsReleasedAfter) {
     globalPositions(sk, rot, p, free_gp);
   }
   EXPECT_LT(length(gp[map.left_toe] - free_gp[map.left_toe]), 0.002);
+}
+
+// A leg whose toe the pose moves along x at `speed(f)` m/s, `height(f)` m above where it starts;
+// the source's contacts always false. Returns the output toe's positions, frame by frame.
+template <class Speed, class Height>
+std::vector<Vec3> ownContactRun(FootContacts contacts, int frames, Speed speed, Height height, std::vector<bool>* locked = nullptr) {
+  const Skeleton sk = test::mochaSkeleton();
+  const SkeletonMap map = mapSkeleton(findProfile("mocha24"), sk, "t");
+  FootIkOptions o;
+  o.contacts = contacts;
+  const double fps = 60;
+  FootIk ik(map, o, fps);
+  std::vector<Quat> rot(size_t(sk.size()));
+  for (int s : {map.left_toe, map.right_toe}) rot[sk.parents[sk.parents[s]]] = quatFromAxisAngle(Vec3{1, 0, 0}, 0.6);
+  std::vector<Vec3> out, gp;
+  double x = 0;
+  for (int f = 0; f < frames; ++f) {
+    x += speed(f) / fps;
+    std::vector<Quat> r = rot;
+    std::vector<Vec3> p = sk.offsets;
+    p[0].x += x;
+    p[0].y += height(f);
+    const bool source[2] = {false, false};
+    ik.apply(r, p, source);
+    globalPositions(sk, r, p, gp);
+    out.push_back(gp[map.left_toe]);
+    if (locked) locked->push_back(ik.locked(0));
+  }
+  return out;
+}
+
+TEST(FootIk, TheOutputsOwnLandingIsLockedWhileTheSourceSwings) {
+  // The pose's foot comes down (5 cm -> 0) and slows from 1 m/s to a 0.2 m/s slide (a stride out
+  // of phase with the source's), stays 40 frames, then lifts and swings away.
+  auto speed = [](int f) { return f < 20 ? 1.0 - 0.04 * f : f < 60 ? 0.2 : 2.0; };
+  auto height = [](int f) { return f < 20 ? 0.05 * (1.0 - f / 20.0) : f < 60 ? 0.0 : 0.004 * (f - 60); };
+  std::vector<bool> locked;
+  const std::vector<Vec3> own = ownContactRun(FootContacts::Output, 90, speed, height, &locked);
+  const std::vector<Vec3> source = ownContactRun(FootContacts::Source, 90, speed, height);
+  const std::vector<Vec3> either = ownContactRun(FootContacts::Either, 90, speed, height);
+  // Planted: from frame 30 to 59 the output toe stays within 2 cm (the foot turns with the leg);
+  // the source's contacts let it slide the 10 cm the pose does.
+  EXPECT_TRUE(locked[30] && locked[59]);
+  EXPECT_LT(length(own[59] - own[30]), 0.02);
+  EXPECT_LT(length(either[59] - either[30]), 0.02);
+  EXPECT_GT(source[59].x - source[30].x, 0.09);
+  // Released when the pose lifts the foot and swings it.
+  EXPECT_FALSE(locked[80]);
+}
+
+TEST(FootIk, ALowFastSwingIsNotLocked) {
+  // A shuffle: the toe stays on the ground but moves at 1.5 m/s.
+  std::vector<bool> locked;
+  const std::vector<Vec3> own = ownContactRun(FootContacts::Output, 60, [](int) { return 1.5; }, [](int) { return 0.0; }, &locked);
+  for (int f = 0; f < 60; ++f) EXPECT_FALSE(locked[size_t(f)]) << "frame " << f;
+  EXPECT_NEAR(own[59].x - own[0].x, 1.5 * 59 / 60.0, 0.01);
 }
 
 }  // namespace

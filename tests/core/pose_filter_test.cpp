@@ -97,5 +97,57 @@ TEST(PoseFilter, AHalfLifeOutOfRangeIsRefused) {
   EXPECT_THROW(PoseFilter({0.05}, 0), Error);
 }
 
+// A joint swinging about a held posture (sin at 1 Hz, 0.4 rad about X, after a 0.5 rad turn about Z);
+// the hips turning. Returns the swing's RMS angle about the posture over the second half.
+double swingSpread(double gain, std::vector<Quat>* last = nullptr) {
+  const double fps = 60;
+  AmplitudeGain g({gain, 1.0}, fps);
+  const Quat posture = fromRotationVector(Vec3{0, 0, 0.5});
+  double sq = 0;
+  int n = 0;
+  for (int f = 0; f < 600; ++f) {
+    const double t = f / fps;
+    std::vector<Quat> r = {fromRotationVector(Vec3{0, 0.3 * t, 0}), posture * fromRotationVector(Vec3{0.4 * std::sin(2 * M_PI * t), 0, 0})};
+    const Quat hips = r[0];
+    g.apply(r);
+    EXPECT_LT(angleBetween(r[0], hips), 1e-12) << "the hips (the heading) are left as they are";
+    if (f >= 300) {
+      const double a = angleBetween(r[1], posture);
+      sq += a * a;
+      ++n;
+    }
+    if (last) *last = r;
+  }
+  return std::sqrt(sq / n);
+}
+
+TEST(AmplitudeGain, ScalesTheSwingAboutThePostureItHolds) {
+  const double plain = swingSpread(1.0);
+  EXPECT_NEAR(plain, 0.4 / std::sqrt(2.0), 1e-6);  // gain 1: the pose as it is
+  EXPECT_FALSE(AmplitudeGain({1.0, 1.0}, 60).enabled());
+  // The running mean follows the posture, not the swing: the gain scales the swing about it.
+  EXPECT_NEAR(swingSpread(1.5) / plain, 1.5, 0.08);
+  EXPECT_NEAR(swingSpread(0.5) / plain, 0.5, 0.05);
+}
+
+TEST(AmplitudeGain, LeavesTheFixedJointsAsTheyAre) {
+  AmplitudeGain g({2.0, 1.0}, 60, {0, 1, 0});
+  const Quat a = fromRotationVector(Vec3{0.3, 0, 0}), b = fromRotationVector(Vec3{0, 0.2, 0});
+  std::vector<Quat> r = {Quat{}, a, b};
+  g.apply(r);  // the first frame starts the means
+  r = {Quat{}, a * fromRotationVector(Vec3{0.1, 0, 0}), b * fromRotationVector(Vec3{0.1, 0, 0})};
+  const std::vector<Quat> in = r;
+  g.apply(r);
+  EXPECT_LT(angleBetween(r[1], in[1]), 1e-12);  // fixed
+  EXPECT_GT(angleBetween(r[2], in[2]), 0.05);   // scaled away from its mean
+}
+
+TEST(AmplitudeGain, RefusesGainsOutOfRange) {
+  EXPECT_THROW(AmplitudeGain({0.1, 1.0}, 60), Error);
+  EXPECT_THROW(AmplitudeGain({5.0, 1.0}, 60), Error);
+  EXPECT_THROW(AmplitudeGain({1.5, 0.0}, 60), Error);
+  EXPECT_THROW(AmplitudeGain({1.5, 1.0}, 0), Error);
+}
+
 }  // namespace
 }  // namespace mocha

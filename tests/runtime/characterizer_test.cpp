@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <nlohmann/json.hpp>
 
 #include "mocha/core/error.h"
 #include "mocha/core/motion_ops.h"
@@ -141,6 +142,41 @@ TEST(Characterizer, FootIkChangesOnlyTheLegs) {
       if (std::find(legs.begin(), legs.end(), j) != legs.end()) continue;
       EXPECT_EQ(plain.rotation(f, j).w, ik.rotation(f, j).w) << map.skeleton.names[j];
     }
+}
+
+// The gain itself is tested in core/pose_filter_test.cpp: here, where it comes from.
+TEST(Characterizer, TheAmplitudeGainIsTheCharactersCalibratedOneUnlessGiven) {
+  EXPECT_EQ(calibratedAmplitudeGain(R"({"ncm": {}})", MatchMethod::Ncm), 1.0);  // none calibrated
+  const std::string calibrated = R"({"amplitude_gain": {"ncm": 0.6, "nn": 1.3}})";
+  EXPECT_EQ(calibratedAmplitudeGain(calibrated, MatchMethod::Ncm), 0.6);
+  EXPECT_EQ(calibratedAmplitudeGain(calibrated, MatchMethod::NearestNeighbour), 1.3);
+  EXPECT_THROW(calibratedAmplitudeGain(R"({"amplitude_gain": {"ncm": 9}})", MatchMethod::Ncm), Error);
+
+  ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "proud";
+  o.deterministic = true;
+  o.foot_ik = false;  // the legs as the network makes them
+  const Motion src = toySource(b, 40);
+  const Motion plain = Characterizer(b, o).run(src);
+  EXPECT_EQ(Characterizer(b, o).amplitudeGain(), 1.0);
+  nlohmann::json meta = nlohmann::json::parse(b.characters.at("proud"));
+  meta["amplitude_gain"] = {{"ncm", 1.8}};
+  b.characters["proud"] = meta.dump();
+  Characterizer ch(b, o);
+  EXPECT_EQ(ch.amplitudeGain(), 1.8);
+  const Motion livelier = ch.run(src);
+  EXPECT_GT(maxDifference(plain, livelier), 1e-3);
+  // The hips (heading, path) and the legs (the stride the root moves with) as they were.
+  const std::vector<char> legs = b.skeletonMap().legJoints();
+  EXPECT_EQ(std::count(legs.begin(), legs.end(), 1), 8);
+  for (int f = 0; f < src.frames; ++f)
+    for (int j = 0; j < src.joints(); ++j)
+      if (j == 0 || legs[size_t(j)]) EXPECT_LT(angleBetween(plain.rotation(f, j), livelier.rotation(f, j)), 1e-6) << f << " " << j;
+  o.amplitude_gain = 1;  // off
+  EXPECT_LT(maxDifference(plain, Characterizer(b, o).run(src)), 1e-9);
+  o.amplitude_gain = 0.1;
+  EXPECT_THROW(Characterizer(b, o), Error);
 }
 
 // The filter itself is tested in runtime/pose_filter_test.cpp (an untrained model's velocity

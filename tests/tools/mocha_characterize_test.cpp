@@ -231,6 +231,28 @@ TEST(CliCharacterize, TrainStage2ForSeveralCharactersThenCharacterizeAndEvaluate
   ASSERT_EQ(r.code, 0) << r.output;
   EXPECT_TRUE(contains(r.output, "Nearest neighbour")) << r.output;
   EXPECT_TRUE(contains(readFile(dir + "/eval/report.md"), "| MOCHA |"));
+  // Each character's amplitude gain fitted on the training split, then applied by default.
+  r = run("model calibrate -q " + dir + "/s2/model.mocha --data " + dir + "/toy.mdc -o " + dir + "/cal.mocha --max-clips 2 --iterations 2 --tolerance 0.001");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, "amplitude gains for 2 characters")) << r.output;
+  EXPECT_TRUE(contains(r.output, "proud        nn")) << r.output;
+  r = run("characters --model " + dir + "/cal.mocha");
+  EXPECT_TRUE(contains(r.output, "amplitude gain x")) << r.output;
+  r = run("characterize " + toyInput(dir, 30, 20) + " -q --model " + dir + "/cal.mocha --character proud -o " + dir + "/o-cal.bvh");
+  EXPECT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, ", amplitude x")) << r.output;
+  r = run("characterize " + toyInput(dir, 30, 20) + " -q --model " + dir + "/cal.mocha --character proud -o " + dir + "/o-off.bvh --amplitude off");
+  EXPECT_EQ(r.code, 0) << r.output;
+  EXPECT_FALSE(contains(r.output, ", amplitude x")) << r.output;
+  r = run("characterize " + toyInput(dir, 30, 20) + " -q --model " + dir + "/cal.mocha --character proud -o " + dir + "/o-bad.bvh --amplitude 9");
+  EXPECT_EQ(r.code, 1) << r.output;
+  EXPECT_TRUE(contains(r.output, "--amplitude must be 'auto', 'off' or a gain from 0.25 to 4, not '9'")) << r.output;
+  EXPECT_FALSE(std::filesystem::exists(dir + "/o-bad.bvh"));
+  r = run("model calibrate -q " + dir + "/s2/model.mocha --data " + dir + "/toy.mdc -o " + dir + "/toy.mdc");
+  EXPECT_EQ(r.code, 1) << r.output;  // would overwrite its input
+  r = run("model calibrate -q " + dir + "/s2/model.mocha --data " + dir + "/toy.mdc -o " + dir + "/cal2.mocha --methods oracle");
+  EXPECT_EQ(r.code, 1) << r.output;
+  EXPECT_TRUE(contains(r.output, "--methods must be ncm and/or nn")) << r.output;
   // A stage-1 run with snapshots, measured while it trains: the reconstruction rung into a
   // quality curve, plotted against the hours trained.
   r = run("train stage1 -q --data " + dir + "/toy.mdc -o " + dir + "/s1snap --steps 2 --batch 2 --threads 1 --validate-every 1 --snapshots --lr-warmup 1");

@@ -2,6 +2,7 @@
 
 #include <cstdio>
 #include <filesystem>
+#include <stdexcept>
 
 #include "mocha/core/error.h"
 #include "options.h"
@@ -12,17 +13,43 @@
 
 namespace mocha::cli {
 
+double parseAmplitudeGain(const std::string& v) {
+  if (v == "auto") return 0;
+  if (v == "off") return 1;
+  size_t used = 0;
+  double g = 0;
+  try {
+    g = std::stod(v, &used);
+  } catch (const std::exception&) {
+    used = 0;
+  }
+  if (used != v.size() || !(g >= 0.25 && g <= 4)) fail("--amplitude must be 'auto', 'off' or a gain from 0.25 to 4, not '" + v + "'");
+  return g;
+}
+
 void addCharacterizerFlags(CLI::App* c, CharacterizerFlags& f) {
   c->add_option("--method", f.method, "ncm (Neural Context Matcher) or nn (nearest-neighbour baseline)")->capture_default_str();
   c->add_option("--seed", f.seed, "Seed of the matcher's sampling")->capture_default_str()->check(Seed());
   c->add_flag("--deterministic", f.deterministic, "Decode the prior's mean instead of sampling");
   c->add_option("--root", f.root, "Root motion: ratio (paper), clamped (reference) or none")->capture_default_str();
-  c->add_flag("--foot-ik,!--no-foot-ik", f.foot_ik, "Lock the feet where the source's are in contact (two-bone leg IK; on unless --no-foot-ik)");
+  c->add_flag("--foot-ik,!--no-foot-ik", f.foot_ik, "Lock the feet while they are in contact (two-bone leg IK; on unless --no-foot-ik)");
+  c->add_option("--foot-contacts", f.foot_contacts, "Which feet foot IK locks: output (the output's own toes low and slow), source (the source's toes slow) or either")
+      ->capture_default_str();
   c->add_option("--smooth", f.smoothing.halflife, "Output smoothing half-life in seconds (0 = the network output as it is)")->capture_default_str()->check(RealIn(0, 2));
+  c->add_option("--amplitude", f.amplitude,
+                "Scale the output's movement about its running mean pose: auto (the character's gain calibrated in the model, "
+                "'mocha model calibrate'; none: 1), off, or a gain from 0.25 to 4")
+      ->capture_default_str();
   c->add_option("--precision", f.precision, "Network number format: fp32 (exact), bf16-products (bfloat16 matrix products, float32 elsewhere) or bf16 (all bfloat16; both faster on CPUs with AMX / AVX512-BF16)")
       ->capture_default_str();
   c->add_option("--network-rate", f.network_rate, "For an input faster than the model: run the networks at every frame (stream) or at the model's rate, the frames between extrapolated from the network's velocities (model: half the compute at 60 Hz into a 30 fps model)")
       ->capture_default_str();
+}
+
+FootContacts parseFootContactsFlag(const std::string& v) {
+  FootContacts c;
+  if (!parseFootContacts(v, c)) fail("--foot-contacts must be 'output', 'source' or 'either', not '" + v + "'");
+  return c;
 }
 
 CharacterizerOptions characterizerOptions(const CharacterizerFlags& f, const std::string& character) {
@@ -34,6 +61,8 @@ CharacterizerOptions characterizerOptions(const CharacterizerFlags& f, const std
   o.seed = f.seed;
   o.deterministic = f.deterministic;
   o.foot_ik = f.foot_ik;
+  o.foot.contacts = parseFootContactsFlag(f.foot_contacts);
+  o.amplitude_gain = parseAmplitudeGain(f.amplitude);
   o.smoothing = f.smoothing;
   if (f.network_rate != "stream" && f.network_rate != "model") fail("--network-rate must be 'stream' or 'model', not '" + f.network_rate + "'");
   o.networks_at_model_rate = f.network_rate == "model";

@@ -18,12 +18,17 @@ struct CharacterizerFlags {
   uint64_t seed = CharacterizerOptions{}.seed;
   bool foot_ik = CharacterizerOptions{}.foot_ik, deterministic = CharacterizerOptions{}.deterministic;
   PoseFilterOptions smoothing;
+  std::string amplitude = "auto", foot_contacts = footContactsName(FootIkOptions{}.contacts);
 };
 
-// --method --seed --deterministic --root --foot-ik --smooth --precision --network-rate
+// --method --seed --deterministic --root --foot-ik --foot-contacts --smooth --amplitude --precision --network-rate
 void addCharacterizerFlags(CLI::App* command, CharacterizerFlags& flags);
 // The options they give for `character`; fails naming the flag whose value is not known.
 CharacterizerOptions characterizerOptions(const CharacterizerFlags& flags, const std::string& character);
+// --amplitude: "auto" -> 0 (the model's calibration), "off" -> 1, or a gain from 0.25 to 4.
+double parseAmplitudeGain(const std::string& value);
+// --foot-contacts: "output", "source" or "either".
+FootContacts parseFootContactsFlag(const std::string& value);
 // The shipped model (models/mocha-cpu.mocha, installed or in the checkout); fails when missing.
 std::string defaultModel();
 

@@ -51,7 +51,7 @@ ModelInput loadInput(const std::string& path, const ModelBundle& model, const st
 // the time they took.
 struct CharacterizeRun {
   int frames = 0;
-  double seconds = 0, fps = 0, model_fps = 0;
+  double seconds = 0, fps = 0, model_fps = 0, amplitude_gain = 1;
   std::string input_how;  // how the input reached the model's joints
   std::string timing() const {
     char buf[200];
@@ -79,6 +79,7 @@ CharacterizeRun characterizeFile(const std::string& input, const ModelBundle& mo
   run.fps = ch.streamFps();
   run.model_fps = ch.fps();
   run.input_how = in.how();
+  run.amplitude_gain = ch.amplitudeGain();
   if (rig == OutputRig::Input) {
     InputRigOptions ro;
     ro.keep_proportions = a.keep_proportions;
@@ -105,8 +106,10 @@ void characterize(const CharacterizeArgs& a) {
   }
   checkWritable(a.output);  // a bad output path fails before the work, leaving nothing behind
   const CharacterizeRun run = characterizeFile(a.input, model, a, a.output);
-  std::printf("%s -> %s: %d frames as '%s' (%s%s; input by %s; on the %s's rig); %s\n", a.input.c_str(), a.output.c_str(), run.frames,
-              a.character.c_str(), a.flags.method.c_str(), a.flags.foot_ik ? ", foot IK" : "", run.input_how.c_str(), a.rig.c_str(),
+  char gain[64] = "";
+  if (run.amplitude_gain != 1) std::snprintf(gain, sizeof gain, ", amplitude x%.2f", run.amplitude_gain);
+  std::printf("%s -> %s: %d frames as '%s' (%s%s%s; input by %s; on the %s's rig); %s\n", a.input.c_str(), a.output.c_str(), run.frames,
+              a.character.c_str(), a.flags.method.c_str(), a.flags.foot_ik ? ", foot IK" : "", gain, run.input_how.c_str(), a.rig.c_str(),
               run.timing().c_str());
   if (a.view) {
     ViewerOptions vo;
@@ -136,6 +139,9 @@ void characters(const std::string& model_arg) {
     std::printf("  %-12s %-34s %s%s  (bones %.2fx the training skeleton's)\n", c.name.c_str(), c.source_clips.c_str(),
                 c.proportions.empty() ? "original proportions" : "proportions: ", c.proportions.c_str(), size);
     if (!c.description.empty()) std::printf("  %-12s %s\n", "", c.description.c_str());
+    const std::string& meta = model.characters.at(c.name);
+    const double ncm = calibratedAmplitudeGain(meta, MatchMethod::Ncm), nn = calibratedAmplitudeGain(meta, MatchMethod::NearestNeighbour);
+    if (ncm != 1 || nn != 1) std::printf("  %-12s amplitude gain x%.2f (ncm), x%.2f (nn): 'mocha model calibrate'\n", "", ncm, nn);
   }
 }
 

@@ -10,6 +10,7 @@
 #include "mocha/core/error.h"
 #include "mocha/core/file.h"
 #include "mocha/eval/evaluate.h"
+#include "characterizer_flags.h"
 #include "commands.h"
 #include "options.h"
 
@@ -26,6 +27,7 @@ struct EvalArgs {
   uint64_t seed = 1777;
   bool quiet = false, no_nn = false;
   std::vector<std::string> nn_databases;  // empty = the library's default
+  std::string amplitude = "auto", foot_contacts = footContactsName(FootIkOptions{}.contacts);
   eval::EvalOptions lib;    // options bound to flags directly (their defaults are the library's)
 };
 
@@ -40,6 +42,8 @@ void runEval(const EvalArgs& a, const std::string& command) {
       if (std::find(o.nn_databases.begin(), o.nn_databases.end(), d) == o.nn_databases.end()) o.nn_databases.push_back(d);
     }
   }
+  o.amplitude_gain = parseAmplitudeGain(a.amplitude);
+  o.foot.contacts = parseFootContactsFlag(a.foot_contacts);
   o.models.push_back({"MOCHA", a.model, !a.no_nn});
   for (const std::string& s : a.ablations) {
     const size_t eq = s.find('=');
@@ -103,6 +107,11 @@ void addEvalCommands(CLI::App& app) {
       ->check(WholeIn(0, 2000));
   e->add_option("--seed", a->seed, "Seed of the matcher's sampling")->capture_default_str()->check(Seed());
   e->add_flag("--foot-ik,!--no-foot-ik", a->lib.foot_ik, "Every characterized row with foot IK, as 'mocha characterize' does by default (--no-foot-ik: without, as --no-foot-ik there)");
+  e->add_option("--foot-contacts", a->foot_contacts, "Which feet foot IK locks, as 'mocha characterize --foot-contacts': output, source or either")
+      ->capture_default_str();
+  e->add_option("--amplitude", a->amplitude,
+                "The matching rows' amplitude gain, as 'mocha characterize --amplitude': auto (each character's calibrated one), off, or a gain from 0.25 to 4")
+      ->capture_default_str();
   e->add_flag("--deterministic", a->lib.deterministic, "The matcher decodes its prior's mean instead of sampling it");
   e->add_option("--threads", a->threads, "CPU threads (0 = all cores)")->capture_default_str()->check(WholeIn(0, 256));
   e->add_option("--smooth", a->lib.smoothing.halflife, "The characterizer's output smoothing half-life in seconds (0 = off)")

@@ -1,14 +1,21 @@
+#include <ATen/Parallel.h>
+
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <memory>
 
 #include "mocha/core/error.h"
 #include "mocha/core/file.h"
+#include "mocha/data/dataset_cache.h"
+#include "mocha/eval/calibrate.h"
 #include "mocha/format/model_bundle.h"
 #include "mocha/nn/bundle_storage.h"
 #include "mocha/nn/cost.h"
 #include "mocha/nn/generator.h"
+#include "characterizer_flags.h"
 #include "commands.h"
+#include "options.h"
 
 namespace mocha::cli {
 
@@ -61,6 +68,39 @@ void rebase(const std::string& in, const std::string& generator, const std::stri
               b.characters.size() == 1 ? "" : "s", generator.c_str());
 }
 
+struct CalibrateArgs {
+  std::string in, data, out;
+  std::vector<std::string> methods = {"ncm", "nn"};
+  int threads = 1;
+  bool quiet = false;
+  eval::AmplitudeCalibrationOptions lib;  // bound to flags directly (their defaults are the library's)
+};
+
+void calibrate(const CalibrateArgs& a) {
+  at::set_num_threads(std::max(1, a.threads));
+  refuseOverwritingInput(a.out, "-o", a.data);
+  checkWritable(a.out);
+  eval::AmplitudeCalibrationOptions o = a.lib;
+  o.methods.clear();
+  for (const std::string& m : a.methods) {
+    MatchMethod method;
+    if (!parseMatchMethod(m, method) || method == MatchMethod::Oracle) fail("--methods must be ncm and/or nn (comma-separated), not '" + m + "'");
+    o.methods.push_back(method);
+  }
+  o.progress = !a.quiet;
+  ModelBundle b = readModelBundle(a.in);
+  const DatasetCache cache = readDatasetCache(a.data);
+  const auto fits = eval::calibrateAmplitude(cache, b, o);
+  eval::storeAmplitudeGains(b, fits, a.data);
+  writeModelBundle(a.out, b);
+  readModelBundle(a.out);  // what was written reads back
+  std::printf("%-12s %-6s %8s %12s %12s\n", "character", "method", "gain", "amplitude", "calibrated");
+  for (const auto& f : fits)
+    std::printf("%-12s %-6s %8.3f %12.2f %12.2f\n", f.character.c_str(), matchMethodName(f.method), f.gain, f.before, f.after);
+  std::printf("%s: amplitude gains for %zu character%s (fitted on %d training-split '%s' clips of %s)\n", a.out.c_str(), fits.size() / std::max<size_t>(1, o.methods.size()),
+              fits.size() / std::max<size_t>(1, o.methods.size()) == 1 ? "" : "s", fits.empty() ? 0 : fits[0].sources, o.source_style.c_str(), a.data.c_str());
+}
+
 }  // namespace
 
 void addModelCommands(CLI::App& app) {
@@ -99,6 +139,23 @@ void addModelCommands(CLI::App& app) {
   r->add_option("--generator", ra->generator, "Stage-1 model (or bundle) whose generator to use")->required();
   r->add_option("-o,--out", ra->out, "Model bundle to write (atomically; may be the same file)")->required();
   r->callback([ra] { rebase(ra->in, ra->generator, ra->out); });
+
+  auto ca = std::make_shared<CalibrateArgs>();
+  auto* c = model->add_subcommand("calibrate",
+                                  "Fit each character's amplitude gain on the training split: the gain under which the characterizer's "
+                                  "output moves as much as the character's real motion ('mocha characterize --amplitude auto' applies it)");
+  c->add_option("model", ca->in, "Model bundle whose characters to calibrate")->required();
+  c->add_option("--data", ca->data, "Dataset cache (its training split gives the sources and the characters' real motion; the rate the gains are fitted at)")->required();
+  c->add_option("-o,--out", ca->out, "Model bundle to write (atomically; may be the same file)")->required();
+  c->add_option("--characters", ca->lib.characters, "Characters, comma-separated (default: every character of the model that the cache knows)")->delimiter(',');
+  c->add_option("--methods", ca->methods, "Methods to fit a gain for, comma-separated: ncm, nn")->delimiter(',')->capture_default_str();
+  c->add_option("--source-style", ca->lib.source_style, "Style of the training-split source clips")->capture_default_str();
+  c->add_option("--max-clips", ca->lib.max_clips, "Source clips at most")->capture_default_str()->check(WholeIn(1, 1000000));
+  c->add_option("--iterations", ca->lib.iterations, "Characterizations per character and method, at most")->capture_default_str()->check(WholeIn(1, 20));
+  c->add_option("--tolerance", ca->lib.tolerance, "Stop when the amplitude is within this of 1")->capture_default_str()->check(RealIn(0.001, 1));
+  c->add_option("--threads", ca->threads, "CPU threads")->capture_default_str()->check(WholeIn(1, 256));
+  c->add_flag("-q,--quiet", ca->quiet, "No progress bar");
+  c->callback([ca] { calibrate(*ca); });
 }
 
 }  // namespace mocha::cli

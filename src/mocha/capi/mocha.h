@@ -85,9 +85,11 @@ typedef struct mocha_options {
   int method;               /* enum mocha_method */
   uint64_t seed;            /* the matcher's random samples (the same seed, the same output) */
   int deterministic;        /* non-zero: the matcher decodes its prior's mean, not a sample */
-  int foot_ik;              /* non-zero (the default): lock the feet the source has in contact */
+  int foot_ik;              /* non-zero (the default): lock the feet while they are in contact */
   double smoothing_halflife; /* seconds; 0 = the network's output as it is */
   double stream_fps;        /* the rate poses are pushed at, 1 to 1000 Hz; 0 = the model's */
+  double amplitude_gain;    /* the output's movement scaled about its running mean: 0 (the default) the
+                             * character's gain calibrated in the model (1 where none), 1 none, or 0.25 to 4 */
 } mocha_options;
 
 void mocha_options_init(mocha_options* options);

@@ -146,6 +146,7 @@ void mocha_options_init(mocha_options* options) {
   options->foot_ik = d.foot_ik ? 1 : 0;
   options->smoothing_halflife = d.smoothing.halflife;
   options->stream_fps = d.stream_fps;
+  options->amplitude_gain = d.amplitude_gain;
 }
 
 mocha_characterizer* mocha_characterizer_create(const mocha_model* model, const mocha_options* options) {
@@ -174,6 +175,9 @@ mocha_characterizer* mocha_characterizer_create(const mocha_model* model, const 
     if (!(o.stream_fps == 0 || (o.stream_fps >= 1 && o.stream_fps <= 1000)))
       mocha::fail("options.stream_fps " + std::to_string(o.stream_fps) + " is outside 1 to 1000 Hz (0: the model's rate)");
     co.stream_fps = o.stream_fps;
+    if (!(o.amplitude_gain == 0 || (o.amplitude_gain >= 0.25 && o.amplitude_gain <= 4)))
+      mocha::fail("options.amplitude_gain " + std::to_string(o.amplitude_gain) + " is outside 0.25 to 4 (0: the model's calibration)");
+    co.amplitude_gain = o.amplitude_gain;
     auto c = std::make_unique<mocha_characterizer>(mocha::Characterizer(m.bundle, co));
     const int J = c->impl.inputSkeleton().size();
     c->source.rotations.resize(size_t(J));

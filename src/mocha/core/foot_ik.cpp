@@ -26,6 +26,24 @@ void decaySpring(Vec3& x, Vec3& v, double halflife, double dt) {
 
 }  // namespace
 
+const char* footContactsName(FootContacts c) {
+  switch (c) {
+    case FootContacts::Source: return "source";
+    case FootContacts::Output: return "output";
+    case FootContacts::Either: return "either";
+  }
+  return "?";
+}
+
+bool parseFootContacts(const std::string& name, FootContacts& out) {
+  for (FootContacts c : {FootContacts::Source, FootContacts::Output, FootContacts::Either})
+    if (name == footContactsName(c)) {
+      out = c;
+      return true;
+    }
+  return false;
+}
+
 void twoBoneIk(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& t, const Vec3& pole, const Quat& a_gr, const Quat& b_gr,
                Quat& a_lr, Quat& b_lr, double eps) {
   const double lab = length(b - a), lcb = length(b - c);
@@ -63,14 +81,16 @@ FootIk::FootIk(const SkeletonMap& map, const FootIkOptions& options, double fps)
 
 void FootIk::reset() {
   for (Side& d : side_) {
-    d.locked = d.contact = false;
+    d.locked = d.contact = d.own_contact = d.seen_velocity = false;
     d.fresh = true;
+    d.ground = 0;
+    d.velocity = Vec3{};
     d.point = d.offset = d.offset_vel = d.prev_input = Vec3{};
     d.pole = Vec3{0, 0, 1};
   }
 }
 
-void FootIk::apply(std::vector<Quat>& rot, const std::vector<Vec3>& pos, const bool contacts[2]) {
+void FootIk::apply(std::vector<Quat>& rot, const std::vector<Vec3>& pos, const bool source_contacts[2]) {
   const int J = int(parents_.size());
   std::vector<Vec3> gp(J);
   std::vector<Quat> gr(J);
@@ -87,6 +107,26 @@ void FootIk::apply(std::vector<Quat>& rot, const std::vector<Vec3>& pos, const b
     }
   };
   fk();
+  // The pose's own contacts: a toe low and slow comes into contact, and stays until it rises or
+  // speeds up (hysteresis).
+  const double keep = std::exp(-std::log(2.0) * dt_ / std::max(opt_.speed_halflife, 1e-6));
+  for (int s = 0; s < 2; ++s) {
+    Side& d = side_[s];
+    if (d.hip < 0) continue;
+    const Vec3 toe = gp[d.toe];
+    if (d.fresh) {  // no velocity yet: not in contact
+      d.ground = toe.y;
+      d.own_contact = false;
+      continue;
+    }
+    const Vec3 u = (toe - d.prev_input) * (1.0 / dt_);
+    d.velocity = d.seen_velocity ? d.velocity * keep + u * (1.0 - keep) : u;
+    d.seen_velocity = true;
+    d.ground = std::min(d.ground, toe.y);
+    const double speed = std::sqrt(d.velocity.x * d.velocity.x + d.velocity.z * d.velocity.z), height = toe.y - d.ground;
+    d.own_contact = d.own_contact ? height < opt_.release_height && speed < opt_.release_speed
+                                  : height < opt_.contact_height && speed < opt_.contact_speed;
+  }
   for (int s = 0; s < 2; ++s) {
     Side& d = side_[s];
     if (d.hip < 0) continue;
@@ -97,23 +137,28 @@ void FootIk::apply(std::vector<Quat>& rot, const std::vector<Vec3>& pos, const b
     }
     const Vec3 input_vel = (input - d.prev_input) * (1.0 / dt_);
     d.prev_input = input;
+    const bool in_contact = opt_.contacts == FootContacts::Source ? source_contacts[s]
+                            : opt_.contacts == FootContacts::Output ? d.own_contact
+                                                                    : source_contacts[s] || d.own_contact;
     decaySpring(d.offset, d.offset_vel, opt_.blend_halflife, dt_);
     Vec3 out = (d.locked ? d.point : input) + d.offset;
     const bool unlock = d.locked && length(d.point - input) > opt_.unlock_radius;
-    if (contacts[s] && !d.contact && !d.locked) {
-      // Contact begins: lock where the toe is now (on the ground).
+    if (in_contact && !d.contact && !d.locked) {
+      // Contact begins: lock where the toe is now, at its own height (not below foot_height).
       d.locked = true;
       d.point = out;
-      d.point.y = opt_.foot_height;
+      d.point.y = std::max(std::min(out.y, input.y), opt_.foot_height);
       d.offset = (input + d.offset) - d.point;
       d.offset_vel = input_vel + d.offset_vel;
-    } else if (d.locked && (unlock || !contacts[s])) {
+    } else if (d.locked && (unlock || !in_contact)) {
       // Contact ends (or the pose moved too far away): blend back to the pose's own toe.
       d.locked = false;
       d.offset = (d.point + d.offset) - input;
       d.offset_vel = d.offset_vel - input_vel;
     }
-    d.contact = contacts[s];
+    d.contact = in_contact;
+    // A locked toe settles with the pose's own (a pose whose toe comes lower than the lock).
+    if (d.locked) d.point.y = std::max(std::min(d.point.y, input.y), opt_.foot_height);
     out = (d.locked ? d.point : input) + d.offset;
     out.y = std::max(out.y, opt_.foot_height);
     // Reach: the heel goes where the target toe puts it; the knee bends the way it already does.

@@ -1,38 +1,67 @@
 // Foot-contact clean-up for the online characterizer (reference spec 10.3 step 6, in the style of
-// Learned Motion Matching): while the source has a foot in contact, the output's toe is locked to
-// where the contact began (at least foot_height above the ground) and the leg reaches it by
-// two-bone IK on (upper leg, lower leg); on release the lock blends out with a critically damped
-// spring. Only the two leg rotations change; bone lengths and the hips stay as they are.
+// Learned Motion Matching): while a foot is in contact, the output's toe is locked to where the
+// contact began (at its own height there, at least foot_height above the ground) and the leg
+// reaches it by two-bone IK on (upper leg, lower leg); on release the lock blends out with a
+// critically damped spring. Only the two leg rotations change; bone lengths and the hips stay as
+// they are.
+//
+// Which feet are in contact (FootContacts): the source's (its toes slow: the reference), or the
+// output pose's own toes (low and slow, with hysteresis). The output does not step in phase
+// with the source: a characterized stride is longer or shorter, and its foot lands when the
+// source's is still swinging, so source contacts lock it late and it slides until they do.
 //
 // Works on poses of a profile's network joints (joint 0 = hips, world translation; the others
 // local), metres, Y up. The toes are the profile's toe joints; heel, knee and hip are their
 // parent, grandparent and great-grandparent.
 #pragma once
 
+#include <string>
 #include <vector>
 
 #include "mocha/core/profile.h"
 
 namespace mocha {
 
+enum class FootContacts {
+  Source,  // the source's toes are slow (the reference's rule)
+  Output,  // the output pose's toe is low and slow (before IK), with hysteresis
+  Either,  // either of the two
+};
+const char* footContactsName(FootContacts c);  // "source", "output", "either"
+bool parseFootContacts(const std::string& name, FootContacts& out);
+
 struct FootIkOptions {
+  FootContacts contacts = FootContacts::Either;
   double unlock_radius = 0.2;       // m: a locked toe further than this from the pose's own toe unlocks
   double foot_height = 0.02;        // m: lowest height of a locked toe
   double blend_halflife = 0.1;      // s: spring half-life of the blend in and out of a lock
   double max_length_buffer = 0.015; // m: the leg never straightens closer than this to full length
+  // FootContacts::Output: a toe within contact_height of the lowest it has been since reset() and
+  // slower than contact_speed (horizontal, smoothed over speed_halflife) comes into contact; it
+  // stays in contact until it rises above release_height or moves faster than release_speed.
+  double contact_height = 0.03;     // m
+  double contact_speed = 0.6;       // m/s
+  double release_height = 0.06;     // m
+  double release_speed = 1.2;       // m/s
+  double speed_halflife = 0.02;     // s
 };
 
 class FootIk {
  public:
   FootIk(const SkeletonMap& map, const FootIkOptions& options, double fps);
   void reset();
-  // contacts[0] = left, [1] = right. Modifies the upper- and lower-leg rotations of `rotations`.
-  void apply(std::vector<Quat>& rotations, const std::vector<Vec3>& positions, const bool contacts[2]);
+  // source_contacts[0] = left, [1] = right: the source's (used unless options.contacts is
+  // Output). Modifies the upper- and lower-leg rotations of `rotations`.
+  void apply(std::vector<Quat>& rotations, const std::vector<Vec3>& positions, const bool source_contacts[2]);
+  // Whether each foot was locked by the last apply() (tests, the bench).
+  bool locked(int side) const { return side_[side].locked; }
 
  private:
   struct Side {
     int toe = -1, heel = -1, knee = -1, hip = -1;
-    bool locked = false, contact = false, fresh = true;
+    bool locked = false, contact = false, fresh = true, own_contact = false, seen_velocity = false;
+    double ground = 0;  // the lowest the pose's toe has been
+    Vec3 velocity;      // the pose's toe's, smoothed
     Vec3 point, offset, offset_vel, prev_input, pole{0, 0, 1};
   };
   std::vector<int> parents_;

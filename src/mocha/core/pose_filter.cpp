@@ -1,6 +1,7 @@
 #include "mocha/core/pose_filter.h"
 
 #include <cmath>
+#include <utility>
 
 #include "mocha/core/error.h"
 
@@ -30,6 +31,32 @@ void PoseFilter::apply(std::vector<Quat>& rotations, Vec3& hips, const std::vect
   }
   hips_ = (hips_ + hips_velocity * dt_) * (1.0 - blend_) + hips * blend_;
   hips = hips_;
+}
+
+AmplitudeGain::AmplitudeGain(const AmplitudeGainOptions& options, double fps, std::vector<char> fixed)
+    : gain_(options.gain), fixed_(std::move(fixed)) {
+  if (!(options.gain >= 0.25 && options.gain <= 4)) fail("amplitude gain " + std::to_string(options.gain) + " is out of range (0.25 to 4)");
+  if (!(options.mean_halflife > 0 && options.mean_halflife <= 60))
+    fail("amplitude gain: mean half-life " + std::to_string(options.mean_halflife) + " s is out of range (above 0, at most 60 s)");
+  if (!(fps > 0)) fail("amplitude gain: the frame rate must be positive");
+  keep_ = std::pow(0.5, 1.0 / (fps * options.mean_halflife));
+}
+
+void AmplitudeGain::reset() { started_ = false; }
+
+void AmplitudeGain::apply(std::vector<Quat>& rotations) {
+  if (!enabled()) return;
+  if (!started_ || mean_.size() != rotations.size()) {
+    mean_ = rotations;
+    started_ = true;
+    return;
+  }
+  for (size_t j = 1; j < rotations.size(); ++j) {
+    if (j < fixed_.size() && fixed_[j]) continue;
+    mean_[j] = normalize(slerp(rotations[j], mean_[j], keep_));
+    const Vec3 about = toRotationVector(mean_[j].conjugate() * rotations[j]);
+    rotations[j] = normalize(mean_[j] * fromRotationVector(about * gain_));
+  }
 }
 
 }  // namespace mocha

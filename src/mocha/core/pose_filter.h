@@ -42,4 +42,33 @@ class PoseFilter {
   Vec3 hips_;
 };
 
+// Amplitude gain (not in the paper or the reference): each joint's local rotation scaled about its
+// running mean, q = m exp(g log(m^-1 q)), the mean an exponential average of the joint's recent
+// rotations (slerp, half-life mean_halflife). g > 1 makes a motion livelier, g < 1 calmer; the
+// posture the mean holds is kept, and so are the timing and the root. Causal: no delay. It is how
+// a character's calibrated gain (`mocha model calibrate`) is applied: the matcher's output moves
+// 0.7x as much as `active`'s real motion and 1.6x as much as `elderly`'s on the shipped model.
+// Joint 0 (the hips, world rotation: the heading) is left as it is, and so are the joints `fixed`
+// marks: the characterizer leaves the legs (SkeletonMap::legJoints), whose stride carries the body
+// the source's root moves: scaled, the planted foot would slide or be dragged behind the body.
+struct AmplitudeGainOptions {
+  double gain = 1.0;            // 1 = off; 0.25 to 4
+  double mean_halflife = 1.0;   // s: the running mean's half-life (about a stride)
+};
+
+class AmplitudeGain {
+ public:
+  // `fixed`: per joint, non-zero for a joint left as it is (empty: none but joint 0).
+  AmplitudeGain(const AmplitudeGainOptions& options, double fps, std::vector<char> fixed = {});
+  void reset();  // the next frame starts the mean (passed through)
+  void apply(std::vector<Quat>& rotations);
+  bool enabled() const { return gain_ != 1.0; }
+
+ private:
+  double gain_, keep_;  // keep_: the mean's share per frame
+  bool started_ = false;
+  std::vector<char> fixed_;
+  std::vector<Quat> mean_;
+};
+
 }  // namespace mocha

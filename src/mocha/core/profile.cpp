@@ -175,6 +175,13 @@ SkeletonProfile findProfile(const std::string& name_or_path) {
   fail("unknown skeleton profile '" + name_or_path + "' (built-in: " + names + "; or give a path to a profile JSON file)");
 }
 
+std::vector<char> SkeletonMap::legJoints() const {
+  std::vector<char> legs(size_t(joints()), 0);
+  for (int toe : {left_toe, right_toe})
+    for (int j = toe, k = 0; j > 0 && k < 4; j = skeleton.parents[size_t(j)], ++k) legs[size_t(j)] = 1;
+  return legs;
+}
+
 std::vector<std::vector<int>> SkeletonMap::partJoints() const {
   std::vector<std::vector<int>> v(kBodyParts);
   for (int j = 0; j < joints(); ++j) v[part_of[j]].push_back(j);

@@ -74,6 +74,9 @@ struct SkeletonMap {
   int joints() const { return skeleton.size(); }
   // Joints of each body part in network order.
   std::vector<std::vector<int>> partJoints() const;
+  // Per network joint: 1 for the legs' joints, each toe and its three ancestors (foot, lower and
+  // upper leg: the chain foot IK bends), 0 for the others.
+  std::vector<char> legJoints() const;
 };
 
 struct ProfileMatch {

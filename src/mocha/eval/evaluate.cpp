@@ -561,6 +561,8 @@ class Evaluation {
     co.deterministic = opt_.deterministic;
     co.smoothing = opt_.smoothing;
     co.foot_ik = opt_.foot_ik;
+    co.foot = opt_.foot;
+    co.amplitude_gain = method == MatchMethod::Oracle ? 1.0 : opt_.amplitude_gain;
     co.stream_fps = cache_.features.fps;
     return co;
   }
@@ -737,7 +739,10 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
           return l;
         }() << ", the same for every row); windows every " << opt.window_stride << " frames"
      << (opt.smoothing.halflife > 0 ? "; output smoothing half-life " + num(opt.smoothing.halflife, 3) + " s" : "; no output smoothing")
-     << (opt.foot_ik ? "; foot IK on (the feet locked where the source's are in contact)" : "")
+     << (opt.foot_ik ? std::string("; foot IK on (the feet locked while in contact: ") + footContactsName(opt.foot.contacts) + " contacts)" : "")
+     << (opt.amplitude_gain == 0 ? "; each character's calibrated amplitude gain for the matcher and the baseline, where the model has one"
+         : opt.amplitude_gain == 1 ? "; no amplitude gain"
+                                   : "; amplitude gain " + num(opt.amplitude_gain, 2) + " on the matching rows")
      << (opt.deterministic ? "; the matcher decodes its prior's mean" : "; the matcher samples its prior (seed " + std::to_string(opt.seed) + ")") << ". SRA: style classifier against the target's style; CRA: content classifier "
      << "against the source's content; FMD: Frechet distance of the style classifier's features to the target character's real "
      << "test-split windows, averaged over targets. Skate: share of frames with a toe below " << num(100 * opt.plausibility.contact_height, 0)

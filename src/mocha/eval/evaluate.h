@@ -75,7 +75,11 @@ struct EvalOptions {
   uint64_t seed = 1777;
   bool deterministic = CharacterizerOptions{}.deterministic;  // the matcher decodes the prior's mean (CharacterizerOptions)
   PoseFilterOptions smoothing;    // the characterizer's output smoothing (CharacterizerOptions)
-  bool foot_ik = CharacterizerOptions{}.foot_ik;  // lock the feet the source has in contact (every row but the ground truth)
+  bool foot_ik = CharacterizerOptions{}.foot_ik;  // lock the feet in contact (every row but the ground truth)
+  FootIkOptions foot;                               // which feet are in contact (CharacterizerOptions::foot)
+  // The matching rows' amplitude gain (CharacterizerOptions::amplitude_gain): 0, each character's
+  // calibrated one, as `mocha characterize` by default; 1, none. The ladder's oracle rungs take none.
+  double amplitude_gain = CharacterizerOptions{}.amplitude_gain;
   PlausibilityOptions plausibility;
   // Context-space plot (paper Figure 8 b): at most this many real test windows per character
   // (every window_stride frames, thinned evenly), projected by t-SNE; 0 = no plot.

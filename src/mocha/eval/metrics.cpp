@@ -97,14 +97,19 @@ Plausibility plausibility(const Motion& m, const SkeletonMap& map, const Plausib
   return out;
 }
 
-double rotationSpread(const Motion& m, int window, int stride) {
+double rotationSpread(const Motion& m, int window, int stride, const std::vector<char>* skip) {
   if (m.frames < 1 || m.joints() < 2) return 0;
   const int T = std::min(window, m.frames);
+  auto skipped = [&](int j) { return skip && size_t(j) < skip->size() && (*skip)[size_t(j)]; };
+  int joints = 0;
+  for (int j = 1; j < m.joints(); ++j) joints += !skipped(j);
+  if (joints == 0) return 0;
   double sum = 0;
   int count = 0;
   for (int start = 0; start + T <= m.frames; start += std::max(1, stride)) {
     double windows_sum = 0;
     for (int j = 1; j < m.joints(); ++j) {
+      if (skipped(j)) continue;
       // Mean rotation: sign-aligned quaternions averaged and normalised (close to the Karcher mean
       // for the spreads of a second of motion).
       const Quat first = m.rotation(start, j);
@@ -122,7 +127,7 @@ double rotationSpread(const Motion& m, int window, int stride) {
       }
       windows_sum += std::sqrt(sq / T);
     }
-    sum += windows_sum / (m.joints() - 1);
+    sum += windows_sum / joints;
     ++count;
   }
   return count ? sum / count : 0;

@@ -38,6 +38,8 @@ Plausibility plausibility(const Motion& m, const SkeletonMap& map, const Plausib
 // each joint's (hips excluded) RMS angle, in radians, between its local rotation and the window's
 // mean rotation, averaged over the joints and the windows. The evaluation's amplitude is an
 // output's value over its target character's real motion's: 1.0 is as lively as the target.
-double rotationSpread(const Motion& m, int window, int stride);
+// `skip` (optional, per joint): joints left out (the calibration leaves out the legs, which the
+// amplitude gain does not scale).
+double rotationSpread(const Motion& m, int window, int stride, const std::vector<char>* skip = nullptr);
 
 }  // namespace mocha::eval

@@ -151,6 +151,8 @@ struct Characterizer::Impl {
   std::unique_ptr<CausalReferenceFrame> reference;
   std::unique_ptr<FootIk> foot_ik;
   std::unique_ptr<PoseFilter> smoother;
+  double amplitude_gain = 1.0;  // CharacterizerOptions::amplitude_gain, or the bundle's calibration
+  std::unique_ptr<AmplitudeGain> amplitude;
 
   // Stream state.
   struct Frame {
@@ -215,6 +217,11 @@ struct Characterizer::Impl {
         fail("model: character '" + o.character + "' was trained for another network size");
       if (character.skeleton.size() != J) fail("model: character '" + o.character + "' has a skeleton of another size");
     }
+    if (o.amplitude_gain != 0) {
+      amplitude_gain = o.amplitude_gain;
+    } else if (!oracle_only && o.method != MatchMethod::Oracle) {
+      amplitude_gain = calibratedAmplitudeGain(it->second, o.method);
+    }
     x_mean = nn::jointStats(b.stats.x_mean, J);
     x_std = nn::jointStats(b.stats.x_std, J);
     y_mean = nn::jointStats(b.stats.y_mean, J);
@@ -263,8 +270,11 @@ struct Characterizer::Impl {
     spacing = stream_fps / features.fps;
     reference = std::make_unique<CausalReferenceFrame>(map, features.reference, stream_fps);
     foot_ik.reset();
-    if (opt.foot_ik) foot_ik = std::make_unique<FootIk>(map, FootIkOptions{}, stream_fps);
+    if (opt.foot_ik) foot_ik = std::make_unique<FootIk>(map, opt.foot, stream_fps);
     smoother = std::make_unique<PoseFilter>(opt.smoothing, stream_fps);
+    AmplitudeGainOptions ao;
+    ao.gain = amplitude_gain;
+    amplitude = std::make_unique<AmplitudeGain>(ao, stream_fps, map.legJoints());
     reset();
   }
 
@@ -306,6 +316,7 @@ struct Characterizer::Impl {
     reference->reset();
     if (foot_ik) foot_ik->reset();
     smoother->reset();
+    amplitude->reset();
     started = false;
     pushed = 0;
     ticks = 0;
@@ -361,6 +372,7 @@ struct Characterizer::Impl {
     }
     placeRoot(out, newest, last_ratio, pr.rp, pr.rq);
     if (smoother->enabled()) smooth(out, newest);
+    amplitude->apply(out.rotations);
     if (foot_ik) lockFeet(out);  // the contacts of the last window
     ++pushed;
     return out;
@@ -382,6 +394,7 @@ struct Characterizer::Impl {
     last_ratio = rootRatio(head, row, pr.model_frames);
     placeRoot(out, newest, last_ratio, pr.rp, pr.rq);                              // 5.
     if (smoother->enabled()) smooth(out, newest);                                  // 6.
+    amplitude->apply(out.rotations);
     if (foot_ik) lockFeet(out);
     if (opt.networks_at_model_rate) {
       last_newest.assign(newest, newest + size_t(J) * kJointChannels);
@@ -562,8 +575,8 @@ struct Characterizer::Impl {
     smoother->apply(out.rotations, out.positions[0], velocities, out_root_rot.rotate(Vec3{newest[9], newest[10], newest[11]}));
   }
 
-  // 6. Foot IK on the feet the source has in contact: its toes' speed at the newest frame (no
-  // look-ahead filter).
+  // 6. Foot IK (core/foot_ik.h): the source's contacts are its toes' speed at the newest frame
+  // (no look-ahead filter); FootIk adds the output's own where FootIkOptions::contacts says.
   void lockFeet(Pose& out) {
     bool contacts[2];
     const int toes[2] = {map.left_toe, map.right_toe};
@@ -574,6 +587,17 @@ struct Characterizer::Impl {
     foot_ik->apply(out.rotations, out.positions, contacts);
   }
 };
+
+double calibratedAmplitudeGain(const std::string& character_json, MatchMethod method) {
+  const nlohmann::json j = nlohmann::json::parse(character_json, nullptr, false);
+  if (j.is_discarded() || !j.is_object() || !j.contains("amplitude_gain")) return 1.0;
+  const nlohmann::json& g = j["amplitude_gain"];
+  const char* name = matchMethodName(method);
+  if (!g.is_object() || !g.contains(name) || !g[name].is_number()) return 1.0;
+  const double v = g[name].get<double>();
+  if (!(v >= 0.25 && v <= 4)) fail(std::string("model: the calibrated amplitude gain for ") + name + " is out of range (0.25 to 4)");
+  return v;
+}
 
 Characterizer::Characterizer(const ModelBundle& bundle, const CharacterizerOptions& options) {
   try {
@@ -589,6 +613,7 @@ Characterizer& Characterizer::operator=(Characterizer&&) noexcept = default;
 const Skeleton& Characterizer::inputSkeleton() const { return impl_->map.skeleton; }
 const Skeleton& Characterizer::outputSkeleton() const { return impl_->character.skeleton; }
 double Characterizer::fps() const { return impl_->features.fps; }
+double Characterizer::amplitudeGain() const { return impl_->amplitude_gain; }
 double Characterizer::streamFps() const { return impl_->stream_fps; }
 int Characterizer::window() const { return impl_->T; }
 void Characterizer::reset() { impl_->reset(); }

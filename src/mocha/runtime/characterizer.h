@@ -40,6 +40,7 @@
 #include <string>
 #include <vector>
 
+#include "mocha/core/foot_ik.h"
 #include "mocha/core/pose_filter.h"
 #include "mocha/format/model_bundle.h"
 
@@ -57,6 +58,11 @@ enum class MatchMethod {
 // Names on the command line: "ncm", "nn", "oracle". parse* returns false for any other name.
 const char* matchMethodName(MatchMethod m);
 bool parseMatchMethod(const std::string& name, MatchMethod& out);
+
+// The amplitude gain a character's metadata JSON (ModelBundle::characters) holds for `method`
+// ("amplitude_gain": {"ncm": g, "nn": g}, written by `mocha model calibrate`); 1 where it holds
+// none. Throws mocha::Error on a gain outside 0.25-4.
+double calibratedAmplitudeGain(const std::string& character_json, MatchMethod method);
 
 enum class RootScaling {
   Ratio,         // the paper: displacement x (output hip speed / source hip speed); 1 when the source stands still
@@ -94,6 +100,11 @@ struct CharacterizerOptions {
   // model's evaluation it takes the skate from 1.89x real motion's to 1.11x and the jerk from 1.53x
   // to 1.41x, for 0.8 points of style recognition (docs/eval/README.md).
   bool foot_ik = true;
+  FootIkOptions foot;               // which feet are in contact, the lock's limits (core/foot_ik.h)
+  // The output's amplitude gain (core/pose_filter.h: AmplitudeGain), applied after smoothing and
+  // before foot IK. 0: the character's gain calibrated for `method` in the bundle (`mocha model
+  // calibrate`; 1 where it has none, and for the oracle); 1: off; otherwise 0.25 to 4.
+  double amplitude_gain = 0;
   double min_hip_speed = 0.05;      // m/s: below this mean source hip speed the ratio is 1
   // Output smoothing (runtime/pose_filter.h; not in the paper or the reference): each frame is
   // predicted from the previous output moved by the network's own velocities for it, then blended
@@ -157,6 +168,7 @@ class Characterizer {
   const Skeleton& inputSkeleton() const;   // the model's network joints (names, parents)
   const Skeleton& outputSkeleton() const;  // the character's proportions
   double fps() const;                      // the model's rate (its networks' frame spacing)
+  double amplitudeGain() const;            // the gain applied (CharacterizerOptions::amplitude_gain)
   double streamFps() const;                // poses are pushed and returned at this rate
   int window() const;                      // T
 

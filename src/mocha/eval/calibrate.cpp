@@ -1,0 +1,150 @@
+#include "mocha/eval/calibrate.h"
+
+#include <algorithm>
+#include <cmath>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <set>
+
+#include "mocha/core/error.h"
+#include "mocha/core/motion_ops.h"
+#include "mocha/data/progress.h"
+#include "mocha/eval/evaluate.h"
+#include "mocha/eval/metrics.h"
+
+namespace mocha::eval {
+
+namespace {
+
+constexpr double kMinGain = 0.25, kMaxGain = 4.0;
+// d log(amplitude) / d log(gain) assumed for the first step (measured on the shipped model:
+// gain 0.5 takes `elderly` 1.56 -> 0.97, 1.7 takes `active` 0.71 -> 1.18), and the least slope a
+// secant step may take (the spread rises with the gain).
+constexpr double kFirstSlope = 0.7, kMinSlope = 0.2;
+
+// Unmirrored training-split entries, one per clip, that `keep` accepts.
+template <class Keep>
+std::vector<int> trainingClips(const DatasetCache& cache, Keep keep) {
+  std::vector<int> out;
+  std::set<std::string> seen;
+  for (int e = 0; e < int(cache.entries.size()); ++e) {
+    const CacheEntry& en = cache.entries[e];
+    if (en.mirrored || en.clip.split != Split::Train || en.frames.frames < cache.features.window || !keep(en)) continue;
+    if (seen.insert(en.clip.path).second) out.push_back(e);
+  }
+  return out;
+}
+
+}  // namespace
+
+std::vector<AmplitudeCalibration> calibrateAmplitude(const DatasetCache& cache, const ModelBundle& bundle,
+                                                     const AmplitudeCalibrationOptions& opt) {
+  if (opt.max_clips < 1) fail("calibrate: max_clips must be at least 1");
+  if (opt.iterations < 1) fail("calibrate: iterations must be at least 1");
+  if (!(opt.tolerance > 0)) fail("calibrate: the tolerance must be positive");
+  if (cache.map.joints() != bundle.skeletonMap().joints())
+    fail("calibrate: the dataset cache's skeleton has " + std::to_string(cache.map.joints()) + " joints, the model's " +
+         std::to_string(bundle.skeletonMap().joints()));
+  for (MatchMethod m : opt.methods)
+    if (m == MatchMethod::Oracle) fail("calibrate: the oracle takes no calibration (ncm and nn do)");
+  std::vector<std::string> characters = opt.characters;
+  if (characters.empty())
+    for (const Character& c : cache.characters)
+      if (bundle.characters.count(c.name)) characters.push_back(c.name);
+  if (characters.empty()) fail("calibrate: the model holds none of the dataset cache's characters");
+  const int T = cache.features.window;
+  const std::vector<char> legs = cache.map.legJoints();  // the gain leaves them as they are: so does its fit
+  std::vector<int> sources = trainingClips(cache, [&](const CacheEntry& en) { return en.clip.style == opt.source_style; });
+  if (sources.empty()) fail("calibrate: the dataset cache has no training-split clips of style '" + opt.source_style + "'");
+  if (int(sources.size()) > opt.max_clips) {
+    std::vector<int> kept;
+    for (int i = 0; i < opt.max_clips; ++i) kept.push_back(sources[size_t(i) * sources.size() / size_t(opt.max_clips)]);
+    sources = kept;
+  }
+  std::vector<Motion> source_motions;
+  for (int e : sources) source_motions.push_back(motionFromClipFrames(cache.entries[e].frames, cache.map.skeleton));
+
+  ProgressBar bar("calibrate", (long long)(characters.size() * opt.methods.size()) * opt.iterations * (long long)sources.size(), opt.progress);
+  std::vector<AmplitudeCalibration> out;
+  for (const std::string& name : characters) {
+    if (!bundle.characters.count(name)) fail("calibrate: the model has no character '" + name + "'");
+    // The character's liveliness: the mean spread of its own training clips.
+    double real = 0;
+    int real_count = 0;
+    for (int e : trainingClips(cache, [&](const CacheEntry& en) { return en.character == name; })) {
+      real += rotationSpread(motionFromClipFrames(cache.entries[e].frames, cache.map.skeleton), T, opt.window_stride, &legs);
+      ++real_count;
+    }
+    if (real_count == 0 || !(real > 0)) fail("calibrate: the dataset cache has no training-split clips of character '" + name + "'");
+    real /= real_count;
+    for (MatchMethod method : opt.methods) {
+      // The output's amplitude under `gain`: its mean spread over the sources, over the real.
+      auto amplitude = [&](double gain) {
+        CharacterizerOptions co;
+        co.character = name;
+        co.method = method;
+        co.seed = opt.seed;
+        co.smoothing = opt.smoothing;
+        co.foot_ik = opt.foot_ik;
+        co.stream_fps = cache.features.fps;
+        co.amplitude_gain = gain;
+        Characterizer ch(bundle, co);
+        double sum = 0;
+        for (const Motion& src : source_motions) {
+          sum += rotationSpread(ch.run(src), T, opt.window_stride, &legs);
+          bar.add(1);
+        }
+        return sum / double(source_motions.size()) / real;
+      };
+      AmplitudeCalibration fit;
+      fit.character = name;
+      fit.method = method;
+      fit.sources = int(sources.size());
+      double g0 = 1.0, a0 = amplitude(g0);
+      fit.before = fit.after = a0;
+      fit.characterizations = 1;
+      double best_error = std::abs(std::log(a0));
+      double slope = kFirstSlope;
+      while (fit.characterizations < opt.iterations && std::abs(fit.after - 1.0) > opt.tolerance) {
+        const double g1 = std::clamp(g0 * std::exp(-std::log(a0) / slope), kMinGain, kMaxGain);
+        if (std::abs(std::log(g1 / g0)) < 1e-4) break;  // at a bound
+        const double a1 = amplitude(g1);
+        ++fit.characterizations;
+        if (std::abs(std::log(a1)) < best_error) {
+          best_error = std::abs(std::log(a1));
+          fit.gain = g1;
+          fit.after = a1;
+        }
+        slope = std::max(kMinSlope, (std::log(a1) - std::log(a0)) / std::log(g1 / g0));
+        g0 = g1;
+        a0 = a1;
+      }
+      bar.add((long long)(opt.iterations - fit.characterizations) * (long long)sources.size());
+      out.push_back(fit);
+    }
+  }
+  bar.finish();
+  return out;
+}
+
+void storeAmplitudeGains(ModelBundle& bundle, const std::vector<AmplitudeCalibration>& fits, const std::string& data) {
+  using json = nlohmann::json;
+  for (const AmplitudeCalibration& f : fits) {
+    auto it = bundle.characters.find(f.character);
+    if (it == bundle.characters.end()) fail("calibrate: the model has no character '" + f.character + "'");
+    json j = json::parse(it->second, nullptr, false);
+    if (j.is_discarded() || !j.is_object()) fail("calibrate: character '" + f.character + "': its metadata is not a JSON object");
+    const char* method = matchMethodName(f.method);
+    if (!j.contains("amplitude_gain") || !j["amplitude_gain"].is_object()) j["amplitude_gain"] = json::object();
+    if (!j.contains("amplitude_calibration") || !j["amplitude_calibration"].is_object()) j["amplitude_calibration"] = json::object();
+    j["amplitude_gain"][method] = f.gain;
+    j["amplitude_calibration"][method] = {{"data", data},
+                                          {"sources", f.sources},
+                                          {"amplitude_before", f.before},
+                                          {"amplitude_after", f.after},
+                                          {"characterizations", f.characterizations}};
+    it->second = j.dump();
+  }
+}
+
+}  // namespace mocha::eval

@@ -1,0 +1,57 @@
+// Amplitude calibration (not in the paper or the reference): per character and method, the gain
+// (core/pose_filter.h: AmplitudeGain) under which the characterizer's output moves as much as the
+// character's real motion, fitted on the training split.
+//
+// The translated output keeps much of the neutral source's liveliness: on the shipped model the
+// matcher's output moves 0.71x as much as `active`'s real motion and 1.56x as much as `elderly`'s
+// (docs/eval/report.md, the amplitude column). The fit characterizes the training split's
+// `source_style` clips into each character, measures the output's rotation spread
+// (eval/metrics.h: rotationSpread) of the joints the gain scales (all but the hips and the legs)
+// against that of the character's own training clips, and
+// searches the gain (secant steps on log gain against log amplitude) until the two agree within
+// `tolerance`. Nothing of the test split is used: `mocha eval` then measures the effect.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "mocha/data/dataset_cache.h"
+#include "mocha/format/model_bundle.h"
+#include "mocha/runtime/characterizer.h"
+
+namespace mocha::eval {
+
+struct AmplitudeCalibrationOptions {
+  std::vector<std::string> characters;  // empty: every character of the bundle that the cache knows
+  std::vector<MatchMethod> methods = {MatchMethod::Ncm, MatchMethod::NearestNeighbour};
+  std::string source_style = "normal";  // training-split clips of this style are the sources
+  int max_clips = 12;                   // sources at most (spread evenly over the clips found)
+  int iterations = 4;                   // characterizations per character and method, at most
+  double tolerance = 0.03;              // |amplitude - 1| at which the search stops
+  int window_stride = 30;               // frames between the windows whose spread is measured
+  // As the runtime's defaults (CharacterizerOptions): the output the gain is fitted for.
+  uint64_t seed = CharacterizerOptions{}.seed;
+  PoseFilterOptions smoothing;
+  bool foot_ik = CharacterizerOptions{}.foot_ik;
+  bool progress = true;
+};
+
+struct AmplitudeCalibration {
+  std::string character;
+  MatchMethod method = MatchMethod::Ncm;
+  double gain = 1.0;    // the fitted gain (0.25 to 4)
+  double before = 0;    // the output's amplitude at gain 1 (1.0 = as lively as the character's training clips)
+  double after = 0;     // at `gain`
+  int characterizations = 0;
+  int sources = 0;
+};
+
+std::vector<AmplitudeCalibration> calibrateAmplitude(const DatasetCache& cache, const ModelBundle& bundle,
+                                                     const AmplitudeCalibrationOptions& options);
+
+// The gains into the characters' metadata ("amplitude_gain": {"ncm": g, "nn": g}, read by the
+// characterizer: runtime/characterizer.h, calibratedAmplitudeGain) and a record of the fit
+// (`data`: the cache it was fitted on) into each character's "amplitude_calibration".
+void storeAmplitudeGains(ModelBundle& bundle, const std::vector<AmplitudeCalibration>& fits, const std::string& data);
+
+}  // namespace mocha::eval
