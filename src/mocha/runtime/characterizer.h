@@ -13,7 +13,8 @@
 //   5. root motion: the source root's rotation is kept and its per-frame displacement is scaled by
 //      the ratio of the mean hip speeds of Y~ and the source's Y over the window
 //   6. smoothing (CharacterizerOptions::smoothing, a complementary filter with the
-//      network's velocity outputs) and foot IK (CharacterizerOptions::foot_ik)
+//      network's velocity outputs), the amplitude gain (CharacterizerOptions::amplitude_gain) and
+//      foot IK (CharacterizerOptions::foot_ik)
 // Velocities of the newest frame are extrapolated (central differences need frame i+1); every
 // earlier frame of the window has the same features as in training.
 //
@@ -96,9 +97,8 @@ struct CharacterizerOptions {
   uint64_t seed = 1777;             // the prior's samples (reproducible for a given seed)
   bool deterministic = false;       // decode the prior's mean instead of a sample
   RootScaling root = RootScaling::Ratio;
-  // Lock the feet the source has in contact (two-bone leg IK). On by default: on the shipped
-  // model's evaluation it takes the skate from 1.89x real motion's to 1.11x and the jerk from 1.53x
-  // to 1.41x, for 0.8 points of style recognition (docs/eval/README.md).
+  // Lock the feet in contact (two-bone leg IK; which feet: `foot.contacts`). On by default: on
+  // the shipped model's evaluation it takes the skate from 1.89x real motion's to 1.07x (docs/eval/).
   bool foot_ik = true;
   FootIkOptions foot;               // which feet are in contact, the lock's limits (core/foot_ik.h)
   // The output's amplitude gain (core/pose_filter.h: AmplitudeGain), applied after smoothing and
