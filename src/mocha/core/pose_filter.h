@@ -47,7 +47,7 @@ class PoseFilter {
 // rotations (slerp, half-life mean_halflife). g > 1 makes a motion livelier, g < 1 calmer; the
 // posture the mean holds is kept, and so are the timing and the root. Causal: no delay. It is how
 // a character's calibrated gain (`mocha model calibrate`) is applied: the matcher's output moves
-// 0.7x as much as `active`'s real motion and 1.6x as much as `elderly`'s on the shipped model.
+// 0.7x as much as `active`'s real motion and 1.5x as much as `elderly`'s on the shipped model.
 // Joint 0 (the hips, world rotation: the heading) is left as it is, and so are the joints `fixed`
 // marks: the characterizer leaves the legs (SkeletonMap::legJoints), whose stride carries the body
 // the source's root moves: scaled, the planted foot would slide or be dragged behind the body.
