@@ -13,7 +13,6 @@
 #include "mocha/nn/bundle_storage.h"
 #include "mocha/nn/cost.h"
 #include "mocha/nn/generator.h"
-#include "characterizer_flags.h"
 #include "commands.h"
 #include "options.h"
 
@@ -97,8 +96,9 @@ void calibrate(const CalibrateArgs& a) {
   std::printf("%-12s %-6s %8s %12s %12s\n", "character", "method", "gain", "amplitude", "calibrated");
   for (const auto& f : fits)
     std::printf("%-12s %-6s %8.3f %12.2f %12.2f\n", f.character.c_str(), matchMethodName(f.method), f.gain, f.before, f.after);
-  std::printf("%s: amplitude gains for %zu character%s (fitted on %d training-split '%s' clips of %s)\n", a.out.c_str(), fits.size() / std::max<size_t>(1, o.methods.size()),
-              fits.size() / std::max<size_t>(1, o.methods.size()) == 1 ? "" : "s", fits.empty() ? 0 : fits[0].sources, o.source_style.c_str(), a.data.c_str());
+  const size_t characters = fits.size() / o.methods.size();  // one fit per character and method
+  std::printf("%s: amplitude gains for %zu character%s (fitted on %d training-split '%s' clips of %s)\n", a.out.c_str(), characters,
+              characters == 1 ? "" : "s", fits.empty() ? 0 : fits[0].sources, o.source_style.c_str(), a.data.c_str());
 }
 
 }  // namespace

@@ -45,6 +45,7 @@ std::vector<AmplitudeCalibration> calibrateAmplitude(const DatasetCache& cache, 
   if (cache.map.joints() != bundle.skeletonMap().joints())
     fail("calibrate: the dataset cache's skeleton has " + std::to_string(cache.map.joints()) + " joints, the model's " +
          std::to_string(bundle.skeletonMap().joints()));
+  if (opt.methods.empty()) fail("calibrate: no method to fit a gain for (ncm, nn)");
   for (MatchMethod m : opt.methods)
     if (m == MatchMethod::Oracle) fail("calibrate: the oracle takes no calibration (ncm and nn do)");
   std::vector<std::string> characters = opt.characters;
