@@ -172,7 +172,9 @@ TEST(Characterizer, TheAmplitudeGainIsTheCharactersCalibratedOneUnlessGiven) {
   EXPECT_EQ(std::count(legs.begin(), legs.end(), 1), 8);
   for (int f = 0; f < src.frames; ++f)
     for (int j = 0; j < src.joints(); ++j)
-      if (j == 0 || legs[size_t(j)]) EXPECT_LT(angleBetween(plain.rotation(f, j), livelier.rotation(f, j)), 1e-6) << f << " " << j;
+      if (j == 0 || legs[size_t(j)]) {
+        EXPECT_LT(angleBetween(plain.rotation(f, j), livelier.rotation(f, j)), 1e-6) << f << " " << j;
+      }
   o.amplitude_gain = 1;  // off
   EXPECT_LT(maxDifference(plain, Characterizer(b, o).run(src)), 1e-9);
   o.amplitude_gain = 0.1;
