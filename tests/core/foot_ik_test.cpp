@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include "test_util.h"
 
 namespace mocha {
@@ -127,6 +129,71 @@ TEST(FootIk, ALowFastSwingIsNotLocked) {
   const std::vector<Vec3> own = ownContactRun(FootContacts::Output, 60, [](int) { return 1.5; }, [](int) { return 0.0; }, &locked);
   for (int f = 0; f < 60; ++f) EXPECT_FALSE(locked[size_t(f)]) << "frame " << f;
   EXPECT_NEAR(own[59].x - own[0].x, 1.5 * 59 / 60.0, 0.01);
+}
+
+
+TEST(FootIk, ANamedLegOfAZUpRigWithATwistBoneIsLocked) {
+  // A user's rig: Z up, a thigh twist bone between the upper leg and the knee, the legs named.
+  Skeleton sk;
+  auto add = [&](const char* name, int parent, Vec3 offset) {
+    sk.names.push_back(name);
+    sk.parents.push_back(parent);
+    sk.offsets.push_back(offset);
+    return sk.size() - 1;
+  };
+  const int hips = add("hips", -1, {0, 0, 0.95});
+  FootIkLeg legs[2];
+  for (int s = 0; s < 2; ++s) {
+    const double side = s == 0 ? 1 : -1;
+    FootIkLeg& l = legs[s];
+    l.upper = add("upper", hips, {0, 0.1 * side, -0.05});
+    const int twist = add("twist", l.upper, {0, 0, -0.2});
+    l.lower = add("lower", twist, {0.02, 0, -0.22});
+    l.ankle = add("ankle", l.lower, {-0.02, 0, -0.42});
+    l.toe = add("toe", l.ankle, {0.12, 0, -0.06});
+  }
+  const int twist = sk.parents[legs[0].lower];
+  FootIkOptions o;
+  o.contacts = FootContacts::Source;
+  o.foot_height = -1;  // the floor is not at height 0 here
+  FootIk ik(sk.parents, legs, o, 60.0, Vec3{0, 0, 1});
+  std::vector<Quat> rot(size_t(sk.size()));
+  rot[size_t(legs[0].lower)] = rot[size_t(legs[1].lower)] = quatFromAxisAngle(Vec3{0, 1, 0}, -0.5);  // bent knees
+  rot[size_t(twist)] = quatFromAxisAngle(Vec3{0, 0, 1}, 0.3);
+  std::vector<Vec3> gp, free_gp;
+  Vec3 lock;
+  for (int f = 0; f < 30; ++f) {
+    std::vector<Quat> r = rot;
+    std::vector<Vec3> p = sk.offsets;
+    p[0].x += 0.003 * f;  // the body glides 9 cm forward
+    p[0].z -= 0.001 * f;  // and sinks 3 cm
+    const bool contacts[2] = {true, false};
+    ik.apply(r, p, contacts);
+    globalPositions(sk, r, p, gp);
+    globalPositions(sk, rot, p, free_gp);
+    if (f == 0) lock = gp[size_t(legs[0].toe)];
+    // Where it was locked along the floor (the foot keeps its world rotation), and as low as the
+    // sinking pose puts it.
+    const Vec3 toe = gp[size_t(legs[0].toe)];
+    EXPECT_LT(std::hypot(toe.x - lock.x, toe.y - lock.y), 1e-3) << "frame " << f;
+    EXPECT_NEAR(toe.z, free_gp[size_t(legs[0].toe)].z, 1e-3) << "frame " << f;
+    // The twist bone and the free leg as the pose has them; the bones keep their lengths.
+    EXPECT_LT(angleBetween(r[size_t(twist)], rot[size_t(twist)]), 1e-9);
+    EXPECT_LT(length(gp[size_t(legs[1].toe)] - free_gp[size_t(legs[1].toe)]), 1e-6);
+    EXPECT_NEAR(length(gp[size_t(legs[0].lower)] - gp[size_t(legs[0].upper)]), 0.42, 0.001);
+  }
+  // Without the lock the toe would have moved with the body.
+  EXPECT_GT(length(free_gp[size_t(legs[0].toe)] - lock), 0.08);
+  // A leg with a joint missing is left alone.
+  FootIkLeg partial[2] = {legs[0], legs[1]};
+  partial[0].ankle = -1;
+  FootIk none(sk.parents, partial, o, 60.0, Vec3{0, 0, 1});
+  std::vector<Quat> r = rot;
+  std::vector<Vec3> p = sk.offsets;
+  const bool contacts[2] = {true, false};
+  none.apply(r, p, contacts);
+  EXPECT_LT(angleBetween(r[size_t(legs[0].upper)], rot[size_t(legs[0].upper)]), 1e-12);
+  EXPECT_FALSE(none.locked(0));
 }
 
 }  // namespace

@@ -65,6 +65,20 @@ TEST(Metrics, SlidingFeetCountAsSkatingAndStandingFeetDoNot) {
   EXPECT_EQ(plausibility(standing(60, 0.1), map).skate_ratio, 0.0);  // slower than the threshold
 }
 
+TEST(Metrics, OneFrameBelowTheFloorDoesNotMoveTheFloor) {
+  // A glide at 1 m/s whose body drops 6 cm for one frame: the floor is the median lower toe, so
+  // every frame still slides (with the lowest toe as the floor, only the dip would).
+  const SkeletonMap map = mapSkeleton(findProfile("mocha24"), test::mochaSkeleton(), "t");
+  Motion m = standing(60, 1.0);
+  m.position(30, 0).y -= 0.06;
+  EXPECT_NEAR(plausibility(m, map).skate_ratio, 1.0, 1e-12);
+  // Lifted 6 cm for the last third, the toes are off the floor there: only the moves that end on
+  // it count (39 of the 59).
+  Motion lifted = standing(60, 1.0);
+  for (int f = 40; f < 60; ++f) lifted.position(f, 0).y += 0.06;
+  EXPECT_NEAR(plausibility(lifted, map).skate_ratio, 39.0 / 59.0, 1e-12);
+}
+
 TEST(Metrics, JerkBoneLengthAndRootDeviation) {
   const SkeletonMap map = mapSkeleton(findProfile("mocha24"), test::mochaSkeleton(), "t");
   // Constant velocity: no jerk. Position t^3 (m): jerk 6 m/s^3 at every joint.

@@ -119,7 +119,7 @@ TEST(Characterizer, OutputsTheCharactersProportions) {
     for (int j = 1; j < m.joints(); ++j) EXPECT_EQ(m.position(f, j).x, out.offsets[j].x);
 }
 
-TEST(Characterizer, FootIkChangesOnlyTheLegs) {
+TEST(Characterizer, FootIkChangesOnlyTheLegsAndKeepsTheFeetsRotation) {
   const ModelBundle b = readModelBundle(test::toyCharacterBundle());
   CharacterizerOptions o;
   o.character = "proud";
@@ -131,17 +131,31 @@ TEST(Characterizer, FootIkChangesOnlyTheLegs) {
   o.foot_ik = true;
   const Motion ik = Characterizer(b, o).run(src);
   const SkeletonMap map = b.skeletonMap();
-  std::vector<int> legs;
+  std::vector<int> legs, feet;
   for (int toe : {map.left_toe, map.right_toe}) {
     const int heel = map.skeleton.parents[toe], knee = map.skeleton.parents[heel];
+    feet.push_back(heel);
+    legs.push_back(heel);
     legs.push_back(knee);
     legs.push_back(map.skeleton.parents[knee]);
   }
-  for (int f = 0; f < src.frames; ++f)
+  double leg_change = 0;
+  std::vector<Vec3> p0, p1;
+  std::vector<Quat> q0, q1;
+  for (int f = 0; f < src.frames; ++f) {
     for (int j = 0; j < src.joints(); ++j) {
-      if (std::find(legs.begin(), legs.end(), j) != legs.end()) continue;
+      if (std::find(legs.begin(), legs.end(), j) != legs.end()) {
+        leg_change = std::max(leg_change, angleBetween(plain.rotation(f, j), ik.rotation(f, j)));
+        continue;
+      }
       EXPECT_EQ(plain.rotation(f, j).w, ik.rotation(f, j).w) << map.skeleton.names[j];
     }
+    // The ankles turn back what the legs turned: each foot keeps its world rotation.
+    forwardKinematics(plain, f, p0, q0);
+    forwardKinematics(ik, f, p1, q1);
+    for (int heel : feet) EXPECT_LT(angleBetween(q0[size_t(heel)], q1[size_t(heel)]), 1e-6) << f;
+  }
+  EXPECT_GT(leg_change, 1e-3);  // the IK did something
 }
 
 // The gain itself is tested in core/pose_filter_test.cpp: here, where it comes from.

@@ -184,12 +184,13 @@ TEST(CliCharacterizeXia, RigInputKeepsTheInputSkeleton) {
     skate_input += o.skate / double(some.size());
     skate_char += c.skate / double(some.size());
   }
-  // Measured: 0.365 against 0.304 (2026-12-21: foot IK also locks the output's own landings,
-  // which took both down from 0.669 and 0.627). The target (no worse on the input's rig) is not
-  // met, by 6 points: foot IK locks the feet on the character's skeleton, before the retarget
-  // onto the input's proportions. A guard against that gap growing.
+  // The target: no worse on the input's rig. Foot IK runs again on the input's own legs
+  // (InputRigOptions::foot_ik), whose proportions are not the character's. Measured (the skate's
+  // floor the median lower toe, the foot keeping its rotation): 0.463 against 0.480 here; all 32
+  // clips into feminine 0.503 against 0.600, into elderly 0.409 against 0.513. Before the second
+  // pass (the lowest toe as the floor): 0.365 against 0.304 here.
   std::printf("skate over %zu clips: %.3f on the input's rig, %.3f on the character's\n", some.size(), skate_input, skate_char);
-  EXPECT_LT(skate_input, skate_char + 0.08);
+  EXPECT_LT(skate_input, skate_char + 0.01);
   EXPECT_LT(skate_input, 0.5);
 }
 

@@ -64,7 +64,7 @@ void printMotionLook(const Motion& net, const SkeletonMap& map) {
   const eval::PlausibilityOptions po;
   const eval::Plausibility pl = eval::plausibility(net, map, po);
   std::printf("motion:     hips path %.2f m (%.2f m/s); lower toe's median height %.3f m, horizontal speed %.3f m/s (75th "
-              "percentile %.3f); skate %.1f %% of frames (a toe within %.0f cm of its lowest moving over %.2f m/s); jerk %.0f m/s^3\n",
+              "percentile %.3f); skate %.1f %% of frames (a toe within %.0f cm above that height moving over %.2f m/s); jerk %.0f m/s^3\n",
               path, path / std::max(net.duration(), 1e-9), lowest[lowest.size() / 2], planted[planted.size() / 2],
               planted[planted.size() * 3 / 4], 100 * pl.skate_ratio, 100 * po.contact_height, po.skate_speed, pl.jerk);
 }

@@ -1,6 +1,7 @@
 #include "mocha/core/foot_ik.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 
 namespace mocha {
@@ -67,15 +68,35 @@ void twoBoneIk(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& t, const
   b_lr = normalize(b_lr * r1);
 }
 
+namespace {
+
+FootIkLeg legAboveToe(const std::vector<int>& parents, int toe) {
+  FootIkLeg l;
+  l.toe = toe;
+  l.ankle = toe >= 0 ? parents[toe] : -1;
+  l.lower = l.ankle >= 0 ? parents[l.ankle] : -1;
+  l.upper = l.lower >= 0 ? parents[l.lower] : -1;
+  return l;
+}
+
+}  // namespace
+
 FootIk::FootIk(const SkeletonMap& map, const FootIkOptions& options, double fps)
-    : parents_(map.skeleton.parents), opt_(options), dt_(1.0 / fps) {
-  const int toes[2] = {map.left_toe, map.right_toe};
+    : FootIk(map.skeleton.parents,
+             std::array<FootIkLeg, 2>{legAboveToe(map.skeleton.parents, map.left_toe), legAboveToe(map.skeleton.parents, map.right_toe)}.data(),
+             options, fps) {}
+
+FootIk::FootIk(const std::vector<int>& parents, const FootIkLeg legs[2], const FootIkOptions& options, double fps, const Vec3& up)
+    : parents_(parents), opt_(options), dt_(1.0 / fps), up_(up) {
+  const int J = int(parents.size());
   for (int s = 0; s < 2; ++s) {
+    const FootIkLeg& l = legs[s];
+    const bool whole = l.upper >= 0 && l.lower >= 0 && l.ankle >= 0 && l.toe >= 0 && l.upper < J && l.lower < J && l.ankle < J && l.toe < J;
     Side& d = side_[s];
-    d.toe = toes[s];
-    d.heel = d.toe >= 0 ? parents_[d.toe] : -1;
-    d.knee = d.heel >= 0 ? parents_[d.heel] : -1;
-    d.hip = d.knee >= 0 ? parents_[d.knee] : -1;
+    d.toe = whole ? l.toe : -1;
+    d.heel = whole ? l.ankle : -1;
+    d.knee = whole ? l.lower : -1;
+    d.hip = whole ? l.upper : -1;
   }
 }
 
@@ -115,17 +136,17 @@ void FootIk::apply(std::vector<Quat>& rot, const std::vector<Vec3>& pos, const b
     if (d.hip < 0) continue;
     const Vec3 toe = gp[d.toe];
     if (d.fresh) {  // no velocity yet: not in contact
-      d.ground = toe.y;
+      d.ground = height(toe);
       d.own_contact = false;
       continue;
     }
     const Vec3 u = (toe - d.prev_input) * (1.0 / dt_);
     d.velocity = d.seen_velocity ? d.velocity * keep + u * (1.0 - keep) : u;
     d.seen_velocity = true;
-    d.ground = std::min(d.ground, toe.y);
-    const double speed = std::sqrt(d.velocity.x * d.velocity.x + d.velocity.z * d.velocity.z), height = toe.y - d.ground;
-    d.own_contact = d.own_contact ? height < opt_.release_height && speed < opt_.release_speed
-                                  : height < opt_.contact_height && speed < opt_.contact_speed;
+    d.ground = std::min(d.ground, height(toe));
+    const double speed = length(d.velocity - up_ * height(d.velocity)), above = height(toe) - d.ground;
+    d.own_contact = d.own_contact ? above < opt_.release_height && speed < opt_.release_speed
+                                  : above < opt_.contact_height && speed < opt_.contact_speed;
   }
   for (int s = 0; s < 2; ++s) {
     Side& d = side_[s];
@@ -146,8 +167,7 @@ void FootIk::apply(std::vector<Quat>& rot, const std::vector<Vec3>& pos, const b
     if (in_contact && !d.contact && !d.locked) {
       // Contact begins: lock where the toe is now, at its own height (not below foot_height).
       d.locked = true;
-      d.point = out;
-      d.point.y = std::max(std::min(out.y, input.y), opt_.foot_height);
+      d.point = withHeight(out, std::max(std::min(height(out), height(input)), opt_.foot_height));
       d.offset = (input + d.offset) - d.point;
       d.offset_vel = input_vel + d.offset_vel;
     } else if (d.locked && (unlock || !in_contact)) {
@@ -158,9 +178,9 @@ void FootIk::apply(std::vector<Quat>& rot, const std::vector<Vec3>& pos, const b
     }
     d.contact = in_contact;
     // A locked toe settles with the pose's own (a pose whose toe comes lower than the lock).
-    if (d.locked) d.point.y = std::max(std::min(d.point.y, input.y), opt_.foot_height);
+    if (d.locked) d.point = withHeight(d.point, std::max(std::min(height(d.point), height(input)), opt_.foot_height));
     out = (d.locked ? d.point : input) + d.offset;
-    out.y = std::max(out.y, opt_.foot_height);
+    out = withHeight(out, std::max(height(out), opt_.foot_height));
     // Reach: the heel goes where the target toe puts it; the knee bends the way it already does.
     const Vec3 heel_target = out + (gp[d.heel] - gp[d.toe]);
     const Vec3 mid = (gp[d.hip] + gp[d.heel]) * 0.5;
@@ -168,9 +188,14 @@ void FootIk::apply(std::vector<Quat>& rot, const std::vector<Vec3>& pos, const b
     const Vec3 bend = gp[d.knee] - mid;
     if (length(bend) > 1e-3) d.pole = bend * (1.0 / length(bend));
     const Vec3 pole = d.pole;
+    const Quat foot = gr[d.heel];  // the pose's foot, in the world
     twoBoneIk(gp[d.hip], gp[d.knee], gp[d.heel], heel_target, pole, gr[d.hip], gr[d.knee], rot[d.hip], rot[d.knee],
               opt_.max_length_buffer);
     fk();
+    if (opt_.keep_foot_rotation) {
+      rot[d.heel] = normalize(gr[parents_[d.heel]].inverse() * foot);
+      fk();
+    }
   }
 }
 

@@ -2,8 +2,8 @@
 // Learned Motion Matching): while a foot is in contact, the output's toe is locked to where the
 // contact began (at its own height there, at least foot_height above the ground) and the leg
 // reaches it by two-bone IK on (upper leg, lower leg); on release the lock blends out with a
-// critically damped spring. Only the two leg rotations change; bone lengths and the hips stay as
-// they are.
+// critically damped spring. Only the leg's rotations change (upper and lower leg; the ankle keeps
+// the foot's world rotation); bone lengths and the hips stay as they are.
 //
 // Which feet are in contact (FootContacts): the source's (its toes slow: the reference), or the
 // output pose's own toes (low and slow, with hysteresis). The output does not step in phase
@@ -12,7 +12,8 @@
 //
 // Works on poses of a profile's network joints (joint 0 = hips, world translation; the others
 // local), metres, Y up. The toes are the profile's toe joints; heel, knee and hip are their
-// parent, grandparent and great-grandparent.
+// parent, grandparent and great-grandparent. Or on any skeleton whose legs are named
+// (FootIkLeg: the input's own rig, with twist bones between and another up).
 #pragma once
 
 #include <string>
@@ -36,6 +37,11 @@ struct FootIkOptions {
   double foot_height = 0.02;        // m: lowest height of a locked toe
   double blend_halflife = 0.1;      // s: spring half-life of the blend in and out of a lock
   double max_length_buffer = 0.015; // m: the leg never straightens closer than this to full length
+  // The foot keeps the world rotation the pose gives it (the ankle's local rotation makes up for
+  // the leg's turn), so a locked toe stays where it was locked; false: the foot turns with the
+  // shin, and the toe drifts with the IK's turn of the shin (a body gliding 9 cm off it in the
+  // unit test took it 3.2 cm).
+  bool keep_foot_rotation = true;
   // FootContacts::Output: a toe within contact_height of the lowest it has been since reset() and
   // slower than contact_speed (horizontal, smoothed over speed_halflife) comes into contact; it
   // stays in contact until it rises above release_height or moves faster than release_speed.
@@ -46,12 +52,23 @@ struct FootIkOptions {
   double speed_halflife = 0.02;     // s
 };
 
+// One leg of a skeleton: two-bone IK turns `upper` and `lower` so that `ankle` lands where the
+// locked `toe` puts it (toe = ankle on a rig without toes). Joints between them (twist bones) are
+// carried.
+struct FootIkLeg {
+  int upper = -1, lower = -1, ankle = -1, toe = -1;
+};
+
 class FootIk {
  public:
   FootIk(const SkeletonMap& map, const FootIkOptions& options, double fps);
+  // legs[0] = left, [1] = right, joints of a skeleton with `parents`; heights are along `up` (a
+  // unit axis), the rest of a velocity horizontal. A leg with a joint of -1 is left alone.
+  FootIk(const std::vector<int>& parents, const FootIkLeg legs[2], const FootIkOptions& options, double fps, const Vec3& up = {0, 1, 0});
   void reset();
   // source_contacts[0] = left, [1] = right: the source's (used unless options.contacts is
-  // Output). Modifies the upper- and lower-leg rotations of `rotations`.
+  // Output). Modifies the upper- and lower-leg rotations of `rotations`, and the ankles'
+  // (FootIkOptions::keep_foot_rotation).
   void apply(std::vector<Quat>& rotations, const std::vector<Vec3>& positions, const bool source_contacts[2]);
   // Whether each foot was locked by the last apply() (tests, the bench).
   bool locked(int side) const { return side_[side].locked; }
@@ -64,9 +81,13 @@ class FootIk {
     Vec3 velocity;      // the pose's toe's, smoothed
     Vec3 point, offset, offset_vel, prev_input, pole{0, 0, 1};
   };
+  double height(const Vec3& v) const { return dot(v, up_); }
+  Vec3 withHeight(const Vec3& v, double h) const { return v + up_ * (h - height(v)); }
+
   std::vector<int> parents_;
   FootIkOptions opt_;
   double dt_;
+  Vec3 up_{0, 1, 0};
   Side side_[2];
 };
 

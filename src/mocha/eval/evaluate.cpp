@@ -746,7 +746,7 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
      << (opt.deterministic ? "; the matcher decodes its prior's mean" : "; the matcher samples its prior (seed " + std::to_string(opt.seed) + ")") << ". SRA: style classifier against the target's style; CRA: content classifier "
      << "against the source's content; FMD: Frechet distance of the style classifier's features to the target character's real "
      << "test-split windows, averaged over targets. Skate: share of frames with a toe below " << num(100 * opt.plausibility.contact_height, 0)
-     << " cm (above the clip's lowest) moving faster than " << num(opt.plausibility.skate_speed, 2) << " m/s. Amplitude: the output's "
+     << " cm (above the clip's floor, the median of the lower toe's height) moving faster than " << num(opt.plausibility.skate_speed, 2) << " m/s. Amplitude: the output's "
      << "mean per-joint RMS rotation about each window's mean over that of the target's real test clips (1.00 = as lively as the target).\n\n"
      << "The ladder (where the style is lost): Ground truth = the targets' real test clips; Reconstruction = each target's own test "
      << "clips (at most " << opt.max_clips << ") through the stage-1 networks with themselves as the character, the decoder's ceiling; "

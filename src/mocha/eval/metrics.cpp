@@ -55,9 +55,13 @@ Plausibility plausibility(const Motion& m, const SkeletonMap& map, const Plausib
   for (int f = 0; f < n; ++f) forwardKinematics(m, f, g[f], gr);
   // Foot skating.
   const int toes[2] = {map.left_toe, map.right_toe};
-  double ground = 1e9;
-  for (int f = 0; f < n; ++f)
-    for (int t : toes) ground = std::min(ground, g[f][t].y);
+  // The floor: the median over the frames of the lower toe's height (the planted toe's, in a
+  // walk). Not the lowest: a single frame whose toe dips below the floor would raise the
+  // threshold for every other frame's.
+  std::vector<double> lower(static_cast<size_t>(n));
+  for (int f = 0; f < n; ++f) lower[size_t(f)] = std::min(g[f][toes[0]].y, g[f][toes[1]].y);
+  std::nth_element(lower.begin(), lower.begin() + n / 2, lower.end());
+  const double ground = lower[size_t(n / 2)];
   int skating = 0;
   for (int f = 1; f < n; ++f) {
     bool slide = false;

@@ -18,7 +18,7 @@ namespace mocha::eval {
 double frechetDistance(const std::vector<float>& a, const std::vector<float>& b, int dim);
 
 struct PlausibilityOptions {
-  double contact_height = 0.05;  // m above the clip's lowest toe height: the toe may be in contact
+  double contact_height = 0.05;  // m above the clip's floor (the median over frames of the lower toe's height): the toe may be in contact
   double skate_speed = 0.30;     // m/s horizontal toe speed above which such a toe slides
 };
 

@@ -1,6 +1,7 @@
 #include "mocha/format/network_motion.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 
 #include "mocha/core/error.h"
@@ -222,6 +223,54 @@ Motion placeOnInputRig(const Motion& out, const ModelBundle& model, const ModelI
   return Retarget(character, rig).apply(head, &carry);
 }
 
+// The input's toe (its foot where it has none) of each side, global speeds per frame, in
+// contact below `speed` m/s (the characterizer's source contacts, core/features.h).
+std::vector<std::array<bool, 2>> sourceContacts(const Motion& m, const int toes[2], double speed) {
+  std::vector<std::array<bool, 2>> c(size_t(m.frames), {false, false});
+  std::vector<Vec3> p, last;
+  std::vector<Quat> q;
+  for (int f = 0; f < m.frames; ++f) {
+    forwardKinematics(m, f, p, q);
+    if (f > 0)
+      for (int s = 0; s < 2; ++s) c[size_t(f)][size_t(s)] = length(p[size_t(toes[s])] - last[size_t(toes[s])]) * m.fps() < speed;
+    last = p;
+  }
+  if (m.frames > 1) c[0] = c[1];
+  return c;
+}
+
+// Foot IK on the input's rig (InputRigOptions::foot_ik), frame by frame as the characterizer
+// runs it; `net` is the input on the model's joints, whose toes give the source's contacts.
+void lockFeetOnRig(Motion& r, const HumanoidMap& map, const Vec3& up, const Motion& net, const SkeletonMap& net_map, double contact_speed,
+                   const FootIkOptions& options) {
+  using R = HumanoidRole;
+  auto leg = [&](R upper, R lower, R foot, R toes) {
+    FootIkLeg l{map[upper], map[lower], map[foot], map[toes]};
+    if (l.toe < 0) l.toe = l.ankle;
+    return l;
+  };
+  const FootIkLeg legs[2] = {leg(R::LeftUpperLeg, R::LeftLowerLeg, R::LeftFoot, R::LeftToes),
+                             leg(R::RightUpperLeg, R::RightLowerLeg, R::RightFoot, R::RightToes)};
+  FootIkOptions fo = options;
+  fo.foot_height = -1e9;  // the input's floor is where its toes are (onInputRig), not at 0
+  FootIk ik(r.skeleton.parents, legs, fo, r.fps(), up);
+  const int toes[2] = {net_map.left_toe, net_map.right_toe};
+  const auto contacts = sourceContacts(net, toes, contact_speed);
+  const int J = r.joints();
+  std::vector<Quat> rot(static_cast<size_t>(J));
+  std::vector<Vec3> pos(static_cast<size_t>(J));
+  for (int f = 0; f < r.frames; ++f) {
+    for (int j = 0; j < J; ++j) {
+      rot[size_t(j)] = r.rotation(f, j);
+      pos[size_t(j)] = r.position(f, j);
+    }
+    const size_t g = size_t(std::min(f, net.frames - 1));
+    const bool c[2] = {contacts[g][0], contacts[g][1]};
+    ik.apply(rot, pos, c);
+    for (int j = 0; j < J; ++j) r.rotation(f, j) = rot[size_t(j)];
+  }
+}
+
 }  // namespace
 
 Motion onInputRig(const Motion& out, const ModelBundle& model, const ModelInput& in, const InputRigOptions& o) {
@@ -234,6 +283,8 @@ Motion onInputRig(const Motion& out, const ModelBundle& model, const ModelInput&
     if (!restStands(rig.skeleton, rig.map)) rig.standing = meanPose(in.clip.motion);
   }
   const Vec3 up = rigUp(rig);
+  if (in.retargeted && o.foot_ik && in.net.frames > 0)
+    lockFeetOnRig(r, rig.map, up, in.net, model.skeletonMap(), model.features.contact_speed, o.foot);
   shiftRoots(r, up * (floorHeight(in.clip.motion, rig.map, up) - floorHeight(r, rig.map, up)));
   return r;
 }

@@ -8,6 +8,7 @@
 
 #include <string>
 
+#include "mocha/core/foot_ik.h"
 #include "mocha/core/humanoid.h"
 #include "mocha/core/profile.h"
 #include "mocha/core/retarget.h"
@@ -62,6 +63,13 @@ struct InputRigOptions {
   // Keep the input's bone lengths; false: each bone takes the character's proportions (its length
   // on the character over its length on the model's training skeleton), on the input's offsets.
   bool keep_proportions = false;
+  // A retargeted input's legs are not the character's legs scaled (other thighs, shins, feet and
+  // toe joints), so the feet the characterizer locked on the character's rig slide again on the
+  // input's: foot IK runs once more there, on its own legs, with the source's contacts taken
+  // from the input's toes (CharacterizerOptions::foot_ik and ::foot, as the characterizer ran).
+  // An input the profile fits needs none: its bones are the character's.
+  bool foot_ik = true;
+  FootIkOptions foot;
 };
 
 // A characterized motion (on a character's skeleton, frame for frame with the input's network
@@ -69,7 +77,8 @@ struct InputRigOptions {
 // the profile drops) carrying the input's rotations, the feet on the input's floor (the hips
 // raised or lowered by one height for the clip: the median of the lowest toe's height over the
 // frames, the input's against the output's; rigs put their toe joints at other heights above
-// the sole). Write it with input.clip.channels to keep the file's channel layout.
+// the sole), and on a retarget the feet locked again (InputRigOptions::foot_ik). Write it with
+// input.clip.channels to keep the file's channel layout.
 Motion onInputRig(const Motion& characterized, const ModelBundle& model, const ModelInput& input, const InputRigOptions& options = {});
 
 }  // namespace mocha
