@@ -142,10 +142,10 @@ TEST(FootIk, ANamedLegOfAZUpRigWithATwistBoneIsLocked) {
     return sk.size() - 1;
   };
   const int hips = add("hips", -1, {0, 0, 0.95});
-  FootIkLeg legs[2];
+  std::array<FootIkLeg, 2> legs;
   for (int s = 0; s < 2; ++s) {
     const double side = s == 0 ? 1 : -1;
-    FootIkLeg& l = legs[s];
+    FootIkLeg& l = legs[size_t(s)];
     l.upper = add("upper", hips, {0, 0.1 * side, -0.05});
     const int twist = add("twist", l.upper, {0, 0, -0.2});
     l.lower = add("lower", twist, {0.02, 0, -0.22});
@@ -185,7 +185,7 @@ TEST(FootIk, ANamedLegOfAZUpRigWithATwistBoneIsLocked) {
   // Without the lock the toe would have moved with the body.
   EXPECT_GT(length(free_gp[size_t(legs[0].toe)] - lock), 0.08);
   // A leg with a joint missing is left alone.
-  FootIkLeg partial[2] = {legs[0], legs[1]};
+  std::array<FootIkLeg, 2> partial = legs;
   partial[0].ankle = -1;
   FootIk none(sk.parents, partial, o, 60.0, Vec3{0, 0, 1});
   std::vector<Quat> r = rot;

@@ -1,7 +1,6 @@
 #include "mocha/core/foot_ik.h"
 
 #include <algorithm>
-#include <array>
 #include <cmath>
 
 namespace mocha {
@@ -82,15 +81,15 @@ FootIkLeg legAboveToe(const std::vector<int>& parents, int toe) {
 }  // namespace
 
 FootIk::FootIk(const SkeletonMap& map, const FootIkOptions& options, double fps)
-    : FootIk(map.skeleton.parents,
-             std::array<FootIkLeg, 2>{legAboveToe(map.skeleton.parents, map.left_toe), legAboveToe(map.skeleton.parents, map.right_toe)}.data(),
+    : FootIk(map.skeleton.parents, {legAboveToe(map.skeleton.parents, map.left_toe), legAboveToe(map.skeleton.parents, map.right_toe)},
              options, fps) {}
 
-FootIk::FootIk(const std::vector<int>& parents, const FootIkLeg legs[2], const FootIkOptions& options, double fps, const Vec3& up)
+FootIk::FootIk(const std::vector<int>& parents, const std::array<FootIkLeg, 2>& legs, const FootIkOptions& options, double fps,
+               const Vec3& up)
     : parents_(parents), opt_(options), dt_(1.0 / fps), up_(up) {
   const int J = int(parents.size());
   for (int s = 0; s < 2; ++s) {
-    const FootIkLeg& l = legs[s];
+    const FootIkLeg& l = legs[size_t(s)];
     const bool whole = l.upper >= 0 && l.lower >= 0 && l.ankle >= 0 && l.toe >= 0 && l.upper < J && l.lower < J && l.ankle < J && l.toe < J;
     Side& d = side_[s];
     d.toe = whole ? l.toe : -1;

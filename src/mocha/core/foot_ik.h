@@ -16,6 +16,7 @@
 // (FootIkLeg: the input's own rig, with twist bones between and another up).
 #pragma once
 
+#include <array>
 #include <string>
 #include <vector>
 
@@ -64,7 +65,8 @@ class FootIk {
   FootIk(const SkeletonMap& map, const FootIkOptions& options, double fps);
   // legs[0] = left, [1] = right, joints of a skeleton with `parents`; heights are along `up` (a
   // unit axis), the rest of a velocity horizontal. A leg with a joint of -1 is left alone.
-  FootIk(const std::vector<int>& parents, const FootIkLeg legs[2], const FootIkOptions& options, double fps, const Vec3& up = {0, 1, 0});
+  FootIk(const std::vector<int>& parents, const std::array<FootIkLeg, 2>& legs, const FootIkOptions& options, double fps,
+         const Vec3& up = {0, 1, 0});
   void reset();
   // source_contacts[0] = left, [1] = right: the source's (used unless options.contacts is
   // Output). Modifies the upper- and lower-leg rotations of `rotations`, and the ankles'

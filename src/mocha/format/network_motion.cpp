@@ -249,7 +249,7 @@ void lockFeetOnRig(Motion& r, const HumanoidMap& map, const Vec3& up, const Moti
     if (l.toe < 0) l.toe = l.ankle;
     return l;
   };
-  const FootIkLeg legs[2] = {leg(R::LeftUpperLeg, R::LeftLowerLeg, R::LeftFoot, R::LeftToes),
+  const std::array<FootIkLeg, 2> legs = {leg(R::LeftUpperLeg, R::LeftLowerLeg, R::LeftFoot, R::LeftToes),
                              leg(R::RightUpperLeg, R::RightLowerLeg, R::RightFoot, R::RightToes)};
   FootIkOptions fo = options;
   fo.foot_height = -1e9;  // the input's floor is where its toes are (onInputRig), not at 0
