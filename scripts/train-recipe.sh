@@ -15,7 +15,7 @@
 #      evaluation's classifiers read is built after stage 1, before its first use;
 #   2. stage 1 (snapshots of the EMA model at every validation, for the time-to-quality curve);
 #   3. the quality curve: `mocha eval --rungs reconstruction` on each snapshot not yet measured;
-#   4. stage 2 for every character, into OUT/model.mocha, then that bundle packed with float16
+#   4. stage 2 for every character, into OUT/model.mocha (some continued if STAGE2_MORE_STEPS), then that bundle packed with float16
 #      parameters into OUT/model-packed.mocha, and each character's amplitude gain fitted on the
 #      training split (`mocha model calibrate`, about 10 min) into OUT/model-ship.mocha (the file
 #      to ship);
@@ -38,7 +38,10 @@
 #   reads 50 % of its outputs as feminine against 43 %, FMD 138 against 206; about 30 min a
 #   character on one thread], STAGE2_DB [256 windows per character in the bundle, 3 MB each: the
 #   matcher's first frame and --method nn; the evaluation's baseline searches the whole training
-#   set], CURVE_CLIPS [4], STOP_AFTER_STAGE1 [0], MOCHA_CHECKPOINT_MINUTES [0: stage 1's
+#   set], STAGE2_MORE_STEPS [0 = none; N: the matchers of CONTINUE_CHARACTERS (youthful,
+#   masculine, exhausted, normal, feminine, active) trained N steps more from their weights. 9,000
+#   more took their held-out rollout L1 down 7-17 % but not the style recognised (66.2 % against
+#   67.6 % over the seven), so the shipped model has none: docs/eval/README.md], CURVE_CLIPS [4], STOP_AFTER_STAGE1 [0], MOCHA_CHECKPOINT_MINUTES [0: stage 1's
 #   checkpoints every 250 steps only; also one each N minutes], STAGE1_STOP_MINUTES [0: stage 1
 #   stops, with a checkpoint, after N minutes of this run (a lease's length: scripts/train-gpu.sh)],
 # CHARACTERS [the shipped eight: ogre,elderly,feminine,masculine,active,exhausted,youthful,normal].
@@ -133,26 +136,44 @@ fi
 curve
 [ "${STOP_AFTER_STAGE1:-0}" = 1 ] && { say "stopped after stage 1 (STOP_AFTER_STAGE1=1)"; exit 0; }
 
-# 4. Stage 2, every character (a finished character is skipped on --resume).
-if [ ! -f "$out/stage2/done" ]; then
-  resume=(); [ -d "$out/stage2" ] && resume=(--resume)
-  s2=(train stage2 --data "$out/bandai2-30.mdc" --model "$out/stage1/stage1.mocha" --character "$characters" -o "$out/stage2"
-      --add-to "$out/model.mocha" --steps "${STAGE2_STEPS:-9000}" --batch 16 --database-windows "${STAGE2_DB:-256}"
-      --threads "$threads" -q "${nproc[@]}")
-  say "stage 2: ${s2[*]} ${resume[*]}"
-  "$mocha" "${s2[@]}" "${resume[@]}"
-  # Ctrl-C stops training with exit status 0: done only when every character is in the bundle.
-  missing=$(comm -13 <("$mocha" characters --model "$out/model.mocha" 2>/dev/null | awk '/^  [a-z]/ {print $1}' | sort) \
-                      <(tr , '\n' <<< "$characters" | sort) | tr '\n' ' ')
-  [ -z "$missing" ] || { say "stage 2 stopped before these characters were trained: $missing; run this again to continue"; exit 1; }
-  touch "$out/stage2/done"
+# Stage 2 of the characters CHARS (comma-separated) in folder DIR, each added to BUNDLE (a
+# finished character is skipped on --resume); done only when every one of them is in BUNDLE
+# (Ctrl-C stops training with exit status 0).
+stage2_into() {
+  local dir=$1 bundle=$2 chars=$3 label=$4; shift 4
+  [ -f "$dir/done" ] && return 0
+  local resume=(); [ -d "$dir" ] && resume=(--resume)
+  local cmd=(train stage2 --data "$out/bandai2-30.mdc" --model "$out/stage1/stage1.mocha" --character "$chars" -o "$dir"
+             --add-to "$bundle" --batch 16 --database-windows "${STAGE2_DB:-256}" --threads "$threads" -q "${nproc[@]}" "$@")
+  say "$label: ${cmd[*]} ${resume[*]}"
+  "$mocha" "${cmd[@]}" "${resume[@]}"
+  local missing
+  missing=$(comm -13 <("$mocha" characters --model "$bundle" 2>/dev/null | awk '/^  [a-z]/ {print $1}' | sort) \
+                     <(tr , '\n' <<< "$chars" | sort) | tr '\n' ' ')
+  [ -z "$missing" ] || { say "$label stopped before these characters were trained: $missing; run this again to continue"; exit 1; }
+  touch "$dir/done"
+}
+
+# 4. Stage 2, every character.
+stage2_into "$out/stage2" "$out/model.mocha" "$characters" "stage 2" --steps "${STAGE2_STEPS:-9000}"
+
+# 4a. The matchers of CONTINUE_CHARACTERS trained STAGE2_MORE_STEPS steps more from their own
+# weights (`train stage2 --init`: no teacher forcing or KL warm-up again), into OUT/stage2-more,
+# then put into the bundle in place of their first runs' (`mocha model merge`).
+bundle="$out/model.mocha"
+more=${STAGE2_MORE_STEPS:-0}
+cont=${CONTINUE_CHARACTERS:-youthful,masculine,exhausted,normal,feminine,active}
+if [ "$more" -gt 0 ] && [ -n "$cont" ]; then
+  stage2_into "$out/stage2-more" "$out/stage2-more/model.mocha" "$cont" "stage 2, continued" --steps "$more" --init "$out/model.mocha"
+  [ -f "$out/model-more.mocha" ] || "$mocha" model merge "$out/model.mocha" --from "$out/stage2-more/model.mocha" --characters "$cont" -o "$out/model-more.mocha"
+  bundle="$out/model-more.mocha"
 fi
 
 # 4b. The file to ship: the bundle with its networks' parameters in float16 (`mocha model pack`);
 # the evaluation measures this file.
 if [ ! -f "$out/model-packed.mocha" ]; then
   say "packing the bundle (float16 parameters)"
-  "$mocha" model pack "$out/model.mocha" -o "$out/model-packed.mocha"
+  "$mocha" model pack "$bundle" -o "$out/model-packed.mocha"
 fi
 
 cache60

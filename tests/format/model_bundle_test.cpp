@@ -41,6 +41,43 @@ TEST(ModelBundle, SectionsOfAnySizeAndCharactersRoundTrip) {
   EXPECT_THROW(writeModelBundle(path, b), Error);
 }
 
+// Characters of another run on the same networks join a bundle, replacing those of their name;
+// a bundle of other networks, or a character it does not hold, is refused.
+TEST(ModelBundle, CharactersOfAnotherRunOnTheSameNetworksJoin) {
+  ModelBundle base = headerOnlyBundle();
+  base.sections["generator"] = "weights";
+  base.sections["character/a"] = "old a";
+  base.sections["character/b"] = "old b";
+  base.characters["a"] = R"({"v": 1})";
+  base.characters["b"] = R"({"v": 1})";
+  ModelBundle other = base;
+  other.sections["character/a"] = "new a";
+  other.sections["character/c"] = "new c";
+  other.characters["a"] = R"({"v": 2})";
+  other.characters["c"] = R"({"v": 2})";
+  const ModelBundle one = withCharactersOf(base, other, {"a"}, "other.mocha");
+  EXPECT_EQ(one.sections.at("character/a"), "new a");
+  EXPECT_EQ(one.sections.at("character/b"), "old b");
+  EXPECT_EQ(one.characters.count("c"), 0u);
+  const ModelBundle all = withCharactersOf(base, other, {}, "other.mocha");
+  EXPECT_EQ(all.characters.size(), 3u);
+  EXPECT_EQ(all.sections.at("character/c"), "new c");
+  EXPECT_EQ(all.sections.at("character/b"), "old b");
+  try {
+    withCharactersOf(base, other, {"d"}, "other.mocha");
+    FAIL() << "took a character the bundle does not hold";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("other.mocha: no character 'd'"), std::string::npos) << e.what();
+  }
+  other.sections["generator"] = "retrained";
+  try {
+    withCharactersOf(base, other, {"a"}, "other.mocha");
+    FAIL() << "took characters trained on other networks";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("other.mocha: its generator is not the base bundle's"), std::string::npos) << e.what();
+  }
+}
+
 // Bundles written before the container framing (version 1, the shipped model's) still load;
 // damage to them is still found.
 TEST(ModelBundle, VersionOneFilesStillLoad) {

@@ -483,6 +483,28 @@ TEST(Characterizer, ABatchOfStreamsGivesWhatEachGivesAlone) {
   EXPECT_LT(poseDifference(p1.push(poseOf(a, 0)), p2.push(poseOf(a, 0))), 1e-4);
 }
 
+// Style strength 0 decodes the source's own feature, whatever the character; 1 is the default.
+TEST(Characterizer, StyleStrengthZeroDecodesTheSourcesOwnFeature) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  const Motion src = toySource(b, 24);
+  CharacterizerOptions p, q;
+  p.character = "proud";
+  q.character = "proud";
+  q.seed = 99;  // another matcher sample
+  p.foot_ik = q.foot_ik = false;
+  p.style_strength = q.style_strength = 0;
+  const Motion a = Characterizer(b, p).run(src), c = Characterizer(b, q).run(src);
+  EXPECT_LT(maxDifference(a, c), 1e-5);
+  CharacterizerOptions one = p;
+  one.style_strength = 1;
+  CharacterizerOptions plain = p;
+  plain.style_strength = CharacterizerOptions{}.style_strength;
+  EXPECT_EQ(maxDifference(Characterizer(b, one).run(src), Characterizer(b, plain).run(src)), 0.0);
+  EXPECT_GT(maxDifference(a, Characterizer(b, one).run(src)), 0.0);
+  p.style_strength = -0.5;
+  EXPECT_THROW(Characterizer(b, p), Error);
+}
+
 TEST(Characterizer, AnotherStreamRateIsTheCharacterizerMadeAtThatRate) {
   const ModelBundle b = readModelBundle(test::toyCharacterBundle());
   CharacterizerOptions o;

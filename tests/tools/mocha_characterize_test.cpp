@@ -7,6 +7,7 @@
 #include "mocha/core/file.h"
 #include "mocha/core/motion_ops.h"
 #include "mocha/format/bvh.h"
+#include "mocha/format/model_bundle.h"
 #include "mocha/nn/packed.h"
 #include "model_fixtures.h"
 #include "test_util.h"
@@ -311,6 +312,31 @@ TEST(CliCharacterize, TrainStage2ForSeveralCharactersThenCharacterizeAndEvaluate
   EXPECT_EQ(r.code, 1) << r.output;
   EXPECT_TRUE(contains(r.output, "its encoder differs")) << r.output;
   EXPECT_FALSE(std::filesystem::exists(dir + "/bad.mocha"));
+  // A matcher trained on from its own weights (--init), then put back into the bundle in place of
+  // its first run's; a bundle of other stage-1 weights is refused by both.
+  r = run("train stage2 -q --data " + dir + "/toy.mdc --model " + dir + "/s2/model.mocha --init " + dir +
+          "/s2/model.mocha --character proud -o " + dir + "/more --steps 9 --batch 2 --threads 1 --validate-every 0");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, "starting from its matcher in")) << r.output;
+  r = run("model merge " + dir + "/s2/model.mocha --from " + dir + "/more/model.mocha --characters proud -o " + dir + "/merged.mocha");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, "merged.mocha: 2 characters")) << r.output;
+  {
+    const ModelBundle merged = readModelBundle(dir + "/merged.mocha"), more = readModelBundle(dir + "/more/model.mocha"),
+                      first = readModelBundle(dir + "/s2/model.mocha");
+    EXPECT_EQ(merged.sections.at("character/proud"), more.sections.at("character/proud"));
+    EXPECT_NE(merged.sections.at("character/proud"), first.sections.at("character/proud"));
+    EXPECT_EQ(merged.sections.at("character/normal"), first.sections.at("character/normal"));
+    EXPECT_TRUE(contains(merged.characters.at("proud"), "\"init\"")) << merged.characters.at("proud");
+  }
+  r = run("model merge " + dir + "/s2/model.mocha --from " + dir + "/rebased.mocha -o " + dir + "/bad.mocha");
+  EXPECT_EQ(r.code, 1) << r.output;
+  EXPECT_TRUE(contains(r.output, "rebased.mocha: its generator is not the base bundle's")) << r.output;
+  EXPECT_FALSE(std::filesystem::exists(dir + "/bad.mocha"));
+  r = run("train stage2 -q --data " + dir + "/toy.mdc --model " + dir + "/other/stage1.mocha --init " + dir +
+          "/s2/model.mocha --character proud -o " + dir + "/more2 --steps 9 --batch 2 --threads 1");
+  EXPECT_EQ(r.code, 1) << r.output;
+  EXPECT_TRUE(contains(r.output, "its generator is not --model's")) << r.output;
   r = run(ft + "-o " + dir + "/ft2 --lambda-style 2 --style-target window");
   EXPECT_EQ(r.code, 1) << r.output;
   EXPECT_TRUE(contains(r.output, "add --pairs same-content")) << r.output;

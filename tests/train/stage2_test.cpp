@@ -187,5 +187,33 @@ TEST(Stage2, CharactersAreAddedToABundleWithoutRetrainingStage1) {
   EXPECT_THROW(addCharacterToBundle(path, s1, c), Error);
 }
 
+TEST(Stage2, AMatcherContinuesFromATrainedCharacter) {
+  Fixture f;
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  auto trained = nn::CharacterModel::fromBundle("giant", b.characters.at("giant"), b.sections.at("character/giant"), "toy");
+  Stage2Options o = test::toyStage2Options("giant");
+  Stage2Data d(f.toy.cache, f.stage1, f.generator, o);
+  Stage2Task task(d, f.generator, o, 90);
+  const std::string fresh = task.fingerprint();
+  auto mine = task.model().named_parameters(), theirs = trained.ncm->named_parameters();
+  bool differed = false;
+  for (auto& kv : mine) differed = differed || !torch::equal(kv.value(), *theirs.find(kv.key()));
+  ASSERT_TRUE(differed) << "a fresh matcher already has the trained weights";
+  task.initFrom(trained, "toy (giant)");
+  for (auto& kv : mine) EXPECT_TRUE(torch::equal(kv.value(), *theirs.find(kv.key()))) << kv.key();
+  // A checkpoint of a fresh run does not resume one that started from a trained matcher.
+  EXPECT_NE(task.fingerprint(), fresh);
+  // A matcher of another configuration is refused, naming it.
+  Stage2Options other = o;
+  other.autoregressive = false;
+  Stage2Task task2(d, f.generator, other, 90);
+  try {
+    task2.initFrom(trained, "toy (giant)");
+    FAIL() << "took a matcher of another configuration";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("toy (giant): its matcher's configuration differs"), std::string::npos) << e.what();
+  }
+}
+
 }  // namespace
 }  // namespace mocha::train

@@ -40,6 +40,11 @@ void addCharacterizerFlags(CLI::App* c, CharacterizerFlags& f) {
                 "Scale the output's movement about its running mean pose: auto (the character's gain calibrated in the model, "
                 "'mocha model calibrate'; none: 1), off, or a gain from 0.25 to 4")
       ->capture_default_str();
+  c->add_option("--style-strength", f.style_strength,
+                "Exaggerate the target's style: the characterizer decodes the source's feature moved toward the character's by this "
+                "factor (1: as the matcher gives it; above 1: more of the difference from the neutral source)")
+      ->capture_default_str()
+      ->check(RealIn(0, 3));
   c->add_option("--precision", f.precision, "Network number format: fp32 (exact), bf16-products (bfloat16 matrix products, float32 elsewhere) or bf16 (all bfloat16; both faster on CPUs with AMX / AVX512-BF16)")
       ->capture_default_str();
   c->add_option("--network-rate", f.network_rate, "For an input faster than the model: run the networks at every frame (stream) or at the model's rate, the frames between extrapolated from the network's velocities (model: half the compute at 60 Hz into a 30 fps model)")
@@ -64,6 +69,7 @@ CharacterizerOptions characterizerOptions(const CharacterizerFlags& f, const std
   o.foot.contacts = parseFootContactsFlag(f.foot_contacts);
   o.amplitude_gain = parseAmplitudeGain(f.amplitude);
   o.smoothing = f.smoothing;
+  o.style_strength = f.style_strength;
   if (f.network_rate != "stream" && f.network_rate != "model") fail("--network-rate must be 'stream' or 'model', not '" + f.network_rate + "'");
   o.networks_at_model_rate = f.network_rate == "model";
   if (!parsePrecision(f.precision, o.precision))

@@ -18,10 +18,11 @@ struct CharacterizerFlags {
   uint64_t seed = CharacterizerOptions{}.seed;
   bool foot_ik = CharacterizerOptions{}.foot_ik, deterministic = CharacterizerOptions{}.deterministic;
   PoseFilterOptions smoothing;
+  double style_strength = CharacterizerOptions{}.style_strength;
   std::string amplitude = "auto", foot_contacts = footContactsName(FootIkOptions{}.contacts);
 };
 
-// --method --seed --deterministic --root --foot-ik --foot-contacts --smooth --amplitude --precision --network-rate
+// --method --seed --deterministic --root --foot-ik --foot-contacts --smooth --amplitude --style-strength --precision --network-rate
 void addCharacterizerFlags(CLI::App* command, CharacterizerFlags& flags);
 // The options they give for `character`; fails naming the flag whose value is not known.
 CharacterizerOptions characterizerOptions(const CharacterizerFlags& flags, const std::string& character);

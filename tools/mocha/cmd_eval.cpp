@@ -112,6 +112,9 @@ void addEvalCommands(CLI::App& app) {
   e->add_option("--amplitude", a->amplitude,
                 "The matching rows' amplitude gain, as 'mocha characterize --amplitude': auto (each character's calibrated one), off, or a gain from 0.25 to 4")
       ->capture_default_str();
+  e->add_option("--style-strength", a->lib.style_strength, "The matching rows' style strength, as 'mocha characterize --style-strength'")
+      ->capture_default_str()
+      ->check(RealIn(0, 3));
   e->add_flag("--deterministic", a->lib.deterministic, "The matcher decodes its prior's mean instead of sampling it");
   e->add_option("--threads", a->threads, "CPU threads (0 = all cores)")->capture_default_str()->check(WholeIn(0, 256));
   e->add_option("--smooth", a->lib.smoothing.halflife, "The characterizer's output smoothing half-life in seconds (0 = off)")

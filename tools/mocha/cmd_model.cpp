@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <memory>
+#include <set>
 
 #include "mocha/core/error.h"
 #include "mocha/core/file.h"
@@ -65,6 +66,29 @@ void rebase(const std::string& in, const std::string& generator, const std::stri
   readModelBundle(out);  // what was written reads back
   std::printf("%s: %s's %zu character%s on the generator of %s\n", out.c_str(), in.c_str(), b.characters.size(),
               b.characters.size() == 1 ? "" : "s", generator.c_str());
+}
+
+void merge(const std::string& in, const std::vector<std::string>& others, const std::vector<std::string>& names, const std::string& out) {
+  checkWritable(out);
+  ModelBundle b = readModelBundle(in);
+  std::set<std::string> taken;
+  for (const std::string& o : others) {
+    const ModelBundle other = readModelBundle(o);
+    std::vector<std::string> take;
+    for (const auto& [name, meta] : other.characters)
+      if (names.empty() || std::find(names.begin(), names.end(), name) != names.end()) take.push_back(name);
+    if (take.empty()) fail(o + (names.empty() ? ": holds no character" : ": holds none of the --characters named"));
+    b = withCharactersOf(b, other, take, o);
+    std::string list;
+    for (const std::string& n : take) list += " " + n;
+    taken.insert(take.begin(), take.end());
+    std::printf("from %s:%s\n", o.c_str(), list.c_str());
+  }
+  for (const std::string& n : names)
+    if (!taken.count(n)) fail("--characters: '" + n + "' is in none of the --from bundles");
+  writeModelBundle(out, b);
+  readModelBundle(out);  // what was written reads back
+  std::printf("%s: %zu character%s\n", out.c_str(), b.characters.size(), b.characters.size() == 1 ? "" : "s");
 }
 
 struct CalibrateArgs {
@@ -139,6 +163,20 @@ void addModelCommands(CLI::App& app) {
   r->add_option("--generator", ra->generator, "Stage-1 model (or bundle) whose generator to use")->required();
   r->add_option("-o,--out", ra->out, "Model bundle to write (atomically; may be the same file)")->required();
   r->callback([ra] { rebase(ra->in, ra->generator, ra->out); });
+
+  struct MergeArgs {
+    std::string in, out;
+    std::vector<std::string> from, characters;
+  };
+  auto ma = std::make_shared<MergeArgs>();
+  auto* m = model->add_subcommand("merge",
+                                  "Put characters trained in other runs on the same stage-1 networks (`mocha train stage2 --model M`) into "
+                                  "one bundle: each of --from's characters is added, or replaces the model's of that name");
+  m->add_option("model", ma->in, "Model bundle to start from")->required();
+  m->add_option("--from", ma->from, "Bundles whose characters to take, in order (a later one's replaces an earlier one's)")->required();
+  m->add_option("--characters", ma->characters, "Only these characters of the --from bundles, comma-separated")->delimiter(',');
+  m->add_option("-o,--out", ma->out, "Model bundle to write (atomically; may be the same file)")->required();
+  m->callback([ma] { merge(ma->in, ma->from, ma->characters, ma->out); });
 
   auto ca = std::make_shared<CalibrateArgs>();
   auto* c = model->add_subcommand("calibrate",

@@ -231,7 +231,8 @@ void stage1(const Stage1Args& a) {
 }
 
 struct Stage2Args : TrainArgs {
-  std::string model, character, add_to, feature_cache;
+  std::string model, character, add_to, feature_cache, init;
+  std::shared_ptr<const ModelBundle> init_bundle;  // --init, read once
   train::Stage2Options s2;  // the matcher's settings, bound to flags (the library's defaults)
   bool no_prior = false, no_autoregression = false, decode_prior = false, paper = false;
   Stage2Args() {
@@ -250,6 +251,13 @@ bool stage2One(const Stage2Args& a, const train::Stage2Options& o, const Dataset
   const train::Stage2Data& data = *data_out;
   torch::manual_seed(a.t.seed);  // the initial weights follow --seed
   train::Stage2Task task(data, generator, o, a.t.steps);
+  if (a.init_bundle) {
+    const auto it = a.init_bundle->characters.find(o.character);
+    if (it == a.init_bundle->characters.end()) fail(a.init + ": no character '" + o.character + "' to start from");
+    task.initFrom(nn::CharacterModel::fromBundle(o.character, it->second, a.init_bundle->sections.at("character/" + o.character), a.init),
+                  a.init + " (character '" + o.character + "')");
+    std::printf("stage 2, character %s: starting from its matcher in %s\n", o.character.c_str(), a.init.c_str());
+  }
   std::printf("stage 2, character %s: %zu source sequences (%s), %zu character sequences, %zu validation sequences, "
               "%zu actions; rollout %d, batch %d, %lld steps (%lld iterations)\n",
               o.character.c_str(), data.source.sequences(), o.source_style.c_str(), data.character.sequences(),
@@ -270,6 +278,7 @@ bool stage2One(const Stage2Args& a, const train::Stage2Options& o, const Dataset
                          {"lambda_dist", o.lambda_dist}, {"teacher", o.teacher_fraction}, {"ramp", o.ramp_fraction},
                          {"temporal_weight", o.temporal_weight_max}, {"database_windows", o.database_windows},
                          {"ranks", group ? group->size() : 1}, {"seconds", r.seconds}, {"validation", r.last_validation}};
+  if (!a.init.empty()) meta["init"] = a.init;  // continued from this bundle's matcher
   nn::CharacterModel character = train::makeCharacterModel(task, data, o, meta.dump());
   train::addCharacterToBundle(target, stage1, character);
   std::printf("character '%s' added to %s\n", o.character.c_str(), target.c_str());
@@ -389,6 +398,12 @@ void stage2(Stage2Args a) {
   o.feature_cache_dir = a.feature_cache.empty() ? a.t.out_dir + "/features" : a.feature_cache;
   o.progress = !a.quiet && group->rank() == 0;
   const ModelBundle stage1 = readModelBundle(a.model);
+  if (!a.init.empty()) {
+    auto init = std::make_shared<ModelBundle>(readModelBundle(a.init));
+    if (init->sections.at("generator") != stage1.sections.at("generator"))
+      fail(a.init + ": its generator is not --model's (" + a.model + "); --init continues matchers trained on the same stage-1 networks");
+    a.init_bundle = init;
+  }
   const DatasetCache cache = readDatasetCache(a.data);
   // Characters: a name, a comma-separated list, or "all" (every character of the cache).
   std::vector<std::string> names;
@@ -532,10 +547,20 @@ void addTrainCommands(CLI::App& app) {
   s2->add_flag("--paper", b->paper, "Algorithm 1 as the paper states it (overrides the reference's extras)");
   s2->add_flag("--no-prior", b->no_prior, "Ablation: without the prior net (s ~ N(0, I))");
   s2->add_flag("--no-autoregression", b->no_autoregression, "Ablation: without the previous character feature");
+  s2->add_option("--init", b->init,
+                 "Continue each character's matcher from this bundle's (on the same stage-1 networks as --model); unless given, "
+                 "--teacher, --ramp and --kl-warmup are then 0 (the trained matcher is past them)");
   s2->add_option("--feature-cache", b->feature_cache, "Folder of the encoded feature sets (default OUT/features; share it between runs)");
   addDistributedOptions(s2, *b);
   s2->add_option("--database-windows", b->s2.database_windows, "Character features kept in the bundle (nearest-neighbour baseline)")->capture_default_str()->check(WholeIn(1, 1000000));
-  s2->callback([b] { stage2(*b); });
+  s2->callback([b, s2] {
+    if (!b->init.empty()) {
+      if (!s2->count("--teacher")) b->s2.teacher_fraction = 0;
+      if (!s2->count("--ramp")) b->s2.ramp_fraction = 0;
+      if (!s2->count("--kl-warmup")) b->s2.kl_warmup = 0;
+    }
+    stage2(*b);
+  });
 
   auto c = std::make_shared<ClassifierArgs>();
   auto* cl = tr->add_subcommand("classifier", "A style or content classifier for the evaluation (recognition accuracy, FMD features)");

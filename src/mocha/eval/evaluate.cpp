@@ -563,6 +563,7 @@ class Evaluation {
     co.foot_ik = opt_.foot_ik;
     co.foot = opt_.foot;
     co.amplitude_gain = method == MatchMethod::Oracle ? 1.0 : opt_.amplitude_gain;
+    co.style_strength = method == MatchMethod::Oracle ? 1.0 : opt_.style_strength;
     co.stream_fps = cache_.features.fps;
     return co;
   }

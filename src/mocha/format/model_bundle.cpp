@@ -35,6 +35,29 @@ bool nearlyEqual(const NormStats& a, const NormStats& b) {
          same(a.root_mean, b.root_mean) && same(a.root_std, b.root_std);
 }
 
+ModelBundle withCharactersOf(const ModelBundle& base, const ModelBundle& other, const std::vector<std::string>& names,
+                             const std::string& other_path) {
+  const auto gen = [](const ModelBundle& b) {
+    const auto it = b.sections.find("generator");
+    return it == b.sections.end() ? std::string() : it->second;
+  };
+  if (other.generator_json != base.generator_json || gen(other) != gen(base) || !nearlyEqual(other.stats, base.stats))
+    fail(other_path + ": its generator is not the base bundle's (another stage-1 model, or stored in another number format); "
+         "its characters were not trained on these networks");
+  std::vector<std::string> take = names;
+  if (take.empty())
+    for (const auto& [name, meta] : other.characters) take.push_back(name);
+  ModelBundle out = base;
+  for (const std::string& name : take) {
+    const auto meta = other.characters.find(name);
+    const auto section = other.sections.find("character/" + name);
+    if (meta == other.characters.end() || section == other.sections.end()) fail(other_path + ": no character '" + name + "'");
+    out.characters[name] = meta->second;
+    out.sections["character/" + name] = section->second;
+  }
+  return out;
+}
+
 void writeModelBundle(const std::string& path, const ModelBundle& b) {
   json h;
   h["format"] = "mocha-model";

@@ -50,6 +50,14 @@ struct ModelBundle {
   SkeletonMap skeletonMap() const;  // profile applied to `skeleton`
 };
 
+// `base` with the characters `names` of `other` (all of them when `names` is empty) added, or
+// replacing base's of the same name: characters trained on the same stage-1 networks in several
+// runs, put into one bundle. Throws mocha::Error when other's generator weights, configuration
+// or statistics are not base's, or a name is not among other's characters; `other_path` names
+// it in messages.
+ModelBundle withCharactersOf(const ModelBundle& base, const ModelBundle& other, const std::vector<std::string>& names,
+                             const std::string& other_path);
+
 void writeModelBundle(const std::string& path, const ModelBundle& bundle);
 ModelBundle readModelBundle(const std::string& path);
 // The same on bytes already read; `path` names them in messages.

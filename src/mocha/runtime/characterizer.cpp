@@ -217,6 +217,8 @@ struct Characterizer::Impl {
         fail("model: character '" + o.character + "' was trained for another network size");
       if (character.skeleton.size() != J) fail("model: character '" + o.character + "' has a skeleton of another size");
     }
+    if (!(o.style_strength >= 0 && o.style_strength <= 3))
+      fail("characterize: style strength " + std::to_string(o.style_strength) + " is out of range (0 to 3)");
     if (o.amplitude_gain != 0) {
       amplitude_gain = o.amplitude_gain;
     } else if (!oracle_only && o.method != MatchMethod::Oracle) {
@@ -336,7 +338,7 @@ struct Characterizer::Impl {
     advanceCharacterFeature(generator->context(z_src), pr.model_frames);  // 3.
     // 4. Characterize. Only the newest frame of the output window is kept, and only it is
     // computed, with the hips over the window when the root motion is scaled by their speed.
-    const nn::HeadOutput head = generator->newestFrame(z_src, net(z_cha), trackJoint());
+    const nn::HeadOutput head = generator->newestFrame(z_src, net(decoded(z_src)), trackJoint());
     return finish(head, 0, pr);
   }
 
@@ -404,6 +406,13 @@ struct Characterizer::Impl {
     started = true;
     ++pushed;
     return out;
+  }
+
+  // The character feature the characterizer decodes (CharacterizerOptions::style_strength).
+  torch::Tensor decoded(const torch::Tensor& z_src) const {
+    if (opt.style_strength == 1) return z_cha;
+    const torch::Tensor s = z_src.to(torch::kFloat32);
+    return s + opt.style_strength * (z_cha - s);
   }
 
   // Torch tensors in the networks' number format.
@@ -690,7 +699,7 @@ std::vector<Pose> Characterizer::pushBatch(const std::vector<Characterizer*>& cs
     int track = -1;
     for (size_t r = 0; r < run.size(); ++r) {
       Impl& m = *cs[run[r]]->impl_;
-      z_cha.push_back(m.z_cha);
+      z_cha.push_back(m.decoded(z_src.index({Slice(int64_t(r), int64_t(r) + 1)})));
       track = std::max(track, m.trackJoint());
     }
     const nn::HeadOutput head = lead.generator->newestFrame(z_src, lead.net(torch::cat(z_cha)), track);

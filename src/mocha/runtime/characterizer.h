@@ -105,6 +105,12 @@ struct CharacterizerOptions {
   // before foot IK. 0: the character's gain calibrated for `method` in the bundle (`mocha model
   // calibrate`; 1 where it has none, and for the oracle); 1: off; otherwise 0.25 to 4.
   double amplitude_gain = 0;
+  // Style strength (ours, not the paper's): the characterizer decodes z_src + s (z_cha - z_src),
+  // the character feature moved away from the source's own feature by s. 1: the character
+  // feature as the matcher (or the database, the oracle) gives it, as the paper; above 1 the
+  // difference between the target and the neutral source is exaggerated. 0 to 3. The matcher's
+  // own condition keeps the unscaled feature.
+  double style_strength = 1;
   double min_hip_speed = 0.05;      // m/s: below this mean source hip speed the ratio is 1
   // Output smoothing (runtime/pose_filter.h; not in the paper or the reference): each frame is
   // predicted from the previous output moved by the network's own velocities for it, then blended

@@ -285,6 +285,21 @@ Stage2Task::Stage2Task(const Stage2Data& data, nn::Generator& generator, const S
   if (usable_actions_.empty()) fail("stage 2: the source motions and character '" + opt.character + "' share no action label");
 }
 
+void Stage2Task::initFrom(const nn::CharacterModel& trained, const std::string& what) {
+  if (!trained.ncm) fail(what + ": the character has no matcher");
+  if (trained.ncm_options.toJson() != ncm_->options.toJson())
+    fail(what + ": its matcher's configuration differs from this run's (" + trained.ncm_options.toJson() + " against " +
+         ncm_->options.toJson() + ")");
+  torch::NoGradGuard ng;
+  auto src = trained.ncm->named_parameters();
+  for (auto& kv : ncm_->named_parameters()) {
+    const torch::Tensor* from = src.find(kv.key());
+    if (!from || !from->sizes().equals(kv.value().sizes())) fail(what + ": its matcher has no tensor " + kv.key() + " of this shape");
+    kv.value().copy_(from->to(kv.value().dtype()));
+  }
+  init_ = what;
+}
+
 void Stage2Task::to(const torch::Device& device) {
   device_ = device;
   ncm_->to(device);
@@ -440,6 +455,7 @@ std::string Stage2Task::fingerprint() const {
     << opt_.lambda_dist << " teacher " << opt_.teacher_fraction << ' ' << opt_.ramp_fraction << " prior " << opt_.prior << " ar "
     << opt_.autoregressive << " posterior " << opt_.decode_posterior << " data: " << data_.source.sequences() << " source, "
     << data_.character.sequences() << " character, " << data_.validation.sequences() << " validation sequences";
+  if (!init_.empty()) f << "; from " << init_;
   return f.str();
 }
 

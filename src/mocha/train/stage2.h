@@ -99,6 +99,9 @@ class Stage2Task : public TrainingTask {
   torch::nn::Module& emaModel() override { return *ema_; }
   void to(const torch::Device& device) override;
   std::map<std::string, torch::Tensor> step(std::mt19937_64& rng, int64_t step) override;
+  // Start from a trained matcher (a bundle's character, `what` names it in messages): its
+  // weights replace the initial ones. Refuses one of another configuration.
+  void initFrom(const nn::CharacterModel& trained, const std::string& what);
   // With the EMA matcher on test-split source sequences: rollout L1 error against the
   // nearest-neighbour targets (prior mean, autoregressive), and the mean per-token context
   // distance of the prediction to the source next to that of the per-frame nearest neighbour.
@@ -129,6 +132,7 @@ class Stage2Task : public TrainingTask {
   nn::NeuralContextMatcher ncm_{nullptr}, ema_{nullptr};
   torch::Device device_ = torch::kCPU;
   int64_t iterations_ = 0;
+  std::string init_;  // initFrom's `what` ("" = fresh weights)
   torch::Tensor char_keys_;  // (character sequences, N * C): search-normalised first contexts
   std::vector<std::vector<int>> src_by_action_, char_by_action_;  // sequence indices
   std::vector<int> usable_actions_;
