@@ -15,10 +15,10 @@
 #      evaluation's classifiers read is built after stage 1, before its first use;
 #   2. stage 1 (snapshots of the EMA model at every validation, for the time-to-quality curve);
 #   3. the quality curve: `mocha eval --rungs reconstruction` on each snapshot not yet measured;
-#   4. stage 2 for every character, into OUT/model.mocha (some continued if STAGE2_MORE_STEPS), then that bundle packed with float16
-#      parameters into OUT/model-packed.mocha, and each character's amplitude gain fitted on the
-#      training split (`mocha model calibrate`, about 10 min) into OUT/model-ship.mocha (the file
-#      to ship);
+#   4. stage 2 for every character, into OUT/model.mocha (some continued: STAGE2_MORE_STEPS),
+#      then that bundle packed with float16 parameters into OUT/model-packed.mocha, and each
+#      character's amplitude gain fitted on the training split (`mocha model calibrate`, about 10
+#      min) into OUT/model-ship.mocha (the file to ship);
 #   5. the full evaluation ladder of the file to ship into OUT/eval (foot IK and the calibrated
 #      gains on, the defaults), and its matching rows with --no-foot-ik into OUT/eval-no-foot-ik
 #      and with --amplitude off into OUT/eval-no-amplitude.
@@ -41,7 +41,8 @@
 #   set], STAGE2_MORE_STEPS [0 = none; N: the matchers of CONTINUE_CHARACTERS (youthful,
 #   masculine, exhausted, normal, feminine, active) trained N steps more from their weights. 9,000
 #   more took their held-out rollout L1 down 7-17 % but not the style recognised (66.2 % against
-#   67.6 % over the seven), so the shipped model has none: docs/eval/README.md], CURVE_CLIPS [4], STOP_AFTER_STAGE1 [0], MOCHA_CHECKPOINT_MINUTES [0: stage 1's
+#   67.6 % over the seven), so the shipped model has none: docs/eval/README.md],
+#   CURVE_CLIPS [4], STOP_AFTER_STAGE1 [0], MOCHA_CHECKPOINT_MINUTES [0: stage 1's
 #   checkpoints every 250 steps only; also one each N minutes], STAGE1_STOP_MINUTES [0: stage 1
 #   stops, with a checkpoint, after N minutes of this run (a lease's length: scripts/train-gpu.sh)],
 # CHARACTERS [the shipped eight: ogre,elderly,feminine,masculine,active,exhausted,youthful,normal].
