@@ -94,6 +94,10 @@ int main(int argc, char** argv) {
   o.method = 7;
   CHECK(mocha_characterizer_create(m, &o) == NULL && contains(mocha_last_error(), "method"));
   o.method = MOCHA_METHOD_NCM;
+  CHECK(o.style_strength == 1);
+  o.style_strength = NAN;
+  CHECK(mocha_characterizer_create(m, &o) == NULL && contains(mocha_last_error(), "style_strength"));
+  o.style_strength = 1;
 
   mocha_characterizer* a = mocha_characterizer_create(m, &o);
   mocha_characterizer* b = mocha_characterizer_create(m, &o);
@@ -132,6 +136,16 @@ int main(int argc, char** argv) {
   walk(a, m, 5, rot, pos, ra, pa);
   walk(b, m, 5, rot, pos, rb, pb);
   CHECK(memcmp(ra, rb, sizeof(float) * 4 * J) == 0);
+
+  /* Style strength 0 decodes the source's own feature: another pose than the character's. */
+  o.style_strength = 0;
+  mocha_characterizer* z = mocha_characterizer_create(m, &o);
+  CHECK(z != NULL);
+  if (z) {
+    walk(z, m, 5, rot, pos, rb, pb);
+    CHECK(memcmp(ra, rb, sizeof(float) * 4 * J) != 0);
+    mocha_characterizer_free(z);
+  }
 
   mocha_characterizer_free(a);
   mocha_characterizer_free(b);

@@ -36,7 +36,7 @@ extern "C" {
 #endif
 
 /* The API's version: grows when a function or an options field is added. */
-#define MOCHA_API_VERSION 1
+#define MOCHA_API_VERSION 2
 
 /* The library's version ("0.1.0") and API version, for checking at run time against the header
  * an application was built with. */
@@ -90,6 +90,8 @@ typedef struct mocha_options {
   double stream_fps;        /* the rate poses are pushed at, 1 to 1000 Hz; 0 = the model's */
   double amplitude_gain;    /* the output's movement scaled about its running mean: 0 (the default) the
                              * character's gain calibrated in the model (1 where none), 1 none, or 0.25 to 4 */
+  double style_strength;    /* how far the decoded feature moves from the source's own toward the
+                             * character's: 1 (the default) the character's, 0 the source's, 0 to 3 */
 } mocha_options;
 
 void mocha_options_init(mocha_options* options);
