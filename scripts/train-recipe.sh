@@ -36,7 +36,11 @@
 #   1.6x the steps per second but a worse loss per step at this learning rate: docs/training/],
 # STAGE2_STEPS [9000: on the step-8,000 stage 1, feminine's matcher at 9,000 steps against 1,800
 #   reads 50 % of its outputs as feminine against 43 %, FMD 138 against 206; about 30 min a
-#   character on one thread], STAGE2_DB [256 windows per character in the bundle, 3 MB each: the
+#   character on one thread], STAGE2_PAPER [0: the reference code's settings, the shipped
+#   matchers'; 1: `--paper` (Algorithm 1 as the paper writes it): on the same stage 1 the style
+#   recognised 68.6 % against 67.6 % and the FMD 92.9 against 120.4, but feminine's feet float
+#   on some Xia inputs (docs/eval/README.md), so not the default yet],
+#   STAGE2_DB [256 windows per character in the bundle, 3 MB each: the
 #   matcher's first frame and --method nn; the evaluation's baseline searches the whole training
 #   set], STAGE2_MORE_STEPS [0 = none; N: the matchers of CONTINUE_CHARACTERS (youthful,
 #   masculine, exhausted, normal, feminine, active) trained N steps more from their weights. 9,000
@@ -156,7 +160,8 @@ stage2_into() {
 }
 
 # 4. Stage 2, every character.
-stage2_into "$out/stage2" "$out/model.mocha" "$characters" "stage 2" --steps "${STAGE2_STEPS:-9000}"
+paper=(); [ "${STAGE2_PAPER:-0}" = 1 ] && paper=(--paper)
+stage2_into "$out/stage2" "$out/model.mocha" "$characters" "stage 2" --steps "${STAGE2_STEPS:-9000}" "${paper[@]}"
 
 # 4a. The matchers of CONTINUE_CHARACTERS trained STAGE2_MORE_STEPS steps more from their own
 # weights (`train stage2 --init`: no teacher forcing or KL warm-up again), into OUT/stage2-more,
@@ -165,7 +170,7 @@ bundle="$out/model.mocha"
 more=${STAGE2_MORE_STEPS:-0}
 cont=${CONTINUE_CHARACTERS:-youthful,masculine,exhausted,normal,feminine,active}
 if [ "$more" -gt 0 ] && [ -n "$cont" ]; then
-  stage2_into "$out/stage2-more" "$out/stage2-more/model.mocha" "$cont" "stage 2, continued" --steps "$more" --init "$out/model.mocha"
+  stage2_into "$out/stage2-more" "$out/stage2-more/model.mocha" "$cont" "stage 2, continued" --steps "$more" --init "$out/model.mocha" "${paper[@]}"
   [ -f "$out/model-more.mocha" ] || "$mocha" model merge "$out/model.mocha" --from "$out/stage2-more/model.mocha" --characters "$cont" -o "$out/model-more.mocha"
   bundle="$out/model-more.mocha"
 fi

@@ -96,7 +96,7 @@ def main():
         lib.mocha_characterizer_free(c)
     o = Options()
     lib.mocha_options_init(C.byref(o))
-    check(o.style_strength == 1.0, "the style strength's default is 1")
+    check(o.style_strength == -1.0, "the style strength's default is -1 (the method's own)")
     o.character = b"nobody"
     check(lib.mocha_characterizer_create(m, C.byref(o)) is None, "an unknown character is refused")
     check(names[0].encode() in lib.mocha_last_error(), "the message lists the characters")

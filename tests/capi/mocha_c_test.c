@@ -94,10 +94,10 @@ int main(int argc, char** argv) {
   o.method = 7;
   CHECK(mocha_characterizer_create(m, &o) == NULL && contains(mocha_last_error(), "method"));
   o.method = MOCHA_METHOD_NCM;
-  CHECK(o.style_strength == 1);
+  CHECK(o.style_strength == -1);
   o.style_strength = NAN;
   CHECK(mocha_characterizer_create(m, &o) == NULL && contains(mocha_last_error(), "style_strength"));
-  o.style_strength = 1;
+  o.style_strength = -1;
 
   mocha_characterizer* a = mocha_characterizer_create(m, &o);
   mocha_characterizer* b = mocha_characterizer_create(m, &o);

@@ -483,7 +483,8 @@ TEST(Characterizer, ABatchOfStreamsGivesWhatEachGivesAlone) {
   EXPECT_LT(poseDifference(p1.push(poseOf(a, 0)), p2.push(poseOf(a, 0))), 1e-4);
 }
 
-// Style strength 0 decodes the source's own feature, whatever the character; 1 is the default.
+// Style strength 0 decodes the source's own feature, whatever the character; the default is the
+// method's own (defaultStyleStrength).
 TEST(Characterizer, StyleStrengthZeroDecodesTheSourcesOwnFeature) {
   const ModelBundle b = readModelBundle(test::toyCharacterBundle());
   const Motion src = toySource(b, 24);
@@ -497,10 +498,17 @@ TEST(Characterizer, StyleStrengthZeroDecodesTheSourcesOwnFeature) {
   EXPECT_LT(maxDifference(a, c), 1e-5);
   CharacterizerOptions one = p;
   one.style_strength = 1;
-  CharacterizerOptions plain = p;
-  plain.style_strength = CharacterizerOptions{}.style_strength;
-  EXPECT_EQ(maxDifference(Characterizer(b, one).run(src), Characterizer(b, plain).run(src)), 0.0);
   EXPECT_GT(maxDifference(a, Characterizer(b, one).run(src)), 0.0);
+  for (const MatchMethod m : {MatchMethod::Ncm, MatchMethod::NearestNeighbour}) {
+    CharacterizerOptions plain = p, own = p;
+    plain.method = own.method = m;
+    plain.style_strength = CharacterizerOptions{}.style_strength;
+    ASSERT_EQ(plain.style_strength, kStyleStrengthAuto);
+    own.style_strength = defaultStyleStrength(m);
+    EXPECT_EQ(maxDifference(Characterizer(b, plain).run(src), Characterizer(b, own).run(src)), 0.0) << matchMethodName(m);
+  }
+  for (const MatchMethod m : {MatchMethod::Ncm, MatchMethod::NearestNeighbour, MatchMethod::Oracle})
+    EXPECT_TRUE(defaultStyleStrength(m) >= 1 && defaultStyleStrength(m) <= 3) << matchMethodName(m);
   p.style_strength = -0.5;
   EXPECT_THROW(Characterizer(b, p), Error);
 }

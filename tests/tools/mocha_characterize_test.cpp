@@ -249,6 +249,14 @@ TEST(CliCharacterize, TrainStage2ForSeveralCharactersThenCharacterizeAndEvaluate
   EXPECT_EQ(r.code, 1) << r.output;
   EXPECT_TRUE(contains(r.output, "--amplitude must be 'auto', 'off' or a gain from 0.25 to 4, not '9'")) << r.output;
   EXPECT_FALSE(std::filesystem::exists(dir + "/o-bad.bvh"));
+  for (const std::string bad : {"nan", "inf", "1e999", "3.5", "-1", "1x"}) {
+    r = run("characterize " + toyInput(dir, 30, 20) + " -q --model " + dir + "/cal.mocha --character proud -o " + dir + "/o-bad.bvh --style-strength " + bad);
+    EXPECT_EQ(r.code, 1) << bad << ": " << r.output;
+    EXPECT_TRUE(contains(r.output, "--style-strength must be 'auto' or a factor from 0 to 3, not '" + bad + "'")) << r.output;
+    EXPECT_FALSE(std::filesystem::exists(dir + "/o-bad.bvh"));
+  }
+  r = run("characterize " + toyInput(dir, 30, 20) + " -q --model " + dir + "/cal.mocha --character proud -o " + dir + "/o-s.bvh --style-strength 1.3");
+  EXPECT_EQ(r.code, 0) << r.output;
   r = run("model calibrate -q " + dir + "/s2/model.mocha --data " + dir + "/toy.mdc -o " + dir + "/toy.mdc");
   EXPECT_EQ(r.code, 1) << r.output;  // would overwrite its input
   r = run("model calibrate -q " + dir + "/s2/model.mocha --data " + dir + "/toy.mdc -o " + dir + "/cal2.mocha --methods oracle");

@@ -13,18 +13,32 @@
 
 namespace mocha::cli {
 
+namespace {
+// A number's text as a double in [lo, hi]; false for anything else (NaN, overflow, trailing text).
+bool parseReal(const std::string& v, double lo, double hi, double& out) {
+  size_t used = 0;
+  try {
+    out = std::stod(v, &used);
+  } catch (const std::exception&) {
+    return false;
+  }
+  return used == v.size() && out >= lo && out <= hi;
+}
+}  // namespace
+
 double parseAmplitudeGain(const std::string& v) {
   if (v == "auto") return 0;
   if (v == "off") return 1;
-  size_t used = 0;
   double g = 0;
-  try {
-    g = std::stod(v, &used);
-  } catch (const std::exception&) {
-    used = 0;
-  }
-  if (used != v.size() || !(g >= 0.25 && g <= 4)) fail("--amplitude must be 'auto', 'off' or a gain from 0.25 to 4, not '" + v + "'");
+  if (!parseReal(v, 0.25, 4, g)) fail("--amplitude must be 'auto', 'off' or a gain from 0.25 to 4, not '" + v + "'");
   return g;
+}
+
+double parseStyleStrength(const std::string& v) {
+  if (v == "auto") return kStyleStrengthAuto;
+  double s = 0;
+  if (!parseReal(v, 0, 3, s)) fail("--style-strength must be 'auto' or a factor from 0 to 3, not '" + v + "'");
+  return s;
 }
 
 void addCharacterizerFlags(CLI::App* c, CharacterizerFlags& f) {
@@ -42,9 +56,9 @@ void addCharacterizerFlags(CLI::App* c, CharacterizerFlags& f) {
       ->capture_default_str();
   c->add_option("--style-strength", f.style_strength,
                 "Exaggerate the target's style: the characterizer decodes the source's feature moved toward the character's by this "
-                "factor (1: as the matcher gives it; above 1: more of the difference from the neutral source)")
-      ->capture_default_str()
-      ->check(RealIn(0, 3));
+                "factor (1: as the matcher gives it; above 1: more of the difference from the neutral source), 0 to 3; auto: the "
+                "method's own, 1 for both with the shipped model")
+      ->capture_default_str();
   c->add_option("--precision", f.precision, "Network number format: fp32 (exact), bf16-products (bfloat16 matrix products, float32 elsewhere) or bf16 (all bfloat16; both faster on CPUs with AMX / AVX512-BF16)")
       ->capture_default_str();
   c->add_option("--network-rate", f.network_rate, "For an input faster than the model: run the networks at every frame (stream) or at the model's rate, the frames between extrapolated from the network's velocities (model: half the compute at 60 Hz into a 30 fps model)")
@@ -69,7 +83,7 @@ CharacterizerOptions characterizerOptions(const CharacterizerFlags& f, const std
   o.foot.contacts = parseFootContactsFlag(f.foot_contacts);
   o.amplitude_gain = parseAmplitudeGain(f.amplitude);
   o.smoothing = f.smoothing;
-  o.style_strength = f.style_strength;
+  o.style_strength = parseStyleStrength(f.style_strength);
   if (f.network_rate != "stream" && f.network_rate != "model") fail("--network-rate must be 'stream' or 'model', not '" + f.network_rate + "'");
   o.networks_at_model_rate = f.network_rate == "model";
   if (!parsePrecision(f.precision, o.precision))

@@ -18,8 +18,7 @@ struct CharacterizerFlags {
   uint64_t seed = CharacterizerOptions{}.seed;
   bool foot_ik = CharacterizerOptions{}.foot_ik, deterministic = CharacterizerOptions{}.deterministic;
   PoseFilterOptions smoothing;
-  double style_strength = CharacterizerOptions{}.style_strength;
-  std::string amplitude = "auto", foot_contacts = footContactsName(FootIkOptions{}.contacts);
+  std::string style_strength = "auto", amplitude = "auto", foot_contacts = footContactsName(FootIkOptions{}.contacts);
 };
 
 // --method --seed --deterministic --root --foot-ik --foot-contacts --smooth --amplitude --style-strength --precision --network-rate
@@ -28,6 +27,8 @@ void addCharacterizerFlags(CLI::App* command, CharacterizerFlags& flags);
 CharacterizerOptions characterizerOptions(const CharacterizerFlags& flags, const std::string& character);
 // --amplitude: "auto" -> 0 (the model's calibration), "off" -> 1, or a gain from 0.25 to 4.
 double parseAmplitudeGain(const std::string& value);
+// --style-strength: "auto" -> kStyleStrengthAuto (the method's own), or 0 to 3.
+double parseStyleStrength(const std::string& value);
 // --foot-contacts: "output", "source" or "either".
 FootContacts parseFootContactsFlag(const std::string& value);
 // The shipped model (models/mocha-cpu.mocha, installed or in the checkout); fails when missing.

@@ -27,7 +27,7 @@ struct EvalArgs {
   uint64_t seed = 1777;
   bool quiet = false, no_nn = false;
   std::vector<std::string> nn_databases;  // empty = the library's default
-  std::string amplitude = "auto", foot_contacts = footContactsName(FootIkOptions{}.contacts);
+  std::string amplitude = "auto", style_strength = "auto", foot_contacts = footContactsName(FootIkOptions{}.contacts);
   eval::EvalOptions lib;    // options bound to flags directly (their defaults are the library's)
 };
 
@@ -43,6 +43,7 @@ void runEval(const EvalArgs& a, const std::string& command) {
     }
   }
   o.amplitude_gain = parseAmplitudeGain(a.amplitude);
+  o.style_strength = parseStyleStrength(a.style_strength);
   o.foot.contacts = parseFootContactsFlag(a.foot_contacts);
   o.models.push_back({"MOCHA", a.model, !a.no_nn});
   for (const std::string& s : a.ablations) {
@@ -112,9 +113,10 @@ void addEvalCommands(CLI::App& app) {
   e->add_option("--amplitude", a->amplitude,
                 "The matching rows' amplitude gain, as 'mocha characterize --amplitude': auto (each character's calibrated one), off, or a gain from 0.25 to 4")
       ->capture_default_str();
-  e->add_option("--style-strength", a->lib.style_strength, "The matching rows' style strength, as 'mocha characterize --style-strength'")
-      ->capture_default_str()
-      ->check(RealIn(0, 3));
+  e->add_option("--style-strength", a->style_strength,
+                "The matching rows' style strength, as 'mocha characterize --style-strength': auto (each method's own, "
+                "defaultStyleStrength) or a factor from 0 to 3")
+      ->capture_default_str();
   e->add_flag("--deterministic", a->lib.deterministic, "The matcher decodes its prior's mean instead of sampling it");
   e->add_option("--threads", a->threads, "CPU threads (0 = all cores)")->capture_default_str()->check(WholeIn(0, 256));
   e->add_option("--smooth", a->lib.smoothing.halflife, "The characterizer's output smoothing half-life in seconds (0 = off)")

@@ -744,6 +744,10 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
      << (opt.amplitude_gain == 0 ? "; each character's calibrated amplitude gain for the matcher and the baseline, where the model has one"
          : opt.amplitude_gain == 1 ? "; no amplitude gain"
                                    : "; amplitude gain " + num(opt.amplitude_gain, 2) + " on the matching rows")
+     << (opt.style_strength == kStyleStrengthAuto
+             ? "; style strength " + num(defaultStyleStrength(MatchMethod::Ncm), 2) + " for the matcher, " +
+                   num(defaultStyleStrength(MatchMethod::NearestNeighbour), 2) + " for the baseline (each method's default)"
+             : "; style strength " + num(opt.style_strength, 2) + " on the matching rows")
      << (opt.deterministic ? "; the matcher decodes its prior's mean" : "; the matcher samples its prior (seed " + std::to_string(opt.seed) + ")") << ". SRA: style classifier against the target's style; CRA: content classifier "
      << "against the source's content; FMD: Frechet distance of the style classifier's features to the target character's real "
      << "test-split windows, averaged over targets. Skate: share of frames with a toe below " << num(100 * opt.plausibility.contact_height, 0)

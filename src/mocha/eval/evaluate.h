@@ -80,8 +80,8 @@ struct EvalOptions {
   // The matching rows' amplitude gain (CharacterizerOptions::amplitude_gain): 0, each character's
   // calibrated one, as `mocha characterize` by default; 1, none. The ladder's oracle rungs take none.
   double amplitude_gain = CharacterizerOptions{}.amplitude_gain;
-  // The matching rows' style strength (CharacterizerOptions::style_strength); the ladder's
-  // reconstruction and oracle rungs take 1.
+  // The matching rows' style strength (CharacterizerOptions::style_strength: by default each
+  // method's own); the ladder's reconstruction and oracle rungs take 1.
   double style_strength = CharacterizerOptions{}.style_strength;
   PlausibilityOptions plausibility;
   // Context-space plot (paper Figure 8 b): at most this many real test windows per character

@@ -217,8 +217,11 @@ struct Characterizer::Impl {
         fail("model: character '" + o.character + "' was trained for another network size");
       if (character.skeleton.size() != J) fail("model: character '" + o.character + "' has a skeleton of another size");
     }
-    if (!(o.style_strength >= 0 && o.style_strength <= 3))
-      fail("characterize: style strength " + std::to_string(o.style_strength) + " is out of range (0 to 3)");
+    if (o.style_strength == kStyleStrengthAuto) {
+      opt.style_strength = defaultStyleStrength(o.method);
+    } else if (!(o.style_strength >= 0 && o.style_strength <= 3)) {
+      fail("characterize: style strength " + std::to_string(o.style_strength) + " is out of range (0 to 3, or auto)");
+    }
     if (o.amplitude_gain != 0) {
       amplitude_gain = o.amplitude_gain;
     } else if (!oracle_only && o.method != MatchMethod::Oracle) {
@@ -596,6 +599,8 @@ struct Characterizer::Impl {
     foot_ik->apply(out.rotations, out.positions, contacts);
   }
 };
+
+double defaultStyleStrength(MatchMethod /*method*/) { return 1.0; }
 
 double calibratedAmplitudeGain(const std::string& character_json, MatchMethod method) {
   const nlohmann::json j = nlohmann::json::parse(character_json, nullptr, false);
