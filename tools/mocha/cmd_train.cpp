@@ -400,7 +400,7 @@ void stage2(Stage2Args a) {
   const ModelBundle stage1 = readModelBundle(a.model);
   if (!a.init.empty()) {
     auto init = std::make_shared<ModelBundle>(readModelBundle(a.init));
-    if (init->sections.at("generator") != stage1.sections.at("generator"))
+    if (!sameStage1Networks(*init, stage1))
       fail(a.init + ": its generator is not --model's (" + a.model + "); --init continues matchers trained on the same stage-1 networks");
     a.init_bundle = init;
   }

@@ -35,13 +35,17 @@ bool nearlyEqual(const NormStats& a, const NormStats& b) {
          same(a.root_mean, b.root_mean) && same(a.root_std, b.root_std);
 }
 
+bool sameStage1Networks(const ModelBundle& a, const ModelBundle& b) {
+  const auto gen = [](const ModelBundle& m) {
+    const auto it = m.sections.find("generator");
+    return it == m.sections.end() ? std::string() : it->second;
+  };
+  return a.generator_json == b.generator_json && gen(a) == gen(b) && nearlyEqual(a.stats, b.stats);
+}
+
 ModelBundle withCharactersOf(const ModelBundle& base, const ModelBundle& other, const std::vector<std::string>& names,
                              const std::string& other_path) {
-  const auto gen = [](const ModelBundle& b) {
-    const auto it = b.sections.find("generator");
-    return it == b.sections.end() ? std::string() : it->second;
-  };
-  if (other.generator_json != base.generator_json || gen(other) != gen(base) || !nearlyEqual(other.stats, base.stats))
+  if (!sameStage1Networks(base, other))
     fail(other_path + ": its generator is not the base bundle's (another stage-1 model, or stored in another number format); "
          "its characters were not trained on these networks");
   std::vector<std::string> take = names;

@@ -50,6 +50,10 @@ struct ModelBundle {
   SkeletonMap skeletonMap() const;  // profile applied to `skeleton`
 };
 
+// Whether two bundles hold the same stage-1 networks: the generator's configuration, its stored
+// weights (in the same number format) and the normalisation statistics.
+bool sameStage1Networks(const ModelBundle& a, const ModelBundle& b);
+
 // `base` with the characters `names` of `other` (all of them when `names` is empty) added, or
 // replacing base's of the same name: characters trained on the same stage-1 networks in several
 // runs, put into one bundle. Throws mocha::Error when other's generator weights, configuration
