@@ -484,9 +484,9 @@ TEST(Characterizer, ABatchOfStreamsGivesWhatEachGivesAlone) {
 }
 
 // Style strength 0 decodes the source's own feature, whatever the character; the default is the
-// method's own (defaultStyleStrength).
+// character's own for the method, as the model records it (calibratedStyleStrength; 1 where none).
 TEST(Characterizer, StyleStrengthZeroDecodesTheSourcesOwnFeature) {
-  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  ModelBundle b = readModelBundle(test::toyCharacterBundle());
   const Motion src = toySource(b, 24);
   CharacterizerOptions p, q;
   p.character = "proud";
@@ -499,18 +499,32 @@ TEST(Characterizer, StyleStrengthZeroDecodesTheSourcesOwnFeature) {
   CharacterizerOptions one = p;
   one.style_strength = 1;
   EXPECT_GT(maxDifference(a, Characterizer(b, one).run(src)), 0.0);
+
+  EXPECT_EQ(calibratedStyleStrength(b.characters.at("proud"), MatchMethod::Ncm), 1.0);  // none recorded
+  EXPECT_EQ(calibratedStyleStrength(R"({"style_strength": {"ncm": 1.3}})", MatchMethod::Ncm), 1.3);
+  EXPECT_EQ(calibratedStyleStrength(R"({"style_strength": {"ncm": 1.3}})", MatchMethod::NearestNeighbour), 1.0);
+  EXPECT_THROW(calibratedStyleStrength(R"({"style_strength": {"nn": 3.5}})", MatchMethod::NearestNeighbour), Error);
+  nlohmann::json meta = nlohmann::json::parse(b.characters.at("proud"));
+  meta["style_strength"] = {{"ncm", 1.6}};
+  b.characters["proud"] = meta.dump();
   for (const MatchMethod m : {MatchMethod::Ncm, MatchMethod::NearestNeighbour}) {
     CharacterizerOptions plain = p, own = p;
     plain.method = own.method = m;
     plain.style_strength = CharacterizerOptions{}.style_strength;
     ASSERT_EQ(plain.style_strength, kStyleStrengthAuto);
-    own.style_strength = defaultStyleStrength(m);
+    own.style_strength = m == MatchMethod::Ncm ? 1.6 : 1.0;
     EXPECT_EQ(maxDifference(Characterizer(b, plain).run(src), Characterizer(b, own).run(src)), 0.0) << matchMethodName(m);
   }
-  for (const MatchMethod m : {MatchMethod::Ncm, MatchMethod::NearestNeighbour, MatchMethod::Oracle})
-    EXPECT_TRUE(defaultStyleStrength(m) >= 1 && defaultStyleStrength(m) <= 3) << matchMethodName(m);
+  // The recorded strength is not 1: auto is not the unscaled feature.
+  CharacterizerOptions plain = p, unscaled = p;
+  plain.style_strength = kStyleStrengthAuto;
+  unscaled.style_strength = 1;
+  EXPECT_GT(maxDifference(Characterizer(b, plain).run(src), Characterizer(b, unscaled).run(src)), 0.0);
   p.style_strength = -0.5;
   EXPECT_THROW(Characterizer(b, p), Error);
+  meta["style_strength"] = {{"ncm", 7}};
+  b.characters["proud"] = meta.dump();
+  EXPECT_THROW(Characterizer(b, plain), Error);
 }
 
 TEST(Characterizer, AnotherStreamRateIsTheCharacterizerMadeAtThatRate) {

@@ -257,6 +257,25 @@ TEST(CliCharacterize, TrainStage2ForSeveralCharactersThenCharacterizeAndEvaluate
   }
   r = run("characterize " + toyInput(dir, 30, 20) + " -q --model " + dir + "/cal.mocha --character proud -o " + dir + "/o-s.bvh --style-strength 1.3");
   EXPECT_EQ(r.code, 0) << r.output;
+  // The strength a gain is fitted at becomes the character's own: auto takes it.
+  r = run("model calibrate -q " + dir + "/s2/model.mocha --data " + dir + "/toy.mdc -o " + dir + "/cal13.mocha --max-clips 2 --iterations 1 --style-strength ncm=1.3");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, "proud        ncm         1.30")) << r.output;
+  EXPECT_TRUE(contains(r.output, "proud        nn          1.00")) << r.output;
+  r = run("characters --model " + dir + "/cal13.mocha");
+  EXPECT_TRUE(contains(r.output, "style strength 1.30 (ncm), 1.00 (nn)")) << r.output;
+  for (const auto& [out, flags] : {std::pair{"/o-auto.bvh", ""}, std::pair{"/o-13.bvh", " --style-strength 1.3"}, std::pair{"/o-1.bvh", " --style-strength 1"}}) {
+    r = run("characterize " + toyInput(dir, 30, 20) + " -q --model " + dir + "/cal13.mocha --character proud -o " + dir + out + flags);
+    ASSERT_EQ(r.code, 0) << r.output;
+  }
+  EXPECT_EQ(readFile(dir + "/o-auto.bvh"), readFile(dir + "/o-13.bvh"));
+  EXPECT_NE(readFile(dir + "/o-auto.bvh"), readFile(dir + "/o-1.bvh"));
+  for (const std::string bad : {"1.3", "ncm=9", "oracle=1", "ncm=auto"}) {
+    r = run("model calibrate -q " + dir + "/s2/model.mocha --data " + dir + "/toy.mdc -o " + dir + "/cal-bad.mocha --style-strength " + bad);
+    EXPECT_EQ(r.code, 1) << bad << ": " << r.output;
+    EXPECT_TRUE(contains(r.output, "--style-strength")) << r.output;
+    EXPECT_FALSE(std::filesystem::exists(dir + "/cal-bad.mocha"));
+  }
   r = run("model calibrate -q " + dir + "/s2/model.mocha --data " + dir + "/toy.mdc -o " + dir + "/toy.mdc");
   EXPECT_EQ(r.code, 1) << r.output;  // would overwrite its input
   r = run("model calibrate -q " + dir + "/s2/model.mocha --data " + dir + "/toy.mdc -o " + dir + "/cal2.mocha --methods oracle");

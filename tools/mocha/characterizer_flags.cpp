@@ -57,7 +57,8 @@ void addCharacterizerFlags(CLI::App* c, CharacterizerFlags& f) {
   c->add_option("--style-strength", f.style_strength,
                 "Exaggerate the target's style: the characterizer decodes the source's feature moved toward the character's by this "
                 "factor (1: as the matcher gives it; above 1: more of the difference from the neutral source), 0 to 3; auto: the "
-                "method's own, 1 for both with the shipped model")
+                "character's own for the method, as 'mocha model calibrate --style-strength' recorded it (1 where none; the shipped "
+                "model: 1.3 for ncm, 1 for nn)")
       ->capture_default_str();
   c->add_option("--precision", f.precision, "Network number format: fp32 (exact), bf16-products (bfloat16 matrix products, float32 elsewhere) or bf16 (all bfloat16; both faster on CPUs with AMX / AVX512-BF16)")
       ->capture_default_str();

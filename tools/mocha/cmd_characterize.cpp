@@ -143,7 +143,10 @@ void characters(const std::string& model_arg) {
     if (!c.description.empty()) std::printf("  %-12s %s\n", "", c.description.c_str());
     const std::string& meta = model.characters.at(c.name);
     const double ncm = calibratedAmplitudeGain(meta, MatchMethod::Ncm), nn = calibratedAmplitudeGain(meta, MatchMethod::NearestNeighbour);
-    if (ncm != 1 || nn != 1) std::printf("  %-12s amplitude gain x%.2f (ncm), x%.2f (nn): 'mocha model calibrate'\n", "", ncm, nn);
+    const double s_ncm = calibratedStyleStrength(meta, MatchMethod::Ncm), s_nn = calibratedStyleStrength(meta, MatchMethod::NearestNeighbour);
+    if (ncm != 1 || nn != 1 || s_ncm != 1 || s_nn != 1)
+      std::printf("  %-12s amplitude gain x%.2f (ncm), x%.2f (nn); style strength %.2f (ncm), %.2f (nn): 'mocha model calibrate'\n", "", ncm, nn,
+                  s_ncm, s_nn);
   }
 }
 

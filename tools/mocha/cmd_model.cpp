@@ -14,6 +14,7 @@
 #include "mocha/nn/bundle_storage.h"
 #include "mocha/nn/cost.h"
 #include "mocha/nn/generator.h"
+#include "characterizer_flags.h"
 #include "commands.h"
 #include "options.h"
 
@@ -94,6 +95,7 @@ void merge(const std::string& in, const std::vector<std::string>& others, const 
 struct CalibrateArgs {
   std::string in, data, out;
   std::vector<std::string> methods = {"ncm", "nn"};
+  std::vector<std::string> style_strength;  // METHOD=S
   int threads = 1;
   bool quiet = false;
   eval::AmplitudeCalibrationOptions lib;  // bound to flags directly (their defaults are the library's)
@@ -110,6 +112,14 @@ void calibrate(const CalibrateArgs& a) {
     if (!parseMatchMethod(m, method) || method == MatchMethod::Oracle) fail("--methods must be ncm and/or nn (comma-separated), not '" + m + "'");
     o.methods.push_back(method);
   }
+  for (const std::string& item : a.style_strength) {
+    const size_t eq = item.find('=');
+    MatchMethod method;
+    if (eq == std::string::npos || !parseMatchMethod(item.substr(0, eq), method) || method == MatchMethod::Oracle)
+      fail("--style-strength takes METHOD=S with METHOD ncm or nn (comma-separated), not '" + item + "'");
+    o.style_strength[method] = parseStyleStrength(item.substr(eq + 1));
+    if (o.style_strength[method] == kStyleStrengthAuto) fail("--style-strength: '" + item + "' needs a factor from 0 to 3");
+  }
   o.progress = !a.quiet;
   ModelBundle b = readModelBundle(a.in);
   const DatasetCache cache = readDatasetCache(a.data);
@@ -117,9 +127,10 @@ void calibrate(const CalibrateArgs& a) {
   eval::storeAmplitudeGains(b, fits, a.data);
   writeModelBundle(a.out, b);
   readModelBundle(a.out);  // what was written reads back
-  std::printf("%-12s %-6s %8s %12s %12s\n", "character", "method", "gain", "amplitude", "calibrated");
+  std::printf("%-12s %-6s %9s %8s %12s %12s\n", "character", "method", "strength", "gain", "amplitude", "calibrated");
   for (const auto& f : fits)
-    std::printf("%-12s %-6s %8.3f %12.2f %12.2f\n", f.character.c_str(), matchMethodName(f.method), f.gain, f.before, f.after);
+    std::printf("%-12s %-6s %9.2f %8.3f %12.2f %12.2f\n", f.character.c_str(), matchMethodName(f.method), f.style_strength, f.gain, f.before,
+                f.after);
   const size_t characters = fits.size() / o.methods.size();  // one fit per character and method
   std::printf("%s: amplitude gains for %zu character%s (fitted on %d training-split '%s' clips of %s)\n", a.out.c_str(), characters,
               characters == 1 ? "" : "s", fits.empty() ? 0 : fits[0].sources, o.source_style.c_str(), a.data.c_str());
@@ -187,6 +198,10 @@ void addModelCommands(CLI::App& app) {
   c->add_option("-o,--out", ca->out, "Model bundle to write (atomically; may be the same file)")->required();
   c->add_option("--characters", ca->lib.characters, "Characters, comma-separated (default: every character of the model that the cache knows)")->delimiter(',');
   c->add_option("--methods", ca->methods, "Methods to fit a gain for, comma-separated: ncm, nn")->delimiter(',')->capture_default_str();
+  c->add_option("--style-strength", ca->style_strength,
+                "The style strength each method's gain is fitted at, recorded as the characters' default ('characterize "
+                "--style-strength auto'): METHOD=S, comma-separated, e.g. ncm=1.3 (default: what the model records, 1 where none)")
+      ->delimiter(',');
   c->add_option("--source-style", ca->lib.source_style, "Style of the training-split source clips")->capture_default_str();
   c->add_option("--max-clips", ca->lib.max_clips, "Source clips at most")->capture_default_str()->check(WholeIn(1, 1000000));
   c->add_option("--iterations", ca->lib.iterations, "Characterizations per character and method, at most")->capture_default_str()->check(WholeIn(1, 20));

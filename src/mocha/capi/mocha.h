@@ -91,8 +91,9 @@ typedef struct mocha_options {
   double amplitude_gain;    /* the output's movement scaled about its running mean: 0 (the default) the
                              * character's gain calibrated in the model (1 where none), 1 none, or 0.25 to 4 */
   double style_strength;    /* how far the decoded feature moves from the source's own toward the
-                             * character's: -1 (the default) the method's own (1 for both
-                             * with the shipped model), 1 the character's, 0 the source's, 0 to 3 */
+                             * character's: -1 (the default) the character's own for the method,
+                             * recorded in the model (1 where none; the shipped model 1.3 for the
+                             * matcher, 1 for nn), 1 the character's, 0 the source's, 0 to 3 */
 } mocha_options;
 
 void mocha_options_init(mocha_options* options);

@@ -180,7 +180,7 @@ mocha_characterizer* mocha_characterizer_create(const mocha_model* model, const 
       mocha::fail("options.amplitude_gain " + std::to_string(o.amplitude_gain) + " is outside 0.25 to 4 (0: the model's calibration)");
     co.amplitude_gain = o.amplitude_gain;
     if (!(o.style_strength == mocha::kStyleStrengthAuto || (o.style_strength >= 0 && o.style_strength <= 3)))
-      mocha::fail("options.style_strength " + std::to_string(o.style_strength) + " is outside 0 to 3 (-1: the method's own)");
+      mocha::fail("options.style_strength " + std::to_string(o.style_strength) + " is outside 0 to 3 (-1: the character's own)");
     co.style_strength = o.style_strength;
     auto c = std::make_unique<mocha_characterizer>(mocha::Characterizer(m.bundle, co));
     const int J = c->impl.inputSkeleton().size();

@@ -48,6 +48,10 @@ std::vector<AmplitudeCalibration> calibrateAmplitude(const DatasetCache& cache, 
   if (opt.methods.empty()) fail("calibrate: no method to fit a gain for (ncm, nn)");
   for (MatchMethod m : opt.methods)
     if (m == MatchMethod::Oracle) fail("calibrate: the oracle takes no calibration (ncm and nn do)");
+  for (const auto& [m, s] : opt.style_strength) {
+    if (m == MatchMethod::Oracle) fail("calibrate: the oracle takes no style strength (ncm and nn do)");
+    if (!(s >= 0 && s <= 3)) fail(std::string("calibrate: the style strength for ") + matchMethodName(m) + " must be 0 to 3");
+  }
   std::vector<std::string> characters = opt.characters;
   if (characters.empty())
     for (const Character& c : cache.characters)
@@ -79,6 +83,8 @@ std::vector<AmplitudeCalibration> calibrateAmplitude(const DatasetCache& cache, 
     if (real_count == 0 || !(real > 0)) fail("calibrate: the dataset cache has no training-split clips of character '" + name + "'");
     real /= real_count;
     for (MatchMethod method : opt.methods) {
+      const auto named = opt.style_strength.find(method);
+      const double strength = named != opt.style_strength.end() ? named->second : calibratedStyleStrength(bundle.characters.at(name), method);
       // The output's amplitude under `gain`: its mean spread over the sources, over the real.
       auto amplitude = [&](double gain) {
         CharacterizerOptions co;
@@ -89,6 +95,7 @@ std::vector<AmplitudeCalibration> calibrateAmplitude(const DatasetCache& cache, 
         co.foot_ik = opt.foot_ik;
         co.stream_fps = cache.features.fps;
         co.amplitude_gain = gain;
+        co.style_strength = strength;
         Characterizer ch(bundle, co);
         double sum = 0;
         for (const Motion& src : source_motions) {
@@ -100,6 +107,7 @@ std::vector<AmplitudeCalibration> calibrateAmplitude(const DatasetCache& cache, 
       AmplitudeCalibration fit;
       fit.character = name;
       fit.method = method;
+      fit.style_strength = strength;
       fit.sources = int(sources.size());
       double g0 = 1.0, a0 = amplitude(g0);
       fit.before = fit.after = a0;
@@ -138,7 +146,9 @@ void storeAmplitudeGains(ModelBundle& bundle, const std::vector<AmplitudeCalibra
     const char* method = matchMethodName(f.method);
     if (!j.contains("amplitude_gain") || !j["amplitude_gain"].is_object()) j["amplitude_gain"] = json::object();
     if (!j.contains("amplitude_calibration") || !j["amplitude_calibration"].is_object()) j["amplitude_calibration"] = json::object();
+    if (!j.contains("style_strength") || !j["style_strength"].is_object()) j["style_strength"] = json::object();
     j["amplitude_gain"][method] = f.gain;
+    j["style_strength"][method] = f.style_strength;
     j["amplitude_calibration"][method] = {{"data", data},
                                           {"sources", f.sources},
                                           {"amplitude_before", f.before},

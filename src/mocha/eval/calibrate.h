@@ -10,8 +10,13 @@
 // against that of the character's own training clips, and
 // searches the gain (secant steps on log gain against log amplitude) until the two agree within
 // `tolerance`. Nothing of the test split is used: `mocha eval` then measures the effect.
+//
+// The gain is fitted at a style strength (CharacterizerOptions::style_strength), which the fit
+// records beside it as the character's own for that method: the strength changes how much the
+// output moves, so the two go together.
 #pragma once
 
+#include <map>
 #include <string>
 #include <vector>
 
@@ -28,6 +33,10 @@ struct AmplitudeCalibrationOptions {
   int max_clips = 12;                   // sources at most (spread evenly over the clips found)
   int iterations = 4;                   // characterizations per character and method, at most
   double tolerance = 0.03;              // |amplitude - 1| at which the search stops
+  // The style strength each method's gain is fitted at, recorded in the model as the character's
+  // default for that method (0 to 3). A method not named keeps the one the model records
+  // (calibratedStyleStrength: 1 where none).
+  std::map<MatchMethod, double> style_strength;
   int window_stride = 30;               // frames between the windows whose spread is measured
   // As the runtime's defaults (CharacterizerOptions): the output the gain is fitted for.
   uint64_t seed = CharacterizerOptions{}.seed;
@@ -40,6 +49,7 @@ struct AmplitudeCalibration {
   std::string character;
   MatchMethod method = MatchMethod::Ncm;
   double gain = 1.0;    // the fitted gain (0.25 to 4)
+  double style_strength = 1.0;  // the strength it was fitted at
   double before = 0;    // the output's amplitude at gain 1 (1.0 = as lively as the character's training clips)
   double after = 0;     // at `gain`
   int characterizations = 0;
@@ -49,8 +59,9 @@ struct AmplitudeCalibration {
 std::vector<AmplitudeCalibration> calibrateAmplitude(const DatasetCache& cache, const ModelBundle& bundle,
                                                      const AmplitudeCalibrationOptions& options);
 
-// The gains into the characters' metadata ("amplitude_gain": {"ncm": g, "nn": g}, read by the
-// characterizer: runtime/characterizer.h, calibratedAmplitudeGain) and a record of the fit
+// The gains and the strengths they were fitted at into the characters' metadata ("amplitude_gain":
+// {"ncm": g, "nn": g}, "style_strength": {"ncm": s, "nn": s}, read by the characterizer:
+// runtime/characterizer.h, calibratedAmplitudeGain and calibratedStyleStrength) and a record of the fit
 // (`data`: the cache it was fitted on) into each character's "amplitude_calibration".
 void storeAmplitudeGains(ModelBundle& bundle, const std::vector<AmplitudeCalibration>& fits, const std::string& data);
 

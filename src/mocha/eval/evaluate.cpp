@@ -177,6 +177,11 @@ std::string trainingSummary(const std::string& name, const std::string& path, co
       } else {
         r << "not recorded";
       }
+      // What `--style-strength auto` takes (recorded by `mocha model calibrate`).
+      char strength[96];
+      std::snprintf(strength, sizeof strength, ", style strength %.2f (ncm) %.2f (nn)", calibratedStyleStrength(meta, MatchMethod::Ncm),
+                    calibratedStyleStrength(meta, MatchMethod::NearestNeighbour));
+      r << strength;
       by_recipe[r.str()].push_back(character);
     }
     for (const auto& [recipe, names] : by_recipe) {
@@ -745,8 +750,7 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
          : opt.amplitude_gain == 1 ? "; no amplitude gain"
                                    : "; amplitude gain " + num(opt.amplitude_gain, 2) + " on the matching rows")
      << (opt.style_strength == kStyleStrengthAuto
-             ? "; style strength " + num(defaultStyleStrength(MatchMethod::Ncm), 2) + " for the matcher, " +
-                   num(defaultStyleStrength(MatchMethod::NearestNeighbour), 2) + " for the baseline (each method's default)"
+             ? std::string("; each character's own style strength for the matcher and the baseline (the models' lines)")
              : "; style strength " + num(opt.style_strength, 2) + " on the matching rows")
      << (opt.deterministic ? "; the matcher decodes its prior's mean" : "; the matcher samples its prior (seed " + std::to_string(opt.seed) + ")") << ". SRA: style classifier against the target's style; CRA: content classifier "
      << "against the source's content; FMD: Frechet distance of the style classifier's features to the target character's real "

@@ -81,7 +81,7 @@ struct EvalOptions {
   // calibrated one, as `mocha characterize` by default; 1, none. The ladder's oracle rungs take none.
   double amplitude_gain = CharacterizerOptions{}.amplitude_gain;
   // The matching rows' style strength (CharacterizerOptions::style_strength: by default each
-  // method's own); the ladder's reconstruction and oracle rungs take 1.
+  // character's own for the method, recorded in the model); the ladder's reconstruction and oracle rungs take 1.
   double style_strength = CharacterizerOptions{}.style_strength;
   PlausibilityOptions plausibility;
   // Context-space plot (paper Figure 8 b): at most this many real test windows per character

@@ -218,7 +218,7 @@ struct Characterizer::Impl {
       if (character.skeleton.size() != J) fail("model: character '" + o.character + "' has a skeleton of another size");
     }
     if (o.style_strength == kStyleStrengthAuto) {
-      opt.style_strength = defaultStyleStrength(o.method);
+      opt.style_strength = oracle_only || o.method == MatchMethod::Oracle ? 1.0 : calibratedStyleStrength(it->second, o.method);
     } else if (!(o.style_strength >= 0 && o.style_strength <= 3)) {
       fail("characterize: style strength " + std::to_string(o.style_strength) + " is out of range (0 to 3, or auto)");
     }
@@ -600,17 +600,28 @@ struct Characterizer::Impl {
   }
 };
 
-double defaultStyleStrength(MatchMethod /*method*/) { return 1.0; }
-
-double calibratedAmplitudeGain(const std::string& character_json, MatchMethod method) {
+namespace {
+// A character's per-method calibration: j[key][method] between lo and hi, 1 where not recorded.
+double calibratedValue(const std::string& character_json, const char* key, MatchMethod method, double lo, double hi, const char* what,
+                       const char* range) {
   const nlohmann::json j = nlohmann::json::parse(character_json, nullptr, false);
-  if (j.is_discarded() || !j.is_object() || !j.contains("amplitude_gain")) return 1.0;
-  const nlohmann::json& g = j["amplitude_gain"];
+  if (j.is_discarded() || !j.is_object() || !j.contains(key)) return 1.0;
+  const nlohmann::json& g = j[key];
   const char* name = matchMethodName(method);
   if (!g.is_object() || !g.contains(name) || !g[name].is_number()) return 1.0;
   const double v = g[name].get<double>();
-  if (!(v >= 0.25 && v <= 4)) fail(std::string("model: the calibrated amplitude gain for ") + name + " is out of range (0.25 to 4)");
+  if (!(v >= lo && v <= hi))
+    fail(std::string("model: the calibrated ") + what + " for " + name + " is out of range (" + range + ")");
   return v;
+}
+}  // namespace
+
+double calibratedAmplitudeGain(const std::string& character_json, MatchMethod method) {
+  return calibratedValue(character_json, "amplitude_gain", method, 0.25, 4, "amplitude gain", "0.25 to 4");
+}
+
+double calibratedStyleStrength(const std::string& character_json, MatchMethod method) {
+  return calibratedValue(character_json, "style_strength", method, 0, 3, "style strength", "0 to 3");
 }
 
 Characterizer::Characterizer(const ModelBundle& bundle, const CharacterizerOptions& options) {

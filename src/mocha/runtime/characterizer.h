@@ -65,13 +65,14 @@ bool parseMatchMethod(const std::string& name, MatchMethod& out);
 // none. Throws mocha::Error on a gain outside 0.25-4.
 double calibratedAmplitudeGain(const std::string& character_json, MatchMethod method);
 
-// CharacterizerOptions::style_strength's "the method's own" (the default).
+// CharacterizerOptions::style_strength's "the character's own" (the default).
 inline constexpr double kStyleStrengthAuto = -1;
-// The method's style strength: 1 for every method with the shipped matchers (at 1.3 they lose
-// 6.5 points of content recognition for 1.7 of style). The candidate `--paper` matchers measure
-// best at 1.3 for the matcher and 1 for the nearest-neighbour baseline (docs/eval/README.md):
-// the values to set here when they ship.
-double defaultStyleStrength(MatchMethod method);
+// The style strength a character's metadata JSON holds for `method` ("style_strength": {"ncm":
+// s, "nn": s}, written by `mocha model calibrate --style-strength`, which fits the amplitude gains
+// at it); 1 where it holds none. The shipped model's matchers record 1.3 for the matcher and 1
+// for the nearest-neighbour baseline (docs/eval/README.md: the sweep). Throws mocha::Error on a
+// strength outside 0-3.
+double calibratedStyleStrength(const std::string& character_json, MatchMethod method);
 
 enum class RootScaling {
   Ratio,         // the paper: displacement x (output hip speed / source hip speed); 1 when the source stands still
@@ -117,7 +118,8 @@ struct CharacterizerOptions {
   // the character feature moved away from the source's own feature by s. 1: the character
   // feature as the matcher (or the database, the oracle) gives it, as the paper; above 1 the
   // difference between the target and the neutral source is exaggerated. 0 to 3, or
-  // kStyleStrengthAuto (the default): defaultStyleStrength(method). The matcher's own condition
+  // kStyleStrengthAuto (the default): the character's calibrated one for `method`
+  // (calibratedStyleStrength; 1 for the oracle and where none is recorded). The matcher's own condition
   // keeps the unscaled feature.
   double style_strength = kStyleStrengthAuto;
   double min_hip_speed = 0.05;      // m/s: below this mean source hip speed the ratio is 1
