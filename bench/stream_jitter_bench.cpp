@@ -96,7 +96,7 @@ int run(int argc, char** argv) {
   double sums[12] = {0};
   for (int c = 0; c < clips; ++c) {
     const CacheEntry& en = cache.entries[size_t(own[size_t(c) * own.size() / size_t(clips)])];
-    const Motion src = eval::motionFromClipFrames(en.frames, cache.map.skeleton);
+    const Motion src = motionFromClipFrames(en.frames, cache.map.skeleton);
     CharacterizerOptions co;
     co.character = en.character;
     co.method = MatchMethod::Oracle;

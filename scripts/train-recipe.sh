@@ -17,8 +17,8 @@
 #   3. the quality curve: `mocha eval --rungs reconstruction` on each snapshot not yet measured;
 #   4. stage 2 for every character, into OUT/model.mocha (some continued: STAGE2_MORE_STEPS),
 #      then that bundle packed with float16 parameters into OUT/model-packed.mocha, and each
-#      character's amplitude gain fitted on the training split (`mocha model calibrate`, about 10
-#      min) into OUT/model-ship.mocha (the file to ship);
+#      character's amplitude gain fitted on the training split at the matcher's style strength
+#      (`mocha model calibrate`, about 10 min) into OUT/model-ship.mocha (the file to ship);
 #   5. the full evaluation ladder of the file to ship into OUT/eval (foot IK and the calibrated
 #      gains on, the defaults), and its matching rows with --no-foot-ik into OUT/eval-no-foot-ik
 #      and with --amplitude off into OUT/eval-no-amplitude.
@@ -36,10 +36,11 @@
 #   1.6x the steps per second but a worse loss per step at this learning rate: docs/training/],
 # STAGE2_STEPS [9000: on the step-8,000 stage 1, feminine's matcher at 9,000 steps against 1,800
 #   reads 50 % of its outputs as feminine against 43 %, FMD 138 against 206; about 30 min a
-#   character on one thread], STAGE2_PAPER [0: the reference code's settings, the shipped
-#   matchers'; 1: `--paper` (Algorithm 1 as the paper writes it): on the same stage 1 the style
-#   recognised 68.6 % against 67.6 % and the FMD 92.9 against 120.4, but feminine's feet float
-#   on some Xia inputs (docs/eval/README.md), so not the default yet],
+#   character on one thread], STAGE2_PAPER [1: `--paper` (Algorithm 1 as the paper writes it),
+#   the shipped matchers': on the same stage 1 the style recognised 68.6 % against 67.6 % and
+#   the FMD 92.9 against 120.4 for the reference code's settings (0)], STYLE_STRENGTH [1.3: the
+#   matcher's style strength, recorded by the calibration (1.2-1.3 measured best with the
+#   `--paper` matchers; 1 for the reference settings'): docs/eval/README.md],
 #   STAGE2_DB [256 windows per character in the bundle, 3 MB each: the
 #   matcher's first frame and --method nn; the evaluation's baseline searches the whole training
 #   set], STAGE2_MORE_STEPS [0 = none; N: the matchers of CONTINUE_CHARACTERS (youthful,
@@ -160,7 +161,7 @@ stage2_into() {
 }
 
 # 4. Stage 2, every character.
-paper=(); [ "${STAGE2_PAPER:-0}" = 1 ] && paper=(--paper)
+paper=(); [ "${STAGE2_PAPER:-1}" = 1 ] && paper=(--paper)
 stage2_into "$out/stage2" "$out/model.mocha" "$characters" "stage 2" --steps "${STAGE2_STEPS:-9000}" "${paper[@]}"
 
 # 4a. The matchers of CONTINUE_CHARACTERS trained STAGE2_MORE_STEPS steps more from their own
@@ -187,7 +188,8 @@ cache60
 # fitted on the training split of the 60 fps cache the evaluation streams at.
 if [ ! -f "$out/model-ship.mocha" ]; then
   say "amplitude calibration"
-  "$mocha" model calibrate "$out/model-packed.mocha" --data "$out/bandai2-60.mdc" -o "$out/model-ship.mocha" --threads "$(( threads > 0 ? threads : $(nproc) ))" -q
+  "$mocha" model calibrate "$out/model-packed.mocha" --data "$out/bandai2-60.mdc" -o "$out/model-ship.mocha" --threads "$(( threads > 0 ? threads : $(nproc) ))" \
+    --style-strength "ncm=${STYLE_STRENGTH:-1.3},nn=1" -q
 fi
 # 5. The evaluation ladder (the baseline searching the whole training split, the bundle's
 # database as `mocha characterize --method nn` does, and the target's

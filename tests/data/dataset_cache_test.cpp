@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -106,6 +107,30 @@ TEST(DatasetCache, StatisticsAreMeansOfTrainingWindows) {
   }
   EXPECT_NEAR(c.stats.x_mean[ch], sum / n, 1e-5);
   for (float s : c.stats.x_std) EXPECT_GT(s, 0.f);
+}
+
+// The floor a bundle records: the training clips' median lower-toe height, which follows the
+// clips when they stand higher, and which needs the profile's toes.
+TEST(DatasetCache, TheTrainingFloorFollowsTheTrainingClips) {
+  Built b = buildSmall();
+  b.opt.mirror = false;
+  DatasetCache c = buildDatasetCache(b.opt);
+  const double floor = trainingFloor(c);
+  EXPECT_TRUE(std::isfinite(floor));
+  EXPECT_LT(std::abs(floor), 0.5);
+  DatasetCache raised = c;
+  for (CacheEntry& e : raised.entries)
+    for (int f = 0; f < e.frames.frames; ++f) e.frames.pos[e.frames.at(f, 0)].y += 0.1f;
+  EXPECT_NEAR(trainingFloor(raised), floor + 0.1, 1e-5);
+  // Only the test split higher: the training split's floor stays.
+  DatasetCache test_only = c;
+  for (CacheEntry& e : test_only.entries)
+    if (e.clip.split != Split::Train)
+      for (int f = 0; f < e.frames.frames; ++f) e.frames.pos[e.frames.at(f, 0)].y += 0.1f;
+  EXPECT_NEAR(trainingFloor(test_only), floor, 1e-9);
+  DatasetCache no_toes = c;
+  no_toes.map.left_toe = -1;
+  EXPECT_THROW(trainingFloor(no_toes), Error);
 }
 
 TEST(DatasetCache, CorruptTruncatedAndStaleFilesAreRejected) {

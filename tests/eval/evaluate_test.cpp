@@ -32,6 +32,11 @@ TEST(Evaluate, TrainingSummaryGivesASnapshotsStepAndTheGlobalBatch) {
   b.characters["feminine"] = R"({"training": {"steps": 9000, "batch": 16, "ranks": 1}})";
   EXPECT_EQ(trainingSummary("MOCHA", "m.mocha", b),
             "MOCHA (`m.mocha`): stage 1 cpu, 8000 of 16000 steps at batch 16 (2 ranks of 8); stage 2 9000 steps at batch 16: feminine");
+  // A calibrated style strength (what --style-strength auto takes) groups with the recipe.
+  b.characters["elderly"] = R"({"training": {"steps": 9000, "batch": 16, "ranks": 1}, "style_strength": {"ncm": 1.3, "nn": 1}})";
+  EXPECT_EQ(trainingSummary("MOCHA", "m.mocha", b),
+            "MOCHA (`m.mocha`): stage 1 cpu, 8000 of 16000 steps at batch 16 (2 ranks of 8); stage 2 9000 steps at batch 16: feminine; "
+            "stage 2 9000 steps at batch 16, style strength 1.30 (ncm) 1.00 (nn): elderly");
   b.metadata_json = R"({"stage1": {"config": "paper", "steps": 4000, "batch": 16}})";  // before ranks were recorded
   b.characters.clear();
   EXPECT_EQ(trainingSummary("M", "p", b), "M (`p`): stage 1 paper, 4000 steps at batch 16");

@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 
@@ -49,6 +50,25 @@ TEST(NetworkMotion, LoadsOntoTheProfileAtTheAskedRate) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find(dir + "/one.bvh"), std::string::npos) << e.what();
   }
+}
+
+// The floor a bundle records (where retargeted inputs' toes go): read back as written, NaN where
+// none, refused where it is not a height.
+TEST(NetworkMotion, TheModelsFloorIsRecordedInItsMetadata) {
+  ModelBundle b;
+  EXPECT_TRUE(std::isnan(modelFloor(b)));
+  setModelFloor(b, 0.042);
+  EXPECT_EQ(modelFloor(b), 0.042);
+  EXPECT_THROW(setModelFloor(b, std::nan("")), Error);
+  b.metadata_json = R"({"floor_m": "low"})";
+  try {
+    modelFloor(b);
+    FAIL() << "a floor that is not a number was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("floor_m"), std::string::npos) << e.what();
+  }
+  b.metadata_json = R"({"floor_m": 3})";
+  EXPECT_THROW(modelFloor(b), Error);
 }
 
 }  // namespace

@@ -1,6 +1,7 @@
 // mocha live as a user runs it, on 127.0.0.1 only.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <string>
 
 #include "mocha/format/bvh.h"
@@ -162,18 +163,27 @@ TEST(CliLive, AXiaClipThroughVmcReachesTheModelAsTheFileDoes) {
   }
   const HumanoidRig vmc{vm.skeleton, mapHumanoid(vm.skeleton, "vmc"), {}};
   const Motion net = Retarget(vmc, modelRig(model, model.skeleton)).apply(vm);
+  // The file's input also stands on the model's floor (modelFloor: measured over the whole clip,
+  // which a stream does not have up front): the same up to one vertical shift.
   double worst_deg = 0, worst_mm = 0;
   std::vector<Vec3> p0, p1;
   std::vector<Quat> q0, q1;
+  forwardKinematics(direct.net, 0, p0, q0);
+  forwardKinematics(net, 0, p1, q1);
+  const Vec3 shift = p0[0] - p1[0];
+  EXPECT_LT(std::hypot(shift.x, shift.z), 1e-4);
+  if (!std::isfinite(modelFloor(model))) {
+    EXPECT_LT(std::abs(shift.y), 1e-4);
+  }
   for (int f = 0; f < m.frames; f += 5) {
     forwardKinematics(direct.net, f, p0, q0);
     forwardKinematics(net, f, p1, q1);
     for (int j = 0; j < net.joints(); ++j) {
       worst_deg = std::max(worst_deg, radToDeg(angleBetween(q0[size_t(j)], q1[size_t(j)])));
-      worst_mm = std::max(worst_mm, 1000 * length(p0[size_t(j)] - p1[size_t(j)]));
+      worst_mm = std::max(worst_mm, 1000 * length(p0[size_t(j)] - shift - p1[size_t(j)]));
     }
   }
-  std::printf("through VMC: %.3g deg, %.3g mm from the file's\n", worst_deg, worst_mm);
+  std::printf("through VMC: %.3g deg, %.3g mm from the file's (its floor %.1f mm higher)\n", worst_deg, worst_mm, 1000 * shift.y);
   EXPECT_LT(worst_deg, 0.05);
   EXPECT_LT(worst_mm, 1.0);
 }

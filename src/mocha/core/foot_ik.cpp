@@ -87,6 +87,7 @@ FootIk::FootIk(const SkeletonMap& map, const FootIkOptions& options, double fps)
 FootIk::FootIk(const std::vector<int>& parents, const std::array<FootIkLeg, 2>& legs, const FootIkOptions& options, double fps,
                const Vec3& up)
     : parents_(parents), opt_(options), dt_(1.0 / fps), up_(up) {
+  if (std::isnan(opt_.foot_height)) opt_.foot_height = kDefaultFootHeight;
   const int J = int(parents.size());
   for (int s = 0; s < 2; ++s) {
     const FootIkLeg& l = legs[size_t(s)];

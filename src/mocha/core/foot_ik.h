@@ -17,6 +17,7 @@
 #pragma once
 
 #include <array>
+#include <cmath>
 #include <string>
 #include <vector>
 
@@ -32,10 +33,16 @@ enum class FootContacts {
 const char* footContactsName(FootContacts c);  // "source", "output", "either"
 bool parseFootContacts(const std::string& name, FootContacts& out);
 
+inline constexpr double kDefaultFootHeight = 0.02;  // m
+
 struct FootIkOptions {
   FootContacts contacts = FootContacts::Either;
   double unlock_radius = 0.2;       // m: a locked toe further than this from the pose's own toe unlocks
-  double foot_height = 0.02;        // m: lowest height of a locked toe
+  // m: the lowest a toe goes (locked or not). NaN, the default: kDefaultFootHeight for FootIk on
+  // its own; the Characterizer's, the model's floor on the character's legs (the toe joint's
+  // height on a flat foot: format/network_motion.h, modelFloor), kDefaultFootHeight where the
+  // model records none.
+  double foot_height = std::nan("");
   double blend_halflife = 0.1;      // s: spring half-life of the blend in and out of a lock
   double max_length_buffer = 0.015; // m: the leg never straightens closer than this to full length
   // The foot keeps the world rotation the pose gives it (the ankle's local rotation makes up for

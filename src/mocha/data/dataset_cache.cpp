@@ -8,6 +8,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <nlohmann/json.hpp>
+#include <set>
 
 #include "mocha/core/error.h"
 #include "mocha/core/file.h"
@@ -453,6 +454,50 @@ int staleSources(const DatasetCache& c) {
     stale += (size != e.source_size || mtime != e.source_mtime);
   }
   return stale;
+}
+
+Motion motionFromClipFrames(const ClipFrames& c, const Skeleton& sk) {
+  Motion m;
+  m.skeleton = sk;
+  m.frame_time = 1.0 / c.fps;
+  m.resize(c.frames);
+  for (int f = 0; f < c.frames; ++f) {
+    const Quat rr = Quat(c.rot[c.at(f, 0)]);
+    const Vec3 rp = Vec3(c.pos[c.at(f, 0)]);
+    m.position(f, 0) = rr.rotate(Vec3(c.pos[c.at(f, 1)])) + rp;
+    m.rotation(f, 0) = normalize(rr * Quat(c.rot[c.at(f, 1)]));
+    for (int j = 1; j < sk.size(); ++j) {
+      m.position(f, j) = Vec3(c.pos[c.at(f, j + 1)]);
+      m.rotation(f, j) = Quat(c.rot[c.at(f, j + 1)]);
+    }
+  }
+  return m;
+}
+
+double trainingFloor(const DatasetCache& cache) {
+  const int lt = cache.map.left_toe, rt = cache.map.right_toe;
+  if (lt < 0 || rt < 0) fail("dataset cache: its skeleton profile '" + cache.map.profile.name + "' names no toes, so it has no floor");
+  std::set<std::string> proportioned, seen;
+  for (const Character& c : cache.characters)
+    if (c.hasProportions()) proportioned.insert(c.name);
+  std::vector<double> floors, lowest;
+  std::vector<Vec3> p;
+  std::vector<Quat> q;
+  for (const CacheEntry& en : cache.entries) {
+    if (en.mirrored || en.clip.split != Split::Train || proportioned.count(en.character) || en.frames.frames < 1) continue;
+    if (!seen.insert(en.clip.path).second) continue;
+    const Motion m = motionFromClipFrames(en.frames, cache.map.skeleton);
+    lowest.clear();
+    for (int f = 0; f < m.frames; ++f) {
+      forwardKinematics(m, f, p, q);
+      lowest.push_back(std::min(p[size_t(lt)].y, p[size_t(rt)].y));
+    }
+    std::nth_element(lowest.begin(), lowest.begin() + long(lowest.size() / 2), lowest.end());
+    floors.push_back(lowest[lowest.size() / 2]);
+  }
+  if (floors.empty()) fail("dataset cache: its training split has no clip to measure the floor on");
+  std::nth_element(floors.begin(), floors.begin() + long(floors.size() / 2), floors.end());
+  return floors[floors.size() / 2];
 }
 
 }  // namespace mocha

@@ -84,6 +84,15 @@ DatasetCache parseDatasetCache(const std::string& bytes, const std::string& path
 // Number of source files that changed or vanished since the cache was built.
 int staleSources(const DatasetCache& cache);
 
+// A cache entry as a motion on the network joints (hips in world space).
+Motion motionFromClipFrames(const ClipFrames& frames, const Skeleton& skeleton);
+
+// The floor of the cache's training split: the median over its unmirrored training clips (on the
+// data's own proportions) of each clip's floor, the median over frames of the lower toe's height.
+// Bundles record it (format/network_motion.h: setModelFloor) to put retargeted inputs' feet there.
+// Throws mocha::Error when the profile names no toes or the split has no clip.
+double trainingFloor(const DatasetCache& cache);
+
 // Start frames of the windows of one entry (the reference's rule: starts 0, stride, 2 stride, ...
 // while start < frames - 15 and start + window <= frames).
 std::vector<int> windowStarts(int frames, int window, int stride);

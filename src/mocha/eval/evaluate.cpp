@@ -23,24 +23,6 @@ namespace mocha::eval {
 
 using json = nlohmann::json;
 
-Motion motionFromClipFrames(const ClipFrames& c, const Skeleton& sk) {
-  Motion m;
-  m.skeleton = sk;
-  m.frame_time = 1.0 / c.fps;
-  m.resize(c.frames);
-  for (int f = 0; f < c.frames; ++f) {
-    const Quat rr = Quat(c.rot[c.at(f, 0)]);
-    const Vec3 rp = Vec3(c.pos[c.at(f, 0)]);
-    m.position(f, 0) = rr.rotate(Vec3(c.pos[c.at(f, 1)])) + rp;
-    m.rotation(f, 0) = normalize(rr * Quat(c.rot[c.at(f, 1)]));
-    for (int j = 1; j < sk.size(); ++j) {
-      m.position(f, j) = Vec3(c.pos[c.at(f, j + 1)]);
-      m.rotation(f, j) = Quat(c.rot[c.at(f, j + 1)]);
-    }
-  }
-  return m;
-}
-
 const char* nnDatabaseName(NnDatabase d) {
   switch (d) {
     case NnDatabase::Training: return "training";
@@ -177,11 +159,13 @@ std::string trainingSummary(const std::string& name, const std::string& path, co
       } else {
         r << "not recorded";
       }
-      // What `--style-strength auto` takes (recorded by `mocha model calibrate`).
-      char strength[96];
-      std::snprintf(strength, sizeof strength, ", style strength %.2f (ncm) %.2f (nn)", calibratedStyleStrength(meta, MatchMethod::Ncm),
-                    calibratedStyleStrength(meta, MatchMethod::NearestNeighbour));
-      r << strength;
+      // What `--style-strength auto` takes (recorded by `mocha model calibrate`), where it is not 1.
+      const double s_ncm = calibratedStyleStrength(meta, MatchMethod::Ncm), s_nn = calibratedStyleStrength(meta, MatchMethod::NearestNeighbour);
+      if (s_ncm != 1 || s_nn != 1) {
+        char strength[96];
+        std::snprintf(strength, sizeof strength, ", style strength %.2f (ncm) %.2f (nn)", s_ncm, s_nn);
+        r << strength;
+      }
       by_recipe[r.str()].push_back(character);
     }
     for (const auto& [recipe, names] : by_recipe) {

@@ -139,9 +139,6 @@ struct EvalReport {
   double model_step = std::nan(""), model_hours = std::nan("");
 };
 
-// A cache entry as a motion on the network joints (hips in world space).
-Motion motionFromClipFrames(const ClipFrames& frames, const Skeleton& skeleton);
-
 EvalReport evaluate(const DatasetCache& cache, Classifier& style, Classifier& content, const EvalOptions& options);
 
 // The report's line on how a bundle was trained, from its metadata: "NAME (`PATH`): stage 1 cpu,

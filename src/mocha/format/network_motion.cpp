@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <nlohmann/json.hpp>
 
 #include "mocha/core/error.h"
 #include "mocha/core/features.h"
@@ -114,6 +115,22 @@ HumanoidRig modelRig(const ModelBundle& model, const Skeleton& skeleton) {
   return rig;
 }
 
+double modelFloor(const ModelBundle& model) {
+  const nlohmann::json j = nlohmann::json::parse(model.metadata_json, nullptr, false);
+  if (j.is_discarded() || !j.is_object() || !j.contains("floor_m")) return std::nan("");
+  if (!j["floor_m"].is_number() || !(std::abs(j["floor_m"].get<double>()) < 1))
+    fail("model: its recorded floor (metadata 'floor_m') is not a height within a metre of 0");
+  return j["floor_m"].get<double>();
+}
+
+void setModelFloor(ModelBundle& model, double floor_m) {
+  if (!(std::abs(floor_m) < 1)) fail("model: a floor of " + std::to_string(floor_m) + " m is not a height within a metre of 0");
+  nlohmann::json j = nlohmann::json::parse(model.metadata_json, nullptr, false);
+  if (j.is_discarded() || !j.is_object()) fail("model: its metadata is not a JSON object");
+  j["floor_m"] = floor_m;
+  model.metadata_json = j.dump();
+}
+
 std::string ModelInput::how() const {
   return retargeted ? "humanoid roles, retargeted onto the model's skeleton" : "profile '" + profile_map.profile.name + "'";
 }
@@ -145,6 +162,14 @@ ModelInput loadModelInput(const std::string& path, const ModelBundle& model, con
     if (!restStands(m.skeleton, in.rig.map)) in.rig.standing = meanPose(m);
     in.net = Retarget(in.rig, modelRig(model, model.skeleton)).apply(m);
     in.retargeted = true;
+    // The toes where the model's data has them: a rig's toe joint sits at its own height above
+    // the sole (CMU's at it, Bandai's 4.2 cm up), which the legs' ratio does not carry.
+    const double floor = modelFloor(model);
+    if (std::isfinite(floor)) {
+      const HumanoidRig net_rig = modelRig(model, model.skeleton);
+      const Vec3 up = rigUp(net_rig);
+      shiftRoots(in.net, up * (floor - floorHeight(in.net, net_rig.map, up)));
+    }
   }
   if (o.fps > 0) in.net = resampleMotion(in.net, o.fps);
   return in;

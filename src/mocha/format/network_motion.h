@@ -31,6 +31,13 @@ Motion loadNetworkMotion(const std::string& path, const SkeletonProfile& profile
 // pose is a line, so the rest says nothing of how the body stands).
 HumanoidRig modelRig(const ModelBundle& model, const Skeleton& skeleton);
 
+// The floor of the model's training data: the median over its training clips of each clip's
+// floor (the median over frames of the lower toe's height; Bandai's toe joint stands 4.2 cm above
+// the sole), as `mocha model calibrate` records it ("floor_m" in the bundle's metadata); NaN
+// where none is recorded. Throws mocha::Error on a recorded value that is not a height.
+double modelFloor(const ModelBundle& model);
+void setModelFloor(ModelBundle& model, double floor_m);
+
 struct ModelInputOptions {
   double metres_per_unit = 0;   // 0: the profile's units where the profile fits, else detected
   double fps = 0;               // the network motion's rate; 0: the file's own
@@ -40,7 +47,7 @@ struct ModelInputOptions {
 // A BVH file as a model's input.
 struct ModelInput {
   BvhClip clip;             // the file as read
-  Motion net;               // on the model's network joints
+  Motion net;               // on the model's network joints; retargeted, on the model's floor (modelFloor, where recorded)
   bool retargeted = false;  // false: the profile fits (`profile_map`); true: by humanoid roles (`rig`)
   SkeletonMap profile_map;
   HumanoidRig rig;          // the file's rig: roles and standing pose (the rest where it stands)

@@ -16,6 +16,7 @@
 #include "mocha/core/file.h"
 #include "mocha/core/foot_ik.h"
 #include "mocha/core/pose_filter.h"
+#include "mocha/format/network_motion.h"
 #include "mocha/nn/character_model.h"
 #include "mocha/nn/generator.h"
 #include "mocha/nn/serialize.h"
@@ -135,6 +136,21 @@ std::vector<CharacterInfo> listCharacters(const ModelBundle& bundle) {
   return out;
 }
 
+namespace {
+// The character's legs over the model's: the lengths of the chains from the toes up to the hips
+// (joint 0); 1 without toes.
+double legRatio(const Skeleton& character, const Skeleton& model, const SkeletonMap& map) {
+  auto chains = [&](const Skeleton& s) {
+    double sum = 0;
+    for (int toe : {map.left_toe, map.right_toe})
+      for (int j = toe; j > 0 && j < s.size(); j = s.parents[j]) sum += length(s.offsets[j]);
+    return sum;
+  };
+  const double m = chains(model), c = chains(character);
+  return m > 1e-9 && c > 1e-9 ? c / m : 1.0;
+}
+}  // namespace
+
 struct Characterizer::Impl {
   CharacterizerOptions opt;
   FeatureOptions features;
@@ -221,6 +237,11 @@ struct Characterizer::Impl {
       opt.style_strength = oracle_only || o.method == MatchMethod::Oracle ? 1.0 : calibratedStyleStrength(it->second, o.method);
     } else if (!(o.style_strength >= 0 && o.style_strength <= 3)) {
       fail("characterize: style strength " + std::to_string(o.style_strength) + " is out of range (0 to 3, or auto)");
+    }
+    // The lowest a toe goes: the model's floor (its toe joint on a flat foot) on the character's legs.
+    if (std::isnan(opt.foot.foot_height)) {
+      const double floor = modelFloor(b);
+      if (std::isfinite(floor)) opt.foot.foot_height = floor * legRatio(character.skeleton, b.skeleton, map);
     }
     if (o.amplitude_gain != 0) {
       amplitude_gain = o.amplitude_gain;

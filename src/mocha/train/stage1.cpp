@@ -4,6 +4,7 @@
 #include <sstream>
 
 #include "mocha/core/error.h"
+#include "mocha/format/network_motion.h"
 #include "mocha/nn/serialize.h"
 #include "mocha/train/autocast.h"
 
@@ -359,6 +360,7 @@ void exportStage1Bundle(const std::string& path, Stage1Task& task, const Dataset
   b.skeleton = cache.map.skeleton;
   b.stats = {cache.stats.x_mean, cache.stats.x_std, cache.stats.y_mean, cache.stats.y_std, cache.stats.root_mean, cache.stats.root_std};
   b.metadata_json = metadata_json;
+  if (cache.map.left_toe >= 0 && cache.map.right_toe >= 0) setModelFloor(b, trainingFloor(cache));  // where retargeted inputs' feet go
   task.ema()->to(torch::kCPU);
   b.sections["generator"] = nn::moduleToBytes(*task.ema());
   writeModelBundle(path, b);
