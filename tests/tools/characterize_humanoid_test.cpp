@@ -206,7 +206,7 @@ TEST(CliCharacterizeXia, TheRetargetedInputKeepsTheFloorThePathAndTheContacts) {
     std::printf("%-18s input     floor %6.3f (source %6.3f) m, path %5.2f (%5.2f) m, skate %.2f (%.2f)\n", name(clip).c_str(), o.floor_m,
                 s.floor_m, o.path_m, s.path_m, o.skate, s.skate);
     EXPECT_TRUE(o.finite) << clip;
-    // The toes where the model's data has them (Bandai's toe joint 4.2 cm above the sole, CMU's
+    // The toes where the model's data has them (Bandai's toe joint 4.3 cm above the sole, CMU's
     // at it); a model that records no floor keeps the retarget's.
     if (std::isfinite(modelFloor(model))) {
       EXPECT_NEAR(o.floor_m, modelFloor(model), 1e-4) << clip;

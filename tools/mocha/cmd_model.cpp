@@ -124,9 +124,9 @@ void calibrate(const CalibrateArgs& a) {
   o.progress = !a.quiet;
   ModelBundle b = readModelBundle(a.in);
   const DatasetCache cache = readDatasetCache(a.data);
+  const double floor = trainingFloor(cache);  // before the long part: a cache without toes fails now
   const auto fits = eval::calibrateAmplitude(cache, b, o);
   eval::storeAmplitudeGains(b, fits, a.data);
-  const double floor = trainingFloor(cache);
   setModelFloor(b, floor);
   writeModelBundle(a.out, b);
   readModelBundle(a.out);  // what was written reads back
@@ -135,8 +135,8 @@ void calibrate(const CalibrateArgs& a) {
     std::printf("%-12s %-6s %9.2f %8.3f %12.2f %12.2f\n", f.character.c_str(), matchMethodName(f.method), f.style_strength, f.gain, f.before,
                 f.after);
   const size_t characters = fits.size() / o.methods.size();  // one fit per character and method
-  std::printf("%s: amplitude gains for %zu character%s (fitted on %d training-split '%s' clips of %s); the data's floor %.3f m (where "
-              "retargeted inputs' toes go)\n",
+  std::printf("%s: amplitude gains for %zu character%s (fitted on %d training-split '%s' clips of %s); the data's floor %.3f m (foot IK's "
+              "lowest toe, where retargeted inputs' toes go)\n",
               a.out.c_str(), characters, characters == 1 ? "" : "s", fits.empty() ? 0 : fits[0].sources, o.source_style.c_str(), a.data.c_str(),
               floor);
 }

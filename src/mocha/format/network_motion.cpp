@@ -163,7 +163,7 @@ ModelInput loadModelInput(const std::string& path, const ModelBundle& model, con
     in.net = Retarget(in.rig, modelRig(model, model.skeleton)).apply(m);
     in.retargeted = true;
     // The toes where the model's data has them: a rig's toe joint sits at its own height above
-    // the sole (CMU's at it, Bandai's 4.2 cm up), which the legs' ratio does not carry.
+    // the sole (CMU's at it, Bandai's 4.3 cm up), which the legs' ratio does not carry.
     const double floor = modelFloor(model);
     if (std::isfinite(floor)) {
       const HumanoidRig net_rig = modelRig(model, model.skeleton);

@@ -32,9 +32,10 @@ Motion loadNetworkMotion(const std::string& path, const SkeletonProfile& profile
 HumanoidRig modelRig(const ModelBundle& model, const Skeleton& skeleton);
 
 // The floor of the model's training data: the median over its training clips of each clip's
-// floor (the median over frames of the lower toe's height; Bandai's toe joint stands 4.2 cm above
-// the sole), as `mocha model calibrate` records it ("floor_m" in the bundle's metadata); NaN
-// where none is recorded. Throws mocha::Error on a recorded value that is not a height.
+// floor (the median over frames of the lower toe's height; Bandai's toe joint stands 4.3 cm
+// above the sole), as `mocha train stage1` and `mocha model calibrate` record it ("floor_m" in
+// the metadata); NaN where none is recorded. Throws mocha::Error on a recorded value that is not
+// a height.
 double modelFloor(const ModelBundle& model);
 void setModelFloor(ModelBundle& model, double floor_m);
 
