@@ -3,9 +3,11 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <filesystem>
 
 #include "mocha/core/error.h"
 #include "mocha/format/model_bundle.h"
+#include "mocha/format/network_motion.h"
 #include "model_fixtures.h"
 #include "test_util.h"
 
@@ -124,6 +126,46 @@ TEST(Performer, SilenceIsHeldThenStopsAndTheNextFrameStartsANewTake) {
   EXPECT_EQ(p.counts().restarts, 2);
   p.receive(s.frame(2, -1e300));
   EXPECT_EQ(p.counts().restarts, 3);
+}
+
+// Where the model records its data's floor, each take stands on it from its first frame: a sender
+// whose whole rig is 0.5 m higher is characterized as the one on the floor; without a floor the
+// two differ. (The shipped model: the toy model's networks do not answer the hips' height.)
+TEST(Performer, ATakeStandsOnTheModelsFloor) {
+  const std::string shipped = std::string(MOCHA_SOURCE_DIR) + "/models/mocha-cpu.mocha";
+  if (!std::filesystem::exists(shipped)) GTEST_SKIP() << "needs models/mocha-cpu.mocha: skipped";
+  const ModelBundle model = readModelBundle(shipped);
+  ASSERT_TRUE(std::isfinite(modelFloor(model))) << shipped << " records no floor";
+  for (const bool floor : {true, false}) {
+    ModelBundle b = model;
+    if (!floor) b.metadata_json = "{}";
+    std::vector<Pose> outs[2];
+    for (int raised = 0; raised < 2; ++raised) {
+      PerformerOptions o = toyOptions("feminine");
+      o.stream_fps = 30;
+      o.characterizer.foot_ik = false;  // the network's own legs
+      Performer p(b, o);
+      Sender s;
+      for (int k = 0; k < 20; ++k) {
+        InputFrame f = s.frame(k);
+        if (raised) f.positions[0] = f.positions[0] + Vec3{0, 0.5, 0};
+        p.receive(f);
+        p.tick(f.received);
+        for (OutputPose& out : p.characterize()) outs[raised].push_back(std::move(out.pose));
+      }
+    }
+    ASSERT_EQ(outs[0].size(), 20u);
+    ASSERT_EQ(outs[1].size(), 20u);
+    double worst = 0;
+    for (size_t k = 0; k < outs[0].size(); ++k)
+      for (size_t j = 0; j < outs[0][k].positions.size(); ++j)
+        worst = std::max(worst, length(outs[0][k].positions[j] - outs[1][k].positions[j]));
+    if (floor) {
+      EXPECT_LT(worst, 1e-3) << "the raised sender is not put on the floor";
+    } else {
+      EXPECT_GT(worst, 0.01) << "without a floor the raise should show";
+    }
+  }
 }
 
 TEST(Performer, ASlotThatWaitsTooLongIsDropped) {

@@ -274,9 +274,10 @@ TEST(CliCharacterizeXia, RigInputKeepsTheInputSkeleton) {
   // The issue's target: no worse on the input's rig. Foot IK runs again on the input's own legs
   // (InputRigOptions::foot_ik), whose proportions are not the character's. Measured (the skate's
   // floor the median lower toe, the foot keeping its rotation), the `--paper` matchers of
-  // 2026-12-22: 0.516 against 0.534 here, the sources 0.30 (the matchers before: 0.463 against
-  // 0.480; all 32 clips into feminine 0.503 against 0.600). Its other target, no sliding added to
-  // the source's, is not met (issue 19): this guards against more.
+  // 2026-12-22: 0.516 against 0.534 here, the sources 0.30; all 32 clips into feminine 0.586
+  // against 0.664, into elderly 0.394 against 0.512, the sources 0.286 (the matchers before: 0.463
+  // against 0.480 here). Its other target, no sliding added to the source's, is not met (issue
+  // 19): this guards against more.
   std::printf("skate over %zu clips: %.3f on the input's rig, %.3f on the character's, %.3f the sources\n", some.size(), skate_input, skate_char,
               skate_source);
   EXPECT_LT(skate_input, skate_char + 0.01);

@@ -14,6 +14,10 @@
 //   - after PerformerOptions::silence seconds of holding the performer falls silent (no output);
 //     the next frame starts a new take (the characterizer reset), as does a sender whose clock
 //     goes back (a restarted sender) or a stream whose skeleton changes (a new retarget).
+// The floor. A sender's rig puts its toe joints at its own height above the sole, which the
+// retarget does not carry; where the model records its data's floor (modelFloor), each take's
+// poses are moved up or down once, at its first frame, so that the lower toe stands on that floor
+// (a file's input is moved by its median over the clip instead: loadModelInput).
 // Every case is counted (PerformerCounts, shown by `mocha live --status`).
 #pragma once
 
@@ -155,6 +159,8 @@ class Performer {
   bool in_take_ = false, silent_ = false;
   int64_t holds_in_row_ = 0;
   Pose last_source_;
+  double floor_ = std::nan("");       // the model's data's floor (NaN: none recorded, no shift)
+  double take_shift_ = std::nan("");  // the take's vertical shift, set by its first frame
   std::shared_ptr<const InputFrame> last_input_;
   std::deque<PendingPose> pending_;
   PerformerCounts counts_;
