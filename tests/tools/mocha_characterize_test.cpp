@@ -101,6 +101,11 @@ TEST(CliCharacterize, CharactersListsNamesClipsAndProportions) {
   EXPECT_TRUE(contains(r.output, "giant")) << r.output;
   EXPECT_TRUE(contains(r.output, "toy / proud")) << r.output;
   EXPECT_TRUE(contains(r.output, "global x1.30")) << r.output;
+  // The shipped model: its calibration (gains, style strengths) and its data's floor.
+  r = run("characters");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, "its data's floor 0.043 m")) << r.output;
+  EXPECT_TRUE(contains(r.output, "style strength 1.30 (ncm), 1.00 (nn)")) << r.output;
 }
 
 TEST(CliCharacterize, BadInputFailsCleanlyWithoutOutput) {

@@ -2,6 +2,7 @@
 #include <torch/torch.h>
 
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <memory>
@@ -127,8 +128,11 @@ void characters(const std::string& model_arg) {
   const std::string path = model_arg.empty() ? defaultModel() : model_arg;
   const ModelBundle model = readModelBundle(path);
   const auto list = listCharacters(model);
-  std::printf("%s: %zu character(s), profile %s, %g fps, window %d\n", path.c_str(), list.size(), model.profile.name.c_str(),
-              model.features.fps, model.features.window);
+  const double floor = modelFloor(model);
+  char floor_text[64] = "";
+  if (std::isfinite(floor)) std::snprintf(floor_text, sizeof floor_text, ", its data's floor %.3f m", floor);
+  std::printf("%s: %zu character(s), profile %s, %g fps, window %d%s\n", path.c_str(), list.size(), model.profile.name.c_str(),
+              model.features.fps, model.features.window, floor_text);
   if (list.empty()) std::printf("  (none: add one with 'mocha train stage2 --add-to %s')\n", path.c_str());
   for (const auto& c : list) {
     // Size: total bone length against the model's training skeleton.
