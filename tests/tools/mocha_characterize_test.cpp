@@ -238,7 +238,11 @@ TEST(CliCharacterize, TrainStage2ForSeveralCharactersThenCharacterizeAndEvaluate
   EXPECT_TRUE(contains(r.output, "Nearest neighbour")) << r.output;
   EXPECT_TRUE(contains(readFile(dir + "/eval/report.md"), "| MOCHA |"));
   // Each character's amplitude gain fitted on the training split, then applied by default.
-  r = run("model calibrate -q " + dir + "/s2/model.mocha --data " + dir + "/toy.mdc -o " + dir + "/cal.mocha --max-clips 2 --iterations 2 --tolerance 0.001");
+  // `model calibrate` of the stage-2 bundle on the toy cache into OUT (under dir), with FLAGS.
+  auto calibrate = [&](const std::string& out, const std::string& flags) {
+    return run("model calibrate -q " + dir + "/s2/model.mocha --data " + dir + "/toy.mdc -o " + dir + out + flags);
+  };
+  r = calibrate("/cal.mocha", " --max-clips 2 --iterations 2 --tolerance 0.001");
   ASSERT_EQ(r.code, 0) << r.output;
   EXPECT_TRUE(contains(r.output, "amplitude gains for 2 characters")) << r.output;
   EXPECT_TRUE(contains(r.output, "proud        nn")) << r.output;
@@ -263,7 +267,7 @@ TEST(CliCharacterize, TrainStage2ForSeveralCharactersThenCharacterizeAndEvaluate
   r = run("characterize " + toyInput(dir, 30, 20) + " -q --model " + dir + "/cal.mocha --character proud -o " + dir + "/o-s.bvh --style-strength 1.3");
   EXPECT_EQ(r.code, 0) << r.output;
   // The strength a gain is fitted at becomes the character's own: auto takes it.
-  r = run("model calibrate -q " + dir + "/s2/model.mocha --data " + dir + "/toy.mdc -o " + dir + "/cal13.mocha --max-clips 2 --iterations 1 --style-strength ncm=1.3");
+  r = calibrate("/cal13.mocha", " --max-clips 2 --iterations 1 --style-strength ncm=1.3");
   ASSERT_EQ(r.code, 0) << r.output;
   EXPECT_TRUE(contains(r.output, "proud        ncm         1.30")) << r.output;
   EXPECT_TRUE(contains(r.output, "proud        nn          1.00")) << r.output;
@@ -276,14 +280,14 @@ TEST(CliCharacterize, TrainStage2ForSeveralCharactersThenCharacterizeAndEvaluate
   EXPECT_EQ(readFile(dir + "/o-auto.bvh"), readFile(dir + "/o-13.bvh"));
   EXPECT_NE(readFile(dir + "/o-auto.bvh"), readFile(dir + "/o-1.bvh"));
   for (const std::string bad : {"1.3", "ncm=9", "oracle=1", "ncm=auto"}) {
-    r = run("model calibrate -q " + dir + "/s2/model.mocha --data " + dir + "/toy.mdc -o " + dir + "/cal-bad.mocha --style-strength " + bad);
+    r = calibrate("/cal-bad.mocha", " --style-strength " + bad);
     EXPECT_EQ(r.code, 1) << bad << ": " << r.output;
     EXPECT_TRUE(contains(r.output, "--style-strength")) << r.output;
     EXPECT_FALSE(std::filesystem::exists(dir + "/cal-bad.mocha"));
   }
-  r = run("model calibrate -q " + dir + "/s2/model.mocha --data " + dir + "/toy.mdc -o " + dir + "/toy.mdc");
+  r = calibrate("/toy.mdc", "");
   EXPECT_EQ(r.code, 1) << r.output;  // would overwrite its input
-  r = run("model calibrate -q " + dir + "/s2/model.mocha --data " + dir + "/toy.mdc -o " + dir + "/cal2.mocha --methods oracle");
+  r = calibrate("/cal2.mocha", " --methods oracle");
   EXPECT_EQ(r.code, 1) << r.output;
   EXPECT_TRUE(contains(r.output, "--methods must be ncm and/or nn")) << r.output;
   // A stage-1 run with snapshots, measured while it trains: the reconstruction rung into a

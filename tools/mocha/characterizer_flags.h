@@ -27,7 +27,7 @@ void addCharacterizerFlags(CLI::App* command, CharacterizerFlags& flags);
 CharacterizerOptions characterizerOptions(const CharacterizerFlags& flags, const std::string& character);
 // --amplitude: "auto" -> 0 (the model's calibration), "off" -> 1, or a gain from 0.25 to 4.
 double parseAmplitudeGain(const std::string& value);
-// --style-strength: "auto" -> kStyleStrengthAuto (the method's own), or 0 to 3.
+// --style-strength: "auto" -> kStyleStrengthAuto (the character's own, recorded in the model), or 0 to 3.
 double parseStyleStrength(const std::string& value);
 // --foot-contacts: "output", "source" or "either".
 FootContacts parseFootContactsFlag(const std::string& value);

@@ -274,4 +274,17 @@ double legLength(const Skeleton& sk, const SkeletonMap& map) {
   return len;
 }
 
+double floorHeight(const Motion& m, int left, int right, const Vec3& up) {
+  std::vector<double> lowest;
+  std::vector<Vec3> p;
+  std::vector<Quat> q;
+  for (int f = 0; f < m.frames; ++f) {
+    forwardKinematics(m, f, p, q);
+    lowest.push_back(std::min(dot(p[size_t(left)], up), dot(p[size_t(right)], up)));
+  }
+  if (lowest.empty()) return 0;
+  std::nth_element(lowest.begin(), lowest.begin() + long(lowest.size() / 2), lowest.end());
+  return lowest[lowest.size() / 2];
+}
+
 }  // namespace mocha

@@ -94,4 +94,9 @@ Motion resampleMotion(const Motion& m, double fps, int frames = 0);
 // Rest-pose height of the hips above the lowest toe/foot joint (metres), from the offsets.
 double legLength(const Skeleton& sk, const SkeletonMap& map);
 
+// A clip's floor: the median over its frames of the lower of joints `left` and `right` (the toes)
+// along `up`: the planted toe's height in a walk; not the lowest, which one frame whose toe dips
+// would set. 0 for a motion without frames.
+double floorHeight(const Motion& m, int left, int right, const Vec3& up = {0, 1, 0});
+
 }  // namespace mocha

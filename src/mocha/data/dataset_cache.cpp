@@ -480,20 +480,11 @@ double trainingFloor(const DatasetCache& cache) {
   std::set<std::string> proportioned, seen;
   for (const Character& c : cache.characters)
     if (c.hasProportions()) proportioned.insert(c.name);
-  std::vector<double> floors, lowest;
-  std::vector<Vec3> p;
-  std::vector<Quat> q;
+  std::vector<double> floors;
   for (const CacheEntry& en : cache.entries) {
     if (en.mirrored || en.clip.split != Split::Train || proportioned.count(en.character) || en.frames.frames < 1) continue;
     if (!seen.insert(en.clip.path).second) continue;
-    const Motion m = motionFromClipFrames(en.frames, cache.map.skeleton);
-    lowest.clear();
-    for (int f = 0; f < m.frames; ++f) {
-      forwardKinematics(m, f, p, q);
-      lowest.push_back(std::min(p[size_t(lt)].y, p[size_t(rt)].y));
-    }
-    std::nth_element(lowest.begin(), lowest.begin() + long(lowest.size() / 2), lowest.end());
-    floors.push_back(lowest[lowest.size() / 2]);
+    floors.push_back(floorHeight(motionFromClipFrames(en.frames, cache.map.skeleton), lt, rt));
   }
   if (floors.empty()) fail("dataset cache: its training split has no clip to measure the floor on");
   std::nth_element(floors.begin(), floors.begin() + long(floors.size() / 2), floors.end());

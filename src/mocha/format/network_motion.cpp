@@ -58,23 +58,6 @@ std::vector<double> proportionScales(const Skeleton& rig, const HumanoidMap& rig
   return scale;
 }
 
-// The median over the frames of the lowest toe's height along `up` (the feet where there are no
-// toes).
-double floorHeight(const Motion& m, const HumanoidMap& map, const Vec3& up) {
-  using R = HumanoidRole;
-  const int l = map[R::LeftToes] >= 0 ? map[R::LeftToes] : map[R::LeftFoot], r = map[R::RightToes] >= 0 ? map[R::RightToes] : map[R::RightFoot];
-  std::vector<double> lowest;
-  std::vector<Vec3> p;
-  std::vector<Quat> q;
-  for (int f = 0; f < m.frames; ++f) {
-    forwardKinematics(m, f, p, q);
-    lowest.push_back(std::min(dot(p[size_t(l)], up), dot(p[size_t(r)], up)));
-  }
-  if (lowest.empty()) return 0;
-  std::nth_element(lowest.begin(), lowest.begin() + long(lowest.size() / 2), lowest.end());
-  return lowest[lowest.size() / 2];
-}
-
 // Moves the root joints of `m` by `shift` (world), every frame.
 void shiftRoots(Motion& m, const Vec3& shift) {
   for (int f = 0; f < m.frames; ++f)
@@ -129,6 +112,12 @@ void setModelFloor(ModelBundle& model, double floor_m) {
   if (j.is_discarded() || !j.is_object()) fail("model: its metadata is not a JSON object");
   j["floor_m"] = floor_m;
   model.metadata_json = j.dump();
+}
+
+double floorHeight(const Motion& m, const HumanoidMap& map, const Vec3& up) {
+  using R = HumanoidRole;
+  const int l = map[R::LeftToes] >= 0 ? map[R::LeftToes] : map[R::LeftFoot], r = map[R::RightToes] >= 0 ? map[R::RightToes] : map[R::RightFoot];
+  return floorHeight(m, l, r, up);
 }
 
 std::string ModelInput::how() const {

@@ -39,6 +39,10 @@ HumanoidRig modelRig(const ModelBundle& model, const Skeleton& skeleton);
 double modelFloor(const ModelBundle& model);
 void setModelFloor(ModelBundle& model, double floor_m);
 
+// A motion's floor on a humanoid rig (core/motion_ops.h: floorHeight) from its toes, its feet
+// where it has none.
+double floorHeight(const Motion& m, const HumanoidMap& map, const Vec3& up);
+
 struct ModelInputOptions {
   double metres_per_unit = 0;   // 0: the profile's units where the profile fits, else detected
   double fps = 0;               // the network motion's rate; 0: the file's own

@@ -136,21 +136,6 @@ std::vector<CharacterInfo> listCharacters(const ModelBundle& bundle) {
   return out;
 }
 
-namespace {
-// The character's legs over the model's: the lengths of the chains from the toes up to the hips
-// (joint 0); 1 without toes.
-double legRatio(const Skeleton& character, const Skeleton& model, const SkeletonMap& map) {
-  auto chains = [&](const Skeleton& s) {
-    double sum = 0;
-    for (int toe : {map.left_toe, map.right_toe})
-      for (int j = toe; j > 0 && j < s.size(); j = s.parents[j]) sum += length(s.offsets[j]);
-    return sum;
-  };
-  const double m = chains(model), c = chains(character);
-  return m > 1e-9 && c > 1e-9 ? c / m : 1.0;
-}
-}  // namespace
-
 struct Characterizer::Impl {
   CharacterizerOptions opt;
   FeatureOptions features;
@@ -241,7 +226,8 @@ struct Characterizer::Impl {
     // The lowest a toe goes: the model's floor (its toe joint on a flat foot) on the character's legs.
     if (std::isnan(opt.foot.foot_height)) {
       const double floor = modelFloor(b);
-      if (std::isfinite(floor)) opt.foot.foot_height = floor * legRatio(character.skeleton, b.skeleton, map);
+      const double model_legs = legLength(b.skeleton, map), legs = legLength(character.skeleton, map);
+      if (std::isfinite(floor)) opt.foot.foot_height = floor * (model_legs > 1e-9 && legs > 1e-9 ? legs / model_legs : 1.0);
     }
     if (o.amplitude_gain != 0) {
       amplitude_gain = o.amplitude_gain;

@@ -44,6 +44,7 @@ Performer::Performer(const ModelBundle& model, const PerformerOptions& options) 
   model_rig_ = modelRig(model, characterizer_->inputSkeleton());
   output_rig_ = modelRig(model, characterizer_->outputSkeleton());
   floor_ = modelFloor(model);
+  up_ = rigUp(model_rig_);
 }
 
 const Skeleton& Performer::outputSkeleton() const { return characterizer_->outputSkeleton(); }
@@ -181,24 +182,16 @@ void Performer::queue(int64_t slot, const Pose& source, bool held, double receiv
   if (std::isfinite(floor_)) {
     // The take's shift from its first pose: its lower toe onto the model's floor.
     Pose& p = pending_.back().source;
-    const Vec3 up = rigUp(model_rig_);
     if (std::isnan(take_shift_)) {
       Motion one;
       one.skeleton = model_rig_.skeleton;
       one.resize(1);
       std::copy(p.rotations.begin(), p.rotations.end(), one.rotations.begin());
       std::copy(p.positions.begin(), p.positions.end(), one.positions.begin());
-      std::vector<Vec3> g;
-      std::vector<Quat> q;
-      forwardKinematics(one, 0, g, q);
-      // The toes (the feet where there are none), as the file's floor (network_motion.cpp).
-      using R = HumanoidRole;
-      const HumanoidMap& m = model_rig_.map;
-      const int l = m[R::LeftToes] >= 0 ? m[R::LeftToes] : m[R::LeftFoot], r = m[R::RightToes] >= 0 ? m[R::RightToes] : m[R::RightFoot];
-      take_shift_ = l >= 0 && r >= 0 ? floor_ - std::min(dot(g[size_t(l)], up), dot(g[size_t(r)], up)) : 0.0;
+      take_shift_ = floor_ - floorHeight(one, model_rig_.map, up_);  // the file's rule, on one frame
     }
     for (int j = 0; j < model_rig_.skeleton.size(); ++j)
-      if (model_rig_.skeleton.parents[j] < 0) p.positions[size_t(j)] = p.positions[size_t(j)] + up * take_shift_;
+      if (model_rig_.skeleton.parents[j] < 0) p.positions[size_t(j)] = p.positions[size_t(j)] + up_ * take_shift_;
   }
   done_ = slot;
   // Bounded: at most 2 s of slots wait (a characterizer that cannot keep up drops the oldest).

@@ -161,6 +161,7 @@ class Performer {
   Pose last_source_;
   double floor_ = std::nan("");       // the model's data's floor (NaN: none recorded, no shift)
   double take_shift_ = std::nan("");  // the take's vertical shift, set by its first frame
+  Vec3 up_{0, 1, 0};                  // the model rig's up (rigUp)
   std::shared_ptr<const InputFrame> last_input_;
   std::deque<PendingPose> pending_;
   PerformerCounts counts_;
