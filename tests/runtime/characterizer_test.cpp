@@ -180,10 +180,26 @@ TEST(Characterizer, TheAmplitudeGainIsTheCharactersCalibratedOneUnlessGiven) {
   Characterizer ch(b, o);
   EXPECT_EQ(ch.amplitudeGain(), 1.8);
   const Motion livelier = ch.run(src);
-  EXPECT_GT(maxDifference(plain, livelier), 1e-3);
-  // The hips (heading, path) and the legs (the stride the root moves with) as they were.
+  // The output is the plain one through the gain filter, frame by frame, the legs left as they
+  // are (how far it moves depends on how much an untrained toy network moves: not asserted).
   const std::vector<char> legs = b.skeletonMap().legJoints();
   EXPECT_EQ(std::count(legs.begin(), legs.end(), 1), 8);
+  AmplitudeGainOptions ao;
+  ao.gain = 1.8;
+  AmplitudeGain filter(ao, b.features.fps, legs);
+  double from_filter = 0, changed = 0;
+  for (int f = 0; f < src.frames; ++f) {
+    std::vector<Quat> q(plain.rotations.begin() + ptrdiff_t(f) * src.joints(),
+                        plain.rotations.begin() + ptrdiff_t(f + 1) * src.joints());
+    filter.apply(q);
+    for (int j = 0; j < src.joints(); ++j) {
+      from_filter = std::max(from_filter, angleBetween(q[size_t(j)], livelier.rotation(f, j)));
+      changed = std::max(changed, angleBetween(plain.rotation(f, j), livelier.rotation(f, j)));
+    }
+  }
+  EXPECT_LT(from_filter, 1e-5);
+  EXPECT_GT(changed, 1e-5);
+  // The hips (heading, path) and the legs (the stride the root moves with) as they were.
   for (int f = 0; f < src.frames; ++f)
     for (int j = 0; j < src.joints(); ++j)
       if (j == 0 || legs[size_t(j)]) {
@@ -195,7 +211,7 @@ TEST(Characterizer, TheAmplitudeGainIsTheCharactersCalibratedOneUnlessGiven) {
   EXPECT_THROW(Characterizer(b, o), Error);
 }
 
-// The filter itself is tested in runtime/pose_filter_test.cpp (an untrained model's velocity
+// The filter itself is tested in core/pose_filter_test.cpp (an untrained model's velocity
 // outputs are noise, so its damping is not asserted here): the first frame is the network's, the
 // later ones move, and a half-life of 0 is the network's output as it is.
 TEST(Characterizer, SmoothingStartsOnThePredictionAndZeroIsOff) {
