@@ -1,5 +1,7 @@
 #include "mocha/core/foot_ik.h"
 
+#include "mocha/core/error.h"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -30,6 +32,26 @@ TEST(FootIk, TwoBoneIkReachesAReachableTarget) {
   const Vec3 heel = knee + (a_lr * b_lr).rotate(c - b);
   EXPECT_LT(length(heel - target), 1e-6);
   EXPECT_NEAR(length(knee - a), length(b - a), 1e-9);  // bone lengths kept
+}
+
+TEST(FootIk, TwoBoneIkLeavesALegStraighterThanTheBufferAsThePoseHasIt) {
+  // A leg 5 mm short of straight, the target where its heel is: the 1.5 cm buffer does not bend it
+  // (it bent every such leg to 22 degrees at the knee); a target further away stops at the pose's
+  // own length, and a bent leg still stops at the buffer.
+  const double l = 0.45, bend = std::acos((2 * l - 0.005) / (2 * l));
+  const Vec3 a{0, 1, 0}, b = a + Vec3{0, -l * std::cos(bend), l * std::sin(bend)}, c = a + Vec3{0, -(2 * l - 0.005), 0};
+  auto heelAfter = [&](const Vec3& target) {
+    Quat a_lr, b_lr;
+    twoBoneIk(a, b, c, target, Vec3{0, 0, 1}, Quat{}, Quat{}, a_lr, b_lr, 0.015);
+    return a + a_lr.rotate(b - a) + (a_lr * b_lr).rotate(c - b);
+  };
+  EXPECT_LT(length(heelAfter(c) - c), 1e-6);
+  EXPECT_NEAR(length(heelAfter(c + Vec3{0, -0.05, 0}) - a), 2 * l - 0.005, 1e-6);
+  const Vec3 b2 = a + Vec3{0, -0.4, 0.2}, c2 = b2 + Vec3{0, -0.4, -0.2};
+  Quat a_lr, b_lr;
+  twoBoneIk(a, b2, c2, a + Vec3{0, -1, 0}, Vec3{0, 0, 1}, Quat{}, Quat{}, a_lr, b_lr, 0.015);
+  const Vec3 heel = a + a_lr.rotate(b2 - a) + (a_lr * b_lr).rotate(c2 - b2);
+  EXPECT_NEAR(length(heel - a), length(b2 - a) + length(c2 - b2) - 0.015, 1e-6);
 }
 
 TEST(FootIk, ALockedToeStaysPutWhileTheBodySlidesAndIsReleasedAfter) {
@@ -123,6 +145,26 @@ TEST(FootIk, TheOutputsOwnLandingIsLockedWhileTheSourceSwings) {
   EXPECT_FALSE(locked[80]);
 }
 
+TEST(FootIk, ALockedToeStopsWhereItLandsAndRisesWithThePose) {
+  // The pose's toe lands at 1.5 m/s and comes to a stop over 6 frames (its own contact begins
+  // while it still moves), stands, then rises 4 cm in place (push-off) before it swings.
+  auto speed = [](int f) { return f < 10 ? 1.5 : f < 16 ? 1.5 - 0.25 * (f - 9) : f < 70 ? 0.0 : 2.0; };
+  auto height = [](int f) { return f < 10 ? 0.03 * (1.0 - f / 10.0) : f < 50 ? 0.0 : f < 70 ? 0.002 * (f - 50) : 0.04; };
+  std::vector<bool> locked;
+  const std::vector<Vec3> toe = ownContactRun(FootContacts::Output, 90, speed, height, &locked);
+  int first = -1;
+  for (int f = 0; f < 90 && first < 0; ++f)
+    if (locked[size_t(f)]) first = f;
+  ASSERT_GE(first, 0);
+  // Stopped on landing: no more than 1 cm on after the lock (the toe's velocity carried it on).
+  EXPECT_LT(std::abs(toe[49].x - toe[size_t(first)].x), 0.01);
+  // Rising in place: locked along the floor, the height the pose's (the leg is not pulled down).
+  EXPECT_TRUE(locked[65]);
+  EXPECT_LT(std::abs(toe[65].x - toe[49].x), 2e-3);
+  EXPECT_NEAR(toe[66].y - toe[60].y, 6 * 0.002, 2e-4);
+  EXPECT_GT(toe[65].y - toe[49].y, 0.02);
+}
+
 TEST(FootIk, ALowFastSwingIsNotLocked) {
   // A shuffle: the toe stays on the ground but moves at 1.5 m/s.
   std::vector<bool> locked;
@@ -194,6 +236,74 @@ TEST(FootIk, ANamedLegOfAZUpRigWithATwistBoneIsLocked) {
   none.apply(r, p, contacts);
   EXPECT_LT(angleBetween(r[size_t(legs[0].upper)], rot[size_t(legs[0].upper)]), 1e-12);
   EXPECT_FALSE(none.locked(0));
+}
+
+// PlantedRoot: toes relative to the root, the root at height 0; the left `left` m high, moving
+// back under the body at `stride` m/s, the right `right` m high; the source's step `source` m/s
+// forward, at 60 fps, its slower toe at `source_toe_speed`.
+std::vector<double> plantedRun(PlantedRootOptions o, double stride, double left, double right, double source, int frames,
+                               double* left_travel = nullptr, double source_toe_speed = 0) {
+  PlantedRoot root(o, 60.0);
+  std::vector<double> speeds;
+  Vec3 at{};
+  const double start_x = 0.3;
+  double world_first = 0;
+  for (int f = 0; f < frames; ++f) {
+    const Vec3 toes[2] = {Vec3{start_x - stride * f / 60.0, left, 0.1}, Vec3{0, right, -0.1}};
+    const Vec3 step = root.step(toes, at, Vec3{source / 60.0, 0, 0}, source_toe_speed);
+    if (f > 0) {
+      at = at + step;
+      speeds.push_back(step.x * 60.0);
+    }
+    if (f == 1) world_first = at.x + toes[0].x;
+    if (f == frames - 1 && left_travel) *left_travel = at.x + toes[0].x - world_first;
+  }
+  return speeds;
+}
+
+TEST(PlantedRoot, APlantedFootCarriesTheBodyAndInTheAirTheSourceDoes) {
+  PlantedRootOptions o;
+  o.floor = 0.04;
+  double travel = 0;
+  // The legs stride at 1.1 m/s, the source's root says 1.5: the body goes at 1.1, the foot stays.
+  const std::vector<double> v = plantedRun(o, 1.1, 0.04, 0.24, 1.5, 40, &travel);
+  EXPECT_NEAR(v.back(), 1.1, 1e-3);
+  EXPECT_LT(std::abs(travel), 0.01);
+  // Both feet 20 cm up (a run's flight): the source's step.
+  EXPECT_NEAR(plantedRun(o, 1.1, 0.24, 0.24, 1.5, 40).back(), 1.5, 1e-9);
+  // Half-way between low and high: half each.
+  EXPECT_NEAR(plantedRun(o, 1.1, 0.04 + (o.low + o.high) / 2, 0.24, 1.5, 40).back(), 1.3, 1e-3);
+  // A source that glides (its toes as fast as its root): the source's step; half-way, half each.
+  EXPECT_NEAR(plantedRun(o, 1.1, 0.04, 0.24, 1.5, 40, nullptr, 1.5).back(), 1.5, 1e-9);
+  EXPECT_NEAR(plantedRun(o, 1.1, 0.04, 0.24, 1.5, 40, nullptr, 0.75).back(), 1.3, 1e-3);
+  // Without smoothing the first step is the legs' at once; with it, it gets there in a few frames.
+  o.halflife = 0;
+  EXPECT_NEAR(plantedRun(o, 1.1, 0.04, 0.24, 1.5, 3)[0], 1.1, 1e-9);
+  o.halflife = 0.02;
+  const std::vector<double> smooth = plantedRun(o, 1.1, 0.04, 0.24, 1.5, 12);
+  EXPECT_GT(smooth[0], 1.2);
+  EXPECT_NEAR(smooth.back(), 1.1, 0.01);
+  o.high = o.low;
+  EXPECT_THROW(PlantedRoot(o, 60.0), Error);
+}
+
+TEST(PlantedRoot, OfTwoFeetDownTheOneThatWouldSlideLeastCarries) {
+  // Double support: the left moves back under the body at 1.2 m/s (planted), the right forward at
+  // 0.5 m/s (a low swing): the left carries, as the source's 1.3 m/s is near it.
+  PlantedRootOptions o;
+  o.halflife = 0;
+  PlantedRoot root(o, 60.0);
+  Vec3 at{}, step;
+  for (int f = 0; f < 10; ++f) {
+    const Vec3 toes[2] = {Vec3{0.3 - 1.2 * f / 60.0, o.floor, 0.1}, Vec3{-0.3 + 0.5 * f / 60.0, o.floor, -0.1}};
+    step = root.step(toes, at, Vec3{1.3 / 60.0, 0, 0}, 0.0);
+    at = at + step;
+  }
+  EXPECT_NEAR(step.x * 60.0, 1.2, 0.01);
+  // Reset: the next frame is the source's step.
+  root.reset();
+  const Vec3 toes[2] = {Vec3{0, o.floor, 0.1}, Vec3{0, o.floor, -0.1}};
+  EXPECT_NEAR(root.step(toes, at, Vec3{1.3 / 60.0, 0, 0}, 0.0).x * 60.0, 1.3, 1e-9);
 }
 
 }  // namespace

@@ -69,23 +69,27 @@ TEST(Characterizer, TheRootTravelsLikeTheSourceFromTheFirstFrame) {
   const ModelBundle b = readModelBundle(model_path);
   SkeletonMap map;
   const Motion src = loadNetworkMotion(walk, b.profile, 0, map);
-  CharacterizerOptions o;
-  o.character = "feminine";
-  o.stream_fps = src.fps();
-  Characterizer c(b, o);
-  const Motion out = c.run(src);
   auto travel = [](const Motion& m, int a, int z) {
     const Vec3 d = m.position(z, 0) - m.position(a, 0);
     return std::hypot(d.x, d.z);
   };
   const int early = 12;  // 0.4 s at 30 fps
   ASSERT_GT(src.frames, 4 * early);
-  const double first = travel(out, 0, early) / travel(src, 0, early), whole = travel(out, 0, src.frames - 1) / travel(src, 0, src.frames - 1);
-  std::printf("root travel over the source's: first %d frames %.2f, whole clip %.2f\n", early, first, whole);
-  EXPECT_GT(first, 0.33);
-  EXPECT_LT(first, 2.0);
-  EXPECT_GT(whole, 0.33);
-  EXPECT_LT(whole, 2.0);
+  for (RootScaling root : {RootScaling::Feet, RootScaling::Ratio}) {
+    CharacterizerOptions o;
+    o.character = "feminine";
+    o.stream_fps = src.fps();
+    o.root = root;
+    const Motion out = Characterizer(b, o).run(src);
+    const double first = travel(out, 0, early) / travel(src, 0, early), whole = travel(out, 0, src.frames - 1) / travel(src, 0, src.frames - 1);
+    std::printf("root %s: travel over the source's: first %d frames %.2f, whole clip %.2f\n", rootScalingName(root), early, first, whole);
+    EXPECT_GT(first, 0.33) << rootScalingName(root);
+    EXPECT_LT(first, 2.0) << rootScalingName(root);
+    EXPECT_GT(whole, 0.33) << rootScalingName(root);
+    EXPECT_LT(whole, 2.0) << rootScalingName(root);
+    // No step of the root is more than a sprinter's (the first step once took a stale source position).
+    for (int f = 1; f < out.frames; ++f) EXPECT_LT(travel(out, f - 1, f) * src.fps(), 8.0) << rootScalingName(root) << " frame " << f;
+  }
 }
 
 TEST(Characterizer, SeededSamplingIsReproducibleAndTheSeedMatters) {
@@ -398,7 +402,7 @@ TEST(Characterizer, EnumNamesRoundTripAndUnknownNamesAreRefused) {
     ASSERT_TRUE(parseMatchMethod(matchMethodName(m), back)) << matchMethodName(m);
     EXPECT_EQ(back, m);
   }
-  for (RootScaling r : {RootScaling::Ratio, RootScaling::ClampedRatio, RootScaling::None}) {
+  for (RootScaling r : {RootScaling::Ratio, RootScaling::ClampedRatio, RootScaling::None, RootScaling::Feet}) {
     RootScaling back = r == RootScaling::None ? RootScaling::Ratio : RootScaling::None;
     ASSERT_TRUE(parseRootScaling(rootScalingName(r), back)) << rootScalingName(r);
     EXPECT_EQ(back, r);
@@ -410,7 +414,7 @@ TEST(Characterizer, EnumNamesRoundTripAndUnknownNamesAreRefused) {
   EXPECT_FALSE(parseRootScaling("", r));
   EXPECT_FALSE(parsePrecision("fp16", p));
   EXPECT_EQ(std::string(matchMethodName(CharacterizerOptions{}.method)), "ncm");
-  EXPECT_EQ(std::string(rootScalingName(CharacterizerOptions{}.root)), "ratio");
+  EXPECT_EQ(std::string(rootScalingName(CharacterizerOptions{}.root)), "feet");
 }
 
 TEST(Characterizer, BadRequestsAreClearErrors) {

@@ -14,6 +14,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "mocha/core/motion_ops.h"
 #include "mocha/core/profile.h"
 #include "mocha/data/dataset.h"
 #include "mocha/eval/metrics.h"
@@ -53,6 +54,7 @@ struct Look {
   double path_m = 0;          // horizontal path of the hips
   double floor_m = 0;         // median over frames of the lowest toe's height
   double skate = 0;           // eval::plausibility's skate ratio
+  double skate30 = 0;         // the same at 30 fps (the rate of Bandai's real clips: toe speeds over 4x the frame time at 120 Hz)
 };
 
 Look look(const Motion& m, const SkeletonMap& map) {
@@ -80,7 +82,9 @@ Look look(const Motion& m, const SkeletonMap& map) {
   for (int j = 1; j < m.joints(); ++j) l.bone_change_mm = std::max(l.bone_change_mm, 1000 * (lmax[size_t(j)] - lmin[size_t(j)]));
   std::nth_element(lowest.begin(), lowest.begin() + long(lowest.size() / 2), lowest.end());
   l.floor_m = lowest[lowest.size() / 2];
-  l.skate = eval::plausibility(extractMotion(m, map), map).skate_ratio;
+  const Motion net = extractMotion(m, map);
+  l.skate = eval::plausibility(net, map).skate_ratio;
+  l.skate30 = std::abs(net.fps() - 30) < 1e-6 ? l.skate : eval::plausibility(resampleMotion(net, 30), map).skate_ratio;
   return l;
 }
 
@@ -104,8 +108,9 @@ double median(std::vector<double> v) {
 struct RealGait {
   double floor_m = 0;  // median over the style's clips of their floor (Look::floor_m)
   // Per content ("walk", "run"): the median hips speed of the style's clips, and the pace, that
-  // over the `normal` style's (elderly: walks 0.69x, runs 0.44x).
-  std::map<std::string, double> speed, pace;
+  // over the `normal` style's (elderly: walks 0.69x, runs 0.44x); the style's clips' mean skate
+  // (Look::skate30: a walk's swing foot passes low, so real walks score about 0.5).
+  std::map<std::string, double> speed, pace, skate;
 };
 
 RealGait realGait(const ModelBundle& model, const std::string& character) {
@@ -126,7 +131,7 @@ RealGait realGait(const ModelBundle& model, const std::string& character) {
   const DatasetIndex idx = indexDataset(root + "/bandai-namco-2.tar.xz", o);
   const double legs = Retarget(modelRig(model, model.skeleton), modelRig(model, rig)).rootScale();
   std::vector<double> floors;
-  std::map<std::string, std::vector<double>> speeds, normal;
+  std::map<std::string, std::vector<double>> speeds, normal, skates;
   for (const ClipInfo& clip : idx.clips) {
     const bool gait = clip.content == "walk" || clip.content == "run";
     if (clip.style != style && !(clip.style == "normal" && gait)) continue;
@@ -139,11 +144,15 @@ RealGait realGait(const ModelBundle& model, const std::string& character) {
     if (clip.style != style) continue;
     floors.push_back(legs * l.floor_m);
     if (gait) speeds[clip.content].push_back(legs * speed);
+    if (gait) skates[clip.content].push_back(l.skate30);
   }
   g.floor_m = median(floors);
   for (const auto& [content, v] : speeds) {
     g.speed[content] = median(v);
     g.pace[content] = median(v) / (legs * median(normal[content]));
+    double sum = 0;
+    for (double k : skates[content]) sum += k;
+    g.skate[content] = sum / double(skates[content].size());
   }
   return g;
 }
@@ -163,6 +172,7 @@ void characterizeEveryClip(const std::string& character) {
   std::printf("%s's real motion: floor %.3f m, walks %.2f m/s (pace x%.2f), runs %.2f m/s (x%.2f)\n", character.c_str(), real.floor_m,
               real.speed.at("walk"), real.pace.at("walk"), real.speed.at("run"), real.pace.at("run"));
   const std::string dir = test::tempDir("xia-" + character);
+  std::map<std::string, std::vector<double>> skates, source_skates;  // per content, Look::skate30
   for (const std::string& clip : clips) {
     const std::string out = dir + "/" + name(clip) + ".bvh";
     const test::CommandResult r = run("characterize " + clip + " --model " + shippedModel() + " --character " + character + " -q -o " + out);
@@ -178,6 +188,10 @@ void characterizeEveryClip(const std::string& character) {
     const double speed = o.path_m / duration;
     std::printf("%-18s %-9s floor %6.3f (source %6.3f) m, hips %4.2f m/s (source %4.2f), skate %.2f (%.2f), bones %.2f mm\n", name(clip).c_str(),
                 character.c_str(), o.floor_m, s.floor_m, speed, source_speed, o.skate, s.skate, o.bone_change_mm);
+    if (!content.empty()) {
+      skates[content].push_back(o.skate30);
+      source_skates[content].push_back(s.skate30);
+    }
     EXPECT_TRUE(o.finite) << clip;
     EXPECT_LT(o.bone_change_mm, 0.1) << clip;
     EXPECT_NEAR(o.floor_m, real.floor_m, 0.025) << clip << ": the feet are not on the floor as the character's are";
@@ -189,6 +203,18 @@ void characterizeEveryClip(const std::string& character) {
       }
       EXPECT_LT(speed, 2.0 * source_speed * std::max(1.0, pace)) << clip;
     }
+  }
+  // No sliding added: the walks and runs skate no more than 1.5x the character's own real walks
+  // and runs do (the evaluation's target against real motion), at 30 fps.
+  for (const auto& [content, v] : skates) {
+    double out = 0, src = 0;
+    for (size_t i = 0; i < v.size(); ++i) {
+      out += v[i] / double(v.size());
+      src += source_skates[content][i] / double(v.size());
+    }
+    std::printf("%s %ss: skate %.3f at 30 fps, the sources %.3f, the character's real %ss %.3f (%.2fx)\n", character.c_str(), content.c_str(),
+                out, src, content.c_str(), real.skate.at(content), out / real.skate.at(content));
+    EXPECT_LT(out, 1.5 * real.skate.at(content)) << character << "'s " << content << "s slide";
   }
 }
 
@@ -271,17 +297,15 @@ TEST(CliCharacterizeXia, RigInputKeepsTheInputSkeleton) {
     skate_char += c.skate / double(some.size());
     skate_source += lookAt(clip).skate / double(some.size());
   }
-  // The issue's target: no worse on the input's rig. Foot IK runs again on the input's own legs
-  // (InputRigOptions::foot_ik), whose proportions are not the character's. Measured (the skate's
-  // floor the median lower toe, the foot keeping its rotation), the `--paper` matchers of
-  // 2026-12-22: 0.516 against 0.534 here, the sources 0.30; all 32 clips into feminine 0.586
-  // against 0.664, into elderly 0.394 against 0.512, the sources 0.286 (the matchers before: 0.463
-  // against 0.480 here). Its other target, no sliding added to the source's, is not met (issue
-  // 19): this guards against more.
+  // The issue's target: no worse on the input's rig. The input's legs carry its root
+  // (InputRigOptions::planted_root) and foot IK runs again on them (InputRigOptions::foot_ik),
+  // their proportions not the character's. Measured with the root on the planted feet (the
+  // `--paper` matchers of 2026-12-22): 0.382 against 0.470 here, the sources 0.299 (with the
+  // character's root path scaled, before: 0.516 against 0.534).
   std::printf("skate over %zu clips: %.3f on the input's rig, %.3f on the character's, %.3f the sources\n", some.size(), skate_input, skate_char,
               skate_source);
   EXPECT_LT(skate_input, skate_char + 0.01);
-  EXPECT_LT(skate_input, 2.0 * skate_source);
+  EXPECT_LT(skate_input, 1.5 * skate_source);
 }
 
 TEST(CliCharacterizeXia, EveryClipIntoFeminine) { characterizeEveryClip("feminine"); }

@@ -45,7 +45,7 @@ void addCharacterizerFlags(CLI::App* c, CharacterizerFlags& f) {
   c->add_option("--method", f.method, "ncm (Neural Context Matcher) or nn (nearest-neighbour baseline)")->capture_default_str();
   c->add_option("--seed", f.seed, "Seed of the matcher's sampling")->capture_default_str()->check(Seed());
   c->add_flag("--deterministic", f.deterministic, "Decode the prior's mean instead of sampling");
-  c->add_option("--root", f.root, "Root motion: ratio (paper), clamped (reference) or none")->capture_default_str();
+  c->add_option("--root", f.root, kRootFlagHelp)->capture_default_str();
   c->add_flag("--foot-ik,!--no-foot-ik", f.foot_ik, "Lock the feet while they are in contact (two-bone leg IK; on unless --no-foot-ik)");
   c->add_option("--foot-contacts", f.foot_contacts, "Which feet foot IK locks: output (the output's own toes low and slow), source (the source's toes slow) or either")
       ->capture_default_str();
@@ -66,6 +66,12 @@ void addCharacterizerFlags(CLI::App* c, CharacterizerFlags& f) {
       ->capture_default_str();
 }
 
+RootScaling parseRootFlag(const std::string& v) {
+  RootScaling r;
+  if (!parseRootScaling(v, r)) fail("--root must be 'feet', 'ratio' (paper), 'clamped' (reference) or 'none', not '" + v + "'");
+  return r;
+}
+
 FootContacts parseFootContactsFlag(const std::string& v) {
   FootContacts c;
   if (!parseFootContacts(v, c)) fail("--foot-contacts must be 'output', 'source' or 'either', not '" + v + "'");
@@ -77,7 +83,7 @@ CharacterizerOptions characterizerOptions(const CharacterizerFlags& f, const std
   o.character = character;
   if (!parseMatchMethod(f.method, o.method) || o.method == MatchMethod::Oracle)
     fail("--method must be 'ncm' (Neural Context Matcher) or 'nn' (nearest-neighbour baseline), not '" + f.method + "'");
-  if (!parseRootScaling(f.root, o.root)) fail("--root must be 'ratio' (paper), 'clamped' (reference) or 'none', not '" + f.root + "'");
+  o.root = parseRootFlag(f.root);
   o.seed = f.seed;
   o.deterministic = f.deterministic;
   o.foot_ik = f.foot_ik;

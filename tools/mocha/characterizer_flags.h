@@ -31,6 +31,9 @@ double parseAmplitudeGain(const std::string& value);
 double parseStyleStrength(const std::string& value);
 // --foot-contacts: "output", "source" or "either".
 FootContacts parseFootContactsFlag(const std::string& value);
+RootScaling parseRootFlag(const std::string& value);  // --root
+inline constexpr const char* kRootFlagHelp =
+    "Root motion: feet (the output's planted foot carries the body; as ratio in the air), ratio (paper), clamped (reference) or none";
 // The shipped model (models/mocha-cpu.mocha, installed or in the checkout); fails when missing.
 std::string defaultModel();
 

@@ -86,6 +86,8 @@ CharacterizeRun characterizeFile(const std::string& input, const ModelBundle& mo
     ro.keep_proportions = a.keep_proportions;
     ro.foot_ik = o.foot_ik;  // the feet locked again on the input's own legs, as the characterizer did
     ro.foot = o.foot;
+    ro.planted_root = o.root == RootScaling::Feet;  // the legs carry the body on the input's rig too
+    ro.planted = o.planted;
     BvhWriteOptions wo;
     wo.metres_per_unit = in.clip.units.metres_per_unit;  // the input's units and channels
     writeBvh(out_path, onInputRig(out, model, in, ro), &in.clip.channels, wo);

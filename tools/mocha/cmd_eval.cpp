@@ -28,6 +28,7 @@ struct EvalArgs {
   bool quiet = false, no_nn = false;
   std::vector<std::string> nn_databases;  // empty = the library's default
   std::string amplitude = "auto", style_strength = "auto", foot_contacts = footContactsName(FootIkOptions{}.contacts);
+  std::string root = rootScalingName(CharacterizerOptions{}.root);
   eval::EvalOptions lib;    // options bound to flags directly (their defaults are the library's)
 };
 
@@ -45,6 +46,7 @@ void runEval(const EvalArgs& a, const std::string& command) {
   o.amplitude_gain = parseAmplitudeGain(a.amplitude);
   o.style_strength = parseStyleStrength(a.style_strength);
   o.foot.contacts = parseFootContactsFlag(a.foot_contacts);
+  o.root = parseRootFlag(a.root);
   o.models.push_back({"MOCHA", a.model, !a.no_nn});
   for (const std::string& s : a.ablations) {
     const size_t eq = s.find('=');
@@ -107,6 +109,7 @@ void addEvalCommands(CLI::App& app) {
       ->capture_default_str()
       ->check(WholeIn(0, 2000));
   e->add_option("--seed", a->seed, "Seed of the matcher's sampling")->capture_default_str()->check(Seed());
+  e->add_option("--root", a->root, std::string(kRootFlagHelp) + ", for every characterized row as 'mocha characterize --root'")->capture_default_str();
   e->add_flag("--foot-ik,!--no-foot-ik", a->lib.foot_ik, "Every characterized row with foot IK, as 'mocha characterize' does by default (--no-foot-ik: without, as --no-foot-ik there)");
   e->add_option("--foot-contacts", a->foot_contacts, "Which feet foot IK locks, as 'mocha characterize --foot-contacts': output, source or either")
       ->capture_default_str();

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "mocha/core/error.h"
+
 namespace mocha {
 
 namespace {
@@ -48,7 +50,10 @@ void twoBoneIk(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& t, const
                Quat& a_lr, Quat& b_lr, double eps) {
   const double lab = length(b - a), lcb = length(b - c);
   if (lab < 1e-9 || lcb < 1e-9) return;
-  const double lat = std::clamp(length(t - a), 1e-6, lab + lcb - eps);
+  // The buffer keeps the knee from locking straight, but never bends a leg the pose itself holds
+  // straighter than that: a pose's straight leg (a heel strike) stays straight.
+  const double reach = std::max(lab + lcb - eps, std::min(length(c - a), lab + lcb - 1e-6));
+  const double lat = std::clamp(length(t - a), 1e-6, reach);
   const Vec3 up{0, 1, 0};
   const Vec3 ca = safeNormalize(c - a, up), ba = safeNormalize(b - a, up), ab = safeNormalize(a - b, up), cb = safeNormalize(c - b, up),
              ta = safeNormalize(t - a, ca);
@@ -165,11 +170,13 @@ void FootIk::apply(std::vector<Quat>& rot, const std::vector<Vec3>& pos, const b
     Vec3 out = (d.locked ? d.point : input) + d.offset;
     const bool unlock = d.locked && length(d.point - input) > opt_.unlock_radius;
     if (in_contact && !d.contact && !d.locked) {
-      // Contact begins: lock where the toe is now, at its own height (not below foot_height).
+      // Contact begins: lock where the toe is now, at its own height (not below foot_height). The
+      // toe stops there: the spring starts from the offset, not from the toe's velocity (which
+      // carried a locked running toe on for centimetres).
       d.locked = true;
       d.point = withHeight(out, std::max(std::min(height(out), height(input)), opt_.foot_height));
       d.offset = (input + d.offset) - d.point;
-      d.offset_vel = input_vel + d.offset_vel;
+      d.offset_vel = Vec3{};
     } else if (d.locked && (unlock || !in_contact)) {
       // Contact ends (or the pose moved too far away): blend back to the pose's own toe.
       d.locked = false;
@@ -177,8 +184,12 @@ void FootIk::apply(std::vector<Quat>& rot, const std::vector<Vec3>& pos, const b
       d.offset_vel = d.offset_vel - input_vel;
     }
     d.contact = in_contact;
-    // A locked toe settles with the pose's own (a pose whose toe comes lower than the lock).
-    if (d.locked) d.point = withHeight(d.point, std::max(std::min(height(d.point), height(input)), opt_.foot_height));
+    // A locked toe is held along the floor only: its height is the pose's own (not below
+    // foot_height), so a heel and toe that rise for push-off rise, and the swing after the release
+    // starts as high as the pose's. (Held at the height of the lock, a rising toe pulled the leg
+    // straight and the swing low: half the frames of a characterized walk had the knee at the IK's
+    // limit.)
+    if (d.locked) d.point = withHeight(d.point, std::max(height(input), opt_.foot_height));
     out = (d.locked ? d.point : input) + d.offset;
     out = withHeight(out, std::max(height(out), opt_.foot_height));
     // Reach: the heel goes where the target toe puts it; the knee bends the way it already does.
@@ -197,6 +208,46 @@ void FootIk::apply(std::vector<Quat>& rot, const std::vector<Vec3>& pos, const b
       fk();
     }
   }
+}
+
+PlantedRoot::PlantedRoot(const PlantedRootOptions& options, double fps, const Vec3& up)
+    : opt_(options), fps_(fps), keep_(options.halflife > 0 ? std::exp(-std::log(2.0) / (options.halflife * fps)) : 0.0), up_(up) {
+  if (!(opt_.high > opt_.low)) fail("planted root: 'high' must be above 'low'");
+  if (!(opt_.slide_scale > 0)) fail("planted root: slide_scale must be positive");
+  if (!(opt_.source_moving > opt_.source_still)) fail("planted root: source_moving must be above source_still");
+}
+
+void PlantedRoot::reset() { started_ = false; }
+
+Vec3 PlantedRoot::step(const Vec3 toes[2], const Vec3& root, const Vec3& source_step, double source_toe_speed) {
+  auto flat = [&](const Vec3& v) { return v - up_ * dot(v, up_); };
+  Vec3 out = source_step;
+  if (started_) {
+    double weight[2], slide[2];
+    Vec3 carried[2];
+    for (int s = 0; s < 2; ++s) {
+      carried[s] = flat(last_[s] - toes[s]);  // the root's move that keeps this toe where it was
+      const double above = dot(root + source_step + toes[s], up_) - opt_.floor;
+      weight[s] = std::clamp((opt_.high - above) / (opt_.high - opt_.low), 0.0, 1.0);
+      slide[s] = length(flat(source_step) - carried[s]) * fps_;
+    }
+    const double least = std::min(slide[0], slide[1]);
+    for (int s = 0; s < 2; ++s) weight[s] *= std::exp(-(slide[s] - least) / opt_.slide_scale);
+    const double standing = std::clamp((opt_.source_moving - source_toe_speed) / (opt_.source_moving - opt_.source_still), 0.0, 1.0);
+    const double w = std::max(weight[0], weight[1]) * standing;
+    if (w > 0) {
+      const Vec3 planted = (carried[0] * weight[0] + carried[1] * weight[1]) * (1.0 / (weight[0] + weight[1]));
+      const Vec3 vertical = up_ * dot(source_step, up_);
+      out = (planted + vertical) * w + source_step * (1.0 - w);
+    }
+    step_ = step_ * keep_ + out * (1.0 - keep_);
+  } else {
+    step_ = out;
+  }
+  last_[0] = toes[0];
+  last_[1] = toes[1];
+  started_ = true;
+  return step_;
 }
 
 }  // namespace mocha

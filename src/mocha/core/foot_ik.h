@@ -1,8 +1,8 @@
 // Foot-contact clean-up for the online characterizer (reference spec 10.3 step 6, in the style of
-// Learned Motion Matching): while a foot is in contact, the output's toe is locked to where the
-// contact began (at its own height there, at least foot_height above the ground) and the leg
-// reaches it by two-bone IK on (upper leg, lower leg); on release the lock blends out with a
-// critically damped spring. Only the leg's rotations change (upper and lower leg; the ankle keeps
+// Learned Motion Matching): while a foot is in contact, the output's toe is locked along the floor
+// to where the contact began (its height the pose's own, at least foot_height above the ground)
+// and the leg reaches it by two-bone IK on (upper leg, lower leg); on release the lock blends out
+// with a critically damped spring. Only the leg's rotations change (upper and lower leg; the ankle keeps
 // the foot's world rotation); bone lengths and the hips stay as they are.
 //
 // Which feet are in contact (FootContacts): the source's (its toes slow: the reference), or the
@@ -21,6 +21,7 @@
 #include <string>
 #include <vector>
 
+#include "mocha/core/math.h"
 #include "mocha/core/profile.h"
 
 namespace mocha {
@@ -101,9 +102,52 @@ class FootIk {
 };
 
 // Two-bone IK: rotates the local rotations of `a` (hip) and `b` (knee) so that `c` (heel) reaches
-// `target` as closely as the bone lengths allow. Global positions and rotations are of the
-// current pose; `pole` is a direction the knee should bend towards.
+// `target` as closely as the bone lengths allow, less `max_length_buffer` (no closer to a straight
+// leg than that, unless the pose's own leg is straighter: then no straighter than the pose's).
+// Global positions and rotations are of the current pose; `pole` is a direction the knee should
+// bend towards.
 void twoBoneIk(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& target, const Vec3& pole, const Quat& a_global,
                const Quat& b_global, Quat& a_local, Quat& b_local, double max_length_buffer);
+
+// Root motion from the planted feet (CharacterizerOptions::root, RootScaling::Feet): the output's
+// root moves so that the foot on the floor stays where it is, as a body walks on its legs; the
+// source's root motion (scaled) where no foot is down. Not in the paper, whose root follows the
+// source's, scaled by the network's hip speed: a characterized walk whose legs stride shorter than
+// that slides its planted foot, and foot IK holding it stretched the leg to its limit.
+//
+// Which foot carries: of the feet near the floor (weight 1 up to `low` above `floor`, 0 from
+// `high`), the one that would slide least were the root to move by the source's step, the other
+// weighted down by exp(-(its slide - the least) / slide_scale); both in double support. Only
+// where the source itself stands on a foot (its slower toe under source_still; none from
+// source_moving): a source that glides, drifts or flies has the body go as its root does, not
+// stop where the legs do not step. Causal: this frame's pose and the last one's. The step is
+// smoothed by a spring (a planted toe's jitter in a network's pose would shake the whole body).
+struct PlantedRootOptions {
+  double floor = kDefaultFootHeight;  // m: a toe's height on a flat foot
+  double low = 0.03;                  // m above `floor`: a toe this low carries fully
+  double high = 0.08;                 // m above `floor`: a toe this high carries nothing
+  double slide_scale = 0.2;           // m/s: how sharply the foot that slides least is chosen
+  double halflife = 0.02;             // s: the step's smoothing (0: none)
+  double source_still = 0.5;          // m/s: the source's slower toe this slow, the feet carry fully
+  double source_moving = 1.0;         // m/s: from this fast, not at all
+};
+
+class PlantedRoot {
+ public:
+  PlantedRoot(const PlantedRootOptions& options, double fps, const Vec3& up = {0, 1, 0});
+  void reset();  // the next frame takes the source's step
+  // toes[0] = left, [1] = right: this frame's toes relative to the root's position (the pose
+  // placed with its root at the origin, in the world's orientation); `root`: where the root is;
+  // `source_step`: the root's move the source gives (scaled); `source_toe_speed`: the source's
+  // slower toe's speed (m/s; 0 where unknown). Returns the root's move.
+  Vec3 step(const Vec3 toes[2], const Vec3& root, const Vec3& source_step, double source_toe_speed);
+
+ private:
+  PlantedRootOptions opt_;
+  double fps_, keep_;
+  Vec3 up_;
+  bool started_ = false;
+  Vec3 last_[2], step_;
+};
 
 }  // namespace mocha

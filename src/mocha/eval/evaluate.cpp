@@ -549,6 +549,7 @@ class Evaluation {
     co.seed = opt_.seed;
     co.deterministic = opt_.deterministic;
     co.smoothing = opt_.smoothing;
+    co.root = opt_.root;
     co.foot_ik = opt_.foot_ik;
     co.foot = opt_.foot;
     co.amplitude_gain = method == MatchMethod::Oracle ? 1.0 : opt_.amplitude_gain;
@@ -729,6 +730,7 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
           return l;
         }() << ", the same for every row); windows every " << opt.window_stride << " frames"
      << (opt.smoothing.halflife > 0 ? "; output smoothing half-life " + num(opt.smoothing.halflife, 3) + " s" : "; no output smoothing")
+     << "; root motion " << rootScalingName(opt.root)
      << (opt.foot_ik ? std::string("; foot IK on (the feet locked while in contact: ") + footContactsName(opt.foot.contacts) + " contacts)" : "")
      << (opt.amplitude_gain == 0 ? "; each character's calibrated amplitude gain for the matcher and the baseline, where the model has one"
          : opt.amplitude_gain == 1 ? "; no amplitude gain"

@@ -75,6 +75,7 @@ struct EvalOptions {
   uint64_t seed = 1777;
   bool deterministic = CharacterizerOptions{}.deterministic;  // the matcher decodes the prior's mean (CharacterizerOptions)
   PoseFilterOptions smoothing;    // the characterizer's output smoothing (CharacterizerOptions)
+  RootScaling root = CharacterizerOptions{}.root;  // how every characterized row's root moves (CharacterizerOptions)
   bool foot_ik = CharacterizerOptions{}.foot_ik;  // lock the feet in contact (every row but the ground truth)
   FootIkOptions foot;                               // which feet are in contact (CharacterizerOptions::foot)
   // The matching rows' amplitude gain (CharacterizerOptions::amplitude_gain): 0, each character's

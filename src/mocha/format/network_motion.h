@@ -82,6 +82,12 @@ struct InputRigOptions {
   // An input the profile fits needs none: its bones are the character's.
   bool foot_ik = true;
   FootIkOptions foot;
+  // Before that IK, on a retarget: the root carried by the planted feet of the input's own legs
+  // (core/foot_ik.h: PlantedRoot, the character's output's root step where no foot is down), as
+  // CharacterizerOptions::root's Feet does on the character's (set where the characterizer ran
+  // so); false: the root path of the character's output, scaled to the input's legs.
+  bool planted_root = true;
+  PlantedRootOptions planted;  // its floor: the placed motion's own
 };
 
 // A characterized motion (on a character's skeleton, frame for frame with the input's network

@@ -72,12 +72,13 @@ const char* rootScalingName(RootScaling r) {
     case RootScaling::Ratio: return "ratio";
     case RootScaling::ClampedRatio: return "clamped";
     case RootScaling::None: return "none";
+    case RootScaling::Feet: return "feet";
   }
   return "?";
 }
 
 bool parseRootScaling(const std::string& name, RootScaling& out) {
-  static const RootScaling all[] = {RootScaling::Ratio, RootScaling::ClampedRatio, RootScaling::None};
+  static const RootScaling all[] = {RootScaling::Ratio, RootScaling::ClampedRatio, RootScaling::None, RootScaling::Feet};
   return parseByName(name, all, rootScalingName, out);
 }
 
@@ -151,6 +152,8 @@ struct Characterizer::Impl {
   double spacing = 1;      // stream frames per model frame (stream_fps / the model's fps)
   std::unique_ptr<CausalReferenceFrame> reference;
   std::unique_ptr<FootIk> foot_ik;
+  std::unique_ptr<PlantedRoot> planted_root;  // RootScaling::Feet
+  std::vector<int> toe_chains[2];             // RootScaling::Feet: each toe's joints below the hips, hips first
   std::unique_ptr<PoseFilter> smoother;
   double amplitude_gain = 1.0;  // CharacterizerOptions::amplitude_gain, or the bundle's calibration
   std::unique_ptr<AmplitudeGain> amplitude;
@@ -263,6 +266,10 @@ struct Characterizer::Impl {
       if (character.ncm) character.ncm->freeze(products);
     }
     setRate(o.stream_fps);
+    for (int s = 0; s < 2; ++s) {
+      for (int j = s == 0 ? map.left_toe : map.right_toe; j > 0; j = map.skeleton.parents[j]) toe_chains[s].push_back(j);
+      std::reverse(toe_chains[s].begin(), toe_chains[s].end());
+    }
     fk_scratch.skeleton = map.skeleton;
     fk_scratch.resize(1);
     clip.bones = J + 1;
@@ -283,6 +290,12 @@ struct Characterizer::Impl {
     reference = std::make_unique<CausalReferenceFrame>(map, features.reference, stream_fps);
     foot_ik.reset();
     if (opt.foot_ik) foot_ik = std::make_unique<FootIk>(map, opt.foot, stream_fps);
+    planted_root.reset();
+    if (opt.root == RootScaling::Feet) {
+      PlantedRootOptions po = opt.planted;
+      po.floor = std::isfinite(opt.foot.foot_height) ? opt.foot.foot_height : kDefaultFootHeight;
+      planted_root = std::make_unique<PlantedRoot>(po, stream_fps);
+    }
     smoother = std::make_unique<PoseFilter>(opt.smoothing, stream_fps);
     AmplitudeGainOptions ao;
     ao.gain = amplitude_gain;
@@ -327,6 +340,7 @@ struct Characterizer::Impl {
     stream.clear();
     reference->reset();
     if (foot_ik) foot_ik->reset();
+    if (planted_root) planted_root->reset();
     smoother->reset();
     amplitude->reset();
     started = false;
@@ -572,14 +586,35 @@ struct Characterizer::Impl {
   }
 
   // 5. Root motion: the source's displacement scaled by `ratio`, the source's rotation; the hips
-  // placed from the network's local hips.
+  // placed from the network's local hips. RootScaling::Feet: the root moves so that the planted
+  // foot stays (PlantedRoot), from the pose's toes relative to the root.
   void placeRoot(Pose& out, const float* newest, double ratio, const Vec3& rp, const Quat& rq) {
-    out_root_pos = started ? out_root_pos + (rp - last_src_root_pos) * ratio : rp;
+    const Vec3 step = started ? (rp - last_src_root_pos) * ratio : Vec3{};
     out_root_rot = rq;
     last_src_root_pos = rp;
-    const Vec3 hips_local{newest[0], newest[1], newest[2]};
-    out.positions[0] = out_root_pos + out_root_rot.rotate(hips_local);
+    const Vec3 hips = out_root_rot.rotate(Vec3{newest[0], newest[1], newest[2]});
     out.rotations[0] = normalize(out_root_rot * out.rotations[0]);
+    if (!started) {
+      out_root_pos = rp;
+      if (planted_root) planted_root->reset();
+    }
+    if (planted_root) {
+      Vec3 toes[2];
+      for (int s = 0; s < 2; ++s) {
+        Vec3 p = hips;
+        Quat q = out.rotations[0];
+        for (int j : toe_chains[s]) {
+          p = p + q.rotate(out.positions[size_t(j)]);
+          q = q * out.rotations[size_t(j)];
+        }
+        toes[s] = p;
+      }
+      const Vec3 moved = planted_root->step(toes, out_root_pos, step, sourceToeSpeed());
+      if (started) out_root_pos = out_root_pos + moved;
+    } else if (started) {
+      out_root_pos = out_root_pos + step;
+    }
+    out.positions[0] = out_root_pos + hips;
   }
 
   // 6. Smoothing with the network's own velocities of this frame: the joints' local angular
@@ -594,15 +629,17 @@ struct Characterizer::Impl {
     smoother->apply(out.rotations, out.positions[0], velocities, out_root_rot.rotate(Vec3{newest[9], newest[10], newest[11]}));
   }
 
+  // The source's toe's speed at the newest frame (its world velocity, m/s).
+  double sourceToeSpeed(int side) const {
+    const float* v = window.X.data() + (size_t(T - 1) * J + (side == 0 ? map.left_toe : map.right_toe)) * kJointChannels + 9;
+    return std::sqrt(double(v[0]) * v[0] + double(v[1]) * v[1] + double(v[2]) * v[2]);
+  }
+  double sourceToeSpeed() const { return std::min(sourceToeSpeed(0), sourceToeSpeed(1)); }
+
   // 6. Foot IK (core/foot_ik.h): the source's contacts are its toes' speed at the newest frame
   // (no look-ahead filter); FootIk adds the output's own where FootIkOptions::contacts says.
   void lockFeet(Pose& out) {
-    bool contacts[2];
-    const int toes[2] = {map.left_toe, map.right_toe};
-    for (int s = 0; s < 2; ++s) {
-      const float* v = window.X.data() + (size_t(T - 1) * J + toes[s]) * kJointChannels + 9;
-      contacts[s] = std::sqrt(double(v[0]) * v[0] + double(v[1]) * v[1] + double(v[2]) * v[2]) < features.contact_speed;
-    }
+    const bool contacts[2] = {sourceToeSpeed(0) < features.contact_speed, sourceToeSpeed(1) < features.contact_speed};
     foot_ik->apply(out.rotations, out.positions, contacts);
   }
 };

@@ -78,8 +78,9 @@ enum class RootScaling {
   Ratio,         // the paper: displacement x (output hip speed / source hip speed); 1 when the source stands still
   ClampedRatio,  // the reference: as Ratio, but a ratio outside [0.33, 3] becomes 1
   None,          // the source's root motion unchanged
+  Feet,          // the output's planted foot carries the body (core/foot_ik.h: PlantedRoot); Ratio in the air
 };
-const char* rootScalingName(RootScaling r);  // "ratio", "clamped", "none"
+const char* rootScalingName(RootScaling r);  // "ratio", "clamped", "none", "feet"
 bool parseRootScaling(const std::string& name, RootScaling& out);
 
 // Number format of the networks' weights and activations (features, normalisation, root motion
@@ -105,9 +106,15 @@ struct CharacterizerOptions {
   MatchMethod method = MatchMethod::Ncm;
   uint64_t seed = 1777;             // the prior's samples (reproducible for a given seed)
   bool deterministic = false;       // decode the prior's mean instead of a sample
-  RootScaling root = RootScaling::Ratio;
+  // How the root moves. Feet, the default (ours): the output's legs carry it, so a planted foot
+  // stays put and the knees bend as the network bends them; on the shipped model's evaluation the
+  // skate goes from 1.25x real motion's to 1.18x and the SRA from 73.8 to 74.5 %, the jerk up 2 %
+  // (docs/eval/README.md). Where the source does not stand on a foot (it glides or flies) the root
+  // moves as Ratio's. Ratio is the paper's.
+  RootScaling root = RootScaling::Feet;
+  PlantedRootOptions planted;       // RootScaling::Feet's (its floor: foot.foot_height's, resolved)
   // Lock the feet in contact (two-bone leg IK; which feet: `foot.contacts`). On by default: on
-  // the shipped model's evaluation it takes the skate from 1.89x real motion's to 1.07x (docs/eval/).
+  // the shipped model's evaluation it takes the skate from 1.57x real motion's to 1.18x (docs/eval/).
   bool foot_ik = true;
   FootIkOptions foot;               // which feet are in contact, the lock's limits (core/foot_ik.h)
   // The output's amplitude gain (core/pose_filter.h: AmplitudeGain), applied after smoothing and
