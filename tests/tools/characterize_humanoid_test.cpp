@@ -299,9 +299,9 @@ TEST(CliCharacterizeXia, RigInputKeepsTheInputSkeleton) {
   }
   // The target: no worse on the input's rig. The input's legs carry its root
   // (InputRigOptions::planted_root) and foot IK runs again on them (InputRigOptions::foot_ik),
-  // their proportions not the character's. Measured with the root on the planted feet (the
-  // `--paper` matchers of 2026-12-22): 0.382 against 0.470 here, the sources 0.299 (with the
-  // character's root path scaled, before: 0.516 against 0.534).
+  // their proportions not the character's. Measured with the root on the planted feet where the
+  // source stands on a foot (the `--paper` matchers of 2026-12-22): 0.409 against 0.466 here, the
+  // sources 0.299 (with the character's root path scaled, before: 0.516 against 0.534).
   std::printf("skate over %zu clips: %.3f on the input's rig, %.3f on the character's, %.3f the sources\n", some.size(), skate_input, skate_char,
               skate_source);
   EXPECT_LT(skate_input, skate_char + 0.01);

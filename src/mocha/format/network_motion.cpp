@@ -286,27 +286,31 @@ void lockFeetOnRig(Motion& r, const HumanoidMap& map, const Vec3& up, const Moti
 }
 
 // InputRigOptions::planted_root: joint 0 moved so that the planted foot of the rig's own legs
-// stays, each frame's step where no foot is down the placed motion's own.
-void carryOnPlantedFeet(Motion& r, const HumanoidMap& map, const Vec3& up, PlantedRootOptions po) {
+// stays, each frame's step where no foot is down the placed motion's own; only where the source
+// (`net`, the input on the network's joints, frame for frame) stands on a foot.
+void carryOnPlantedFeet(Motion& r, const HumanoidMap& map, const Vec3& up, const Motion& net, const SkeletonMap& net_map,
+                        PlantedRootOptions po) {
   using R = HumanoidRole;
   int toes[2] = {map[R::LeftToes], map[R::RightToes]};
   if (toes[0] < 0) toes[0] = map[R::LeftFoot];
   if (toes[1] < 0) toes[1] = map[R::RightFoot];
-  if (toes[0] < 0 || toes[1] < 0 || r.frames < 2) return;
+  if (toes[0] < 0 || toes[1] < 0 || r.frames < 2 || net.frames < 1) return;
   po.floor = floorHeight(r, toes[0], toes[1], up);
   PlantedRoot root(po, r.fps(), up);
-  std::vector<Vec3> p;
+  std::vector<Vec3> p, sp, last_sp;
   std::vector<Quat> q;
-  Vec3 at = r.position(0, 0), last = at, last_toes[2];
+  Vec3 at = r.position(0, 0), last = at;
   for (int f = 0; f < r.frames; ++f) {
     const Vec3 placed = r.position(f, 0);
     forwardKinematics(r, f, p, q);
     const Vec3 rel[2] = {p[size_t(toes[0])] - placed, p[size_t(toes[1])] - placed};
-    // Whether the placed motion stands on a foot: its slower toe's speed.
+    // Whether the source stands on a foot: its slower toe's speed.
+    forwardKinematics(net, std::min(f, net.frames - 1), sp, q);
     double slower = 0;
-    if (f > 0) slower = std::min(length(p[size_t(toes[0])] - last_toes[0]), length(p[size_t(toes[1])] - last_toes[1])) * r.fps();
-    last_toes[0] = p[size_t(toes[0])];
-    last_toes[1] = p[size_t(toes[1])];
+    if (f > 0)
+      slower = std::min(length(sp[size_t(net_map.left_toe)] - last_sp[size_t(net_map.left_toe)]),
+                        length(sp[size_t(net_map.right_toe)] - last_sp[size_t(net_map.right_toe)])) * r.fps();
+    last_sp = sp;
     const Vec3 step = root.step(rel, at, f == 0 ? Vec3{} : placed - last, slower);
     if (f > 0) at = at + step;
     last = placed;
@@ -326,7 +330,7 @@ Motion onInputRig(const Motion& out, const ModelBundle& model, const ModelInput&
     if (!restStands(rig.skeleton, rig.map)) rig.standing = meanPose(in.clip.motion);
   }
   const Vec3 up = rigUp(rig);
-  if (in.retargeted && o.planted_root) carryOnPlantedFeet(r, rig.map, up, o.planted);
+  if (in.retargeted && o.planted_root) carryOnPlantedFeet(r, rig.map, up, in.net, model.skeletonMap(), o.planted);
   if (in.retargeted && o.foot_ik && in.net.frames > 0)
     lockFeetOnRig(r, rig.map, up, in.net, model.skeletonMap(), model.features.contact_speed, o.foot);
   shiftRoots(r, up * (floorHeight(in.clip.motion, rig.map, up) - floorHeight(r, rig.map, up)));
