@@ -58,6 +58,12 @@ std::vector<double> proportionScales(const Skeleton& rig, const HumanoidMap& rig
   return scale;
 }
 
+// A rig's toe of each side (left, right), its foot where it has none; -1 where it has neither.
+std::array<int, 2> toesOrFeet(const HumanoidMap& map) {
+  using R = HumanoidRole;
+  return {map[R::LeftToes] >= 0 ? map[R::LeftToes] : map[R::LeftFoot], map[R::RightToes] >= 0 ? map[R::RightToes] : map[R::RightFoot]};
+}
+
 // Moves the root joints of `m` by `shift` (world), every frame.
 void shiftRoots(Motion& m, const Vec3& shift) {
   for (int f = 0; f < m.frames; ++f)
@@ -115,9 +121,8 @@ void setModelFloor(ModelBundle& model, double floor_m) {
 }
 
 double floorHeight(const Motion& m, const HumanoidMap& map, const Vec3& up) {
-  using R = HumanoidRole;
-  const int l = map[R::LeftToes] >= 0 ? map[R::LeftToes] : map[R::LeftFoot], r = map[R::RightToes] >= 0 ? map[R::RightToes] : map[R::RightFoot];
-  return floorHeight(m, l, r, up);
+  const std::array<int, 2> toes = toesOrFeet(map);
+  return floorHeight(m, toes[0], toes[1], up);
 }
 
 std::string ModelInput::how() const {
@@ -237,26 +242,26 @@ Motion placeOnInputRig(const Motion& out, const ModelBundle& model, const ModelI
   return Retarget(character, rig).apply(head, &carry);
 }
 
-// The input's toe (its foot where it has none) of each side, global speeds per frame, in
-// contact below `speed` m/s (the characterizer's source contacts, core/features.h).
-std::vector<std::array<bool, 2>> sourceContacts(const Motion& m, const int toes[2], double speed) {
-  std::vector<std::array<bool, 2>> c(size_t(m.frames), {false, false});
+// The global speed (m/s) of joints toes[0] and toes[1] of `m`, per frame (frame 0 takes frame 1's).
+std::vector<std::array<double, 2>> toeSpeeds(const Motion& m, const int toes[2]) {
+  std::vector<std::array<double, 2>> v(size_t(m.frames), {0.0, 0.0});
   std::vector<Vec3> p, last;
   std::vector<Quat> q;
   for (int f = 0; f < m.frames; ++f) {
     forwardKinematics(m, f, p, q);
     if (f > 0)
-      for (int s = 0; s < 2; ++s) c[size_t(f)][size_t(s)] = length(p[size_t(toes[s])] - last[size_t(toes[s])]) * m.fps() < speed;
+      for (int s = 0; s < 2; ++s) v[size_t(f)][size_t(s)] = length(p[size_t(toes[s])] - last[size_t(toes[s])]) * m.fps();
     last = p;
   }
-  if (m.frames > 1) c[0] = c[1];
-  return c;
+  if (m.frames > 1) v[0] = v[1];
+  return v;
 }
 
 // Foot IK on the input's rig (InputRigOptions::foot_ik), frame by frame as the characterizer
-// runs it; `net` is the input on the model's joints, whose toes give the source's contacts.
-void lockFeetOnRig(Motion& r, const HumanoidMap& map, const Vec3& up, const Motion& net, const SkeletonMap& net_map, double contact_speed,
-                   const FootIkOptions& options) {
+// runs it; `source_toes`: the speeds of the source's toes (the input on the model's joints, frame
+// for frame), its contacts below `contact_speed` m/s (the characterizer's, core/features.h).
+void lockFeetOnRig(Motion& r, const HumanoidMap& map, const Vec3& up, const std::vector<std::array<double, 2>>& source_toes,
+                   double contact_speed, const FootIkOptions& options) {
   using R = HumanoidRole;
   auto leg = [&](R upper, R lower, R foot, R toes) {
     FootIkLeg l{map[upper], map[lower], map[foot], map[toes]};
@@ -268,8 +273,6 @@ void lockFeetOnRig(Motion& r, const HumanoidMap& map, const Vec3& up, const Moti
   FootIkOptions fo = options;
   fo.foot_height = -1e9;  // the input's floor is where its toes are (onInputRig), not at 0
   FootIk ik(r.skeleton.parents, legs, fo, r.fps(), up);
-  const int toes[2] = {net_map.left_toe, net_map.right_toe};
-  const auto contacts = sourceContacts(net, toes, contact_speed);
   const int J = r.joints();
   std::vector<Quat> rot(static_cast<size_t>(J));
   std::vector<Vec3> pos(static_cast<size_t>(J));
@@ -278,8 +281,8 @@ void lockFeetOnRig(Motion& r, const HumanoidMap& map, const Vec3& up, const Moti
       rot[size_t(j)] = r.rotation(f, j);
       pos[size_t(j)] = r.position(f, j);
     }
-    const size_t g = size_t(std::min(f, net.frames - 1));
-    const bool c[2] = {contacts[g][0], contacts[g][1]};
+    const auto& v = source_toes[std::min(size_t(f), source_toes.size() - 1)];
+    const bool c[2] = {v[0] < contact_speed, v[1] < contact_speed};
     ik.apply(rot, pos, c);
     for (int j = 0; j < J; ++j) r.rotation(f, j) = rot[size_t(j)];
   }
@@ -287,31 +290,22 @@ void lockFeetOnRig(Motion& r, const HumanoidMap& map, const Vec3& up, const Moti
 
 // InputRigOptions::planted_root: joint 0 moved so that the planted foot of the rig's own legs
 // stays, each frame's step where no foot is down the placed motion's own; only where the source
-// (`net`, the input on the network's joints, frame for frame) stands on a foot.
-void carryOnPlantedFeet(Motion& r, const HumanoidMap& map, const Vec3& up, const Motion& net, const SkeletonMap& net_map,
+// stands on a foot (`source_toes`: its toes' speeds, frame for frame).
+void carryOnPlantedFeet(Motion& r, const HumanoidMap& map, const Vec3& up, const std::vector<std::array<double, 2>>& source_toes,
                         PlantedRootOptions po) {
-  using R = HumanoidRole;
-  int toes[2] = {map[R::LeftToes], map[R::RightToes]};
-  if (toes[0] < 0) toes[0] = map[R::LeftFoot];
-  if (toes[1] < 0) toes[1] = map[R::RightFoot];
-  if (toes[0] < 0 || toes[1] < 0 || r.frames < 2 || net.frames < 1) return;
+  const std::array<int, 2> toes = toesOrFeet(map);
+  if (toes[0] < 0 || toes[1] < 0 || r.frames < 2) return;
   po.floor = floorHeight(r, toes[0], toes[1], up);
   PlantedRoot root(po, r.fps(), up);
-  std::vector<Vec3> p, sp, last_sp;
+  std::vector<Vec3> p;
   std::vector<Quat> q;
   Vec3 at = r.position(0, 0), last = at;
   for (int f = 0; f < r.frames; ++f) {
     const Vec3 placed = r.position(f, 0);
     forwardKinematics(r, f, p, q);
     const Vec3 rel[2] = {p[size_t(toes[0])] - placed, p[size_t(toes[1])] - placed};
-    // Whether the source stands on a foot: its slower toe's speed.
-    forwardKinematics(net, std::min(f, net.frames - 1), sp, q);
-    double slower = 0;
-    if (f > 0)
-      slower = std::min(length(sp[size_t(net_map.left_toe)] - last_sp[size_t(net_map.left_toe)]),
-                        length(sp[size_t(net_map.right_toe)] - last_sp[size_t(net_map.right_toe)])) * r.fps();
-    last_sp = sp;
-    const Vec3 step = root.step(rel, at, f == 0 ? Vec3{} : placed - last, slower);
+    const auto& v = source_toes[std::min(size_t(f), source_toes.size() - 1)];
+    const Vec3 step = root.step(rel, at, f == 0 ? Vec3{} : placed - last, std::min(v[0], v[1]));
     if (f > 0) at = at + step;
     last = placed;
     r.position(f, 0) = at;
@@ -330,9 +324,13 @@ Motion onInputRig(const Motion& out, const ModelBundle& model, const ModelInput&
     if (!restStands(rig.skeleton, rig.map)) rig.standing = meanPose(in.clip.motion);
   }
   const Vec3 up = rigUp(rig);
-  if (in.retargeted && o.planted_root) carryOnPlantedFeet(r, rig.map, up, in.net, model.skeletonMap(), o.planted);
-  if (in.retargeted && o.foot_ik && in.net.frames > 0)
-    lockFeetOnRig(r, rig.map, up, in.net, model.skeletonMap(), model.features.contact_speed, o.foot);
+  if (in.retargeted && (o.planted_root || o.foot_ik) && in.net.frames > 0) {
+    const SkeletonMap net_map = model.skeletonMap();
+    const int net_toes[2] = {net_map.left_toe, net_map.right_toe};
+    const auto source_toes = toeSpeeds(in.net, net_toes);  // whether the source stands on each foot
+    if (o.planted_root) carryOnPlantedFeet(r, rig.map, up, source_toes, o.planted);
+    if (o.foot_ik) lockFeetOnRig(r, rig.map, up, source_toes, model.features.contact_speed, o.foot);
+  }
   shiftRoots(r, up * (floorHeight(in.clip.motion, rig.map, up) - floorHeight(r, rig.map, up)));
   return r;
 }

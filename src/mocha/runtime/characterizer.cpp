@@ -594,10 +594,7 @@ struct Characterizer::Impl {
     last_src_root_pos = rp;
     const Vec3 hips = out_root_rot.rotate(Vec3{newest[0], newest[1], newest[2]});
     out.rotations[0] = normalize(out_root_rot * out.rotations[0]);
-    if (!started) {
-      out_root_pos = rp;
-      if (planted_root) planted_root->reset();
-    }
+    if (!started) out_root_pos = rp;  // (reset() has reset planted_root too)
     if (planted_root) {
       Vec3 toes[2];
       for (int s = 0; s < 2; ++s) {
