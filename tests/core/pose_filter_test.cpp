@@ -91,6 +91,29 @@ TEST(PoseFilter, ResetStartsAFreshStream) {
   EXPECT_LT(length(h - tr.hips(100, 0)), 1e-12);  // the first frame after a reset is passed through
 }
 
+// The characterizer filters the rotations, places its root from their feet, then filters the hips:
+// the two steps are apply().
+TEST(PoseFilter, RotationsThenHipsIsApply) {
+  const Track tr;
+  PoseFilter whole({0.03}, tr.fps), steps({0.03}, tr.fps);
+  for (int f = 0; f < 40; ++f) {
+    std::vector<Quat> r = tr.rotations(f, 0.02), rs = r;
+    Vec3 h = tr.hips(f, 0.02), hs = h;
+    whole.apply(r, h, {tr.w0, tr.w1}, tr.v);
+    steps.applyRotations(rs, {tr.w0, tr.w1});
+    steps.applyHips(hs, tr.v);
+    for (int j = 0; j < 2; ++j) EXPECT_LT(angleBetween(r[size_t(j)], rs[size_t(j)]), 1e-12) << "frame " << f;
+    EXPECT_LT(length(h - hs), 1e-12) << "frame " << f;
+  }
+  steps.reset();  // both parts start afresh
+  std::vector<Quat> r = tr.rotations(100, 0.02);
+  Vec3 h = tr.hips(100, 0.02);
+  steps.applyRotations(r, {tr.w0, tr.w1});
+  steps.applyHips(h, tr.v);
+  EXPECT_LT(angleBetween(r[1], tr.rotations(100, 0.02)[1]), 1e-12);
+  EXPECT_LT(length(h - tr.hips(100, 0.02)), 1e-12);
+}
+
 TEST(PoseFilter, AHalfLifeOutOfRangeIsRefused) {
   EXPECT_THROW(PoseFilter({-0.1}, 60), Error);
   EXPECT_THROW(PoseFilter({std::nan("")}, 60), Error);

@@ -205,16 +205,19 @@ void characterizeEveryClip(const std::string& character) {
     }
   }
   // No sliding added: the walks and runs skate no more than 1.5x the character's own real walks
-  // and runs do (the evaluation's target against real motion), at 30 fps.
+  // and runs do (the evaluation's target against real motion), and no more than 1.3x their
+  // sources (Xia's swings pass low too: its runs score 0.49, real feminine runs 0.42), at 30 fps.
+  // (On 2026-12-22 the runs: feminine 1.36x real and 1.17x the sources, elderly 1.06x and 1.20x.)
   for (const auto& [content, v] : skates) {
     double out = 0, src = 0;
     for (size_t i = 0; i < v.size(); ++i) {
       out += v[i] / double(v.size());
       src += source_skates[content][i] / double(v.size());
     }
-    std::printf("%s %ss: skate %.3f at 30 fps, the sources %.3f, the character's real %ss %.3f (%.2fx)\n", character.c_str(), content.c_str(),
-                out, src, content.c_str(), real.skate.at(content), out / real.skate.at(content));
+    std::printf("%s %ss: skate %.3f at 30 fps, the sources %.3f (%.2fx), the character's real %ss %.3f (%.2fx)\n", character.c_str(),
+                content.c_str(), out, src, out / src, content.c_str(), real.skate.at(content), out / real.skate.at(content));
     EXPECT_LT(out, 1.5 * real.skate.at(content)) << character << "'s " << content << "s slide";
+    EXPECT_LT(out, 1.3 * src) << character << "'s " << content << "s slide more than their sources";
   }
 }
 

@@ -44,7 +44,11 @@ struct FootIkOptions {
   // height on a flat foot: format/network_motion.h, modelFloor), kDefaultFootHeight where the
   // model records none.
   double foot_height = std::nan("");
-  double blend_halflife = 0.1;      // s: spring half-life of the blend in and out of a lock
+  // s: spring half-life of the blend in and out of a lock. A toe the lock lets go of while the
+  // pose's is still low slides back to it along the floor for about two half-lives: 0.05 s, not
+  // 0.1, took the share of a characterized Xia run's source-planted toe-frames in which the
+  // output's toe slides from 31 to 27 % (`feminine`; docs/eval/README.md).
+  double blend_halflife = 0.05;
   double max_length_buffer = 0.015; // m: the leg never straightens closer than this to full length
   // The foot keeps the world rotation the pose gives it (the ankle's local rotation makes up for
   // the leg's turn), so a locked toe stays where it was locked; false: the foot turns with the

@@ -14,20 +14,35 @@ PoseFilter::PoseFilter(const PoseFilterOptions& options, double fps) : dt_(1.0 /
   blend_ = options.halflife > 0 ? 1.0 - std::pow(0.5, dt_ / options.halflife) : 1.0;
 }
 
-void PoseFilter::reset() { started_ = false; }
+void PoseFilter::reset() {
+  rot_.clear();
+  hips_started_ = false;
+}
 
 void PoseFilter::apply(std::vector<Quat>& rotations, Vec3& hips, const std::vector<Vec3>& angular_velocity, const Vec3& hips_velocity) {
+  applyRotations(rotations, angular_velocity);
+  applyHips(hips, hips_velocity);
+}
+
+void PoseFilter::applyRotations(std::vector<Quat>& rotations, const std::vector<Vec3>& angular_velocity) {
   if (!enabled()) return;
-  if (!started_ || rot_.size() != rotations.size()) {
+  if (rot_.size() != rotations.size()) {
     rot_ = rotations;
-    hips_ = hips;
-    started_ = true;
     return;
   }
   for (size_t j = 0; j < rotations.size(); ++j) {
     const Quat predicted = normalize(fromRotationVector(angular_velocity[j] * dt_) * rot_[j]);
     rot_[j] = normalize(slerp(predicted, rotations[j], blend_));  // slerp takes the short way
     rotations[j] = rot_[j];
+  }
+}
+
+void PoseFilter::applyHips(Vec3& hips, const Vec3& hips_velocity) {
+  if (!enabled()) return;
+  if (!hips_started_) {
+    hips_ = hips;
+    hips_started_ = true;
+    return;
   }
   hips_ = (hips_ + hips_velocity * dt_) * (1.0 - blend_) + hips * blend_;
   hips = hips_;

@@ -33,11 +33,15 @@ class PoseFilter {
   // pose, replaced by the filtered one; `angular_velocity` per joint (joint 0 world, rad/s) and
   // `hips_velocity` (world, m/s) are its velocities for this frame.
   void apply(std::vector<Quat>& rotations, Vec3& hips, const std::vector<Vec3>& angular_velocity, const Vec3& hips_velocity);
+  // apply() in two steps, the rotations first (the characterizer places its root from the
+  // filtered pose's feet before the hips are filtered).
+  void applyRotations(std::vector<Quat>& rotations, const std::vector<Vec3>& angular_velocity);
+  void applyHips(Vec3& hips, const Vec3& hips_velocity);
   bool enabled() const { return blend_ < 1.0; }
 
  private:
   double dt_, blend_;  // blend_: the share of the network's pose per frame
-  bool started_ = false;
+  bool hips_started_ = false;
   std::vector<Quat> rot_;
   Vec3 hips_;
 };

@@ -242,18 +242,25 @@ Motion placeOnInputRig(const Motion& out, const ModelBundle& model, const ModelI
   return Retarget(character, rig).apply(head, &carry);
 }
 
-// The global speed (m/s) of joints toes[0] and toes[1] of `m`, per frame (frame 0 takes frame 1's).
-std::vector<std::array<double, 2>> toeSpeeds(const Motion& m, const int toes[2]) {
+// The global speed (m/s) of joints toes[0] and toes[1] of `m`, per frame: the path over the last
+// `span` seconds (at least a frame; the characterizer's source toe speed over a model frame),
+// over what there is before that (frame 0 takes frame 1's).
+std::vector<std::array<double, 2>> toeSpeeds(const Motion& m, const int toes[2], double span) {
   std::vector<std::array<double, 2>> v(size_t(m.frames), {0.0, 0.0});
-  std::vector<Vec3> p, last;
+  if (m.frames < 2) return v;
+  const int k = std::min(std::max(1, int(std::lround(span * m.fps()))), m.frames - 1);
+  std::vector<std::array<Vec3, 2>> at(size_t(m.frames));
+  std::vector<Vec3> p;
   std::vector<Quat> q;
   for (int f = 0; f < m.frames; ++f) {
     forwardKinematics(m, f, p, q);
-    if (f > 0)
-      for (int s = 0; s < 2; ++s) v[size_t(f)][size_t(s)] = length(p[size_t(toes[s])] - last[size_t(toes[s])]) * m.fps();
-    last = p;
+    at[size_t(f)] = {p[size_t(toes[0])], p[size_t(toes[1])]};
   }
-  if (m.frames > 1) v[0] = v[1];
+  for (int f = 1; f < m.frames; ++f) {
+    const int back = std::min(f, k);
+    for (size_t s = 0; s < 2; ++s) v[size_t(f)][s] = length(at[size_t(f)][s] - at[size_t(f - back)][s]) * m.fps() / double(back);
+  }
+  v[0] = v[1];
   return v;
 }
 
@@ -327,7 +334,7 @@ Motion onInputRig(const Motion& out, const ModelBundle& model, const ModelInput&
   if (in.retargeted && (o.planted_root || o.foot_ik) && in.net.frames > 0) {
     const SkeletonMap net_map = model.skeletonMap();
     const int net_toes[2] = {net_map.left_toe, net_map.right_toe};
-    const auto source_toes = toeSpeeds(in.net, net_toes);  // whether the source stands on each foot
+    const auto source_toes = toeSpeeds(in.net, net_toes, 1.0 / model.features.fps);  // whether the source stands on each foot
     if (o.planted_root) carryOnPlantedFeet(r, rig.map, up, source_toes, o.planted);
     if (o.foot_ik) lockFeetOnRig(r, rig.map, up, source_toes, model.features.contact_speed, o.foot);
   }

@@ -5,6 +5,7 @@
 #include <ATen/CPUGeneratorImpl.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <deque>
 #include <map>
@@ -153,7 +154,7 @@ struct Characterizer::Impl {
   std::unique_ptr<CausalReferenceFrame> reference;
   std::unique_ptr<FootIk> foot_ik;
   std::unique_ptr<PlantedRoot> planted_root;  // RootScaling::Feet
-  std::vector<int> toe_chains[2];             // RootScaling::Feet: each toe's joints below the hips, hips first
+  std::vector<int> toe_chains[2];             // RootScaling::Feet: each toe's chain from the hips' child down to the toe
   std::unique_ptr<PoseFilter> smoother;
   double amplitude_gain = 1.0;  // CharacterizerOptions::amplitude_gain, or the bundle's calibration
   std::unique_ptr<AmplitudeGain> amplitude;
@@ -169,7 +170,8 @@ struct Characterizer::Impl {
   torch::Tensor z_cha;        // (1, N, C) the character feature of the newest model frame
   int64_t ticks = 0;          // model frames the character feature has advanced since reset()
   bool started = false;
-  Vec3 out_root_pos, last_src_root_pos;
+  Vec3 out_root_pos, last_src_root_pos, source_step;
+  std::deque<std::array<Vec3, 2>> toe_track;
   Quat out_root_rot;
   std::vector<Vec3> gpos;
   std::vector<Quat> grot;
@@ -338,6 +340,7 @@ struct Characterizer::Impl {
 
   void reset() {
     stream.clear();
+    toe_track.clear();
     reference->reset();
     if (foot_ik) foot_ik->reset();
     if (planted_root) planted_root->reset();
@@ -397,9 +400,7 @@ struct Characterizer::Impl {
       out.rotations[j] = normalize(fromRotationVector(Vec3{w[0], w[1], w[2]} * dt) * out.rotations[j]);
     }
     placeRoot(out, newest, last_ratio, pr.rp, pr.rq);
-    if (smoother->enabled()) smooth(out, newest);
-    amplitude->apply(out.rotations);
-    if (foot_ik) lockFeet(out);  // the contacts of the last window
+    finishPose(out, newest);
     ++pushed;
     return out;
   }
@@ -419,9 +420,7 @@ struct Characterizer::Impl {
     Pose out = decodePose(newest);
     last_ratio = rootRatio(head, row, pr.model_frames);
     placeRoot(out, newest, last_ratio, pr.rp, pr.rq);                              // 5.
-    if (smoother->enabled()) smooth(out, newest);                                  // 6.
-    amplitude->apply(out.rotations);
-    if (foot_ik) lockFeet(out);
+    finishPose(out, newest);                                                       // 5.-6.
     if (opt.networks_at_model_rate) {
       last_newest.assign(newest, newest + size_t(J) * kJointChannels);
       network_frames = pr.model_frames;
@@ -509,6 +508,8 @@ struct Characterizer::Impl {
     stream.push_back(std::move(fr));
     // The window reaches T + 2 model frames back (T + 3 frames: velocities need one more).
     while (double(stream.size()) > std::ceil((T + 2) * spacing) + 2) stream.pop_front();
+    toe_track.push_back({gpos[size_t(map.left_toe)], gpos[size_t(map.right_toe)]});  // sourceToeSpeed
+    while (toe_track.size() > stream.size()) toe_track.pop_front();
   }
 
   // 2. Window features of the newest frames at the model's rate (a short clip ending at the
@@ -586,50 +587,72 @@ struct Characterizer::Impl {
   }
 
   // 5. Root motion: the source's displacement scaled by `ratio`, the source's rotation; the hips
-  // placed from the network's local hips. RootScaling::Feet: the root moves so that the planted
-  // foot stays (PlantedRoot), from the pose's toes relative to the root.
+  // placed from the network's local hips. RootScaling::Feet moves the root again once the pose is
+  // smoothed (carryOnFeet).
   void placeRoot(Pose& out, const float* newest, double ratio, const Vec3& rp, const Quat& rq) {
-    const Vec3 step = started ? (rp - last_src_root_pos) * ratio : Vec3{};
+    source_step = started ? (rp - last_src_root_pos) * ratio : Vec3{};
     out_root_rot = rq;
     last_src_root_pos = rp;
     const Vec3 hips = out_root_rot.rotate(Vec3{newest[0], newest[1], newest[2]});
     out.rotations[0] = normalize(out_root_rot * out.rotations[0]);
     if (!started) out_root_pos = rp;  // (reset() has reset planted_root too)
-    if (planted_root) {
-      Vec3 toes[2];
-      for (int s = 0; s < 2; ++s) {
-        Vec3 p = hips;
-        Quat q = out.rotations[0];
-        for (int j : toe_chains[s]) {
-          p = p + q.rotate(out.positions[size_t(j)]);
-          q = q * out.rotations[size_t(j)];
-        }
-        toes[s] = p;
-      }
-      const Vec3 moved = planted_root->step(toes, out_root_pos, step, sourceToeSpeed());
-      if (started) out_root_pos = out_root_pos + moved;
-    } else if (started) {
-      out_root_pos = out_root_pos + step;
-    }
+    else out_root_pos = out_root_pos + source_step;
     out.positions[0] = out_root_pos + hips;
   }
 
-  // 6. Smoothing with the network's own velocities of this frame: the joints' local angular
-  // ones, the hips' in the reference frame (rotated into the world).
-  void smooth(Pose& out, const float* newest) {
-    velocities.resize(size_t(J));
-    for (int j = 0; j < J; ++j) {
-      const float* v = newest + size_t(j) * kJointChannels + 12;
-      velocities[j] = Vec3{v[0], v[1], v[2]};
+  // 5. RootScaling::Feet: the root moves so that the planted foot stays (PlantedRoot), from the
+  // toes of the pose as it is shown (smoothed, with the amplitude gain), relative to the root: the
+  // raw newest frames of consecutive windows put a toe centimetres apart (at 120 Hz, up to 10 cm),
+  // which read as a foot sliding and carried the body in jumps.
+  void carryOnFeet(Pose& out) {
+    if (!planted_root) return;
+    Vec3 toes[2];
+    for (int s = 0; s < 2; ++s) {
+      Vec3 p = out.positions[0] - out_root_pos;
+      Quat q = out.rotations[0];
+      for (int j : toe_chains[s]) {
+        p = p + q.rotate(out.positions[size_t(j)]);
+        q = q * out.rotations[size_t(j)];
+      }
+      toes[s] = p;
     }
-    velocities[0] = out_root_rot.rotate(velocities[0]);
-    smoother->apply(out.rotations, out.positions[0], velocities, out_root_rot.rotate(Vec3{newest[9], newest[10], newest[11]}));
+    const Vec3 from = out_root_pos - source_step;  // where the root was
+    const Vec3 moved = planted_root->step(toes, from, source_step, sourceToeSpeed());
+    if (!started) return;
+    const Vec3 shift = moved - source_step;
+    out_root_pos = out_root_pos + shift;
+    out.positions[0] = out.positions[0] + shift;
   }
 
-  // The source's toe's speed at the newest frame (its world velocity, m/s).
+  // 6. Smoothing with the network's own velocities of this frame: the joints' local angular
+  // ones, the hips' in the reference frame (rotated into the world); the amplitude gain; the root
+  // on the planted feet of that pose (5.), before its hips are smoothed; foot IK.
+  void finishPose(Pose& out, const float* newest) {
+    if (smoother->enabled()) {
+      velocities.resize(size_t(J));
+      for (int j = 0; j < J; ++j) {
+        const float* v = newest + size_t(j) * kJointChannels + 12;
+        velocities[j] = Vec3{v[0], v[1], v[2]};
+      }
+      velocities[0] = out_root_rot.rotate(velocities[0]);
+      smoother->applyRotations(out.rotations, velocities);
+    }
+    amplitude->apply(out.rotations);
+    carryOnFeet(out);
+    smoother->applyHips(out.positions[0], out_root_rot.rotate(Vec3{newest[9], newest[10], newest[11]}));
+    if (foot_ik) lockFeet(out);
+  }
+
+  // The source's toe's speed at the newest pose (m/s): its world path over the last model frame
+  // (a backward difference over the stream's poses; 0 before there are two). Not the window's
+  // velocity channel, which at the newest frame is extrapolated: on a 120 Hz mocap run a planted
+  // toe read 0.3-0.5 m/s there, against 0.02-0.2 m/s on its path, so neither foot IK's source
+  // contacts nor the planted root's gate saw the source stand.
   double sourceToeSpeed(int side) const {
-    const float* v = window.X.data() + (size_t(T - 1) * J + (side == 0 ? map.left_toe : map.right_toe)) * kJointChannels + 9;
-    return std::sqrt(double(v[0]) * v[0] + double(v[1]) * v[1] + double(v[2]) * v[2]);
+    const int k = std::min(std::max(1, int(std::lround(spacing))), int(toe_track.size()) - 1);
+    if (k < 1) return 0.0;
+    const Vec3 d = toe_track.back()[size_t(side)] - toe_track[toe_track.size() - 1 - size_t(k)][size_t(side)];
+    return length(d) * stream_fps / double(k);
   }
   double sourceToeSpeed() const { return std::min(sourceToeSpeed(0), sourceToeSpeed(1)); }
 

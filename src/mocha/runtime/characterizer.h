@@ -14,7 +14,10 @@
 //      the ratio of the mean hip speeds of Y~ and the source's Y over the window
 //   6. smoothing (CharacterizerOptions::smoothing, a complementary filter with the
 //      network's velocity outputs), the amplitude gain (CharacterizerOptions::amplitude_gain) and
-//      foot IK (CharacterizerOptions::foot_ik)
+//      foot IK (CharacterizerOptions::foot_ik). RootScaling::Feet moves the root of step 5 once
+//      the rotations are smoothed and gained, so that the planted foot of the pose as shown stays,
+//      and the hips are smoothed after that; foot IK's source contacts and the planted root's gate
+//      take the source's toe speeds from their path over the last model frame
 // Velocities of the newest frame are extrapolated (central differences need frame i+1); every
 // earlier frame of the window has the same features as in training.
 //
@@ -108,13 +111,13 @@ struct CharacterizerOptions {
   bool deterministic = false;       // decode the prior's mean instead of a sample
   // How the root moves. Feet, the default (ours): the output's legs carry it, so a planted foot
   // stays put and the knees bend as the network bends them; on the shipped model's evaluation the
-  // skate goes from 1.25x real motion's to 1.18x and the SRA from 73.8 to 74.5 %, the jerk up 2 %
-  // (docs/eval/README.md). Where the source does not stand on a foot (it glides or flies) the root
+  // skate goes from 1.12x real motion's to 1.04x, the jerk from 672 to 651 m/s^3, the SRA from
+  // 73.8 to 73.3 % (docs/eval/README.md). Where the source does not stand on a foot (it glides or flies) the root
   // moves as Ratio's. Ratio is the paper's.
   RootScaling root = RootScaling::Feet;
   PlantedRootOptions planted;       // RootScaling::Feet's (its floor: foot.foot_height's, resolved)
   // Lock the feet in contact (two-bone leg IK; which feet: `foot.contacts`). On by default: on
-  // the shipped model's evaluation it takes the skate from 1.57x real motion's to 1.18x (docs/eval/).
+  // the shipped model's evaluation it takes the skate from 1.63x real motion's to 1.04x (docs/eval/).
   bool foot_ik = true;
   FootIkOptions foot;               // which feet are in contact, the lock's limits (core/foot_ik.h)
   // The output's amplitude gain (core/pose_filter.h: AmplitudeGain), applied after smoothing and
