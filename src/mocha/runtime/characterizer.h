@@ -112,8 +112,9 @@ struct CharacterizerOptions {
   // How the root moves. Feet, the default (ours): the output's legs carry it, so a planted foot
   // stays put and the knees bend as the network bends them; on the shipped model's evaluation the
   // skate goes from 1.12x real motion's to 1.04x, the jerk from 672 to 651 m/s^3, the SRA from
-  // 73.8 to 73.3 % (docs/eval/README.md). Where the source does not stand on a foot (it glides or flies) the root
-  // moves as Ratio's. Ratio is the paper's.
+  // 73.8 to 73.3 %; the price is pace, the body going at the pace its legs stride (a Xia walk
+  // 15-33 % slower: docs/eval/README.md). Where the source does not stand on a foot (it glides or
+  // flies) the root moves as Ratio's. Ratio is the paper's.
   RootScaling root = RootScaling::Feet;
   PlantedRootOptions planted;       // RootScaling::Feet's (its floor: foot.foot_height's, resolved)
   // Lock the feet in contact (two-bone leg IK; which feet: `foot.contacts`). On by default: on
