@@ -17,8 +17,8 @@
 #   3. the quality curve: `mocha eval --rungs reconstruction` on each snapshot not yet measured;
 #   4. stage 2 for every character, into OUT/model.mocha (some continued: STAGE2_MORE_STEPS),
 #      then that bundle packed with float16 parameters into OUT/model-packed.mocha, and each
-#      character's amplitude gain fitted on the training split at the matcher's style strength
-#      (`mocha model calibrate`, about 10 min) into OUT/model-ship.mocha (the file to ship);
+#      character's amplitude and stride gains fitted on the training split at the matcher's style
+#      strength (`mocha model calibrate`, about 4 min) into OUT/model-ship.mocha (the file to ship);
 #   5. the full evaluation ladder of the file to ship into OUT/eval (foot IK and the calibrated
 #      gains on, the defaults), and its matching rows with --no-foot-ik into OUT/eval-no-foot-ik
 #      and with --amplitude off into OUT/eval-no-amplitude.
@@ -184,8 +184,9 @@ if [ ! -f "$out/model-packed.mocha" ]; then
 fi
 
 cache60
-# 4c. Each character's amplitude gain (the output moving as much as the character's real motion),
-# fitted on the training split of the 60 fps cache the evaluation streams at.
+# 4c. Each character's amplitude and stride gains (the output's upper body and legs moving as much
+# as the character's real motion), fitted on the training split of the 60 fps cache the
+# evaluation streams at.
 if [ ! -f "$out/model-ship.mocha" ]; then
   say "amplitude calibration"
   "$mocha" model calibrate "$out/model-packed.mocha" --data "$out/bandai2-60.mdc" -o "$out/model-ship.mocha" --threads "$(( threads > 0 ? threads : $(nproc) ))" \

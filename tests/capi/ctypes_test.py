@@ -11,7 +11,7 @@ class Options(C.Structure):
     _fields_ = [("struct_size", C.c_uint32), ("character", C.c_char_p), ("method", C.c_int),
                 ("seed", C.c_uint64), ("deterministic", C.c_int), ("foot_ik", C.c_int),
                 ("smoothing_halflife", C.c_double), ("stream_fps", C.c_double), ("amplitude_gain", C.c_double),
-                ("style_strength", C.c_double)]
+                ("stride_gain", C.c_double), ("style_strength", C.c_double)]
 
 
 def bind(lib):
@@ -97,6 +97,7 @@ def main():
     o = Options()
     lib.mocha_options_init(C.byref(o))
     check(o.style_strength == -1.0, "the style strength's default is -1 (the method's own)")
+    check(o.stride_gain == 0.0, "the stride gain's default is 0 (the model's calibration)")
     o.character = b"nobody"
     check(lib.mocha_characterizer_create(m, C.byref(o)) is None, "an unknown character is refused")
     check(names[0].encode() in lib.mocha_last_error(), "the message lists the characters")

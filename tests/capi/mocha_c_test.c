@@ -98,6 +98,10 @@ int main(int argc, char** argv) {
   o.style_strength = NAN;
   CHECK(mocha_characterizer_create(m, &o) == NULL && contains(mocha_last_error(), "style_strength"));
   o.style_strength = -1;
+  CHECK(o.stride_gain == 0);
+  o.stride_gain = 9;
+  CHECK(mocha_characterizer_create(m, &o) == NULL && contains(mocha_last_error(), "stride_gain"));
+  o.stride_gain = 0;
 
   mocha_characterizer* a = mocha_characterizer_create(m, &o);
   mocha_characterizer* b = mocha_characterizer_create(m, &o);

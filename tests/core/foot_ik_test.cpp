@@ -97,6 +97,54 @@ TEST(FootIk, ALockedToeStaysPutWhileTheBodySlidesAndIsReleasedAfter) {
   EXPECT_LT(length(gp[map.left_toe] - free_gp[map.left_toe]), 0.002);
 }
 
+// While the source's foot is planted its toe holds against a pose that drifts further than
+// unlock_radius (a Xia punch into `feminine`: the network's foot wandered 0.28 m off the
+// source's planted one, and slid along the floor after it); a toe let go of while still in
+// contact locks again once it has reached the pose's toe (it stayed free for the rest of the
+// stance before).
+TEST(FootIk, ASourcePlantedToeHoldsFurtherAndOneLetGoOfLocksAgain) {
+  const Skeleton sk = test::mochaSkeleton();
+  const SkeletonMap map = mapSkeleton(findProfile("mocha24"), sk, "t");
+  std::vector<Quat> rot(size_t(sk.size()));
+  // Knees bent enough for the leg to reach a toe 0.25 m from the pose's.
+  for (int s : {map.left_toe, map.right_toe}) rot[size_t(sk.parents[sk.parents[s]])] = quatFromAxisAngle(Vec3{1, 0, 0}, 1.0);
+  std::vector<Vec3> gp;
+  globalPositions(sk, rot, sk.offsets, gp);
+  const double lift = 0.05 - gp[map.left_toe].y;  // the toes above the foot height
+  // The body slides `slide` m back over 30 frames, then stands for 60; the source's left foot
+  // is planted throughout. Returns the left toe's largest distance from where it locked over the
+  // first 30 frames, and whether it is locked at the end.
+  auto run = [&](const FootIkOptions& o, double slide) {
+    FootIk ik(map, o, 60.0);
+    Vec3 lock;
+    double drift = 0;
+    for (int f = 0; f < 90; ++f) {
+      std::vector<Quat> r = rot;
+      std::vector<Vec3> p = sk.offsets;
+      p[0].z -= slide * std::min(f, 30) / 30.0;  // toward the toe, which the bent knee puts behind
+      p[0].y += lift;
+      const bool contacts[2] = {true, false};
+      ik.apply(r, p, contacts);
+      globalPositions(sk, r, p, gp);
+      if (f == 0) lock = gp[map.left_toe];
+      if (f < 30) drift = std::max(drift, length(gp[map.left_toe] - lock));
+    }
+    return std::pair{drift, ik.locked(0)};
+  };
+  FootIkOptions o;
+  o.contacts = FootContacts::Source;
+  EXPECT_GT(o.source_unlock_radius, 0.25);
+  const auto [held, held_locked] = run(o, 0.25);  // past unlock_radius (0.2), within the source's
+  EXPECT_LT(held, 0.01);
+  EXPECT_TRUE(held_locked);
+  o.source_unlock_radius = 0.1;
+  const auto [let_go, relocked] = run(o, 0.15);
+  EXPECT_GT(let_go, 0.02);  // let go of at 0.1 m
+  EXPECT_TRUE(relocked);    // and locked again where the pose stands
+  o.relock_offset = -1;     // never: free for the rest of the stance
+  EXPECT_FALSE(run(o, 0.15).second);
+}
+
 // A leg whose toe the pose moves along x at `speed(f)` m/s, `height(f)` m above where it starts;
 // the source's contacts always false. Returns the output toe's positions, frame by frame.
 template <class Speed, class Height>

@@ -215,6 +215,63 @@ TEST(Characterizer, TheAmplitudeGainIsTheCharactersCalibratedOneUnlessGiven) {
   EXPECT_THROW(Characterizer(b, o), Error);
 }
 
+// The stride gain is the amplitude gain on the legs alone: only the legs' rotations (and, with
+// the root on the planted feet, the root) change, by the gain filter's law; 1 is off, 0 (the
+// default) the character's calibrated one.
+TEST(Characterizer, TheStrideGainScalesTheLegsAlone) {
+  EXPECT_EQ(calibratedStrideGain(R"({"amplitude_gain": {"ncm": 0.6}})", MatchMethod::Ncm), 1.0);  // none calibrated
+  EXPECT_EQ(calibratedStrideGain(R"({"stride_gain": {"ncm": 1.2, "nn": 0.9}})", MatchMethod::NearestNeighbour), 0.9);
+  EXPECT_THROW(calibratedStrideGain(R"({"stride_gain": {"ncm": 0.1}})", MatchMethod::Ncm), Error);
+  ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "proud";
+  o.deterministic = true;
+  o.foot_ik = false;  // the legs as the gain leaves them
+  const Motion src = toySource(b, 40);
+  const Motion plain = Characterizer(b, o).run(src);
+  o.stride_gain = 1.6;
+  const Motion longer = Characterizer(b, o).run(src);
+  const std::vector<char> legs = b.skeletonMap().legJoints();
+  std::vector<char> not_legs = legs;
+  for (char& j : not_legs) j = !j;
+  AmplitudeGainOptions ao;
+  ao.gain = 1.6;
+  AmplitudeGain filter(ao, b.features.fps, not_legs);
+  double from_filter = 0, legs_changed = 0, others_changed = 0;
+  for (int f = 0; f < src.frames; ++f) {
+    std::vector<Quat> q(plain.rotations.begin() + ptrdiff_t(f) * src.joints(), plain.rotations.begin() + ptrdiff_t(f + 1) * src.joints());
+    filter.apply(q);
+    for (int j = 0; j < src.joints(); ++j) {
+      from_filter = std::max(from_filter, angleBetween(q[size_t(j)], longer.rotation(f, j)));
+      const double d = angleBetween(plain.rotation(f, j), longer.rotation(f, j));
+      (legs[size_t(j)] ? legs_changed : others_changed) = std::max(legs[size_t(j)] ? legs_changed : others_changed, d);
+    }
+  }
+  EXPECT_LT(from_filter, 1e-5);
+  EXPECT_GT(legs_changed, 1e-5);
+  EXPECT_LT(others_changed, 1e-9);
+  o.stride_gain = 1;  // off
+  EXPECT_LT(maxDifference(plain, Characterizer(b, o).run(src)), 1e-12);
+  o.stride_gain = 0.1;
+  EXPECT_THROW(Characterizer(b, o), Error);
+  // Calibrated in the model: the default takes it, 1 leaves it out.
+  nlohmann::json meta = nlohmann::json::parse(b.characters.at("proud"));
+  meta["stride_gain"] = {{"ncm", 1.6}};
+  b.characters["proud"] = meta.dump();
+  o.stride_gain = CharacterizerOptions{}.stride_gain;
+  Characterizer calibrated(b, o);
+  EXPECT_EQ(calibrated.strideGain(), 1.6);
+  EXPECT_LT(maxDifference(longer, calibrated.run(src)), 1e-12);
+  o.stride_gain = 1;
+  EXPECT_LT(maxDifference(plain, Characterizer(b, o).run(src)), 1e-12);
+  // Under the source's root a longer stride would slide: the calibrated one is left out there.
+  o.stride_gain = CharacterizerOptions{}.stride_gain;
+  o.root = RootScaling::Ratio;
+  EXPECT_EQ(Characterizer(b, o).strideGain(), 1.0);
+  o.stride_gain = 1.6;  // given, it applies
+  EXPECT_EQ(Characterizer(b, o).strideGain(), 1.6);
+}
+
 // The filter itself is tested in core/pose_filter_test.cpp (an untrained model's velocity
 // outputs are noise, so its damping is not asserted here): the first frame is the network's, the
 // later ones move, and a half-life of 0 is the network's output as it is.

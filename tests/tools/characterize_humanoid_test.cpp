@@ -188,9 +188,11 @@ void characterizeEveryClip(const std::string& character) {
     const double speed = o.path_m / duration;
     std::printf("%-18s %-9s floor %6.3f (source %6.3f) m, hips %4.2f m/s (source %4.2f), skate %.2f (%.2f), bones %.2f mm\n", name(clip).c_str(),
                 character.c_str(), o.floor_m, s.floor_m, speed, source_speed, o.skate, s.skate, o.bone_change_mm);
-    if (!content.empty()) {
-      skates[content].push_back(o.skate30);
-      source_skates[content].push_back(s.skate30);
+    // The punches and jumps too (dataset 2, the matchers' data, has neither).
+    const std::string kind = !content.empty() ? content : id == "16" ? "jump" : id == "18" ? "punch" : "";
+    if (!kind.empty()) {
+      skates[kind].push_back(o.skate30);
+      source_skates[kind].push_back(s.skate30);
     }
     EXPECT_TRUE(o.finite) << clip;
     EXPECT_LT(o.bone_change_mm, 0.1) << clip;
@@ -204,20 +206,33 @@ void characterizeEveryClip(const std::string& character) {
       EXPECT_LT(speed, 2.0 * source_speed * std::max(1.0, pace)) << clip;
     }
   }
-  // No sliding added: the walks and runs skate no more than 1.5x the character's own real walks
-  // and runs do (the evaluation's target against real motion), and no more than 1.3x their
-  // sources (Xia's swings pass low too: its runs score 0.49, real feminine runs 0.42), at 30 fps.
-  // (On 2026-12-22 the runs: feminine 1.36x real and 1.17x the sources, elderly 1.06x and 1.20x.)
+  // No sliding added: the walks and runs skate no more than 1.35x the character's own real walks
+  // and runs do (the evaluation's target against real motion is 1.5x), and no more than 1.25x
+  // their sources (Xia's swings pass low too: its runs score 0.49, real feminine runs 0.42), at
+  // 30 fps. (On 2026-12-22 the runs: feminine 1.36x real and 1.17x the sources, elderly 1.06x
+  // and 1.20x; with the calibrated stride gains of 2026-12-23, 1.19x and 1.02x, 1.04x and 1.17x.)
+  // The punches stand on planted feet (their sources skate 0): so must the outputs, within 0.1
+  // (foot IK holds a toe the source plants against 0.4 m of the pose's drift: 0.36 into
+  // `feminine` at 0.2 m). The jumps are measured, not asserted: the network, which has seen no
+  // jump, keeps the feet on the floor while the source flies, and they drag (0.6 into `feminine`,
+  // 0.4 into `elderly`, the sources 0.1).
   for (const auto& [content, v] : skates) {
     double out = 0, src = 0;
     for (size_t i = 0; i < v.size(); ++i) {
       out += v[i] / double(v.size());
       src += source_skates[content][i] / double(v.size());
     }
+    if (content == "jump" || content == "punch") {
+      std::printf("%s %s: skate %.3f at 30 fps, the sources %.3f\n", character.c_str(), content == "jump" ? "jumps" : "punches", out, src);
+      if (content == "punch") {
+        EXPECT_LT(out, src + 0.1) << character << "'s punches slide";
+      }
+      continue;
+    }
     std::printf("%s %ss: skate %.3f at 30 fps, the sources %.3f (%.2fx), the character's real %ss %.3f (%.2fx)\n", character.c_str(),
                 content.c_str(), out, src, out / src, content.c_str(), real.skate.at(content), out / real.skate.at(content));
-    EXPECT_LT(out, 1.5 * real.skate.at(content)) << character << "'s " << content << "s slide";
-    EXPECT_LT(out, 1.3 * src) << character << "'s " << content << "s slide more than their sources";
+    EXPECT_LT(out, 1.35 * real.skate.at(content)) << character << "'s " << content << "s slide";
+    EXPECT_LT(out, 1.25 * src) << character << "'s " << content << "s slide more than their sources";
   }
 }
 

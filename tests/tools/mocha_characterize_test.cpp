@@ -244,20 +244,36 @@ TEST(CliCharacterize, TrainStage2ForSeveralCharactersThenCharacterizeAndEvaluate
   };
   r = calibrate("/cal.mocha", " --max-clips 2 --iterations 2 --tolerance 0.001");
   ASSERT_EQ(r.code, 0) << r.output;
-  EXPECT_TRUE(contains(r.output, "amplitude gains for 2 characters")) << r.output;
+  EXPECT_TRUE(contains(r.output, "amplitude and stride gains for 2 characters")) << r.output;
   EXPECT_TRUE(contains(r.output, "proud        nn")) << r.output;
   r = run("characters --model " + dir + "/cal.mocha");
   EXPECT_TRUE(contains(r.output, "amplitude gain x")) << r.output;
+  EXPECT_TRUE(contains(r.output, "stride gain x")) << r.output;
   r = run("characterize " + toyInput(dir, 30, 20) + " -q --model " + dir + "/cal.mocha --character proud -o " + dir + "/o-cal.bvh");
   EXPECT_EQ(r.code, 0) << r.output;
   EXPECT_TRUE(contains(r.output, ", amplitude x")) << r.output;
-  r = run("characterize " + toyInput(dir, 30, 20) + " -q --model " + dir + "/cal.mocha --character proud -o " + dir + "/o-off.bvh --amplitude off");
+  EXPECT_TRUE(contains(r.output, ", stride x")) << r.output;
+  r = run("characterize " + toyInput(dir, 30, 20) + " -q --model " + dir + "/cal.mocha --character proud -o " + dir + "/o-off.bvh --amplitude off --stride-gain off");
   EXPECT_EQ(r.code, 0) << r.output;
   EXPECT_FALSE(contains(r.output, ", amplitude x")) << r.output;
+  EXPECT_FALSE(contains(r.output, ", stride x")) << r.output;
+  // --no-strides fits the upper body's gains alone.
+  r = calibrate("/cal-upper.mocha", " --max-clips 2 --iterations 1 --no-strides");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_TRUE(contains(r.output, "amplitude gains for 2 characters")) << r.output;
+  r = run("characterize " + toyInput(dir, 30, 20) + " -q --model " + dir + "/cal-upper.mocha --character proud -o " + dir + "/o-upper.bvh");
+  EXPECT_EQ(r.code, 0) << r.output;
+  EXPECT_FALSE(contains(r.output, ", stride x")) << r.output;
   r = run("characterize " + toyInput(dir, 30, 20) + " -q --model " + dir + "/cal.mocha --character proud -o " + dir + "/o-bad.bvh --amplitude 9");
   EXPECT_EQ(r.code, 1) << r.output;
   EXPECT_TRUE(contains(r.output, "--amplitude must be 'auto', 'off' or a gain from 0.25 to 4, not '9'")) << r.output;
   EXPECT_FALSE(std::filesystem::exists(dir + "/o-bad.bvh"));
+  for (const std::string bad : {"nan", "9", "0.1", "1x"}) {
+    r = run("characterize " + toyInput(dir, 30, 20) + " -q --model " + dir + "/cal.mocha --character proud -o " + dir + "/o-bad.bvh --stride-gain " + bad);
+    EXPECT_NE(r.code, 0) << bad << ": " << r.output;
+    EXPECT_TRUE(contains(r.output, "--stride-gain must be 'auto', 'off' or a gain from 0.25 to 4, not '" + bad + "'")) << r.output;
+    EXPECT_FALSE(std::filesystem::exists(dir + "/o-bad.bvh"));
+  }
   for (const std::string bad : {"nan", "inf", "1e999", "3.5", "-1", "1x"}) {
     r = run("characterize " + toyInput(dir, 30, 20) + " -q --model " + dir + "/cal.mocha --character proud -o " + dir + "/o-bad.bvh --style-strength " + bad);
     EXPECT_EQ(r.code, 1) << bad << ": " << r.output;

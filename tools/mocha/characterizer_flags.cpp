@@ -24,15 +24,19 @@ bool parseReal(const std::string& v, double lo, double hi, double& out) {
   }
   return used == v.size() && out >= lo && out <= hi;
 }
-}  // namespace
 
-double parseAmplitudeGain(const std::string& v) {
+// --amplitude and --stride-gain: "auto" -> 0 (the model's calibration), "off" -> 1, or 0.25 to 4.
+double parseGainFlag(const char* flag, const std::string& v) {
   if (v == "auto") return 0;
   if (v == "off") return 1;
   double g = 0;
-  if (!parseReal(v, 0.25, 4, g)) fail("--amplitude must be 'auto', 'off' or a gain from 0.25 to 4, not '" + v + "'");
+  if (!parseReal(v, 0.25, 4, g)) fail(std::string(flag) + " must be 'auto', 'off' or a gain from 0.25 to 4, not '" + v + "'");
   return g;
 }
+}  // namespace
+
+double parseAmplitudeGain(const std::string& v) { return parseGainFlag("--amplitude", v); }
+double parseStrideGain(const std::string& v) { return parseGainFlag("--stride-gain", v); }
 
 double parseStyleStrength(const std::string& v) {
   if (v == "auto") return kStyleStrengthAuto;
@@ -54,6 +58,7 @@ void addCharacterizerFlags(CLI::App* c, CharacterizerFlags& f) {
                 "Scale the output's movement about its running mean pose: auto (the character's gain calibrated in the model, "
                 "'mocha model calibrate'; none: 1), off, or a gain from 0.25 to 4")
       ->capture_default_str();
+  c->add_option("--stride-gain", f.stride_gain, kStrideGainFlagHelp)->capture_default_str();
   c->add_option("--style-strength", f.style_strength,
                 "Exaggerate the target's style: the characterizer decodes the source's feature moved toward the character's by this "
                 "factor (1: as the matcher gives it; above 1: more of the difference from the neutral source), 0 to 3; auto: the "
@@ -89,6 +94,7 @@ CharacterizerOptions characterizerOptions(const CharacterizerFlags& f, const std
   o.foot_ik = f.foot_ik;
   o.foot.contacts = parseFootContactsFlag(f.foot_contacts);
   o.amplitude_gain = parseAmplitudeGain(f.amplitude);
+  o.stride_gain = parseStrideGain(f.stride_gain);
   o.smoothing = f.smoothing;
   o.style_strength = parseStyleStrength(f.style_strength);
   if (f.network_rate != "stream" && f.network_rate != "model") fail("--network-rate must be 'stream' or 'model', not '" + f.network_rate + "'");

@@ -18,10 +18,11 @@ struct CharacterizerFlags {
   uint64_t seed = CharacterizerOptions{}.seed;
   bool foot_ik = CharacterizerOptions{}.foot_ik, deterministic = CharacterizerOptions{}.deterministic;
   PoseFilterOptions smoothing;
-  std::string style_strength = "auto", amplitude = "auto", foot_contacts = footContactsName(FootIkOptions{}.contacts);
+  std::string style_strength = "auto", amplitude = "auto", stride_gain = "auto", foot_contacts = footContactsName(FootIkOptions{}.contacts);
 };
 
-// --method --seed --deterministic --root --foot-ik --foot-contacts --smooth --amplitude --style-strength --precision --network-rate
+// --method --seed --deterministic --root --foot-ik --foot-contacts --smooth --amplitude --stride-gain --style-strength --precision
+// --network-rate
 void addCharacterizerFlags(CLI::App* command, CharacterizerFlags& flags);
 // The options they give for `character`; fails naming the flag whose value is not known.
 CharacterizerOptions characterizerOptions(const CharacterizerFlags& flags, const std::string& character);
@@ -34,6 +35,12 @@ FootContacts parseFootContactsFlag(const std::string& value);
 RootScaling parseRootFlag(const std::string& value);  // --root
 inline constexpr const char* kRootFlagHelp =
     "Root motion: feet (the output's planted foot carries the body; as ratio in the air), ratio (paper), clamped (reference) or none";
+// --stride-gain (CharacterizerOptions::stride_gain): "auto" -> 0 (the model's calibration), "off"
+// -> 1, or a gain from 0.25 to 4; fails naming the flag.
+double parseStrideGain(const std::string& value);
+inline constexpr const char* kStrideGainFlagHelp =
+    "Scale the legs' movement about their running mean pose (the stride the planted feet carry the body with): auto (the "
+    "character's gain calibrated in the model, 'mocha model calibrate'; none: 1), off, or a gain from 0.25 to 4";
 // The shipped model (models/mocha-cpu.mocha, installed or in the checkout); fails when missing.
 std::string defaultModel();
 

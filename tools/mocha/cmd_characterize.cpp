@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <memory>
 #include <nlohmann/json.hpp>
@@ -52,7 +53,7 @@ ModelInput loadInput(const std::string& path, const ModelBundle& model, const st
 // the time they took.
 struct CharacterizeRun {
   int frames = 0;
-  double seconds = 0, fps = 0, model_fps = 0, amplitude_gain = 1;
+  double seconds = 0, fps = 0, model_fps = 0, amplitude_gain = 1, stride_gain = 1;
   std::string input_how;  // how the input reached the model's joints
   std::string timing() const {
     char buf[200];
@@ -81,6 +82,7 @@ CharacterizeRun characterizeFile(const std::string& input, const ModelBundle& mo
   run.model_fps = ch.fps();
   run.input_how = in.how();
   run.amplitude_gain = ch.amplitudeGain();
+  run.stride_gain = ch.strideGain();
   if (rig == OutputRig::Input) {
     InputRigOptions ro;
     ro.keep_proportions = a.keep_proportions;
@@ -111,8 +113,9 @@ void characterize(const CharacterizeArgs& a) {
   }
   checkWritable(a.output);  // a bad output path fails before the work, leaving nothing behind
   const CharacterizeRun run = characterizeFile(a.input, model, a, a.output);
-  char gain[64] = "";
+  char gain[96] = "";
   if (run.amplitude_gain != 1) std::snprintf(gain, sizeof gain, ", amplitude x%.2f", run.amplitude_gain);
+  if (run.stride_gain != 1) std::snprintf(gain + std::strlen(gain), sizeof gain - std::strlen(gain), ", stride x%.2f", run.stride_gain);
   std::printf("%s -> %s: %d frames as '%s' (%s%s%s; input by %s; on the %s's rig); %s\n", a.input.c_str(), a.output.c_str(), run.frames,
               a.character.c_str(), a.flags.method.c_str(), a.flags.foot_ik ? ", foot IK" : "", gain, run.input_how.c_str(), a.rig.c_str(),
               run.timing().c_str());
@@ -150,9 +153,11 @@ void characters(const std::string& model_arg) {
     const std::string& meta = model.characters.at(c.name);
     const double ncm = calibratedAmplitudeGain(meta, MatchMethod::Ncm), nn = calibratedAmplitudeGain(meta, MatchMethod::NearestNeighbour);
     const double s_ncm = calibratedStyleStrength(meta, MatchMethod::Ncm), s_nn = calibratedStyleStrength(meta, MatchMethod::NearestNeighbour);
-    if (ncm != 1 || nn != 1 || s_ncm != 1 || s_nn != 1)
-      std::printf("  %-12s amplitude gain x%.2f (ncm), x%.2f (nn); style strength %.2f (ncm), %.2f (nn): 'mocha model calibrate'\n", "", ncm, nn,
-                  s_ncm, s_nn);
+    const double l_ncm = calibratedStrideGain(meta, MatchMethod::Ncm), l_nn = calibratedStrideGain(meta, MatchMethod::NearestNeighbour);
+    if (ncm != 1 || nn != 1 || s_ncm != 1 || s_nn != 1 || l_ncm != 1 || l_nn != 1)
+      std::printf("  %-12s amplitude gain x%.2f (ncm), x%.2f (nn); stride gain x%.2f (ncm), x%.2f (nn); style strength %.2f (ncm), %.2f (nn): "
+                  "'mocha model calibrate'\n",
+                  "", ncm, nn, l_ncm, l_nn, s_ncm, s_nn);
   }
 }
 

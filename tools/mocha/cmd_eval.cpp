@@ -27,7 +27,7 @@ struct EvalArgs {
   uint64_t seed = 1777;
   bool quiet = false, no_nn = false;
   std::vector<std::string> nn_databases;  // empty = the library's default
-  std::string amplitude = "auto", style_strength = "auto", foot_contacts = footContactsName(FootIkOptions{}.contacts);
+  std::string amplitude = "auto", stride_gain = "auto", style_strength = "auto", foot_contacts = footContactsName(FootIkOptions{}.contacts);
   std::string root = rootScalingName(CharacterizerOptions{}.root);
   eval::EvalOptions lib;    // options bound to flags directly (their defaults are the library's)
 };
@@ -44,6 +44,7 @@ void runEval(const EvalArgs& a, const std::string& command) {
     }
   }
   o.amplitude_gain = parseAmplitudeGain(a.amplitude);
+  o.stride_gain = parseStrideGain(a.stride_gain);
   o.style_strength = parseStyleStrength(a.style_strength);
   o.foot.contacts = parseFootContactsFlag(a.foot_contacts);
   o.root = parseRootFlag(a.root);
@@ -115,6 +116,8 @@ void addEvalCommands(CLI::App& app) {
       ->capture_default_str();
   e->add_option("--amplitude", a->amplitude,
                 "The matching rows' amplitude gain, as 'mocha characterize --amplitude': auto (each character's calibrated one), off, or a gain from 0.25 to 4")
+      ->capture_default_str();
+  e->add_option("--stride-gain", a->stride_gain, std::string("The matching rows' stride gain, as 'mocha characterize --stride-gain': ") + kStrideGainFlagHelp)
       ->capture_default_str();
   e->add_option("--style-strength", a->style_strength,
                 "The matching rows' style strength, as 'mocha characterize --style-strength': auto (each method's own, "

@@ -98,7 +98,7 @@ struct CalibrateArgs {
   std::vector<std::string> methods = {"ncm", "nn"};
   std::vector<std::string> style_strength;  // METHOD=S
   int threads = 1;
-  bool quiet = false;
+  bool quiet = false, no_strides = false;
   eval::AmplitudeCalibrationOptions lib;  // bound to flags directly (their defaults are the library's)
 };
 
@@ -122,6 +122,7 @@ void calibrate(const CalibrateArgs& a) {
     if (o.style_strength[method] == kStyleStrengthAuto) fail("--style-strength: '" + item + "' needs a factor from 0 to 3");
   }
   o.progress = !a.quiet;
+  if (a.no_strides) o.strides = false;
   ModelBundle b = readModelBundle(a.in);
   const DatasetCache cache = readDatasetCache(a.data);
   const double floor = trainingFloor(cache);  // before the long part: a cache without toes fails now
@@ -130,14 +131,19 @@ void calibrate(const CalibrateArgs& a) {
   setModelFloor(b, floor);
   writeModelBundle(a.out, b);
   readModelBundle(a.out);  // what was written reads back
-  std::printf("%-12s %-6s %9s %8s %12s %12s\n", "character", "method", "strength", "gain", "amplitude", "calibrated");
-  for (const auto& f : fits)
-    std::printf("%-12s %-6s %9.2f %8.3f %12.2f %12.2f\n", f.character.c_str(), matchMethodName(f.method), f.style_strength, f.gain, f.before,
+  std::printf("%-12s %-6s %9s %8s %12s %12s", "character", "method", "strength", "gain", "amplitude", "calibrated");
+  if (o.strides) std::printf(" %8s %12s %12s", "stride", "legs", "calibrated");
+  std::printf("\n");
+  for (const auto& f : fits) {
+    std::printf("%-12s %-6s %9.2f %8.3f %12.2f %12.2f", f.character.c_str(), matchMethodName(f.method), f.style_strength, f.gain, f.before,
                 f.after);
+    if (f.stride_fitted) std::printf(" %8.3f %12.2f %12.2f", f.stride_gain, f.stride_before, f.stride_after);
+    std::printf("\n");
+  }
   const size_t characters = fits.size() / o.methods.size();  // one fit per character and method
-  std::printf("%s: amplitude gains for %zu character%s (fitted on %d training-split '%s' clips of %s); the data's floor %.3f m (foot IK's "
+  std::printf("%s: amplitude%s gains for %zu character%s (fitted on %d training-split '%s' clips of %s); the data's floor %.3f m (foot IK's "
               "lowest toe, where retargeted inputs' toes go)\n",
-              a.out.c_str(), characters, characters == 1 ? "" : "s", fits.empty() ? 0 : fits[0].sources, o.source_style.c_str(), a.data.c_str(),
+              a.out.c_str(), o.strides ? " and stride" : "", characters, characters == 1 ? "" : "s", fits.empty() ? 0 : fits[0].sources, o.source_style.c_str(), a.data.c_str(),
               floor);
 }
 
@@ -196,8 +202,9 @@ void addModelCommands(CLI::App& app) {
 
   auto ca = std::make_shared<CalibrateArgs>();
   auto* c = model->add_subcommand("calibrate",
-                                  "Fit each character's amplitude gain on the training split: the gain under which the characterizer's "
-                                  "output moves as much as the character's real motion ('mocha characterize --amplitude auto' applies it)");
+                                  "Fit each character's amplitude and stride gains on the training split: the gains under which the "
+                                  "characterizer's output, upper body and legs apart, moves as much as the character's real motion "
+                                  "('mocha characterize --amplitude auto --stride-gain auto' apply them)");
   c->add_option("model", ca->in, "Model bundle whose characters to calibrate")->required();
   c->add_option("--data", ca->data, "Dataset cache (its training split gives the sources and the characters' real motion; the rate the gains are fitted at)")->required();
   c->add_option("-o,--out", ca->out, "Model bundle to write (atomically; may be the same file)")->required();
@@ -212,6 +219,7 @@ void addModelCommands(CLI::App& app) {
   c->add_option("--iterations", ca->lib.iterations, "Characterizations per character and method, at most")->capture_default_str()->check(WholeIn(1, 20));
   c->add_option("--tolerance", ca->lib.tolerance, "Stop when the amplitude is within this of 1")->capture_default_str()->check(RealIn(0.001, 1));
   c->add_option("--threads", ca->threads, "CPU threads")->capture_default_str()->check(WholeIn(1, 256));
+  c->add_flag("--no-strides", ca->no_strides, "Fit the amplitude gains alone, leaving the legs' stride gains as the model has them");
   c->add_flag("-q,--quiet", ca->quiet, "No progress bar");
   c->callback([ca] { calibrate(*ca); });
 }

@@ -36,7 +36,7 @@ extern "C" {
 #endif
 
 /* The API's version: grows when a function or an options field is added. */
-#define MOCHA_API_VERSION 2
+#define MOCHA_API_VERSION 3
 
 /* The library's version ("0.1.0") and API version, for checking at run time against the header
  * an application was built with. */
@@ -90,6 +90,9 @@ typedef struct mocha_options {
   double stream_fps;        /* the rate poses are pushed at, 1 to 1000 Hz; 0 = the model's */
   double amplitude_gain;    /* the output's movement scaled about its running mean: 0 (the default) the
                              * character's gain calibrated in the model (1 where none), 1 none, or 0.25 to 4 */
+  double stride_gain;       /* the legs' movement scaled alike (the stride the planted feet carry the body with):
+                             * 0 (the default) the character's gain calibrated in the model (1 where
+                             * none), 1 none, or 0.25 to 4 (API version 3) */
   double style_strength;    /* how far the decoded feature moves from the source's own toward the
                              * character's: -1 (the default) the character's own for the method,
                              * recorded in the model (1 where none; the shipped model 1.3 for the

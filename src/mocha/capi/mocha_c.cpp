@@ -147,6 +147,7 @@ void mocha_options_init(mocha_options* options) {
   options->smoothing_halflife = d.smoothing.halflife;
   options->stream_fps = d.stream_fps;
   options->amplitude_gain = d.amplitude_gain;
+  options->stride_gain = d.stride_gain;
   options->style_strength = d.style_strength;
 }
 
@@ -179,6 +180,9 @@ mocha_characterizer* mocha_characterizer_create(const mocha_model* model, const 
     if (!(o.amplitude_gain == 0 || (o.amplitude_gain >= 0.25 && o.amplitude_gain <= 4)))
       mocha::fail("options.amplitude_gain " + std::to_string(o.amplitude_gain) + " is outside 0.25 to 4 (0: the model's calibration)");
     co.amplitude_gain = o.amplitude_gain;
+    if (!(o.stride_gain == 0 || (o.stride_gain >= 0.25 && o.stride_gain <= 4)))
+      mocha::fail("options.stride_gain " + std::to_string(o.stride_gain) + " is outside 0.25 to 4 (0: the model's calibration)");
+    co.stride_gain = o.stride_gain;
     if (!(o.style_strength == mocha::kStyleStrengthAuto || (o.style_strength >= 0 && o.style_strength <= 3)))
       mocha::fail("options.style_strength " + std::to_string(o.style_strength) + " is outside 0 to 3 (-1: the character's own)");
     co.style_strength = o.style_strength;

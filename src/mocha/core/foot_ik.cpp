@@ -168,9 +168,12 @@ void FootIk::apply(std::vector<Quat>& rot, const std::vector<Vec3>& pos, const b
                                                                     : source_contacts[s] || d.own_contact;
     decaySpring(d.offset, d.offset_vel, opt_.blend_halflife, dt_);
     Vec3 out = (d.locked ? d.point : input) + d.offset;
-    const bool unlock = d.locked && length(d.point - input) > opt_.unlock_radius;
-    if (in_contact && !d.contact && !d.locked) {
-      // Contact begins: lock where the toe is now, at its own height (not below foot_height). The
+    const double radius = source_contacts[s] && opt_.contacts != FootContacts::Output ? opt_.source_unlock_radius : opt_.unlock_radius;
+    const bool unlock = d.locked && length(d.point - input) > radius;
+    const bool settled = length(d.offset) < opt_.relock_offset;
+    if (in_contact && !d.locked && (!d.contact || settled)) {
+      // Contact begins (or a toe let go of in contact has reached the pose's: relock_offset):
+      // lock where the toe is now, at its own height (not below foot_height). The
       // toe stops there: the spring starts from the offset, not from the toe's velocity (which
       // carried a locked running toe on for centimetres).
       d.locked = true;

@@ -39,6 +39,14 @@ inline constexpr double kDefaultFootHeight = 0.02;  // m
 struct FootIkOptions {
   FootContacts contacts = FootContacts::Either;
   double unlock_radius = 0.2;       // m: a locked toe further than this from the pose's own toe unlocks
+  // m: the same while the source's foot is planted (FootContacts Source and Either): the source
+  // stands there, so the toe holds against more of the pose's drift (a Xia punch into `feminine`:
+  // the network's foot wandered 0.28 m from the source's planted one and, let go of, slid along
+  // the floor after it; skate 0.36 -> 0.03 over the eight punches; docs/eval/README.md).
+  double source_unlock_radius = 0.4;
+  // m: a toe let go of while still in contact locks again once it is within this of the pose's
+  // own toe (the blend done); negative: only at the next contact.
+  double relock_offset = 0.01;
   // m: the lowest a toe goes (locked or not). NaN, the default: kDefaultFootHeight for FootIk on
   // its own; the Characterizer's, the model's floor on the character's legs (the toe joint's
   // height on a flat foot: format/network_motion.h, modelFloor), kDefaultFootHeight where the

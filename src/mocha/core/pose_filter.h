@@ -54,7 +54,8 @@ class PoseFilter {
 // 0.7x as much as `active`'s real motion and 1.5x as much as `elderly`'s on the shipped model.
 // Joint 0 (the hips, world rotation: the heading) is left as it is, and so are the joints `fixed`
 // marks: the characterizer leaves the legs (SkeletonMap::legJoints), whose stride carries the body
-// the source's root moves: scaled, the planted foot would slide or be dragged behind the body.
+// the source's root moves: scaled, the planted foot would slide or be dragged behind the body
+// (CharacterizerOptions::stride_gain scales them on their own, for the root on the planted feet).
 struct AmplitudeGainOptions {
   double gain = 1.0;            // 1 = off; 0.25 to 4
   double mean_halflife = 1.0;   // s: the running mean's half-life (about a stride)

@@ -11,6 +11,12 @@
 // searches the gain (secant steps on log gain against log amplitude) until the two agree within
 // `tolerance`. Nothing of the test split is used: `mocha eval` then measures the effect.
 //
+// The stride gain (CharacterizerOptions::stride_gain, on the legs alone) is fitted alongside, in
+// the same characterizations, on the legs' spread against that of the character's clips: with
+// the root on the planted feet the legs' swing sets the pace (the network's legs stride short).
+// The two gains scale disjoint joints and foot IK moves only the legs, so the fits do not
+// interact: each takes its own secant steps and stops at its own tolerance.
+//
 // The gain is fitted at a style strength (CharacterizerOptions::style_strength), which the fit
 // records beside it as the character's own for that method: the strength changes how much the
 // output moves, so the two go together.
@@ -32,6 +38,7 @@ struct AmplitudeCalibrationOptions {
   std::string source_style = "normal";  // training-split clips of this style are the sources
   int max_clips = 12;                   // sources at most (spread evenly over the clips found)
   int iterations = 4;                   // characterizations per character and method, at most
+  bool strides = true;                  // also fit the legs' stride gain (false: leave the model's as it is)
   double tolerance = 0.03;              // |amplitude - 1| at which the search stops
   // The style strength each method's gain is fitted at, recorded in the model as the character's
   // default for that method (0 to 3). A method not named keeps the one the model records
@@ -52,6 +59,9 @@ struct AmplitudeCalibration {
   double style_strength = 1.0;  // the strength it was fitted at
   double before = 0;    // the output's amplitude at gain 1 (1.0 = as lively as the character's training clips)
   double after = 0;     // at `gain`
+  // The legs' stride gain and their amplitude at 1 and at it (when AmplitudeCalibrationOptions::strides).
+  bool stride_fitted = false;
+  double stride_gain = 1.0, stride_before = 0, stride_after = 0;
   int characterizations = 0;
   int sources = 0;
 };
@@ -60,8 +70,9 @@ std::vector<AmplitudeCalibration> calibrateAmplitude(const DatasetCache& cache, 
                                                      const AmplitudeCalibrationOptions& options);
 
 // The gains and the strengths they were fitted at into the characters' metadata ("amplitude_gain":
-// {"ncm": g, "nn": g}, "style_strength": {"ncm": s, "nn": s}, read by the characterizer:
-// runtime/characterizer.h, calibratedAmplitudeGain and calibratedStyleStrength) and a record of the fit
+// {"ncm": g, "nn": g}, "stride_gain" likewise where fitted, "style_strength": {"ncm": s, "nn": s},
+// read by the characterizer: runtime/characterizer.h, calibratedAmplitudeGain, calibratedStrideGain
+// and calibratedStyleStrength) and a record of the fit
 // (`data`: the cache it was fitted on) into each character's "amplitude_calibration".
 void storeAmplitudeGains(ModelBundle& bundle, const std::vector<AmplitudeCalibration>& fits, const std::string& data);
 

@@ -553,6 +553,7 @@ class Evaluation {
     co.foot_ik = opt_.foot_ik;
     co.foot = opt_.foot;
     co.amplitude_gain = method == MatchMethod::Oracle ? 1.0 : opt_.amplitude_gain;
+    co.stride_gain = method == MatchMethod::Oracle ? 1.0 : opt_.stride_gain;
     co.style_strength = method == MatchMethod::Oracle ? 1.0 : opt_.style_strength;
     co.stream_fps = cache_.features.fps;
     return co;
@@ -735,6 +736,9 @@ void writeReport(const std::string& dir, const EvalReport& rep, const EvalOption
      << (opt.amplitude_gain == 0 ? "; each character's calibrated amplitude gain for the matcher and the baseline, where the model has one"
          : opt.amplitude_gain == 1 ? "; no amplitude gain"
                                    : "; amplitude gain " + num(opt.amplitude_gain, 2) + " on the matching rows")
+     << (opt.stride_gain == 0 ? "; each character's calibrated stride gain for the matcher and the baseline, where the model has one"
+         : opt.stride_gain == 1 ? "; no stride gain"
+                                : "; stride gain " + num(opt.stride_gain, 2) + " on the matching rows")
      << (opt.style_strength == kStyleStrengthAuto
              ? std::string("; each character's own style strength for the matcher and the baseline (the models' lines)")
              : "; style strength " + num(opt.style_strength, 2) + " on the matching rows")

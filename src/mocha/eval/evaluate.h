@@ -81,6 +81,9 @@ struct EvalOptions {
   // The matching rows' amplitude gain (CharacterizerOptions::amplitude_gain): 0, each character's
   // calibrated one, as `mocha characterize` by default; 1, none. The ladder's oracle rungs take none.
   double amplitude_gain = CharacterizerOptions{}.amplitude_gain;
+  // The matching rows' stride gain (CharacterizerOptions::stride_gain): 0, each character's
+  // calibrated one; 1, none. The ladder's oracle rungs take none.
+  double stride_gain = CharacterizerOptions{}.stride_gain;
   // The matching rows' style strength (CharacterizerOptions::style_strength: by default each
   // character's own for the method, recorded in the model); the ladder's reconstruction and oracle rungs take 1.
   double style_strength = CharacterizerOptions{}.style_strength;

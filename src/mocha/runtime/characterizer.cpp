@@ -157,7 +157,8 @@ struct Characterizer::Impl {
   std::vector<int> toe_chains[2];             // RootScaling::Feet: each toe's chain from the hips' child down to the toe
   std::unique_ptr<PoseFilter> smoother;
   double amplitude_gain = 1.0;  // CharacterizerOptions::amplitude_gain, or the bundle's calibration
-  std::unique_ptr<AmplitudeGain> amplitude;
+  double stride_gain = 1.0;     // CharacterizerOptions::stride_gain, or the bundle's calibration
+  std::unique_ptr<AmplitudeGain> amplitude, stride;  // the gain on all but the legs, and on the legs
 
   // Stream state.
   struct Frame {
@@ -239,6 +240,14 @@ struct Characterizer::Impl {
     } else if (!oracle_only && o.method != MatchMethod::Oracle) {
       amplitude_gain = calibratedAmplitudeGain(it->second, o.method);
     }
+    if (o.stride_gain != 0) {
+      if (!(o.stride_gain >= 0.25 && o.stride_gain <= 4))
+        fail("characterize: stride gain " + std::to_string(o.stride_gain) + " is out of range (0.25 to 4; 1: off; 0: the model's calibration)");
+      stride_gain = o.stride_gain;
+    } else if (!oracle_only && o.method != MatchMethod::Oracle && o.root == RootScaling::Feet) {
+      // Only where the planted feet carry the root: under the source's root a longer stride slides.
+      stride_gain = calibratedStrideGain(it->second, o.method);
+    }
     x_mean = nn::jointStats(b.stats.x_mean, J);
     x_std = nn::jointStats(b.stats.x_std, J);
     y_mean = nn::jointStats(b.stats.y_mean, J);
@@ -302,6 +311,11 @@ struct Characterizer::Impl {
     AmplitudeGainOptions ao;
     ao.gain = amplitude_gain;
     amplitude = std::make_unique<AmplitudeGain>(ao, stream_fps, map.legJoints());
+    std::vector<char> not_legs = map.legJoints();  // CharacterizerOptions::stride_gain: the legs only
+    for (char& j : not_legs) j = !j;
+    AmplitudeGainOptions so;
+    so.gain = stride_gain;
+    stride = std::make_unique<AmplitudeGain>(so, stream_fps, not_legs);
     reset();
   }
 
@@ -346,6 +360,7 @@ struct Characterizer::Impl {
     if (planted_root) planted_root->reset();
     smoother->reset();
     amplitude->reset();
+    stride->reset();
     started = false;
     pushed = 0;
     ticks = 0;
@@ -638,6 +653,7 @@ struct Characterizer::Impl {
       smoother->applyRotations(out.rotations, velocities);
     }
     amplitude->apply(out.rotations);
+    stride->apply(out.rotations);
     carryOnFeet(out);
     smoother->applyHips(out.positions[0], out_root_rot.rotate(Vec3{newest[9], newest[10], newest[11]}));
     if (foot_ik) lockFeet(out);
@@ -684,6 +700,10 @@ double calibratedAmplitudeGain(const std::string& character_json, MatchMethod me
   return calibratedValue(character_json, "amplitude_gain", method, 0.25, 4, "amplitude gain", "0.25 to 4");
 }
 
+double calibratedStrideGain(const std::string& character_json, MatchMethod method) {
+  return calibratedValue(character_json, "stride_gain", method, 0.25, 4, "stride gain", "0.25 to 4");
+}
+
 double calibratedStyleStrength(const std::string& character_json, MatchMethod method) {
   return calibratedValue(character_json, "style_strength", method, 0, 3, "style strength", "0 to 3");
 }
@@ -703,6 +723,7 @@ const Skeleton& Characterizer::inputSkeleton() const { return impl_->map.skeleto
 const Skeleton& Characterizer::outputSkeleton() const { return impl_->character.skeleton; }
 double Characterizer::fps() const { return impl_->features.fps; }
 double Characterizer::amplitudeGain() const { return impl_->amplitude_gain; }
+double Characterizer::strideGain() const { return impl_->stride_gain; }
 double Characterizer::streamFps() const { return impl_->stream_fps; }
 int Characterizer::window() const { return impl_->T; }
 void Characterizer::reset() { impl_->reset(); }

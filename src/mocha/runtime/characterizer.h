@@ -67,6 +67,9 @@ bool parseMatchMethod(const std::string& name, MatchMethod& out);
 // ("amplitude_gain": {"ncm": g, "nn": g}, written by `mocha model calibrate`); 1 where it holds
 // none. Throws mocha::Error on a gain outside 0.25-4.
 double calibratedAmplitudeGain(const std::string& character_json, MatchMethod method);
+// The stride gain it holds for `method` ("stride_gain": {"ncm": g, "nn": g}, fitted with the
+// amplitude gains by `mocha model calibrate`); 1 where it holds none. Throws on a gain outside 0.25-4.
+double calibratedStrideGain(const std::string& character_json, MatchMethod method);
 
 // CharacterizerOptions::style_strength's "the character's own" (the default).
 inline constexpr double kStyleStrengthAuto = -1;
@@ -125,6 +128,15 @@ struct CharacterizerOptions {
   // before foot IK. 0: the character's gain calibrated for `method` in the bundle (`mocha model
   // calibrate`; 1 where it has none, and for the oracle); 1: off; otherwise 0.25 to 4.
   double amplitude_gain = 0;
+  // The legs' amplitude gain (ours; `--stride-gain`): the upper and lower legs', feet's and toes'
+  // rotations scaled about their running mean, as amplitude_gain scales the rest (which leaves the
+  // legs). With the root on the planted feet (RootScaling::Feet) a longer swing is a longer
+  // stride, so the body goes further per step: the network's legs stride short (a slow Xia walk
+  // into `feminine` goes 0.90 m/s, its real walks 1.23; 1.08 at 1.2). 0: the character's gain
+  // calibrated for `method` in the bundle (`mocha model calibrate`: the legs move as much as the
+  // character's real ones; 1 where it has none, for the oracle, and for the roots other than
+  // RootScaling::Feet, under which a longer stride slides); 1: off; otherwise 0.25 to 4.
+  double stride_gain = 0;
   // Style strength (ours, not the paper's): the characterizer decodes z_src + s (z_cha - z_src),
   // the character feature moved away from the source's own feature by s. 1: the character
   // feature as the matcher (or the database, the oracle) gives it, as the paper; above 1 the
@@ -197,6 +209,7 @@ class Characterizer {
   const Skeleton& outputSkeleton() const;  // the character's proportions
   double fps() const;                      // the model's rate (its networks' frame spacing)
   double amplitudeGain() const;            // the gain applied (CharacterizerOptions::amplitude_gain)
+  double strideGain() const;               // the legs' gain applied (CharacterizerOptions::stride_gain)
   double streamFps() const;                // poses are pushed and returned at this rate
   int window() const;                      // T
 
