@@ -272,6 +272,41 @@ TEST(Characterizer, TheStrideGainScalesTheLegsAlone) {
   EXPECT_EQ(Characterizer(b, o).strideGain(), 1.6);
 }
 
+// A source in a sustained flight (a jump) lifts the output's body so that its lower toe is as
+// high as the source's (less flight_height); a short hop (a run's flight) lifts nothing.
+TEST(Characterizer, ASourcesJumpLiftsTheBody) {
+  const ModelBundle b = readModelBundle(test::toyCharacterBundle());
+  CharacterizerOptions o;
+  o.character = "proud";
+  o.deterministic = true;
+  const double fps = b.features.fps;
+  // The source stands still (its first pose), then leaves the floor by `height` for `seconds`.
+  auto jump = [&](double height, double seconds) {
+    Motion m = toySource(b, 80);
+    for (int f = 0; f < m.frames; ++f) {
+      for (int j = 0; j < m.joints(); ++j) m.rotations[size_t(f * m.joints() + j)] = m.rotations[size_t(j)];
+      m.positions[size_t(f * m.joints())] = m.positions[0];
+      const double t = (f - 40) / fps;
+      if (t >= 0 && t < seconds) m.positions[size_t(f * m.joints())].y += height;
+    }
+    return m;
+  };
+  auto lift = [&](const Motion& src) {  // the hips' largest rise over the output without the lift
+    CharacterizerOptions off = o;
+    off.flight_height = -1;
+    const Motion with = Characterizer(b, o).run(src), without = Characterizer(b, off).run(src);
+    double most = 0;
+    for (int f = 0; f < src.frames; ++f) most = std::max(most, with.position(f, 0).y - without.position(f, 0).y);
+    return most;
+  };
+  EXPECT_GT(o.flight_height, 0);
+  EXPECT_GT(lift(jump(0.3, 0.6)), 0.1);       // up 0.3 m for 0.6 s: the body goes up most of it
+  EXPECT_LT(lift(jump(0.3, 0.1)), 1e-9);      // 0.1 s, a run's flight: nothing
+  EXPECT_LT(lift(jump(0.03, 0.6)), 1e-9);     // 3 cm: not a flight
+  o.flight_time = 9;
+  EXPECT_THROW(Characterizer(b, o), Error);
+}
+
 // The filter itself is tested in core/pose_filter_test.cpp (an untrained model's velocity
 // outputs are noise, so its damping is not asserted here): the first frame is the network's, the
 // later ones move, and a half-life of 0 is the network's output as it is.
@@ -631,6 +666,7 @@ TEST(Characterizer, NetworksAtTheModelsRateExtrapolateThePosesBetween) {
   o.root = RootScaling::None;
   o.smoothing.halflife = 0;  // the filter's state would carry the extrapolated frames on
   o.foot_ik = false;         // and foot IK's locks would too
+  o.flight_height = -1;      // and the flight lift's easing
   Characterizer every(b, o);
   o.networks_at_model_rate = true;
   Characterizer model_rate(b, o);

@@ -213,9 +213,11 @@ void characterizeEveryClip(const std::string& character) {
   // and 1.20x; with the calibrated stride gains of 2026-12-23, 1.19x and 1.02x, 1.04x and 1.17x.)
   // The punches stand on planted feet (their sources skate 0): so must the outputs, within 0.1
   // (foot IK holds a toe the source plants against 0.4 m of the pose's drift: 0.36 into
-  // `feminine` at 0.2 m). The jumps are measured, not asserted: the network, which has seen no
-  // jump, keeps the feet on the floor while the source flies, and they drag (0.6 into `feminine`,
-  // 0.4 into `elderly`, the sources 0.1).
+  // `feminine` at 0.2 m). The jumps slide more than their sources: the network, which has seen no
+  // jump, keeps the feet on the floor while the source flies, and they drag (0.64 into
+  // `feminine`, 0.43 into `elderly`, the sources 0.10; the flight lift, CharacterizerOptions::
+  // flight_height, takes them to 0.43 and 0.25: the take-off and the landing remain). Asserted:
+  // the lift holds them under 0.55.
   for (const auto& [content, v] : skates) {
     double out = 0, src = 0;
     for (size_t i = 0; i < v.size(); ++i) {
@@ -226,6 +228,8 @@ void characterizeEveryClip(const std::string& character) {
       std::printf("%s %s: skate %.3f at 30 fps, the sources %.3f\n", character.c_str(), content == "jump" ? "jumps" : "punches", out, src);
       if (content == "punch") {
         EXPECT_LT(out, src + 0.1) << character << "'s punches slide";
+      } else {
+        EXPECT_LT(out, 0.55) << character << "'s jumps slide: is the flight lift on?";
       }
       continue;
     }

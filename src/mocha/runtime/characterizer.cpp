@@ -154,7 +154,7 @@ struct Characterizer::Impl {
   std::unique_ptr<CausalReferenceFrame> reference;
   std::unique_ptr<FootIk> foot_ik;
   std::unique_ptr<PlantedRoot> planted_root;  // RootScaling::Feet
-  std::vector<int> toe_chains[2];             // RootScaling::Feet: each toe's chain from the hips' child down to the toe
+  std::vector<int> toe_chains[2];             // each toe's chain from the hips' child down to the toe (poseToe)
   std::unique_ptr<PoseFilter> smoother;
   double amplitude_gain = 1.0;  // CharacterizerOptions::amplitude_gain, or the bundle's calibration
   double stride_gain = 1.0;     // CharacterizerOptions::stride_gain, or the bundle's calibration
@@ -173,6 +173,8 @@ struct Characterizer::Impl {
   bool started = false;
   Vec3 out_root_pos, last_src_root_pos, source_step;
   std::deque<std::array<Vec3, 2>> toe_track;
+  double flight_lift = 0, source_ground = 1e9, airborne = 0;  // followFlight: the lift, the source's floor, its time in the air
+  double legs_ratio = 1;                                       // the character's legs over the model's
   Quat out_root_rot;
   std::vector<Vec3> gpos;
   std::vector<Quat> grot;
@@ -229,12 +231,18 @@ struct Characterizer::Impl {
     } else if (!(o.style_strength >= 0 && o.style_strength <= 3)) {
       fail("characterize: style strength " + std::to_string(o.style_strength) + " is out of range (0 to 3, or auto)");
     }
+    {
+      const double model_legs = legLength(b.skeleton, map), legs = legLength(character.skeleton, map);
+      legs_ratio = model_legs > 1e-9 && legs > 1e-9 ? legs / model_legs : 1.0;
+    }
     // The lowest a toe goes: the model's floor (its toe joint on a flat foot) on the character's legs.
     if (std::isnan(opt.foot.foot_height)) {
       const double floor = modelFloor(b);
-      const double model_legs = legLength(b.skeleton, map), legs = legLength(character.skeleton, map);
-      if (std::isfinite(floor)) opt.foot.foot_height = floor * (model_legs > 1e-9 && legs > 1e-9 ? legs / model_legs : 1.0);
+      if (std::isfinite(floor)) opt.foot.foot_height = floor * legs_ratio;
     }
+    if (!(std::isfinite(o.flight_height) && o.flight_height <= 1)) fail("characterize: flight height must be at most 1 m (negative: off)");
+    if (!(o.flight_time >= 0 && o.flight_time <= 2)) fail("characterize: flight time must be 0 to 2 s");
+    if (!(o.flight_halflife >= 0 && o.flight_halflife <= 1)) fail("characterize: flight half-life must be 0 to 1 s");
     if (o.amplitude_gain != 0) {
       amplitude_gain = o.amplitude_gain;
     } else if (!oracle_only && o.method != MatchMethod::Oracle) {
@@ -355,6 +363,9 @@ struct Characterizer::Impl {
   void reset() {
     stream.clear();
     toe_track.clear();
+    flight_lift = 0;
+    source_ground = 1e9;
+    airborne = 0;
     reference->reset();
     if (foot_ik) foot_ik->reset();
     if (planted_root) planted_root->reset();
@@ -615,22 +626,23 @@ struct Characterizer::Impl {
     out.positions[0] = out_root_pos + hips;
   }
 
+  // Toe `side` of `out` (its hips at `hips`): down its chain from the hips' child.
+  Vec3 poseToe(const Pose& out, int side, Vec3 hips) const {
+    Quat q = out.rotations[0];
+    for (int j : toe_chains[side]) {
+      hips = hips + q.rotate(out.positions[size_t(j)]);
+      q = q * out.rotations[size_t(j)];
+    }
+    return hips;
+  }
+
   // 5. RootScaling::Feet: the root moves so that the planted foot stays (PlantedRoot), from the
   // toes of the pose as it is shown (smoothed, with the amplitude gain), relative to the root: the
   // raw newest frames of consecutive windows put a toe centimetres apart (at 120 Hz, up to 10 cm),
   // which read as a foot sliding and carried the body in jumps.
   void carryOnFeet(Pose& out) {
     if (!planted_root) return;
-    Vec3 toes[2];
-    for (int s = 0; s < 2; ++s) {
-      Vec3 p = out.positions[0] - out_root_pos;
-      Quat q = out.rotations[0];
-      for (int j : toe_chains[s]) {
-        p = p + q.rotate(out.positions[size_t(j)]);
-        q = q * out.rotations[size_t(j)];
-      }
-      toes[s] = p;
-    }
+    const Vec3 toes[2] = {poseToe(out, 0, out.positions[0] - out_root_pos), poseToe(out, 1, out.positions[0] - out_root_pos)};
     const Vec3 from = out_root_pos - source_step;  // where the root was
     const Vec3 moved = planted_root->step(toes, from, source_step, sourceToeSpeed());
     if (!started) return;
@@ -655,8 +667,25 @@ struct Characterizer::Impl {
     amplitude->apply(out.rotations);
     stride->apply(out.rotations);
     carryOnFeet(out);
+    if (opt.flight_height >= 0) followFlight(out);
     smoother->applyHips(out.positions[0], out_root_rot.rotate(Vec3{newest[9], newest[10], newest[11]}));
     if (foot_ik) lockFeet(out);
+  }
+
+  // 5b. CharacterizerOptions::flight_height: the source in a sustained flight (a jump) lifts the
+  // body so that the output's lower toe is as high as the source's, on the character's legs.
+  void followFlight(Pose& out) {
+    if (toe_track.empty()) return;
+    const double src_lower = std::min(toe_track.back()[0].y, toe_track.back()[1].y);
+    source_ground = std::min(source_ground, src_lower);  // the lowest the source's toes have been
+    const double src_air = src_lower - source_ground;
+    airborne = src_air > opt.flight_height ? airborne + 1.0 / stream_fps : 0.0;
+    const double lowest = std::min(poseToe(out, 0, out.positions[0]).y, poseToe(out, 1, out.positions[0]).y);
+    const double floor = std::isfinite(opt.foot.foot_height) ? opt.foot.foot_height : kDefaultFootHeight;
+    const double want = airborne >= opt.flight_time ? std::max(0.0, (src_air - opt.flight_height) * legs_ratio - (lowest - floor)) : 0.0;
+    const double keep = std::exp(-std::log(2.0) / (std::max(opt.flight_halflife, 1e-6) * stream_fps));
+    flight_lift = started ? flight_lift * keep + want * (1 - keep) : 0.0;
+    out.positions[0].y += flight_lift;
   }
 
   // The source's toe's speed at the newest pose (m/s): its world path over the last model frame

@@ -123,6 +123,16 @@ struct CharacterizerOptions {
   // Lock the feet in contact (two-bone leg IK; which feet: `foot.contacts`). On by default: on
   // the shipped model's evaluation it takes the skate from 1.63x real motion's to 1.04x (docs/eval/).
   bool foot_ik = true;
+  // A jump (ours): the network, which has seen none (dataset 2 has no jump), keeps the feet on the
+  // floor while the source flies, and the body goes on with the source's path, so the feet drag.
+  // Where the source's lower toe has been more than flight_height above the lowest its toes have
+  // been for flight_time, the body is lifted so that the output's lower toe is as high (less
+  // flight_height, on the character's legs; the lift eased over flight_halflife). The Xia jumps'
+  // skate at 30 fps: `feminine` 0.64 -> 0.43, `elderly` 0.43 -> 0.25 (the sources 0.10); the
+  // runs' short flights stay below flight_time, and the evaluation does not move. Negative: off.
+  double flight_height = 0.05;  // m
+  double flight_time = 0.15;    // s
+  double flight_halflife = 0.03;  // s
   FootIkOptions foot;               // which feet are in contact, the lock's limits (core/foot_ik.h)
   // The output's amplitude gain (core/pose_filter.h: AmplitudeGain), applied after smoothing and
   // before foot IK. 0: the character's gain calibrated for `method` in the bundle (`mocha model
