@@ -42,7 +42,7 @@ struct FootIkOptions {
   // m: the same while the source's foot is planted (FootContacts Source and Either): the source
   // stands there, so the toe holds against more of the pose's drift (a Xia punch into `feminine`:
   // the network's foot wandered 0.28 m from the source's planted one and, let go of, slid along
-  // the floor after it; skate 0.36 -> 0.03 over the eight punches; docs/eval/README.md).
+  // the floor after it; skate 0.36 -> 0.05 over the eight punches; docs/eval/README.md).
   double source_unlock_radius = 0.4;
   // m: a toe let go of while still in contact locks again once it is within this of the pose's
   // own toe (the blend done); negative: only at the next contact.

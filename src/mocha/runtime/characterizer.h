@@ -142,7 +142,7 @@ struct CharacterizerOptions {
   // rotations scaled about their running mean, as amplitude_gain scales the rest (which leaves the
   // legs). With the root on the planted feet (RootScaling::Feet) a longer swing is a longer
   // stride, so the body goes further per step: the network's legs stride short (a slow Xia walk
-  // into `feminine` goes 0.90 m/s, its real walks 1.23; 1.08 at 1.2). 0: the character's gain
+  // into `feminine` went 0.90 m/s, its real walks 1.23; 1.07 at its calibrated 1.18). 0: the character's gain
   // calibrated for `method` in the bundle (`mocha model calibrate`: the legs move as much as the
   // character's real ones; 1 where it has none, for the oracle, and for the roots other than
   // RootScaling::Feet, under which a longer stride slides); 1: off; otherwise 0.25 to 4.
