@@ -175,6 +175,8 @@ struct Characterizer::Impl {
   std::deque<std::array<Vec3, 2>> toe_track;
   double flight_lift = 0, source_ground = 1e9, airborne = 0;  // followFlight: the lift, the source's floor, its time in the air
   double legs_ratio = 1;                                       // the character's legs over the model's
+  double toe_floor = kDefaultFootHeight;  // the lowest a toe goes on the character's legs (FootIkOptions::foot_height)
+  double flight_keep = 0;                 // the flight lift's easing per stream frame (setRate)
   Quat out_root_rot;
   std::vector<Vec3> gpos;
   std::vector<Quat> grot;
@@ -310,9 +312,11 @@ struct Characterizer::Impl {
     foot_ik.reset();
     if (opt.foot_ik) foot_ik = std::make_unique<FootIk>(map, opt.foot, stream_fps);
     planted_root.reset();
+    toe_floor = std::isfinite(opt.foot.foot_height) ? opt.foot.foot_height : kDefaultFootHeight;
+    flight_keep = std::exp(-std::log(2.0) / (std::max(opt.flight_halflife, 1e-6) * stream_fps));
     if (opt.root == RootScaling::Feet) {
       PlantedRootOptions po = opt.planted;
-      po.floor = std::isfinite(opt.foot.foot_height) ? opt.foot.foot_height : kDefaultFootHeight;
+      po.floor = toe_floor;
       planted_root = std::make_unique<PlantedRoot>(po, stream_fps);
     }
     smoother = std::make_unique<PoseFilter>(opt.smoothing, stream_fps);
@@ -681,10 +685,8 @@ struct Characterizer::Impl {
     const double src_air = src_lower - source_ground;
     airborne = src_air > opt.flight_height ? airborne + 1.0 / stream_fps : 0.0;
     const double lowest = std::min(poseToe(out, 0, out.positions[0]).y, poseToe(out, 1, out.positions[0]).y);
-    const double floor = std::isfinite(opt.foot.foot_height) ? opt.foot.foot_height : kDefaultFootHeight;
-    const double want = airborne >= opt.flight_time ? std::max(0.0, (src_air - opt.flight_height) * legs_ratio - (lowest - floor)) : 0.0;
-    const double keep = std::exp(-std::log(2.0) / (std::max(opt.flight_halflife, 1e-6) * stream_fps));
-    flight_lift = started ? flight_lift * keep + want * (1 - keep) : 0.0;
+    const double want = airborne >= opt.flight_time ? std::max(0.0, (src_air - opt.flight_height) * legs_ratio - (lowest - toe_floor)) : 0.0;
+    flight_lift = started ? flight_lift * flight_keep + want * (1 - flight_keep) : 0.0;
     out.positions[0].y += flight_lift;
   }
 
