@@ -265,5 +265,96 @@ TEST(Retarget, JointsWithoutARoleTakeTheCarriedRotations) {
   EXPECT_THROW(t.apply(moving(c, 2)), Error);
 }
 
+// A crouch on planted feet: the hips sink as the hip and knee bend (the thigh forward by theta,
+// the shin back by it, the foot flat), the toes still on legs whose thigh and shin are as long.
+Motion crouch(const Skeleton& s, int frames, double fps) {
+  Motion m;
+  m.skeleton = s;
+  m.frame_time = 1.0 / fps;
+  m.resize(frames);
+  for (int f = 0; f < frames; ++f) {
+    const double theta = 0.7 * (0.5 - 0.5 * std::cos(2 * kPi * f / (frames - 1)));  // down to 40 degrees and up again
+    for (int j = 0; j < s.size(); ++j) {
+      m.rotation(f, j) = Quat();
+      m.position(f, j) = s.offsets[j];
+    }
+    for (const char* x : {"_L", "_R"}) {
+      m.rotation(f, s.find(std::string("UpperLeg") + x)) = quatFromAxisAngle({1, 0, 0}, -theta);
+      m.rotation(f, s.find(std::string("LowerLeg") + x)) = quatFromAxisAngle({1, 0, 0}, 2 * theta);
+      m.rotation(f, s.find(std::string("Foot") + x)) = quatFromAxisAngle({1, 0, 0}, -theta);
+    }
+    m.position(f, 1) = Vec3{0, 0.95 - 0.84 * (1 - std::cos(theta)), 0};
+  }
+  return m;
+}
+
+// The furthest the left toe gets along the floor from where it was at the first frame (m).
+double toeDrift(const Motion& m) {
+  const int toe = m.skeleton.find("Toes_L");
+  const Vec3 start = global(m, 0).p[size_t(toe)];
+  double worst = 0;
+  for (int f = 0; f < m.frames; ++f) {
+    const Vec3 d = global(m, f).p[size_t(toe)] - start;
+    worst = std::max(worst, std::hypot(d.x, d.z));
+  }
+  return worst;
+}
+
+TEST(ContactRetarget, ASourcesPlantedToeStaysOnLegsOfOtherProportions) {
+  const Skeleton from = bandaiLike();
+  Skeleton to = bandaiLike();  // as long a leg (the root's scale 1), a longer thigh on a shorter shin
+  for (const char* x : {"_L", "_R"}) {
+    to.offsets[to.find(std::string("LowerLeg") + x)] = {0, -0.50, 0};
+    to.offsets[to.find(std::string("Foot") + x)] = {0, -0.34, 0};
+  }
+  const HumanoidRig a{from, mapHumanoid(from, "from"), {}}, b{to, mapHumanoid(to, "to"), {}};
+  const Motion m = crouch(from, 61, 60);
+  ASSERT_LT(toeDrift(m), 1e-9) << "the source's toe is planted";
+  // The plain retarget bends the other legs as the source's: the ankle goes 0.16 sin(theta)
+  // ahead of the hips (12 cm at 40 degrees), and the toe with it.
+  const Retarget plain(a, b);
+  ASSERT_NEAR(plain.rootScale(), 1.0, 1e-9);
+  const Motion slid = plain.apply(m);
+  EXPECT_GT(toeDrift(slid), 0.08);
+  ContactRetarget keep(a, b, 60);
+  const Motion kept = keep.apply(m);
+  EXPECT_LT(toeDrift(kept), 0.01);
+  EXPECT_TRUE(keep.planted(0) && keep.planted(1));
+  // Only the legs change, and the toes keep the retarget's heights.
+  const int toe = to.find("Toes_L"), chest = to.find("Chest");
+  for (int f = 0; f < m.frames; ++f) {
+    const Global g0 = global(slid, f), g1 = global(kept, f);
+    EXPECT_NEAR(g1.p[size_t(toe)].y, g0.p[size_t(toe)].y, 0.002) << "frame " << f;
+    EXPECT_LT(length(g1.p[size_t(chest)] - g0.p[size_t(chest)]), 1e-9);
+  }
+  // Again from a reset: the same motion; with no contact speed, the plain retarget.
+  const Motion again = keep.apply(m);
+  for (size_t i = 0; i < kept.rotations.size(); ++i) ASSERT_LT(angleBetween(again.rotations[i], kept.rotations[i]), 1e-9);
+  ContactRetargetOptions none;
+  none.contact_speed = 0;
+  const Motion off = ContactRetarget(a, b, 60, none).apply(m);
+  for (size_t i = 0; i < off.rotations.size(); ++i) ASSERT_LT(angleBetween(off.rotations[i], slid.rotations[i]), 1e-9);
+  // A motion at another rate than the retarget's is refused.
+  EXPECT_THROW(keep.apply(crouch(from, 31, 30)), Error);
+}
+
+TEST(ContactRetarget, AMovingToeIsNotHeld) {
+  // The source's hips and feet glide forward together (every toe at 0.5 m/s: no contact).
+  const Skeleton from = bandaiLike();
+  Skeleton to = from;
+  for (const char* x : {"_L", "_R"}) to.offsets[to.find(std::string("LowerLeg") + x)] = {0, -0.50, 0};
+  const HumanoidRig a{from, mapHumanoid(from, "from"), {}}, b{to, mapHumanoid(to, "to"), {}};
+  Motion m = crouch(from, 61, 60);
+  for (int f = 0; f < m.frames; ++f) m.position(f, 0) = Vec3{0, 0, 0.5 * f / 60.0};
+  ContactRetarget keep(a, b, 60);
+  const Motion kept = keep.apply(m), plain = Retarget(a, b).apply(m);
+  EXPECT_FALSE(keep.planted(0) || keep.planted(1));
+  // (two-bone IK reaching the pose's own straight leg bends it by a few thousandths of a degree)
+  for (int f = 0; f < m.frames; ++f) {
+    const Global g0 = global(plain, f), g1 = global(kept, f);
+    for (int j = 0; j < to.size(); ++j) ASSERT_LT(length(g1.p[size_t(j)] - g0.p[size_t(j)]), 1e-3) << "frame " << f << ", " << to.names[size_t(j)];
+  }
+}
+
 }  // namespace
 }  // namespace mocha

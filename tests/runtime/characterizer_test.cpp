@@ -280,32 +280,44 @@ TEST(Characterizer, ASourcesJumpLiftsTheBody) {
   o.character = "proud";
   o.deterministic = true;
   const double fps = b.features.fps;
-  // The source stands still (its first pose), then leaves the floor by `height` for `seconds`.
-  auto jump = [&](double height, double seconds) {
+  // The source holds its first pose, gliding along at `glide` m/s (its toes never stand: a run's
+  // flight leaves from a moving foot) or standing, then leaves the floor by `height` for `seconds`.
+  auto jump = [&](double height, double seconds, double glide = 0) {
     Motion m = toySource(b, 80);
     for (int f = 0; f < m.frames; ++f) {
       for (int j = 0; j < m.joints(); ++j) m.rotations[size_t(f * m.joints() + j)] = m.rotations[size_t(j)];
-      m.positions[size_t(f * m.joints())] = m.positions[0];
+      m.positions[size_t(f * m.joints())] = m.positions[0] + Vec3{glide * f / fps, 0, 0};
       const double t = (f - 40) / fps;
       if (t >= 0 && t < seconds) m.positions[size_t(f * m.joints())].y += height;
     }
     return m;
   };
-  auto lift = [&](const Motion& src) {  // the hips' largest rise over the output without the lift
-    CharacterizerOptions off = o;
+  auto lift = [&](const Motion& src, const CharacterizerOptions& with_lift) {  // the hips' largest rise over the output without the lift
+    CharacterizerOptions off = with_lift;
     off.flight_height = -1;
-    const Motion with = Characterizer(b, o).run(src), without = Characterizer(b, off).run(src);
+    const Motion with = Characterizer(b, with_lift).run(src), without = Characterizer(b, off).run(src);
     double most = 0;
     for (int f = 0; f < src.frames; ++f) most = std::max(most, with.position(f, 0).y - without.position(f, 0).y);
     return most;
   };
   EXPECT_GT(o.flight_height, 0);
+  EXPECT_GT(o.flight_takeoff, 0);
   // Up 0.3 m for 0.6 s: the body goes up (by how much depends on where the untrained toy
   // network's own toes are: 0.09-0.25 m; not asserted).
-  EXPECT_GT(lift(jump(0.3, 0.6)), 0.03);
-  EXPECT_LT(lift(jump(0.3, 0.1)), 1e-9);      // 0.1 s, a run's flight: nothing
-  EXPECT_LT(lift(jump(0.03, 0.6)), 1e-9);     // 3 cm: not a flight
+  EXPECT_GT(lift(jump(0.3, 0.6), o), 0.03);
+  // For 0.1 s: from both feet standing, a jump, lifted at once; from moving feet, a run's flight,
+  // nothing (shorter than flight_time); 3 cm up is no flight.
+  EXPECT_GT(lift(jump(0.3, 0.1), o), 0.03);
+  EXPECT_LT(lift(jump(0.3, 0.1, 1.0), o), 1e-9);
+  EXPECT_LT(lift(jump(0.03, 0.6), o), 1e-9);
+  CharacterizerOptions sustained = o;  // only the sustained flights
+  sustained.flight_takeoff = -1;
+  EXPECT_LT(lift(jump(0.3, 0.1), sustained), 1e-9);
+  EXPECT_GT(lift(jump(0.3, 0.6), sustained), 0.03);
   o.flight_time = 9;
+  EXPECT_THROW(Characterizer(b, o), Error);
+  o.flight_time = 0.15;
+  o.flight_takeoff = std::nan("");
   EXPECT_THROW(Characterizer(b, o), Error);
 }
 

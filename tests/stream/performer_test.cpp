@@ -215,6 +215,62 @@ TEST(Performer, ASkeletonChangeRetargetsAndARigThatIsNoHumanoidIsRefused) {
   EXPECT_EQ(p.counts().unmappable, 5);
 }
 
+// A sender whose legs are not the model's (a longer thigh on a shorter shin, as long a leg)
+// crouches on planted feet: its hips go back as they sink. The retarget keeps its toes where they
+// stand on the model's legs (the plain retarget slides them back with the hips).
+TEST(Performer, TheRetargetKeepsTheSendersPlantedFeet) {
+  Skeleton legs = test::mochaSkeleton();
+  for (const char* side : {"Left", "Right"}) {
+    legs.offsets[legs.find(std::string(side) + "Leg")] = {0, -0.50, 0};
+    legs.offsets[legs.find(std::string(side) + "Foot")] = {0, -0.34, 0};
+  }
+  Sender s;
+  s.rig = std::make_shared<const Skeleton>(legs);
+  s.m = test::syntheticMotion(legs, 60, 30, 4);
+  for (int f = 0; f < s.m.frames; ++f) {
+    const double theta = 0.7 * (0.5 - 0.5 * std::cos(2 * kPi * f / (s.m.frames - 1)));
+    for (int j = 0; j < legs.size(); ++j) {
+      s.m.rotation(f, j) = Quat();
+      s.m.position(f, j) = legs.offsets[j];
+    }
+    for (const char* side : {"Left", "Right"}) {
+      s.m.rotation(f, legs.find(std::string(side) + "UpLeg")) = quatFromAxisAngle({1, 0, 0}, -theta);
+      s.m.rotation(f, legs.find(std::string(side) + "Leg")) = quatFromAxisAngle({1, 0, 0}, 2 * theta);
+      s.m.rotation(f, legs.find(std::string(side) + "Foot")) = quatFromAxisAngle({1, 0, 0}, -theta);
+    }
+    // The thigh puts the ankle 0.16 sin(theta) ahead of the hips: the hips go back as much.
+    s.m.position(f, 0) = Vec3{0, 0.95 - 0.84 * (1 - std::cos(theta)), -0.16 * std::sin(theta)};
+  }
+  auto drift = [&](bool keep) {  // the furthest the model's left toe gets along the floor
+    PerformerOptions o = toyOptions();
+    o.stream_fps = 30;
+    o.keep_contacts = keep;
+    Performer p(toyModel(), o);
+    const Skeleton& net = p.characterizer().inputSkeleton();
+    const int toe = net.find("LeftToeBase");
+    Motion one;
+    one.skeleton = net;
+    one.resize(1);
+    std::vector<Vec3> gp;
+    std::vector<Quat> gr;
+    Vec3 first;
+    double worst = 0;
+    for (int k = 0; k < s.m.frames; ++k) {
+      p.receive(s.frame(k));
+      const Pose& src = p.pending().back().source;
+      std::copy(src.rotations.begin(), src.rotations.end(), one.rotations.begin());
+      std::copy(src.positions.begin(), src.positions.end(), one.positions.begin());
+      forwardKinematics(one, 0, gp, gr);
+      if (k == 0) first = gp[size_t(toe)];
+      worst = std::max(worst, std::hypot(gp[size_t(toe)].x - first.x, gp[size_t(toe)].z - first.z));
+      p.characterize();
+    }
+    return worst;
+  };
+  EXPECT_GT(drift(false), 0.08);
+  EXPECT_LT(drift(true), 0.01);
+}
+
 TEST(Performer, PerformersBatchedGiveWhatEachGivesAlone) {
   // Three performers (two characters) through characterizeAll, against three alone.
   Sender s;

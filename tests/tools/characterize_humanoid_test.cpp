@@ -52,7 +52,9 @@ struct Look {
   bool finite = true;
   double bone_change_mm = 0;  // largest change of a bone's length over the clip
   double path_m = 0;          // horizontal path of the hips
+  double reach_m = 0;         // the furthest the hips get from where they start, horizontally
   double floor_m = 0;         // median over frames of the lowest toe's height
+  double low_m = 0;           // its lower quartile: the floor under a jump as high as Xia's tuck jumps (half their frames in the air)
   double skate = 0;           // eval::plausibility's skate ratio
   double skate30 = 0;         // the same at 30 fps (the rate of Bandai's real clips: toe speeds over 4x the frame time at 120 Hz)
 };
@@ -63,7 +65,7 @@ Look look(const Motion& m, const SkeletonMap& map) {
   std::vector<Quat> q;
   std::vector<double> lowest;
   std::vector<double> lmin(size_t(m.joints()), 1e9), lmax(size_t(m.joints()), -1e9);
-  Vec3 last{0, 0, 0};
+  Vec3 last{0, 0, 0}, first{0, 0, 0};
   for (int f = 0; f < m.frames; ++f) {
     forwardKinematics(m, f, p, q);
     for (int j = 0; j < m.joints(); ++j) {
@@ -76,12 +78,16 @@ Look look(const Motion& m, const SkeletonMap& map) {
     }
     const Vec3 hips = p[size_t(map.source_index[0])];
     if (f > 0) l.path_m += std::hypot(hips.x - last.x, hips.z - last.z);
+    if (f == 0) first = hips;
+    l.reach_m = std::max(l.reach_m, std::hypot(hips.x - first.x, hips.z - first.z));
     last = hips;
     lowest.push_back(std::min(p[size_t(map.source_index[size_t(map.left_toe)])].y, p[size_t(map.source_index[size_t(map.right_toe)])].y));
   }
   for (int j = 1; j < m.joints(); ++j) l.bone_change_mm = std::max(l.bone_change_mm, 1000 * (lmax[size_t(j)] - lmin[size_t(j)]));
   std::nth_element(lowest.begin(), lowest.begin() + long(lowest.size() / 2), lowest.end());
   l.floor_m = lowest[lowest.size() / 2];
+  std::nth_element(lowest.begin(), lowest.begin() + long(lowest.size() / 4), lowest.end());
+  l.low_m = lowest[lowest.size() / 4];
   const Motion net = extractMotion(m, map);
   l.skate = eval::plausibility(net, map).skate_ratio;
   l.skate30 = std::abs(net.fps() - 30) < 1e-6 ? l.skate : eval::plausibility(resampleMotion(net, 30), map).skate_ratio;
@@ -106,7 +112,7 @@ double median(std::vector<double> v) {
 // What the character's real motion gives the guards: its style's dataset-2 clips (the ones its
 // matcher was trained on), on the character's rig (the legs' ratio scales heights and speeds).
 struct RealGait {
-  double floor_m = 0;  // median over the style's clips of their floor (Look::floor_m)
+  double floor_m = 0;  // median over the style's clips of their floor (Look::low_m)
   // Per content ("walk", "run"): the median hips speed of the style's clips, and the pace, that
   // over the `normal` style's (elderly: walks 0.69x, runs 0.44x); the style's clips' mean skate
   // (Look::skate30: a walk's swing foot passes low, so real walks score about 0.5).
@@ -142,7 +148,7 @@ RealGait realGait(const ModelBundle& model, const std::string& character) {
     const double speed = l.path_m / std::max(1e-9, c.motion.duration());
     if (clip.style == "normal" && gait) normal[clip.content].push_back(speed);
     if (clip.style != style) continue;
-    floors.push_back(legs * l.floor_m);
+    floors.push_back(legs * l.low_m);
     if (gait) speeds[clip.content].push_back(legs * speed);
     if (gait) skates[clip.content].push_back(l.skate30);
   }
@@ -184,10 +190,12 @@ void characterizeEveryClip(const std::string& character) {
     // The source's path on the model's legs.
     const ModelInput in = loadModelInput(clip, model);
     const double duration = in.clip.motion.duration();
-    const double source_speed = s.path_m * Retarget(in.rig, modelRig(model, model.skeleton)).rootScale() / duration;
+    const double legs = Retarget(in.rig, modelRig(model, model.skeleton)).rootScale();
+    const double source_speed = s.path_m * legs / duration;
     const double speed = o.path_m / duration;
-    std::printf("%-18s %-9s floor %6.3f (source %6.3f) m, hips %4.2f m/s (source %4.2f), skate %.2f (%.2f), bones %.2f mm\n", name(clip).c_str(),
-                character.c_str(), o.floor_m, s.floor_m, speed, source_speed, o.skate, s.skate, o.bone_change_mm);
+    std::printf("%-18s %-9s floor %6.3f (source %6.3f) m, hips %4.2f m/s (source %4.2f), reach %.2f (%.2f) m, skate %.2f (%.2f), bones %.2f mm\n",
+                name(clip).c_str(), character.c_str(), o.low_m, s.low_m, speed, source_speed, o.reach_m, s.reach_m * legs, o.skate, s.skate,
+                o.bone_change_mm);
     // The punches and jumps too (dataset 2, the matchers' data, has neither).
     const std::string kind = !content.empty() ? content : id == "16" ? "jump" : id == "18" ? "punch" : "";
     if (!kind.empty()) {
@@ -196,9 +204,14 @@ void characterizeEveryClip(const std::string& character) {
     }
     EXPECT_TRUE(o.finite) << clip;
     EXPECT_LT(o.bone_change_mm, 0.1) << clip;
-    EXPECT_NEAR(o.floor_m, real.floor_m, 0.025) << clip << ": the feet are not on the floor as the character's are";
-    // The issue asks for 0.5-2x of the path a person expects.
-    if (s.path_m > 0.5) {
+    EXPECT_NEAR(o.low_m, real.floor_m, 0.025) << clip << ": the feet are not on the floor as the character's are";
+    // The issue asks for 0.5-2x of the path a person expects. A source that stands in place (the
+    // punches: 0.03-0.09 m of path) has no path to scale: the output's hips sway as the
+    // character's weight shifts (0.14-0.49 m/s of path into `feminine`, ±5-10 cm over the planted
+    // feet), and must stay where the source stands, within 0.15 m of its own reach.
+    if (s.path_m <= 0.5) {
+      EXPECT_LT(o.reach_m, s.reach_m * legs + 0.15) << clip << ": the body wanders off where the source stands";
+    } else {
       const double pace = content.empty() ? std::max(1.0, real.pace.at("walk")) : real.pace.at(content);
       if (!content.empty()) {
         EXPECT_GT(speed, 0.5 * source_speed * pace) << clip << ": a " << content << " at " << pace << "x the pace";
@@ -211,13 +224,12 @@ void characterizeEveryClip(const std::string& character) {
   // their sources (Xia's swings pass low too: its runs score 0.49, real feminine runs 0.42), at
   // 30 fps. (On 2026-12-22 the runs: feminine 1.36x real and 1.17x the sources, elderly 1.06x
   // and 1.20x; with the calibrated stride gains of 2026-12-23, 1.19x and 1.02x, 1.04x and 1.17x.)
-  // The punches stand on planted feet (their sources skate 0): so must the outputs, within 0.1
-  // (foot IK holds a toe the source plants against 0.4 m of the pose's drift: 0.36 into
-  // `feminine` at 0.2 m). The jumps slide more than their sources: the network, which has seen no
-  // jump, keeps the feet on the floor while the source flies, and they drag (0.64 into
-  // `feminine`, 0.43 into `elderly`, the sources 0.10; the flight lift, CharacterizerOptions::
-  // flight_height, takes them to 0.43 and 0.25: the take-off and the landing remain). Asserted:
-  // the lift holds them under 0.55.
+  // The punches and the jumps (contents the matchers never saw) slide no more than their sources,
+  // within 0.1: the punches stand on planted feet (the sources 0.00; foot IK holds a toe the source
+  // plants against 0.4 m of the pose's drift: 0.36 into `feminine` at 0.2 m); the jumps crouch,
+  // fly and land (the sources 0.10; 2026-12-24: 0.17 into `feminine`, 0.12 into `elderly`, from
+  // 0.43 and 0.25: the retarget keeps the crouch's planted feet, core/retarget.h ContactRetarget,
+  // and a take-off from both feet lifts the body at once, CharacterizerOptions::flight_takeoff).
   for (const auto& [content, v] : skates) {
     double out = 0, src = 0;
     for (size_t i = 0; i < v.size(); ++i) {
@@ -226,11 +238,7 @@ void characterizeEveryClip(const std::string& character) {
     }
     if (content == "jump" || content == "punch") {
       std::printf("%s %s: skate %.3f at 30 fps, the sources %.3f\n", character.c_str(), content == "jump" ? "jumps" : "punches", out, src);
-      if (content == "punch") {
-        EXPECT_LT(out, src + 0.1) << character << "'s punches slide";
-      } else {
-        EXPECT_LT(out, 0.55) << character << "'s jumps slide: is the flight lift on?";
-      }
+      EXPECT_LT(out, src + 0.1) << character << "'s " << (content == "jump" ? "jumps" : "punches") << " slide";
       continue;
     }
     std::printf("%s %ss: skate %.3f at 30 fps, the sources %.3f (%.2fx), the character's real %ss %.3f (%.2fx)\n", character.c_str(),
@@ -264,14 +272,16 @@ TEST(CliCharacterizeXia, TheRetargetedInputKeepsTheFloorThePathAndTheContacts) {
     // The hips travel the source's path scaled by the legs' ratio.
     const double scale = Retarget(in.rig, modelRig(model, model.skeleton)).rootScale();
     EXPECT_NEAR(o.path_m, s.path_m * scale, 0.01 + 0.01 * s.path_m) << clip;
+    EXPECT_LT(o.skate, s.skate + 0.1) << clip << ": the retarget slides a planted foot";
     skate_in += o.skate / double(clips.size());
     skate_src += s.skate / double(clips.size());
   }
-  // Rigs differ in their shins, thighs and where the toe joint sits, so single clips slide more
-  // or less than their source (0.29 -> 0.68 at worst, 0.35 -> 0.22 at best); over the clips the
-  // retarget adds no sliding.
+  // Rigs differ in their shins, thighs and where the toe joint sits: the plain retarget slid
+  // single clips' planted feet (a run 0.29 -> 0.68); the retarget that keeps the source's contacts
+  // (ContactRetarget) adds at most 0.07 to a clip (a run's swing passes low on the model's legs)
+  // and takes the 32 clips from 0.287 to 0.222.
   std::printf("skate over %zu clips: %.3f retargeted, %.3f the source\n", clips.size(), skate_in, skate_src);
-  EXPECT_LT(skate_in, skate_src + 0.03);
+  EXPECT_LT(skate_in, skate_src);
 }
 
 // With --rig input, the output is on the input's own skeleton: its joints, channels and units,

@@ -162,10 +162,18 @@ TEST(CliLive, AXiaClipThroughVmcReachesTheModelAsTheFileDoes) {
     live::vmcPose(received, vm.skeleton, &vm.rotations[size_t(f) * vm.joints()], &vm.positions[size_t(f) * vm.joints()]);
   }
   const HumanoidRig vmc{vm.skeleton, mapHumanoid(vm.skeleton, "vmc"), {}};
-  const Motion net = Retarget(vmc, modelRig(model, model.skeleton)).apply(vm);
+  const Motion net = ContactRetarget(vmc, modelRig(model, model.skeleton), vm.fps(), modelContacts(model)).apply(vm);  // as the performer
   // The file's input also stands on the model's floor (modelFloor: measured over the whole clip,
   // which a stream does not have up front): the same up to one vertical shift.
-  double worst_deg = 0, worst_mm = 0;
+  double worst_deg = 0, worst_mm = 0, legs_deg = 0, legs_mm = 0;
+  // The legs: the retarget holds the toes the source plants, judged on each rig's own toes, and
+  // the VMC rig's toe joint stands 1-2 cm from the CMU rig's (6 of the 654 toe-frames are judged
+  // otherwise, at the contact speed's edge).
+  const HumanoidRig net_rig = modelRig(model, model.skeleton);
+  std::vector<bool> leg(size_t(net.joints()), false);
+  using R = HumanoidRole;
+  for (R r : {R::LeftUpperLeg, R::LeftLowerLeg, R::LeftFoot, R::LeftToes, R::RightUpperLeg, R::RightLowerLeg, R::RightFoot, R::RightToes})
+    if (net_rig.map[r] >= 0) leg[size_t(net_rig.map[r])] = true;
   std::vector<Vec3> p0, p1;
   std::vector<Quat> q0, q1;
   forwardKinematics(direct.net, 0, p0, q0);
@@ -179,13 +187,18 @@ TEST(CliLive, AXiaClipThroughVmcReachesTheModelAsTheFileDoes) {
     forwardKinematics(direct.net, f, p0, q0);
     forwardKinematics(net, f, p1, q1);
     for (int j = 0; j < net.joints(); ++j) {
-      worst_deg = std::max(worst_deg, radToDeg(angleBetween(q0[size_t(j)], q1[size_t(j)])));
-      worst_mm = std::max(worst_mm, 1000 * length(p0[size_t(j)] - shift - p1[size_t(j)]));
+      double& deg = leg[size_t(j)] ? legs_deg : worst_deg;
+      double& mm = leg[size_t(j)] ? legs_mm : worst_mm;
+      deg = std::max(deg, radToDeg(angleBetween(q0[size_t(j)], q1[size_t(j)])));
+      mm = std::max(mm, 1000 * length(p0[size_t(j)] - shift - p1[size_t(j)]));
     }
   }
-  std::printf("through VMC: %.3g deg, %.3g mm from the file's (its floor %.1f mm higher)\n", worst_deg, worst_mm, 1000 * shift.y);
+  std::printf("through VMC: %.3g deg, %.3g mm from the file's (its floor %.1f mm higher); the legs %.3g deg, %.3g mm\n", worst_deg, worst_mm,
+              1000 * shift.y, legs_deg, legs_mm);
   EXPECT_LT(worst_deg, 0.05);
   EXPECT_LT(worst_mm, 1.0);
+  EXPECT_LT(legs_deg, 3.0);
+  EXPECT_LT(legs_mm, 15.0);
 }
 
 TEST(CliLive, AVmcStreamIsCharacterizedFrameByFrameSentOnAndRecorded) {

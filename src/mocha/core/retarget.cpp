@@ -217,4 +217,81 @@ Motion Retarget::apply(const Motion& m, const Motion* carry) const {
   return out;
 }
 
+std::array<FootIkLeg, 2> humanoidLegs(const HumanoidMap& map) {
+  auto leg = [&](R upper, R lower, R foot, R toes) {
+    FootIkLeg l{map[upper], map[lower], map[foot], map[toes]};
+    if (l.toe < 0) l.toe = l.ankle;
+    return l;
+  };
+  return {leg(R::LeftUpperLeg, R::LeftLowerLeg, R::LeftFoot, R::LeftToes), leg(R::RightUpperLeg, R::RightLowerLeg, R::RightFoot, R::RightToes)};
+}
+
+ContactRetarget::ContactRetarget(const HumanoidRig& from, const HumanoidRig& to, double fps, const ContactRetargetOptions& options,
+                                 const RetargetOptions& retarget)
+    : retarget_(from, to, retarget), opt_(options), from_(from.skeleton) {
+  if (!(fps >= 1 && fps <= 1000)) fail("retarget: a rate of " + std::to_string(fps) + " Hz is out of range (1 to 1000)");
+  if (!(opt_.contact_speed >= 0) || !(opt_.speed_window >= 0)) fail("retarget: the contact speed and its window must not be negative");
+  dt_ = 1.0 / fps;
+  window_ = std::max(1, int(std::lround(opt_.speed_window * fps)));
+  const std::array<FootIkLeg, 2> src = humanoidLegs(from.map), dst = humanoidLegs(to.map);
+  from_toes_ = {src[0].toe, src[1].toe};
+  bool legs = from_toes_[0] >= 0 && from_toes_[1] >= 0;
+  for (const FootIkLeg& l : dst) legs = legs && l.upper >= 0 && l.lower >= 0 && l.ankle >= 0 && l.toe >= 0;
+  if (legs && opt_.contact_speed > 0) {
+    FootIkOptions fo = opt_.foot;
+    fo.contacts = FootContacts::Source;
+    fo.foot_height = -1e9;  // the retarget's heights
+    ik_ = std::make_unique<FootIk>(to.skeleton.parents, dst, fo, fps, rigUp(to));
+  }
+}
+
+ContactRetarget::~ContactRetarget() = default;
+
+void ContactRetarget::reset() {
+  track_.clear();
+  planted_[0] = planted_[1] = false;
+  if (ik_) ik_->reset();
+}
+
+void ContactRetarget::applyFrame(const Quat* rot, const Vec3* pos, Quat* out_rot, Vec3* out_pos) {
+  retarget_.applyFrame(rot, pos, nullptr, out_rot, out_pos);
+  if (!ik_) return;
+  // The source's toes in its world, and their speed over the window, on the target's legs.
+  const int S = from_.size();
+  gp_.resize(size_t(S));
+  gr_.resize(size_t(S));
+  for (int j = 0; j < S; ++j) {
+    const int p = from_.parents[j];
+    gr_[size_t(j)] = p < 0 ? rot[j] : gr_[size_t(p)] * rot[j];
+    gp_[size_t(j)] = p < 0 ? pos[j] : gp_[size_t(p)] + gr_[size_t(p)].rotate(pos[j]);
+  }
+  track_.push_back({gp_[size_t(from_toes_[0])], gp_[size_t(from_toes_[1])]});
+  while (int(track_.size()) > window_ + 1) track_.pop_front();
+  const double frames = double(track_.size() - 1);
+  for (int s = 0; s < 2; ++s) {
+    // (the first frame has no speed: no contact yet)
+    const double speed = length(track_.back()[size_t(s)] - track_.front()[size_t(s)]) * retarget_.rootScale() / (std::max(frames, 1.0) * dt_);
+    planted_[s] = frames > 0 && speed < opt_.contact_speed;
+  }
+  const int T = retarget_.target().size();
+  rot_.assign(out_rot, out_rot + T);
+  pos_.assign(out_pos, out_pos + T);
+  ik_->apply(rot_, pos_, planted_);
+  std::copy(rot_.begin(), rot_.end(), out_rot);
+}
+
+Motion ContactRetarget::apply(const Motion& m) {
+  if (m.joints() != from_.size()) fail("retarget: the motion has " + std::to_string(m.joints()) + " joints, the source skeleton " + std::to_string(from_.size()));
+  if (std::abs(m.fps() * dt_ - 1) > 1e-6) fail("retarget: the motion is at " + std::to_string(m.fps()) + " fps, the contacts' retarget at " + std::to_string(1 / dt_));
+  reset();
+  Motion out;
+  out.skeleton = retarget_.target();
+  out.frame_time = m.frame_time;
+  out.resize(m.frames);
+  for (int f = 0; f < m.frames; ++f)
+    applyFrame(&m.rotations[size_t(f) * from_.size()], &m.positions[size_t(f) * from_.size()], &out.rotations[size_t(f) * out.joints()],
+               &out.positions[size_t(f) * out.joints()]);
+  return out;
+}
+
 }  // namespace mocha

@@ -20,8 +20,12 @@
 // Motion's (metres, any rate): the root's path is scaled by the ratio of the T-poses' leg lengths.
 #pragma once
 
+#include <array>
+#include <deque>
+#include <memory>
 #include <vector>
 
+#include "mocha/core/foot_ik.h"
 #include "mocha/core/humanoid.h"
 #include "mocha/core/skeleton.h"
 
@@ -83,6 +87,57 @@ class Retarget {
   int from_hips_ = 0, to_hips_ = 0;
   Quat world_;
   double scale_ = 1;
+};
+
+// A rig's legs for foot IK (core/foot_ik.h), left then right: its upper and lower legs, feet and
+// toes (the foot itself on a rig without toes); a leg missing a role has -1 there.
+std::array<FootIkLeg, 2> humanoidLegs(const HumanoidMap& map);
+
+// The retarget keeps the source's planted feet planted (ContactRetarget).
+struct ContactRetargetOptions {
+  // m/s on the target's legs (the source's toe speed times Retarget::rootScale): a source toe
+  // slower than this stands (the model's features' contact_speed, core/features.h); 0: none
+  // does (the plain retarget).
+  double contact_speed = 0.2;
+  // s: a toe's speed is its path over this long before the frame (at least one frame; the
+  // model's frame time, as the characterizer measures its source's toes).
+  double speed_window = 1.0 / 30;
+  // The lock (contacts: the source's; no floor: the toes keep the retarget's heights).
+  FootIkOptions foot;
+};
+
+// A retarget that keeps the source's contacts, frame by frame (causal, for files and streams):
+// two rigs' legs differ in their thighs, shins and feet, so the source's hips' path scaled by the
+// legs' ratio, on the source's leg rotations, moves a foot the source plants (a Xia jump's
+// crouch: its toes went 0.2-0.3 m/s on the model's legs while the source's stood, and neither
+// the network nor the characterizer's foot IK saw a planted foot). While a source toe stands,
+// the target's toe is locked along the floor where the contact began (two-bone IK on the
+// target's legs: FootIk with the source's contacts); heights stay the retarget's.
+class ContactRetarget {
+ public:
+  ContactRetarget(const HumanoidRig& from, const HumanoidRig& to, double fps, const ContactRetargetOptions& options = {},
+                  const RetargetOptions& retarget = {});
+  ~ContactRetarget();
+  void reset();  // a new take: no contact, no lock
+  // As Retarget::applyFrame (no carried rotations), the next frame of the take.
+  void applyFrame(const Quat* rot, const Vec3* pos, Quat* out_rot, Vec3* out_pos);
+  Motion apply(const Motion& m);  // a whole motion at `fps`, from a reset
+  const Retarget& retarget() const { return retarget_; }
+  bool planted(int side) const { return planted_[side]; }  // the source's toe stood at the last frame
+
+ private:
+  Retarget retarget_;
+  ContactRetargetOptions opt_;
+  Skeleton from_;
+  std::array<int, 2> from_toes_{-1, -1};
+  double dt_ = 1.0 / 30;
+  int window_ = 1;
+  std::deque<std::array<Vec3, 2>> track_;  // the source's toes, the last window_ + 1 frames
+  std::unique_ptr<FootIk> ik_;             // null where either rig lacks a leg
+  bool planted_[2] = {false, false};
+  std::vector<Quat> rot_;
+  std::vector<Vec3> pos_, gp_;
+  std::vector<Quat> gr_;
 };
 
 }  // namespace mocha

@@ -129,6 +129,13 @@ std::string ModelInput::how() const {
   return retargeted ? "humanoid roles, retargeted onto the model's skeleton" : "profile '" + profile_map.profile.name + "'";
 }
 
+ContactRetargetOptions modelContacts(const ModelBundle& model) {
+  ContactRetargetOptions o;
+  o.contact_speed = model.features.contact_speed;
+  o.speed_window = 1.0 / model.features.fps;
+  return o;
+}
+
 ModelInput loadModelInput(const std::string& path, const ModelBundle& model, const ModelInputOptions& o) {
   ModelInput in;
   BvhReadOptions ro;
@@ -154,13 +161,17 @@ ModelInput loadModelInput(const std::string& path, const ModelBundle& model, con
     }
     in.rig.skeleton = m.skeleton;
     if (!restStands(m.skeleton, in.rig.map)) in.rig.standing = meanPose(m);
-    in.net = Retarget(in.rig, modelRig(model, model.skeleton)).apply(m);
+    const HumanoidRig net_rig = modelRig(model, model.skeleton);
+    if (o.keep_contacts) {
+      in.net = ContactRetarget(in.rig, net_rig, m.fps(), modelContacts(model)).apply(m);
+    } else {
+      in.net = Retarget(in.rig, net_rig).apply(m);
+    }
     in.retargeted = true;
     // The toes where the model's data has them: a rig's toe joint sits at its own height above
     // the sole (CMU's at it, Bandai's 4.3 cm up), which the legs' ratio does not carry.
     const double floor = modelFloor(model);
     if (std::isfinite(floor)) {
-      const HumanoidRig net_rig = modelRig(model, model.skeleton);
       const Vec3 up = rigUp(net_rig);
       shiftRoots(in.net, up * (floor - floorHeight(in.net, net_rig.map, up)));
     }
@@ -269,14 +280,7 @@ std::vector<std::array<double, 2>> toeSpeeds(const Motion& m, const int toes[2],
 // for frame), its contacts below `contact_speed` m/s (the characterizer's, core/features.h).
 void lockFeetOnRig(Motion& r, const HumanoidMap& map, const Vec3& up, const std::vector<std::array<double, 2>>& source_toes,
                    double contact_speed, const FootIkOptions& options) {
-  using R = HumanoidRole;
-  auto leg = [&](R upper, R lower, R foot, R toes) {
-    FootIkLeg l{map[upper], map[lower], map[foot], map[toes]};
-    if (l.toe < 0) l.toe = l.ankle;
-    return l;
-  };
-  const std::array<FootIkLeg, 2> legs = {leg(R::LeftUpperLeg, R::LeftLowerLeg, R::LeftFoot, R::LeftToes),
-                             leg(R::RightUpperLeg, R::RightLowerLeg, R::RightFoot, R::RightToes)};
+  const std::array<FootIkLeg, 2> legs = humanoidLegs(map);
   FootIkOptions fo = options;
   fo.foot_height = -1e9;  // the input's floor is where its toes are (onInputRig), not at 0
   FootIk ik(r.skeleton.parents, legs, fo, r.fps(), up);

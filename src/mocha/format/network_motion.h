@@ -43,10 +43,17 @@ void setModelFloor(ModelBundle& model, double floor_m);
 // where it has none.
 double floorHeight(const Motion& m, const HumanoidMap& map, const Vec3& up);
 
+// How a retarget onto `model`'s skeleton keeps the source's planted feet (ContactRetarget): a
+// source toe stands below the model's contact speed (core/features.h) over its frame time.
+ContactRetargetOptions modelContacts(const ModelBundle& model);
+
 struct ModelInputOptions {
   double metres_per_unit = 0;   // 0: the profile's units where the profile fits, else detected
   double fps = 0;               // the network motion's rate; 0: the file's own
   HumanoidMapOptions humanoid;  // role overrides (`--map FILE.json`) for files the profile does not fit
+  // A retarget keeps the source's planted feet planted (modelContacts); false: the plain
+  // retarget, whose feet slide where the rigs' legs differ (a Xia jump's crouch).
+  bool keep_contacts = true;
 };
 
 // A BVH file as a model's input.

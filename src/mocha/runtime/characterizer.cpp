@@ -174,6 +174,8 @@ struct Characterizer::Impl {
   Vec3 out_root_pos, last_src_root_pos, source_step;
   std::deque<std::array<Vec3, 2>> toe_track;
   double flight_lift = 0, source_ground = 1e9, airborne = 0;  // followFlight: the lift, the source's floor, its time in the air
+  double both_stood = 1e9;  // followFlight: how long ago both the source's toes stood (s)
+  bool jumping = false;     // followFlight: in a flight that left from both feet, until a toe stands
   double legs_ratio = 1;                                       // the character's legs over the model's
   double toe_floor = kDefaultFootHeight;  // the lowest a toe goes on the character's legs (FootIkOptions::foot_height)
   double flight_keep = 0;                 // the flight lift's easing per stream frame (setRate)
@@ -245,6 +247,7 @@ struct Characterizer::Impl {
     if (!(std::isfinite(o.flight_height) && o.flight_height <= 1)) fail("characterize: flight height must be at most 1 m (negative: off)");
     if (!(o.flight_time >= 0 && o.flight_time <= 2)) fail("characterize: flight time must be 0 to 2 s");
     if (!(o.flight_halflife >= 0 && o.flight_halflife <= 1)) fail("characterize: flight half-life must be 0 to 1 s");
+    if (!(std::isfinite(o.flight_takeoff) && o.flight_takeoff <= 2)) fail("characterize: flight take-off must be at most 2 s (negative: off)");
     if (o.amplitude_gain != 0) {
       amplitude_gain = o.amplitude_gain;
     } else if (!oracle_only && o.method != MatchMethod::Oracle) {
@@ -370,6 +373,8 @@ struct Characterizer::Impl {
     flight_lift = 0;
     source_ground = 1e9;
     airborne = 0;
+    both_stood = 1e9;
+    jumping = false;
     reference->reset();
     if (foot_ik) foot_ik->reset();
     if (planted_root) planted_root->reset();
@@ -683,9 +688,17 @@ struct Characterizer::Impl {
     const double src_lower = std::min(toe_track.back()[0].y, toe_track.back()[1].y);
     source_ground = std::min(source_ground, src_lower);  // the lowest the source's toes have been
     const double src_air = src_lower - source_ground;
-    airborne = src_air > opt.flight_height ? airborne + 1.0 / stream_fps : 0.0;
-    const double lowest = std::min(poseToe(out, 0, out.positions[0]).y, poseToe(out, 1, out.positions[0]).y);
-    const double want = airborne >= opt.flight_time ? std::max(0.0, (src_air - opt.flight_height) * legs_ratio - (lowest - toe_floor)) : 0.0;
+    const bool stood[2] = {sourceToeSpeed(0) < features.contact_speed, sourceToeSpeed(1) < features.contact_speed};
+    const bool air = src_air > opt.flight_height;
+    // The flight begins, both toes moving (a heel raised in a crouch lifts a toe joint too).
+    if (air && airborne == 0) jumping = opt.flight_takeoff >= 0 && both_stood <= opt.flight_takeoff && !stood[0] && !stood[1];
+    if (!air && (stood[0] || stood[1])) jumping = false;
+    both_stood = stood[0] && stood[1] ? 0.0 : both_stood + 1.0 / stream_fps;
+    airborne = air ? airborne + 1.0 / stream_fps : 0.0;
+    const double lowest = std::min(poseToe(out, 0, out.positions[0]).y, poseToe(out, 1, out.positions[0]).y) - toe_floor;
+    double want = 0;
+    if (jumping) want = std::max(0.0, src_air * legs_ratio - lowest);
+    else if (airborne >= opt.flight_time) want = std::max(0.0, (src_air - opt.flight_height) * legs_ratio - lowest);
     flight_lift = started ? flight_lift * flight_keep + want * (1 - flight_keep) : 0.0;
     out.positions[0].y += flight_lift;
   }

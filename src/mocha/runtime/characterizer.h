@@ -129,10 +129,18 @@ struct CharacterizerOptions {
   // been for flight_time, the body is lifted so that the output's lower toe is as high (less
   // flight_height, on the character's legs; the lift eased over flight_halflife). The Xia jumps'
   // skate at 30 fps: `feminine` 0.64 -> 0.43, `elderly` 0.43 -> 0.25 (the sources 0.10); the
-  // runs' short flights stay below flight_time, and the evaluation does not move. Negative: off.
+  // runs' short flights stay below flight_time, and the evaluation does not move. Negative: off
+  // (flight_takeoff too).
   double flight_height = 0.05;  // m
   double flight_time = 0.15;    // s
   double flight_halflife = 0.03;  // s
+  // A flight that leaves from both feet is a jump (a run's leaves from one): where both the
+  // source's toes stood (slower than the model's contact speed) within flight_takeoff before its
+  // lower toe rose flight_height, the lift begins at once, the output's lower toe as high as the
+  // source's, until a source toe stands again. With the retarget that keeps the source's planted
+  // feet (core/retarget.h: ContactRetarget), the Xia jumps' skate: `feminine` 0.43 -> 0.17,
+  // `elderly` 0.25 -> 0.12. Negative: only the sustained flights above.
+  double flight_takeoff = 0.15;  // s
   FootIkOptions foot;               // which feet are in contact, the lock's limits (core/foot_ik.h)
   // The output's amplitude gain (core/pose_filter.h: AmplitudeGain), applied after smoothing and
   // before foot IK. 0: the character's gain calibrated for `method` in the bundle (`mocha model

@@ -47,6 +47,12 @@ Performer::Performer(const ModelBundle& model, const PerformerOptions& options) 
   up_ = rigUp(model_rig_);
 }
 
+std::unique_ptr<ContactRetarget> Performer::makeRetarget() const {
+  ContactRetargetOptions co = modelContacts(model_);
+  if (!opt_.keep_contacts) co.contact_speed = 0;  // the plain retarget
+  return std::make_unique<ContactRetarget>(rig_, model_rig_, fps_ > 0 ? fps_ : 30.0, co);
+}
+
 const Skeleton& Performer::outputSkeleton() const { return characterizer_->outputSkeleton(); }
 
 bool Performer::useRig(const std::shared_ptr<const Skeleton>& s) {
@@ -54,8 +60,13 @@ bool Performer::useRig(const std::shared_ptr<const Skeleton>& s) {
   if (refused_ && (s == refused_ || sameRig(*s, *refused_))) return false;  // refused already: not mapped again each frame
   try {
     HumanoidRig in{*s, mapHumanoid(*s, "the stream", opt_.humanoid), {}};
-    auto r = std::make_unique<Retarget>(in, model_rig_);
-    retarget_ = std::move(r);
+    std::swap(rig_, in);
+    try {
+      retarget_ = makeRetarget();
+    } catch (const Error&) {
+      std::swap(rig_, in);
+      throw;
+    }
   } catch (const Error& e) {
     counts_.last_error = e.what();
     refused_ = s;
@@ -96,13 +107,14 @@ void Performer::receive(const InputFrame& f) {
     rate_times_.clear();
     opt_.characterizer.stream_fps = fps_;
     characterizer_->setStreamFps(fps_);
+    retarget_ = makeRetarget();  // at the measured rate
     return;
   }
   const int J = model_rig_.skeleton.size();
   Pose src;
   src.rotations.resize(size_t(J));
   src.positions.resize(size_t(J));
-  retarget_->applyFrame(f.rotations.data(), f.positions.data(), nullptr, src.rotations.data(), src.positions.data());
+  retarget_->applyFrame(f.rotations.data(), f.positions.data(), src.rotations.data(), src.positions.data());
   auto in = std::make_shared<const InputFrame>(f);
   if (!in_take_) {
     startTake(t, f.received);
@@ -175,6 +187,7 @@ void Performer::startTake(double frame_time, double received) {
   pending_.clear();
   take_shift_ = std::nan("");
   characterizer_->reset();
+  if (retarget_) retarget_->reset();
 }
 
 void Performer::queue(int64_t slot, const Pose& source, bool held, double received, const std::shared_ptr<const InputFrame>& input) {

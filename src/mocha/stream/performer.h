@@ -57,6 +57,9 @@ struct PerformerOptions {
   // instead of ever more (the characterizer then sees the stream jump ahead).
   double max_delay = 0.25;
   double restart_gap = 0.5;   // a sender's clock going back by more than this is a restart (s)
+  // The retarget keeps the sender's planted feet planted as a file's input does
+  // (format/network_motion.h: modelContacts); false: the plain retarget.
+  bool keep_contacts = true;
 };
 
 struct PerformerCounts {
@@ -150,7 +153,9 @@ class Performer {
   std::unique_ptr<Characterizer> characterizer_;
   HumanoidRig model_rig_, output_rig_;
   std::shared_ptr<const Skeleton> rig_skeleton_, refused_;
-  std::unique_ptr<Retarget> retarget_;
+  HumanoidRig rig_;                           // the sender's (its skeleton the rig in use)
+  std::unique_ptr<ContactRetarget> retarget_;  // at the stream's rate (30 Hz while it is measured)
+  std::unique_ptr<ContactRetarget> makeRetarget() const;
   double fps_ = 0, period_ = 0;
   std::vector<double> rate_times_;  // the first frames' times, while measuring the rate
   // The take: slot = round((time - t0) / period); slot s is due at base + s * period.
