@@ -356,5 +356,37 @@ TEST(ContactRetarget, AMovingToeIsNotHeld) {
   }
 }
 
+TEST(ContactRetarget, ToeSpeedsSpanTheFramesTimesAndAGapBeginsAgain) {
+  // Hips and feet creep forward at 0.15 m/s (under the contact speed): planted. A frame lost from
+  // the stream leaves a gap its time spans; counted as one frame, the creep would read 0.3 m/s.
+  const Skeleton from = bandaiLike();
+  const HumanoidRig a{from, mapHumanoid(from, "from"), {}};
+  Motion m = crouch(from, 31, 60);
+  for (int f = 0; f < m.frames; ++f) m.position(f, 0) = Vec3{0, 0, 0.15 * f / 60.0};
+  std::vector<Quat> r(size_t(from.size()));
+  std::vector<Vec3> p(size_t(from.size()));
+  auto frame = [&](ContactRetarget& c, int f, double time) {
+    c.applyFrame(&m.rotations[size_t(f * from.size())], &m.positions[size_t(f * from.size())], r.data(), p.data(), time);
+  };
+  ContactRetarget timed(a, a, 60), counted(a, a, 60);
+  for (int f = 0; f < m.frames; ++f) {
+    if (f == 15) continue;  // lost
+    frame(timed, f, f / 60.0);
+    frame(counted, f, std::nan(""));
+    if (f == 0) continue;  // no speed yet
+    EXPECT_TRUE(timed.planted(0) && timed.planted(1)) << "frame " << f;
+    if (f == 16) {
+      EXPECT_FALSE(counted.planted(0)) << "the gap read as one frame";
+    }
+  }
+  // A frame more than max_gap after the last one, or not after it, begins again: no speed yet.
+  frame(timed, 30, 30 / 60.0 + 1.0);
+  EXPECT_FALSE(timed.planted(0));
+  frame(timed, 29, 30 / 60.0 + 1.0 + 1 / 60.0);
+  EXPECT_TRUE(timed.planted(0));
+  frame(timed, 28, 0.0);  // the clock went back
+  EXPECT_FALSE(timed.planted(0));
+}
+
 }  // namespace
 }  // namespace mocha

@@ -241,7 +241,7 @@ TEST(Performer, TheRetargetKeepsTheSendersPlantedFeet) {
     // The thigh puts the ankle 0.16 sin(theta) ahead of the hips: the hips go back as much.
     s.m.position(f, 0) = Vec3{0, 0.95 - 0.84 * (1 - std::cos(theta)), -0.16 * std::sin(theta)};
   }
-  auto drift = [&](bool keep) {  // the furthest the model's left toe gets along the floor
+  auto drift = [&](bool keep, int lose_every = 0) {  // the furthest the model's left toe gets along the floor
     PerformerOptions o = toyOptions();
     o.stream_fps = 30;
     o.keep_contacts = keep;
@@ -256,6 +256,7 @@ TEST(Performer, TheRetargetKeepsTheSendersPlantedFeet) {
     Vec3 first;
     double worst = 0;
     for (int k = 0; k < s.m.frames; ++k) {
+      if (lose_every > 0 && k % lose_every == lose_every - 1) continue;  // lost on the way
       p.receive(s.frame(k));
       const Pose& src = p.pending().back().source;
       std::copy(src.rotations.begin(), src.rotations.end(), one.rotations.begin());
@@ -269,6 +270,7 @@ TEST(Performer, TheRetargetKeepsTheSendersPlantedFeet) {
   };
   EXPECT_GT(drift(false), 0.08);
   EXPECT_LT(drift(true), 0.01);
+  EXPECT_LT(drift(true, 5), 0.01);  // every fifth frame lost: the lock holds across the gaps
 }
 
 TEST(Performer, PerformersBatchedGiveWhatEachGivesAlone) {

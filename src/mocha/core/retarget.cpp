@@ -230,9 +230,10 @@ ContactRetarget::ContactRetarget(const HumanoidRig& from, const HumanoidRig& to,
                                  const RetargetOptions& retarget)
     : retarget_(from, to, retarget), opt_(options), from_(from.skeleton) {
   if (!(fps >= 1 && fps <= 1000)) fail("retarget: a rate of " + std::to_string(fps) + " Hz is out of range (1 to 1000)");
-  if (!(opt_.contact_speed >= 0) || !(opt_.speed_window >= 0)) fail("retarget: the contact speed and its window must not be negative");
+  if (!(opt_.contact_speed >= 0) || !(opt_.speed_window >= 0) || !(opt_.max_gap > 0))
+    fail("retarget: the contact speed and its window must not be negative, the longest gap must be positive");
   dt_ = 1.0 / fps;
-  window_ = std::max(1, int(std::lround(opt_.speed_window * fps)));
+  window_ = std::max(1.0, std::round(opt_.speed_window * fps)) * dt_;
   const std::array<FootIkLeg, 2> src = humanoidLegs(from.map), dst = humanoidLegs(to.map);
   from_toes_ = {src[0].toe, src[1].toe};
   bool legs = from_toes_[0] >= 0 && from_toes_[1] >= 0;
@@ -253,9 +254,15 @@ void ContactRetarget::reset() {
   if (ik_) ik_->reset();
 }
 
-void ContactRetarget::applyFrame(const Quat* rot, const Vec3* pos, Quat* out_rot, Vec3* out_pos) {
+void ContactRetarget::applyFrame(const Quat* rot, const Vec3* pos, Quat* out_rot, Vec3* out_pos, double time) {
   retarget_.applyFrame(rot, pos, nullptr, out_rot, out_pos);
   if (!ik_) return;
+  if (!track_.empty()) {
+    const double last = track_.back().time;
+    if (!std::isfinite(time)) time = last + dt_;
+    if (!(time > last && time - last <= opt_.max_gap)) reset();  // a new take
+  }
+  if (!std::isfinite(time)) time = 0;
   // The source's toes in its world, and their speed over the window, on the target's legs.
   const int S = from_.size();
   gp_.resize(size_t(S));
@@ -265,13 +272,14 @@ void ContactRetarget::applyFrame(const Quat* rot, const Vec3* pos, Quat* out_rot
     gr_[size_t(j)] = p < 0 ? rot[j] : gr_[size_t(p)] * rot[j];
     gp_[size_t(j)] = p < 0 ? pos[j] : gp_[size_t(p)] + gr_[size_t(p)].rotate(pos[j]);
   }
-  track_.push_back({gp_[size_t(from_toes_[0])], gp_[size_t(from_toes_[1])]});
-  while (int(track_.size()) > window_ + 1) track_.pop_front();
-  const double frames = double(track_.size() - 1);
+  track_.push_back({time, {gp_[size_t(from_toes_[0])], gp_[size_t(from_toes_[1])]}});
+  // The oldest kept: the newest at least window_ back (half a frame's slack for clock jitter).
+  while (track_.size() > 2 && time - track_[1].time >= window_ - 0.5 * dt_) track_.pop_front();
+  const double span = time - track_.front().time;
   for (int s = 0; s < 2; ++s) {
     // (the first frame has no speed: no contact yet)
-    const double speed = length(track_.back()[size_t(s)] - track_.front()[size_t(s)]) * retarget_.rootScale() / (std::max(frames, 1.0) * dt_);
-    planted_[s] = frames > 0 && speed < opt_.contact_speed;
+    const double speed = span > 0 ? length(track_.back().at[size_t(s)] - track_.front().at[size_t(s)]) * retarget_.rootScale() / span : 0.0;
+    planted_[s] = span > 0 && speed < opt_.contact_speed;
   }
   const int T = retarget_.target().size();
   rot_.assign(out_rot, out_rot + T);

@@ -21,6 +21,7 @@
 #pragma once
 
 #include <array>
+#include <cmath>
 #include <deque>
 #include <memory>
 #include <vector>
@@ -102,6 +103,9 @@ struct ContactRetargetOptions {
   // s: a toe's speed is its path over this long before the frame (at least one frame; the
   // model's frame time, as the characterizer measures its source's toes).
   double speed_window = 1.0 / 30;
+  // s: a frame this long after the last one, or not after it, begins again (a new take: no
+  // contact, no lock).
+  double max_gap = 0.5;
   // The lock (contacts: the source's; no floor: the toes keep the retarget's heights).
   FootIkOptions foot;
 };
@@ -119,8 +123,10 @@ class ContactRetarget {
                   const RetargetOptions& retarget = {});
   ~ContactRetarget();
   void reset();  // a new take: no contact, no lock
-  // As Retarget::applyFrame (no carried rotations), the next frame of the take.
-  void applyFrame(const Quat* rot, const Vec3* pos, Quat* out_rot, Vec3* out_pos);
+  // As Retarget::applyFrame (no carried rotations), the next frame of the take, at `time`
+  // seconds (a stream's frame time: lost frames leave a gap the toes' speeds span); NaN: one frame
+  // after the last.
+  void applyFrame(const Quat* rot, const Vec3* pos, Quat* out_rot, Vec3* out_pos, double time = std::nan(""));
   Motion apply(const Motion& m);  // a whole motion at `fps`, from a reset
   const Retarget& retarget() const { return retarget_; }
   bool planted(int side) const { return planted_[side]; }  // the source's toe stood at the last frame
@@ -131,8 +137,12 @@ class ContactRetarget {
   Skeleton from_;
   std::array<int, 2> from_toes_{-1, -1};
   double dt_ = 1.0 / 30;
-  int window_ = 1;
-  std::deque<std::array<Vec3, 2>> track_;  // the source's toes, the last window_ + 1 frames
+  double window_ = 1.0 / 30;  // s: speed_window in whole frames, at least one
+  struct Toes {
+    double time;
+    std::array<Vec3, 2> at;
+  };
+  std::deque<Toes> track_;  // the source's toes back to window_ before the newest
   std::unique_ptr<FootIk> ik_;             // null where either rig lacks a leg
   bool planted_[2] = {false, false};
   std::vector<Quat> rot_;

@@ -110,20 +110,27 @@ void Performer::receive(const InputFrame& f) {
     retarget_ = makeRetarget();  // at the measured rate
     return;
   }
+  // The frame on the model's joints, once its slot is known (the retarget's contacts go by the
+  // slots' times, not by arrivals, which come in bursts; a dropped duplicate or late frame must
+  // not reach it).
   const int J = model_rig_.skeleton.size();
   Pose src;
-  src.rotations.resize(size_t(J));
-  src.positions.resize(size_t(J));
-  retarget_->applyFrame(f.rotations.data(), f.positions.data(), src.rotations.data(), src.positions.data());
+  auto retarget = [&](int64_t slot) {
+    src.rotations.resize(size_t(J));
+    src.positions.resize(size_t(J));
+    retarget_->applyFrame(f.rotations.data(), f.positions.data(), src.rotations.data(), src.positions.data(), double(slot) * period_);
+  };
   auto in = std::make_shared<const InputFrame>(f);
   if (!in_take_) {
     startTake(t, f.received);
+    retarget(0);
     queue(0, src, false, f.received, in);
   } else if (t < last_time_ - opt_.restart_gap || !(std::abs(t - t0_) < 1e9)) {
     // The sender's clock went back (it restarted), or to a time no take reaches (a clock that
     // jumped by decades would count slots past any integer).
     ++counts_.restarts;
     startTake(t, f.received);
+    retarget(0);
     queue(0, src, false, f.received, in);
   } else {
     const int64_t slot = std::llround((t - t0_) / period_);
@@ -136,8 +143,10 @@ void Performer::receive(const InputFrame& f) {
       // Back after silence (or a gap as long): a new take.
       ++counts_.resumed;
       startTake(t, f.received);
+      retarget(0);
       queue(0, src, false, f.received, in);
     } else {
+      retarget(slot);
       for (int64_t s = done_ + 1; s < slot; ++s) {
         ++counts_.held;
         ++counts_.lost;
@@ -187,7 +196,7 @@ void Performer::startTake(double frame_time, double received) {
   pending_.clear();
   take_shift_ = std::nan("");
   characterizer_->reset();
-  if (retarget_) retarget_->reset();
+  retarget_->reset();
 }
 
 void Performer::queue(int64_t slot, const Pose& source, bool held, double received, const std::shared_ptr<const InputFrame>& input) {
