@@ -278,8 +278,8 @@ TEST(CliCharacterizeXia, TheRetargetedInputKeepsTheFloorThePathAndTheContacts) {
   }
   // Rigs differ in their shins, thighs and where the toe joint sits: the plain retarget slid
   // single clips' planted feet (a run 0.29 -> 0.68); the retarget that keeps the source's contacts
-  // (ContactRetarget) adds at most 0.07 to a clip (a run's swing passes low on the model's legs)
-  // and takes the 32 clips from 0.287 to 0.222.
+  // (ContactRetarget) adds at most 0.07 to a clip, and the 32 clips slide in 0.224 of their
+  // frames (0.260 with the plain retarget; the sources 0.287).
   std::printf("skate over %zu clips: %.3f retargeted, %.3f the source\n", clips.size(), skate_in, skate_src);
   EXPECT_LT(skate_in, skate_src);
 }
