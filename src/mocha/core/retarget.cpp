@@ -264,14 +264,7 @@ void ContactRetarget::applyFrame(const Quat* rot, const Vec3* pos, Quat* out_rot
   }
   if (!std::isfinite(time)) time = 0;
   // The source's toes in its world, and their speed over the window, on the target's legs.
-  const int S = from_.size();
-  gp_.resize(size_t(S));
-  gr_.resize(size_t(S));
-  for (int j = 0; j < S; ++j) {
-    const int p = from_.parents[j];
-    gr_[size_t(j)] = p < 0 ? rot[j] : gr_[size_t(p)] * rot[j];
-    gp_[size_t(j)] = p < 0 ? pos[j] : gp_[size_t(p)] + gr_[size_t(p)].rotate(pos[j]);
-  }
+  forwardKinematics(from_.parents, rot, pos, gp_, gr_);
   track_.push_back({time, {gp_[size_t(from_toes_[0])], gp_[size_t(from_toes_[1])]}});
   // The oldest kept: the newest at least window_ back (half a frame's slack for clock jitter).
   while (track_.size() > 2 && time - track_[1].time >= window_ - 0.5 * dt_) track_.pop_front();

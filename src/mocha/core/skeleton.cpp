@@ -94,17 +94,22 @@ std::vector<Quat> meanPose(const Motion& m) {
 }
 
 void forwardKinematics(const Motion& m, int frame, std::vector<Vec3>& gpos, std::vector<Quat>& grot) {
-  const int J = m.joints();
+  forwardKinematics(m.skeleton.parents, &m.rotation(frame, 0), &m.position(frame, 0), gpos, grot);
+}
+
+void forwardKinematics(const std::vector<int>& parents, const Quat* lrot, const Vec3* lpos, std::vector<Vec3>& gpos,
+                       std::vector<Quat>& grot) {
+  const int J = int(parents.size());
   gpos.resize(J);
   grot.resize(J);
   for (int j = 0; j < J; ++j) {
-    const int p = m.skeleton.parents[j];
+    const int p = parents[j];
     if (p < 0) {
-      gpos[j] = m.position(frame, j);
-      grot[j] = m.rotation(frame, j);
+      gpos[j] = lpos[j];
+      grot[j] = lrot[j];
     } else {
-      gpos[j] = grot[p].rotate(m.position(frame, j)) + gpos[p];
-      grot[j] = grot[p] * m.rotation(frame, j);
+      gpos[j] = grot[p].rotate(lpos[j]) + gpos[p];
+      grot[j] = grot[p] * lrot[j];
     }
   }
 }

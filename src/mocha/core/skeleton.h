@@ -65,5 +65,9 @@ std::vector<Quat> meanPose(const Motion& m);
 
 // Global (world) transforms of every joint for one frame.
 void forwardKinematics(const Motion& m, int frame, std::vector<Vec3>& gpos, std::vector<Quat>& grot);
+// The same for one pose: local rotations and translations (the roots' in the world), one per
+// joint of `parents`.
+void forwardKinematics(const std::vector<int>& parents, const Quat* lrot, const Vec3* lpos, std::vector<Vec3>& gpos,
+                       std::vector<Quat>& grot);
 
 }  // namespace mocha

@@ -47,10 +47,10 @@ Performer::Performer(const ModelBundle& model, const PerformerOptions& options) 
   up_ = rigUp(model_rig_);
 }
 
-std::unique_ptr<ContactRetarget> Performer::makeRetarget() const {
+std::unique_ptr<ContactRetarget> Performer::makeRetarget(const HumanoidRig& rig) const {
   ContactRetargetOptions co = modelContacts(model_);
   if (!opt_.keep_contacts) co.contact_speed = 0;  // the plain retarget
-  return std::make_unique<ContactRetarget>(rig_, model_rig_, fps_ > 0 ? fps_ : 30.0, co);
+  return std::make_unique<ContactRetarget>(rig, model_rig_, fps_ > 0 ? fps_ : 30.0, co);
 }
 
 const Skeleton& Performer::outputSkeleton() const { return characterizer_->outputSkeleton(); }
@@ -60,13 +60,8 @@ bool Performer::useRig(const std::shared_ptr<const Skeleton>& s) {
   if (refused_ && (s == refused_ || sameRig(*s, *refused_))) return false;  // refused already: not mapped again each frame
   try {
     HumanoidRig in{*s, mapHumanoid(*s, "the stream", opt_.humanoid), {}};
-    std::swap(rig_, in);
-    try {
-      retarget_ = makeRetarget();
-    } catch (const Error&) {
-      std::swap(rig_, in);
-      throw;
-    }
+    retarget_ = makeRetarget(in);
+    rig_ = std::move(in);
   } catch (const Error& e) {
     counts_.last_error = e.what();
     refused_ = s;
@@ -107,7 +102,7 @@ void Performer::receive(const InputFrame& f) {
     rate_times_.clear();
     opt_.characterizer.stream_fps = fps_;
     characterizer_->setStreamFps(fps_);
-    retarget_ = makeRetarget();  // at the measured rate
+    retarget_ = makeRetarget(rig_);  // at the measured rate
     return;
   }
   // The frame on the model's joints, once its slot is known (the retarget's contacts go by the

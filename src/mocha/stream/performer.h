@@ -155,7 +155,7 @@ class Performer {
   std::shared_ptr<const Skeleton> rig_skeleton_, refused_;
   HumanoidRig rig_;                           // the sender's (its skeleton the rig in use)
   std::unique_ptr<ContactRetarget> retarget_;  // at the stream's rate (30 Hz while it is measured)
-  std::unique_ptr<ContactRetarget> makeRetarget() const;
+  std::unique_ptr<ContactRetarget> makeRetarget(const HumanoidRig& rig) const;
   double fps_ = 0, period_ = 0;
   std::vector<double> rate_times_;  // the first frames' times, while measuring the rate
   // The take: slot = round((time - t0) / period); slot s is due at base + s * period.
